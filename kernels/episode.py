@@ -1,0 +1,304 @@
+"""Warp kernels of the episode: rewards and termination, resets, observations."""
+
+import warp as wp
+
+
+@wp.kernel
+def evaluate_episodes(
+    joint_qd: wp.array[wp.float32],
+    act_dof: wp.array[wp.int32],
+    dofs_per_world: int,
+    body_qd: wp.array[wp.spatial_vector],
+    body_count: int,
+    root_body: int,
+    touched: wp.array[wp.int32],
+    substep_count: wp.array[wp.int32],
+    max_substeps: int,
+    rest_lin_speed: float,
+    rest_ang_speed: float,
+    rest_steps: int,
+    dt: float,
+    w_m: float,
+    w_eb: float,
+    w_ej: float,
+    r_eb: wp.array[wp.float32],
+    r_ej: wp.array[wp.float32],
+    mcf: wp.array[wp.float32],
+    mcf_body: wp.array[wp.int32],
+    mcf_time: wp.array[wp.float32],
+    auto_reset: int,
+    # outputs
+    rest_count: wp.array[wp.int32],
+    active: wp.array[wp.int32],
+    reward: wp.array[wp.float32],
+    reward_terms: wp.array2d[wp.float32],
+    done: wp.array[wp.bool],
+    timeout: wp.array[wp.bool],
+    ep_stats: wp.array2d[wp.float32],
+):
+    """Reward of one control step and the end-of-episode test, one thread per world.
+
+    ``reward = w_m * r_m`` every step with ``r_m = ||qd||`` of the 14 actuated joints [rad/s];
+    at the end of an episode ``+ w_eb * r_eb + w_ej * r_ej``. ``reward_terms`` ``(world_count, 3)``
+    holds the three weighted terms (m, eb, ej). An episode ends (terminated) when a non-ball body
+    has touched the ground and the root has been at rest (``|v| < rest_lin_speed`` m/s and
+    ``|w| < rest_ang_speed`` rad/s) for ``rest_steps`` control steps, or times out after
+    ``max_substeps``. ``ep_stats`` ``(world_count, 6)`` receives the finished episode's
+    (r_eb, r_ej, Mcf, impact body, impact time [s], length [s]). With ``auto_reset == 0`` a
+    finished world becomes inactive (its stats stay frozen) instead of being reset.
+    """
+    env_id = wp.tid()
+    if active[env_id] == 0:
+        reward[env_id] = 0.0
+        reward_terms[env_id, 0] = 0.0
+        reward_terms[env_id, 1] = 0.0
+        reward_terms[env_id, 2] = 0.0
+        done[env_id] = False
+        timeout[env_id] = False
+        return
+    sq = 0.0
+    for i in range(act_dof.shape[0]):
+        v = joint_qd[env_id * dofs_per_world + act_dof[i]]
+        sq += v * v
+    r_m = wp.sqrt(sq)
+
+    twist = body_qd[env_id * body_count + root_body]
+    lin = wp.spatial_top(twist)
+    ang = wp.spatial_bottom(twist)
+    at_rest = wp.length(lin) < rest_lin_speed and wp.length(ang) < rest_ang_speed
+    rc = 0
+    if touched[env_id] != 0 and at_rest:
+        rc = rest_count[env_id] + 1
+    rest_count[env_id] = rc
+
+    terminated = rc >= rest_steps
+    timed_out = (not terminated) and substep_count[env_id] >= max_substeps
+    finished = terminated or timed_out
+    t_m = w_m * r_m
+    t_eb = 0.0
+    t_ej = 0.0
+    if finished:
+        t_eb = w_eb * r_eb[env_id]
+        t_ej = w_ej * r_ej[env_id]
+        ep_stats[env_id, 0] = r_eb[env_id]
+        ep_stats[env_id, 1] = r_ej[env_id]
+        ep_stats[env_id, 2] = mcf[env_id]
+        ep_stats[env_id, 3] = float(mcf_body[env_id])
+        ep_stats[env_id, 4] = mcf_time[env_id]
+        ep_stats[env_id, 5] = float(substep_count[env_id]) * dt
+        if auto_reset == 0:
+            active[env_id] = 0
+    reward[env_id] = t_m + t_eb + t_ej
+    reward_terms[env_id, 0] = t_m
+    reward_terms[env_id, 1] = t_eb
+    reward_terms[env_id, 2] = t_ej
+    done[env_id] = finished
+    timeout[env_id] = timed_out
+
+
+@wp.kernel
+def sample_initial_states(
+    reset_mask: wp.array[wp.bool],
+    seed: int,
+    rng_key: wp.array[wp.int32],
+    episode_index: wp.array[wp.int32],
+    pose_lo: wp.array2d[wp.float32],
+    pose_hi: wp.array2d[wp.float32],
+    pose_choice: wp.array[wp.int32],
+    symmetric: int,
+    tilt_min: float,
+    tilt_max: float,
+    ball_center_z: float,
+    root_z: float,
+    act_coord: wp.array[wp.int32],
+    coords_per_world: int,
+    dofs_per_world: int,
+    grid_values: wp.array2d[wp.float32],
+    cluster_table: wp.array[wp.int32],
+    # outputs
+    joint_q: wp.array[wp.float32],
+    joint_qd: wp.array[wp.float32],
+    joint_target_q: wp.array[wp.float32],
+    target_q: wp.array2d[wp.float32],
+    cluster_id: wp.array[wp.int32],
+):
+    """Draw the initial state of each world in ``reset_mask``.
+
+    Arm pose: box ``k = pose_choice[w]`` (or uniform over the ``P`` boxes when it is -1) of
+    ``pose_lo``/``pose_hi`` ``(P, 14)`` [rad], then each joint uniform in its box; with
+    ``symmetric`` the right arm (first 7) is drawn and the left arm copies it (mirror). Other
+    joints at 0. Perturbation: the whole robot tilted about the ball centre by an angle uniform in
+    ``[tilt_min, tilt_max]`` [rad] towards a uniform azimuth, at rest. The random stream is a
+    function of ``(seed, rng_key[world], episode_index[world])`` only (the key defaults to the
+    world index): other worlds never change it, and an episode can be replayed in any batch.
+    ``cluster_id`` gets ``cluster_table[pose id]`` of the grid pose nearest to the drawn 4 joints
+    (``grid_values`` ``(4, n)``: equally spaced values, so nearest = inside its midpoint interval),
+    or -1 when the table is empty.
+    """
+    env_id = wp.tid()
+    if not reset_mask[env_id]:
+        return
+    rng = wp.rand_init(seed * 1000003 + episode_index[env_id], rng_key[env_id])
+    n_box = pose_lo.shape[0]
+    k = pose_choice[env_id]
+    if k < 0:
+        k = wp.randi(rng, 0, n_box)
+    n_act = act_coord.shape[0]
+    half = n_act // 2
+    base_q = env_id * coords_per_world
+    for i in range(n_act):
+        src = i
+        if symmetric != 0 and i >= half:
+            src = i - half
+        q = 0.0
+        if src == i:
+            q = wp.randf(rng, pose_lo[k, i], pose_hi[k, i])
+            target_q[env_id, i] = q
+        else:
+            q = target_q[env_id, src]
+            target_q[env_id, i] = q
+    # all coordinates to rest, then the arm pose
+    for c in range(coords_per_world):
+        joint_q[base_q + c] = 0.0
+    for dof in range(dofs_per_world):
+        joint_qd[env_id * dofs_per_world + dof] = 0.0
+    for i in range(n_act):
+        q = target_q[env_id, i]
+        joint_q[base_q + act_coord[i]] = q
+        joint_target_q[base_q + act_coord[i]] = q
+
+    # tilt about the ball centre c: p = c + R (p0 - c), orientation R
+    angle = wp.randf(rng, tilt_min, tilt_max)
+    azimuth = wp.randf(rng, 0.0, 2.0 * wp.pi)
+    axis = wp.vec3(-wp.sin(azimuth), wp.cos(azimuth), 0.0)
+    rot = wp.quat_from_axis_angle(axis, angle)
+    centre = wp.vec3(0.0, 0.0, ball_center_z)
+    p = centre + wp.quat_rotate(rot, wp.vec3(0.0, 0.0, root_z - ball_center_z))
+    joint_q[base_q + 0] = p[0]
+    joint_q[base_q + 1] = p[1]
+    joint_q[base_q + 2] = p[2]
+    joint_q[base_q + 3] = rot[0]
+    joint_q[base_q + 4] = rot[1]
+    joint_q[base_q + 5] = rot[2]
+    joint_q[base_q + 6] = rot[3]
+    # the ball joint (coordinates 7..10): identity quaternion (x, y, z, w)
+    joint_q[base_q + 10] = 1.0
+
+    cid = -1
+    if cluster_table.shape[0] > 0:
+        n_val = grid_values.shape[1]
+        pose_id = 0
+        for j in range(4):
+            qj = target_q[env_id, j]
+            best = 0
+            best_d = wp.abs(qj - grid_values[j, 0])
+            for v in range(1, n_val):
+                dist = wp.abs(qj - grid_values[j, v])
+                if dist <= best_d:  # a value on a midpoint belongs to the upper interval
+                    best_d = dist
+                    best = v
+            pose_id = pose_id * n_val + best
+        cid = cluster_table[pose_id]
+    cluster_id[env_id] = cid
+
+
+@wp.kernel
+def reset_episode_buffers(
+    reset_mask: wp.array[wp.bool],
+    # outputs
+    r_eb: wp.array[wp.float32],
+    r_ej: wp.array[wp.float32],
+    mcf: wp.array[wp.float32],
+    mcf_body: wp.array[wp.int32],
+    mcf_time: wp.array[wp.float32],
+    body_max_fz: wp.array2d[wp.float32],
+    touched: wp.array[wp.int32],
+    joint_force_prev: wp.array2d[wp.float32],
+    substep_count: wp.array[wp.int32],
+    rest_count: wp.array[wp.int32],
+    prev_action: wp.array2d[wp.float32],
+    active: wp.array[wp.int32],
+    episode_index: wp.array[wp.int32],
+):
+    """Clear the per-episode accumulators of the worlds in ``reset_mask`` and count the episode."""
+    env_id = wp.tid()
+    if not reset_mask[env_id]:
+        return
+    r_eb[env_id] = 0.0
+    r_ej[env_id] = 0.0
+    mcf[env_id] = 0.0
+    mcf_body[env_id] = -1
+    mcf_time[env_id] = 0.0
+    for b in range(body_max_fz.shape[1]):
+        body_max_fz[env_id, b] = 0.0
+    for i in range(joint_force_prev.shape[1]):
+        joint_force_prev[env_id, i] = 0.0
+        prev_action[env_id, i] = 0.0
+    touched[env_id] = 0
+    substep_count[env_id] = 0
+    rest_count[env_id] = 0
+    active[env_id] = 1
+    episode_index[env_id] = episode_index[env_id] + 1
+
+
+@wp.kernel
+def select_resets(
+    done: wp.array[wp.bool],
+    auto_reset: int,
+    # outputs
+    reset_mask: wp.array[wp.bool],
+    world_mask: wp.array[wp.bool],
+):
+    """``reset_mask = done and auto_reset``; ``world_mask`` is the same with the extra global-world slot."""
+    env_id = wp.tid()
+    m = done[env_id] and auto_reset != 0
+    reset_mask[env_id] = m
+    world_mask[env_id] = m
+
+
+@wp.kernel
+def compute_observations(
+    joint_q: wp.array[wp.float32],
+    joint_qd: wp.array[wp.float32],
+    act_coord: wp.array[wp.int32],
+    act_dof: wp.array[wp.int32],
+    coords_per_world: int,
+    dofs_per_world: int,
+    body_q: wp.array[wp.transform],
+    body_qd: wp.array[wp.spatial_vector],
+    body_count: int,
+    root_body: int,
+    prev_action: wp.array2d[wp.float32],
+    cluster_id: wp.array[wp.int32],
+    num_clusters: int,
+    # outputs
+    obs: wp.array2d[wp.float32],
+):
+    """Observation vector ``(world_count, 52 + num_clusters)``; layout in :class:`warpfall.env.FallEnv`."""
+    env_id = wp.tid()
+    n = act_coord.shape[0]
+    for i in range(n):
+        obs[env_id, i] = joint_q[env_id * coords_per_world + act_coord[i]]
+        obs[env_id, n + i] = joint_qd[env_id * dofs_per_world + act_dof[i]]
+    x = body_q[env_id * body_count + root_body]
+    rot = wp.transform_get_rotation(x)
+    twist = body_qd[env_id * body_count + root_body]
+    lin = wp.quat_rotate_inv(rot, wp.spatial_top(twist))
+    ang = wp.quat_rotate_inv(rot, wp.spatial_bottom(twist))
+    o = 2 * n
+    obs[env_id, o + 0] = rot[0]
+    obs[env_id, o + 1] = rot[1]
+    obs[env_id, o + 2] = rot[2]
+    obs[env_id, o + 3] = rot[3]
+    for k in range(3):
+        obs[env_id, o + 4 + k] = lin[k]
+        obs[env_id, o + 7 + k] = ang[k]
+    o = o + 10
+    for i in range(n):
+        obs[env_id, o + i] = prev_action[env_id, i]
+    o = o + n
+    for c in range(num_clusters):
+        obs[env_id, o + c] = 0.0
+    cid = cluster_id[env_id]
+    if cid >= 0 and cid < num_clusters:
+        obs[env_id, o + cid] = 1.0

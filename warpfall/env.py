@@ -1,0 +1,500 @@
+"""The vectorised fall environment: ``world_count`` Miroki worlds on one Warp device."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import newton
+import numpy as np
+import torch
+import warp as wp
+
+from kernels.control import advance_joint_targets, compute_joint_targets
+from kernels.damage import accumulate_damage
+from kernels.episode import (
+    compute_observations,
+    evaluate_episodes,
+    reset_episode_buffers,
+    sample_initial_states,
+    select_resets,
+)
+from warpfall import robot
+
+EPISODE_STATS = ("r_eb", "r_ej", "mcf", "impact_body", "impact_time", "length")
+"""Columns of the per-episode statistics returned when a world finishes (see :class:`FallEnv`)."""
+
+NUM_BASE_OBS = 52
+
+
+class ModelFileError(ValueError):
+    """``models/miroki.usda`` is missing or cannot be read as the warpfall robot."""
+
+
+@dataclass
+class EnvConfig:
+    """Settings of :class:`FallEnv`; defaults are the paper's (§III-A, Table I, Table II)."""
+
+    world_count: int = 4096
+    physics_dt: float = 1.0 / 200.0  # [s]
+    substeps: int = 16  # physics steps per control step: 12.5 Hz control
+    episode_length_s: float = 5.0  # [s]
+    w_m: float = -0.005  # Table II: mid-episode joint speed
+    w_eb: float = -0.005  # Table II: end-episode contact forces
+    w_ej: float = -0.05  # Table II: end-episode joint yank
+    force_unit: float = 10.0  # [N]: r_eb enters the reward in (force_unit)^2 = daN^2
+    action_clip: float = 1.0  # normalised action bound; speed = action * max joint speed
+    tilt_deg: tuple[float, float] = (0.5, 2.0)  # initial tilt about the ball centre [deg]
+    rest_lin_speed: float = 0.05  # [m/s]
+    rest_ang_speed: float = 0.3  # [rad/s]
+    rest_steps: int = 2  # control steps at rest (after a touch-down) that end an episode
+    touch_threshold: float = 1.0  # [N]: |cf_z| above which a body touches the ground
+    damage_ball: bool = False  # count the ball's rolling contact as damage (off: see docs)
+    num_clusters: int = 0  # > 0 appends a one-hot cluster id of this size to the observation
+    seed: int = 0
+    auto_reset: bool = True
+    solver_iterations: int = 100
+    solver_ls_iterations: int = 50
+    njmax: int = 256  # constraint rows per world (contacts x 4 pyramid rows + limits + friction)
+    nconmax: int = 48  # contacts per world
+    model_path: Path = field(default_factory=lambda: robot.USD_PATH)
+
+    @property
+    def control_dt(self) -> float:
+        return self.physics_dt * self.substeps
+
+    @property
+    def max_substeps(self) -> int:
+        return int(round(self.episode_length_s / self.physics_dt))
+
+
+def resolve_device(device: str | None) -> str:
+    """``None`` -> ``cuda:0`` when CUDA is there, else ``cpu``; an unknown device is refused clearly."""
+    if device is None:
+        return "cuda:0" if wp.is_cuda_available() else "cpu"
+    names = ["cpu"] + [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
+    if device == "cuda":
+        device = "cuda:0"
+    if device not in names:
+        raise ValueError(f"device {device!r} does not exist here; available: {', '.join(names)}")
+    return device
+
+
+def load_robot_builder(path: Path = robot.USD_PATH) -> newton.ModelBuilder:
+    """One Miroki imported from USD with Newton's importer (MuJoCo attributes registered)."""
+    from newton.usd import SchemaResolverMjc, SchemaResolverNewton
+
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(
+            f"robot model {path} not found; regenerate it with `python -m warpfall.robot`"
+        )
+    b = newton.ModelBuilder(up_axis=newton.Axis.Z)
+    newton.solvers.SolverMuJoCo.register_custom_attributes(b)
+    try:
+        b.add_usd(
+            str(path),
+            collapse_fixed_joints=False,
+            enable_self_collisions=True,
+            schema_resolvers=[SchemaResolverNewton(), SchemaResolverMjc()],
+        )
+    except Exception as exc:  # pxr raises its own error types for malformed layers
+        raise ModelFileError(
+            f"cannot load robot model {path}: {exc}; regenerate it with `python -m warpfall.robot`"
+        ) from exc
+    names = [lbl.rsplit("/", 1)[-1] for lbl in b.body_label]
+    if len(names) != len(robot.LINKS) or set(names) != {lk.name for lk in robot.LINKS}:
+        raise ModelFileError(
+            f"{path} holds {len(names)} bodies, not the {len(robot.LINKS)} of the warpfall robot; "
+            "regenerate it with `python -m warpfall.robot`"
+        )
+    return b
+
+
+@dataclass(frozen=True)
+class RobotLayout:
+    """Indices of one world's robot in the Newton model (stable: derived from the model itself)."""
+
+    body_names: tuple[str, ...]  # Newton body order within a world
+    body_masses: tuple[float, ...]  # [kg]
+    act_coord: tuple[int, ...]  # joint_q index of each actuated joint (ACTUATED_JOINTS order)
+    act_dof: tuple[int, ...]  # joint_qd index of each actuated joint
+    coords_per_world: int
+    dofs_per_world: int
+    lower: tuple[float, ...]  # actuated joint limits [rad]
+    upper: tuple[float, ...]
+
+    @staticmethod
+    def from_builder(b: newton.ModelBuilder) -> RobotLayout:
+        names = tuple(lbl.rsplit("/", 1)[-1] for lbl in b.body_label)
+        jnames = [lbl.rsplit("/", 1)[-1] for lbl in b.joint_label]
+        coord, dof, lo, hi = [], [], [], []
+        for name in robot.ACTUATED_JOINTS:
+            j = jnames.index(name)
+            coord.append(b.joint_q_start[j])
+            d = b.joint_qd_start[j]
+            dof.append(d)
+            lo.append(b.joint_limit_lower[d])
+            hi.append(b.joint_limit_upper[d])
+        return RobotLayout(names, tuple(b.body_mass), tuple(coord), tuple(dof), b.joint_coord_count,
+                           b.joint_dof_count, tuple(lo), tuple(hi))
+
+    def body_index(self, name: str) -> int:
+        return self.body_names.index(name)
+
+
+class FallEnv:
+    """``world_count`` falling Miroki ballbots, stepped at 200 Hz and controlled at 12.5 Hz.
+
+    **Solver.** Newton's :class:`~newton.solvers.SolverMuJoCo` on MuJoCo Warp: a reduced-coordinate
+    solver with soft, convex-optimised contacts (Newton solver, implicit-fast integration). At the
+    paper's 200 Hz it gives stable resting contact (summed ground force = m·g to 0.1 %) and
+    impact-force peaks that converge with step size, while Featherstone needs ~2 kHz and XPBD's
+    contact forces are noisy (``shared/notes/newton-1.8-notes.md``); its per-contact forces are
+    the solver's constraint forces, not a penalty estimate, which is what a damage measure needs.
+
+    **Action** ``(world_count, 14)``: normalised target joint speeds in ``[-1, 1]`` (clipped), times
+    each joint's maximum speed (:func:`warpfall.robot.max_joint_speeds`, 3-4 rad/s). Each control
+    step ``q* = clamp(q_target + a * v_max * 0.08 s, lower, upper)`` is reached in 16 equal target
+    increments, one per substep (paper §III-A). The joint order is
+    :data:`warpfall.robot.ACTUATED_JOINTS` (right arm 1-7, left arm 1-7).
+
+    **Observation** ``(world_count, 52 + num_clusters)``:
+
+    ======  ====  ==========================================================
+    index   size  quantity
+    ======  ====  ==========================================================
+    0       14    actuated joint positions [rad]
+    14      14    actuated joint velocities [rad/s]
+    28      4     root (base) orientation quaternion, world frame (x, y, z, w)
+    32      3     root linear velocity in the base frame [m/s]
+    35      3     root angular velocity in the base frame [rad/s]
+    38      14    previous action (clipped, normalised)
+    52      K     one-hot cluster id (``num_clusters`` = K > 0 only)
+    ======  ====  ==========================================================
+
+    **Reward** (Table II), terms logged apart as ``reward_terms`` ``(world_count, 3)``:
+
+    ==========================================  ========  ===========================
+    term                                        weight    when
+    ==========================================  ========  ===========================
+    ``r_m = ||qd||`` actuated joints [rad/s]    -0.005    every control step
+    ``r_eb = max_t sum_b ||cf_b||^2`` [daN^2]   -0.005    end of episode
+    ``r_ej = max_t sum_i (df_i - df_i')^2``     -0.05     end of episode
+    ==========================================  ========  ===========================
+
+    ``cf_b``: ground contact force on body ``b`` per substep; the ball's rolling contact is not
+    damage (``damage_ball=False``: it carries m·g whenever the robot stands). ``df_i``: the torque
+    of actuated joint ``i``'s drive [N m]. ``r_eb`` is in daN^2 in the reward (forces / 10 N),
+    which makes ``w_eb r_eb`` O(10^2) as in the paper; all reported statistics are in SI units.
+
+    **Episodes.** A world starts upright on its ball with an arm pose drawn from its pose boxes
+    (:meth:`set_pose_boxes`) and the whole robot tilted about the ball centre by 0.5-2 degrees
+    towards a random azimuth (the seeded perturbation). It ends (terminated) once a non-ball body
+    has touched the ground and the base has been at rest (|v| < 0.05 m/s, |w| < 0.3 rad/s) for 2
+    control steps, or times out at 5 s. Only finished worlds reset. When a world finishes, its
+    ``episode_stats`` row ``(r_eb [N^2], r_ej [(N m)^2], Mcf [N], impact body, impact time [s],
+    length [s])`` holds the episode (``Mcf = max_{t,b} |cf_bz|``, over the damage bodies).
+
+    The random stream of an episode depends only on ``(seed, world, episode index)``.
+    ``obs``, ``reward``, ``done``, ``timeout``, ``episode_stats`` are torch tensors aliasing the
+    Warp arrays (no copies). On CUDA the 16 substeps run as one captured CUDA graph.
+    """
+
+    def __init__(self, cfg: EnvConfig | None = None, device: str | None = None):
+        self.cfg = cfg = cfg or EnvConfig()
+        if cfg.world_count <= 0:
+            raise ValueError(f"world_count must be a positive integer, got {cfg.world_count}")
+        self.wp_device = resolve_device(device)
+        self.device = torch.device(self.wp_device)
+        W = cfg.world_count
+
+        # --- model: one robot imported from USD, replicated into separate worlds, one ground
+        robot_builder = load_robot_builder(cfg.model_path)
+        self.layout = lay = RobotLayout.from_builder(robot_builder)
+        builder = newton.ModelBuilder(up_axis=newton.Axis.Z)
+        newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
+        builder.replicate(robot_builder, W)
+        builder.add_ground_plane()
+        with wp.ScopedDevice(self.wp_device):
+            self.model = builder.finalize(device=self.wp_device)
+            self.solver = newton.solvers.SolverMuJoCo(
+                self.model,
+                iterations=cfg.solver_iterations,
+                ls_iterations=cfg.solver_ls_iterations,
+                njmax=cfg.njmax,
+                nconmax=cfg.nconmax,
+            )
+            self.state_0 = self.model.state()
+            self.state_1 = self.model.state()
+            self.control = self.model.control()
+            self.pipeline = newton.CollisionPipeline(
+                self.model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0
+            )
+            self.contacts = self.pipeline.contacts()
+            K = self.solver.ObservableKind
+            self.observables = self.solver.observables(
+                kinds={K.CONTACT_F, K.QFRC_ACTUATOR}, contacts=self.contacts
+            )
+            ground = self.model.shape_count - 1
+            self.body_count = nb = len(lay.body_names)
+            self.sensor = newton.sensors.SensorContact(
+                self.model,
+                sensing_bodies=list(range(W * nb)),
+                counterpart_shapes=[ground],
+                measure_total=False,
+                request_contact_attributes=False,
+            )
+        self.total_mass = float(sum(lay.body_masses))
+        self.num_actions = len(robot.ACTUATED_JOINTS)
+        self.num_obs = NUM_BASE_OBS + cfg.num_clusters
+        self.root_body = lay.body_index("base")
+        ball = lay.body_index("ball")
+        self.world_count = self.num_envs = W
+
+        d = self.wp_device
+
+        def arr(shape, dtype=wp.float32, values=None):
+            if values is not None:
+                return wp.array(np.asarray(values), dtype=dtype, device=d)
+            return wp.zeros(shape, dtype=dtype, device=d)
+
+        n = self.num_actions
+        self._act_coord = arr(None, wp.int32, lay.act_coord)
+        self._act_dof = arr(None, wp.int32, lay.act_dof)
+        self._lower = arr(None, wp.float32, lay.lower)
+        self._upper = arr(None, wp.float32, lay.upper)
+        self._action_scale = arr(None, wp.float32, robot.max_joint_speeds())
+        damage = [1] * nb
+        if not cfg.damage_ball:
+            damage[ball] = 0
+        touch = [1] * nb
+        touch[ball] = 0
+        self._damage_body = arr(None, wp.int32, damage)
+        self._touch_body = arr(None, wp.int32, touch)
+
+        # per-world buffers
+        self.actions_wp = arr((W, n))
+        self._target_q = arr((W, n))
+        self._target_final = arr((W, n))
+        self._target_step = arr((W, n))
+        self._prev_action = arr((W, n))
+        self._r_eb = arr(W)
+        self._r_ej = arr(W)
+        self._mcf = arr(W)
+        self._mcf_body = arr(W, wp.int32)
+        self._mcf_time = arr(W)
+        self.body_max_fz_wp = arr((W, nb))
+        self._touched = arr(W, wp.int32)
+        self._jf_prev = arr((W, n))
+        self._substeps = arr(W, wp.int32)
+        self._rest = arr(W, wp.int32)
+        self._active = arr(W, wp.int32)
+        self._episode_index = arr(W, wp.int32)
+        self._cluster_id = arr(W, wp.int32)
+        self.obs_wp = arr((W, self.num_obs))
+        self.reward_wp = arr(W)
+        self.reward_terms_wp = arr((W, 3))
+        self.done_wp = arr(W, wp.bool)
+        self.timeout_wp = arr(W, wp.bool)
+        self.episode_stats_wp = arr((W, len(EPISODE_STATS)))
+        self._reset_mask = arr(W, wp.bool)
+        self._world_mask = arr(W + 1, wp.bool)
+        self._pose_choice = arr(None, wp.int32, np.full(W, -1, np.int32))
+        self._rng_key = arr(None, wp.int32, np.arange(W, dtype=np.int32))
+        self._grid_values = arr((4, 5))
+        self._cluster_table = arr(0, wp.int32)
+        self._symmetric = 1
+        lo = np.asarray(lay.lower, np.float32)[None]
+        hi = np.asarray(lay.upper, np.float32)[None]
+        self._pose_lo = arr(None, wp.float32, lo)
+        self._pose_hi = arr(None, wp.float32, hi)
+
+        # zero-copy torch views
+        self.obs = wp.to_torch(self.obs_wp)
+        self.reward = wp.to_torch(self.reward_wp)
+        self.reward_terms = wp.to_torch(self.reward_terms_wp)
+        self.done = wp.to_torch(self.done_wp)
+        self.timeout = wp.to_torch(self.timeout_wp)
+        self.episode_stats = wp.to_torch(self.episode_stats_wp)
+        self.actions = wp.to_torch(self.actions_wp)
+        self.body_max_fz = wp.to_torch(self.body_max_fz_wp)
+        self.cluster_id = wp.to_torch(self._cluster_id)
+        self.episode_index = wp.to_torch(self._episode_index)
+        self._ball_z = robot.BALL_RADIUS
+        self._root_z = next(lk.pos[2] for lk in robot.LINKS if lk.name == "base")
+        self._graph = None
+
+    # ------------------------------------------------------------------ configuration
+
+    def set_pose_boxes(self, lo: np.ndarray, hi: np.ndarray, choice: np.ndarray | None = None,
+                       symmetric: bool = True) -> None:
+        """Initial arm poses: ``P`` boxes ``lo``/``hi`` ``(P, 14)`` [rad], within the joint limits.
+
+        Each reset draws box ``choice[w]`` for world ``w`` (``-1`` or ``None``: a uniform random box),
+        then every joint uniformly inside it; ``symmetric`` draws the right arm and mirrors it.
+        """
+        lo = np.atleast_2d(np.asarray(lo, np.float32))
+        hi = np.atleast_2d(np.asarray(hi, np.float32))
+        if lo.shape != hi.shape or lo.ndim != 2 or lo.shape[1] != self.num_actions:
+            raise ValueError(f"pose boxes must be (P, {self.num_actions}); got {lo.shape} and {hi.shape}")
+        low = np.asarray(self.layout.lower, np.float32) - 1e-6
+        up = np.asarray(self.layout.upper, np.float32) + 1e-6
+        bad = np.argwhere((lo < low) | (hi > up) | (lo > hi))
+        if bad.size:
+            p, j = bad[0]
+            raise ValueError(
+                f"pose box {p}: joint {robot.ACTUATED_JOINTS[j]} = [{lo[p, j]:.4f}, {hi[p, j]:.4f}] rad "
+                f"is outside its range [{low[j] + 1e-6:.4f}, {up[j] - 1e-6:.4f}] rad"
+            )
+        self._pose_lo = wp.array(lo, dtype=wp.float32, device=self.wp_device)
+        self._pose_hi = wp.array(hi, dtype=wp.float32, device=self.wp_device)
+        ch = np.full(self.world_count, -1, np.int32) if choice is None else np.asarray(choice, np.int32)
+        if ch.shape != (self.world_count,) or ch.max() >= lo.shape[0]:
+            raise ValueError(f"pose choice must be ({self.world_count},) ints in [-1, {lo.shape[0] - 1}]")
+        self._pose_choice = wp.array(ch, dtype=wp.int32, device=self.wp_device)
+        self._symmetric = int(symmetric)
+
+    def set_rng_keys(self, keys: np.ndarray) -> None:
+        """Per-world keys ``(world_count,)`` of the random streams (default: the world index).
+
+        Episode ``e`` of a world with key ``k`` draws the same pose noise and tilt in any batch and
+        for any policy: evaluation keys each (pose, episode) pair this way to pair its seeds.
+        """
+        k = np.asarray(keys, np.int32)
+        if k.shape != (self.world_count,):
+            raise ValueError(f"rng keys must be ({self.world_count},), got {k.shape}")
+        self._rng_key = wp.array(k, dtype=wp.int32, device=self.wp_device)
+
+    def set_cluster_lookup(self, grid_values: np.ndarray, table: np.ndarray) -> None:
+        """Cluster id of each reset pose: ``table[pose id]`` of the nearest grid pose.
+
+        ``grid_values`` ``(4, n)`` [rad] (equally spaced per joint), ``table`` ``(n^4,)`` cluster ids.
+        """
+        gv = np.asarray(grid_values, np.float32)
+        tb = np.asarray(table, np.int32)
+        if gv.ndim != 2 or gv.shape[0] != 4 or tb.shape != (gv.shape[1] ** 4,):
+            raise ValueError(f"grid values (4, n) and table (n^4,) expected; got {gv.shape}, {tb.shape}")
+        self._grid_values = wp.array(gv, dtype=wp.float32, device=self.wp_device)
+        self._cluster_table = wp.array(tb, dtype=wp.int32, device=self.wp_device)
+
+    # ------------------------------------------------------------------ stepping
+
+    def reset(self, seed: int | None = None) -> torch.Tensor:
+        """Reset every world (episode index 0) and return the observation ``(world_count, num_obs)``."""
+        if seed is not None:
+            self.cfg.seed = int(seed)
+        self._episode_index.fill_(-1)
+        self._reset_mask.fill_(True)
+        self._world_mask.fill_(True)
+        self._world_mask[-1:].fill_(False)
+        self._reset_worlds()
+        self._compute_observations()
+        self.done_wp.zero_()
+        self.timeout_wp.zero_()
+        return self.obs
+
+    def step(self, actions: torch.Tensor | None = None):
+        """One control step (16 substeps). Returns ``(obs, reward, done, timeout, info)``.
+
+        ``info["episode"]`` maps each :data:`EPISODE_STATS` name to ``episode_stats[:, k]`` (valid
+        where ``done``); ``info["reward_terms"]`` maps m, eb, ej to their weighted terms.
+        The returned tensors alias the environment's buffers and change with the next step.
+        """
+        if actions is not None:
+            self.actions.copy_(actions)
+        if self._graph is None and wp.get_device(self.wp_device).is_cuda:
+            with wp.ScopedCapture(device=self.wp_device) as cap:
+                self._control_step()
+            self._graph = cap.graph
+        if self._graph is not None:
+            wp.capture_launch(self._graph)
+        else:
+            self._control_step()
+        self._evaluate_episodes()
+        self._reset_worlds()
+        self._compute_observations()
+        info = {
+            "episode": {k: self.episode_stats[:, i] for i, k in enumerate(EPISODE_STATS)},
+            "reward_terms": {k: self.reward_terms[:, i] for i, k in enumerate(("m", "eb", "ej"))},
+        }
+        return self.obs, self.reward, self.done, self.timeout, info
+
+    def _control_step(self) -> None:
+        cfg, W, n = self.cfg, self.world_count, self.num_actions
+        lay = self.layout
+        # speed actions -> final targets q* and the per-substep increment
+        wp.launch(compute_joint_targets, dim=(W, n), device=self.wp_device,
+                  inputs=[self.actions_wp, self._action_scale, cfg.action_clip, self._lower, self._upper,
+                          cfg.control_dt, cfg.substeps, self._target_q],
+                  outputs=[self._target_final, self._target_step, self._prev_action])
+        for k in range(cfg.substeps):
+            # 1. one target increment
+            wp.launch(advance_joint_targets, dim=(W, n), device=self.wp_device,
+                      inputs=[self._target_step, self._target_final, k, cfg.substeps, self._act_coord,
+                              lay.coords_per_world],
+                      outputs=[self.control.joint_target_q, self._target_q])
+            # 2. physics (MuJoCo Warp), exporting contact forces and actuator forces
+            self.solver.step(self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt,
+                             observables=self.observables)
+            # 3. contact force on each body from the ground
+            self.sensor.update(self.state_1, self.contacts, observables=self.observables)
+            # 4. damage maxima
+            wp.launch(accumulate_damage, dim=W, device=self.wp_device,
+                      inputs=[self.sensor.force_matrix, self.body_count, self._damage_body, self._touch_body,
+                              cfg.touch_threshold, self.observables.qfrc_actuator, self._act_dof,
+                              lay.dofs_per_world, self._active, cfg.physics_dt],
+                      outputs=[self._r_eb, self._r_ej, self._mcf, self._mcf_body, self._mcf_time,
+                               self.body_max_fz_wp, self._touched, self._jf_prev, self._substeps])
+            self.state_0, self.state_1 = self.state_1, self.state_0
+
+    def _evaluate_episodes(self) -> None:
+        cfg, lay = self.cfg, self.layout
+        s = cfg.force_unit
+        wp.launch(evaluate_episodes, dim=self.world_count, device=self.wp_device,
+                  inputs=[self.state_0.joint_qd, self._act_dof, lay.dofs_per_world, self.state_0.body_qd,
+                          self.body_count, self.root_body, self._touched, self._substeps, cfg.max_substeps,
+                          cfg.rest_lin_speed, cfg.rest_ang_speed, cfg.rest_steps, cfg.physics_dt,
+                          cfg.w_m, cfg.w_eb / (s * s), cfg.w_ej, self._r_eb, self._r_ej, self._mcf,
+                          self._mcf_body, self._mcf_time, int(cfg.auto_reset)],
+                  outputs=[self._rest, self._active, self.reward_wp, self.reward_terms_wp, self.done_wp,
+                           self.timeout_wp, self.episode_stats_wp])
+        wp.launch(select_resets, dim=self.world_count, device=self.wp_device,
+                  inputs=[self.done_wp, int(cfg.auto_reset)], outputs=[self._reset_mask, self._world_mask])
+
+    def _reset_worlds(self) -> None:
+        cfg, lay = self.cfg, self.layout
+        W = self.world_count
+        wp.launch(reset_episode_buffers, dim=W, device=self.wp_device, inputs=[self._reset_mask],
+                  outputs=[self._r_eb, self._r_ej, self._mcf, self._mcf_body, self._mcf_time,
+                           self.body_max_fz_wp, self._touched, self._jf_prev, self._substeps, self._rest,
+                           self._prev_action, self._active, self._episode_index])
+        tmin, tmax = (math.radians(a) for a in cfg.tilt_deg)
+        wp.launch(sample_initial_states, dim=W, device=self.wp_device,
+                  inputs=[self._reset_mask, int(cfg.seed), self._rng_key, self._episode_index, self._pose_lo,
+                          self._pose_hi,
+                          self._pose_choice, self._symmetric, tmin, tmax, self._ball_z, self._root_z,
+                          self._act_coord, lay.coords_per_world, lay.dofs_per_world, self._grid_values,
+                          self._cluster_table],
+                  outputs=[self.state_0.joint_q, self.state_0.joint_qd, self.control.joint_target_q,
+                           self._target_q, self._cluster_id])
+        newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0,
+                       mask=self._reset_mask)
+        self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
+
+    def _compute_observations(self) -> None:
+        lay = self.layout
+        wp.launch(compute_observations, dim=self.world_count, device=self.wp_device,
+                  inputs=[self.state_0.joint_q, self.state_0.joint_qd, self._act_coord, self._act_dof,
+                          lay.coords_per_world, lay.dofs_per_world, self.state_0.body_q, self.state_0.body_qd,
+                          self.body_count, self.root_body, self._prev_action, self._cluster_id,
+                          self.cfg.num_clusters],
+                  outputs=[self.obs_wp])
+
+    # ------------------------------------------------------------------ inspection
+
+    def contact_forces(self) -> torch.Tensor:
+        """Ground contact force on every body at the last substep ``(world_count, body_count, 3)`` [N]."""
+        f = wp.to_torch(self.sensor.force_matrix)
+        return f.view(self.world_count, self.body_count, 3)

@@ -1,0 +1,129 @@
+"""Free-fall study and K-means clustering of the initial poses (paper §III-C).
+
+Study (no policy: the arm targets are held), then clustering of its CSV::
+
+    python -m warpfall.freefall                 # 625 poses x 20 episodes -> results/freefall.csv
+    python -m warpfall.freefall --cluster       # results/clusters.json + figures
+
+On a machine without CUDA the study defaults to 2 episodes per pose and says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from warpfall import robot
+from warpfall.clustering import (
+    DEFAULT_CHOSEN_SIZES,
+    DEFAULT_KS,
+    Clustering,
+    cluster_poses,
+    freefall_pose_stats,
+    plot_feature_space,
+    plot_silhouette,
+    read_freefall_csv,
+    write_freefall_csv,
+)
+from warpfall.env import EnvConfig, resolve_device
+from warpfall.provenance import write_provenance
+from warpfall.rollout import run_fixed_episodes
+from warpfall.scenarios import pose_grid
+
+RESULTS = robot.ROOT / "results"
+
+
+def run_study(episodes: int, device: str, seed: int, out: Path, pose_ids: np.ndarray | None = None,
+              batch_worlds: int = 12500, progress: bool = True) -> dict[str, np.ndarray]:
+    """Free-fall episodes of the grid poses; writes the per-pose CSV and returns the statistics."""
+    grid = pose_grid()
+    ids = np.arange(grid.num_poses) if pose_ids is None else np.asarray(pose_ids)
+    t0 = time.perf_counter()
+    ep = run_fixed_episodes(grid, ids, episodes, EnvConfig(seed=seed), device, policy=None,
+                            batch_worlds=batch_worlds, progress=progress, desc="free fall")
+    wall = time.perf_counter() - t0
+    if pose_ids is None:
+        stats = freefall_pose_stats(ep["pose_id"], ep["impact_time"], ep["impact_body"], ep["mcf"],
+                                    num_poses=grid.num_poses)
+    else:  # a subset of poses (tests, quick looks): the CSV lists only those
+        local = np.searchsorted(ids, ep["pose_id"])
+        stats = freefall_pose_stats(local, ep["impact_time"], ep["impact_body"], ep["mcf"],
+                                    num_poses=len(ids))
+    write_freefall_csv(out, grid, stats, pose_ids=None if pose_ids is None else ids)
+    write_provenance(out.with_suffix(".meta.json"), device, episodes=episodes, seed=seed,
+                     poses=int(len(ids)), wall_s=round(wall, 2), model_id=robot.model_id())
+    return stats
+
+
+def run_clustering(csv: Path, out: Path, sizes: dict[str, int], seed: int, n_init: int,
+                   ks=DEFAULT_KS) -> Clustering:
+    """K-means sweep over the study's features; writes the clustering JSON and its figures."""
+    grid = pose_grid()
+    stats = read_freefall_csv(csv, grid=grid)
+    sweep = cluster_poses(stats, ks=ks, seed=seed, n_init=n_init)
+    clustering = Clustering(robot.model_id(), grid, sweep, chosen_sizes=sizes)
+    clustering.save(out)
+    plot_silhouette(clustering, out.parent / "silhouette.png")
+    k = sizes.get("medium", 12)
+    plot_feature_space(stats, clustering.result(k).labels, out.parent / f"clusters_k{k}.png",
+                       title=f"free-fall features of the {grid.num_poses} poses, k = {k}")
+    return clustering
+
+
+def _sizes(text: str) -> dict[str, int]:
+    vals = [int(v) for v in text.split(",")]
+    if len(vals) != 3:
+        raise argparse.ArgumentTypeError(f"--sizes takes large,medium,small (e.g. 4,12,52), got {text!r}")
+    return dict(zip(("large", "medium", "small"), vals, strict=True))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cluster", action="store_true", help="cluster an existing free-fall CSV")
+    ap.add_argument("--episodes", type=int, default=None, help="episodes per pose (20; 2 on the CPU)")
+    ap.add_argument("--poses", type=int, nargs="*", default=None, help="only these pose ids (default: all)")
+    ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
+    ap.add_argument("--csv", type=Path, default=RESULTS / "freefall.csv")
+    ap.add_argument("--out", type=Path, default=RESULTS / "clusters.json")
+    ap.add_argument("--sizes", type=_sizes, default=dict(DEFAULT_CHOSEN_SIZES),
+                    help="large,medium,small cluster counts (default 4,12,52)")
+    ap.add_argument("--n-init", type=int, default=10)
+    args = ap.parse_args(argv)
+    try:
+        if args.cluster:
+            c = run_clustering(args.csv, args.out, args.sizes, args.seed, args.n_init)
+            sil = [c.result(k).silhouette for k in c.ks]
+            print(f"wrote {args.out}: silhouette {min(sil):.3f}..{max(sil):.3f} over k={c.ks[0]}..{c.ks[-1]}")
+            for name, k in c.chosen_sizes.items():
+                r = c.result(k)
+                print(f"  {name:6s} k={k:2d} silhouette={r.silhouette:.3f} sizes={r.sizes.tolist()} "
+                      f"highest-force cluster={r.highest_force_cluster} "
+                      f"(mean p95 Mcf {r.cluster_mcf_p95[r.highest_force_cluster]:.0f} N)")
+            return 0
+        device = resolve_device(args.device)
+        cpu = device == "cpu"
+        episodes = args.episodes if args.episodes is not None else (2 if cpu else 20)
+        if args.episodes is None and cpu:
+            print("no CUDA device: running 2 episodes per pose on the CPU (the paper uses 20; "
+                  "pass --episodes 20 to insist)")
+        if episodes <= 0:
+            raise ValueError(f"--episodes must be a positive integer, got {episodes}")
+        batch = args.batch_worlds or (64 if cpu else 12500)
+        stats = run_study(episodes, device, args.seed, args.csv, args.poses, batch)
+        print(f"wrote {args.csv}: {len(stats['mcf_mean'])} poses x {episodes} episodes; "
+              f"Mcf mean {stats['mcf_mean'].mean():.0f} N, impact time median "
+              f"{np.median(stats['impact_time_median']):.2f} s")
+        return 0
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,44 @@
+"""Atomic file writing.
+
+Result files (CSV tables, JSON clusterings, PNG figures) are written to a temporary file in the
+destination directory and then moved over the destination with :func:`os.replace`, so a reader
+never sees a half-written file and an interrupted run leaves the previous version intact.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["atomic_write_bytes", "atomic_write_text"]
+
+_FILE_MODE = 0o644
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically and return the path.
+
+    Missing parent directories are created. The temporary file lives in the same directory as
+    ``path`` (so the final :func:`os.replace` never crosses file systems) and is removed if
+    writing fails. The written file gets mode ``0o644``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(tmp_name, _FILE_MODE)
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically (see :func:`atomic_write_bytes`) and return the path."""
+    return atomic_write_bytes(path, text.encode(encoding))

@@ -1,0 +1,44 @@
+"""Hand-written PPO (rsl_rl-style defaults) for vectorised torch environments."""
+
+from warpfall.ppo.algorithm import PPO, adaptive_learning_rate, gaussian_kl
+from warpfall.ppo.config import PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
+from warpfall.ppo.export import export_checkpoint, export_onnx, export_torchscript
+from warpfall.ppo.model import ActorCritic, DeterministicPolicy, EmpiricalNormalization
+from warpfall.ppo.runner import (
+    CheckpointError,
+    OnPolicyRunner,
+    find_latest_checkpoint,
+    load_policy,
+    read_checkpoint,
+)
+from warpfall.ppo.seeding import seed_everything
+from warpfall.ppo.storage import MiniBatch, RolloutStorage, bootstrap_timeouts
+from warpfall.ppo.toy import PointMassEnv
+from warpfall.ppo.vecenv import VecEnv
+
+__all__ = [
+    "PPO",
+    "ActorCritic",
+    "CheckpointError",
+    "DeterministicPolicy",
+    "EmpiricalNormalization",
+    "MiniBatch",
+    "OnPolicyRunner",
+    "PPOConfig",
+    "PointMassEnv",
+    "PolicyConfig",
+    "RolloutStorage",
+    "RunnerConfig",
+    "TrainConfig",
+    "VecEnv",
+    "adaptive_learning_rate",
+    "bootstrap_timeouts",
+    "export_checkpoint",
+    "export_onnx",
+    "export_torchscript",
+    "find_latest_checkpoint",
+    "gaussian_kl",
+    "load_policy",
+    "read_checkpoint",
+    "seed_everything",
+]

@@ -1,0 +1,237 @@
+"""Proximal Policy Optimisation (clipped surrogate) with an adaptive, KL-driven learning rate.
+
+Per iteration the runner calls, in order: ``act`` + ``process_env_step`` for every env step (under
+``torch.inference_mode``), ``compute_returns`` once, then ``update``.
+
+Data-parallel training: when ``torch.distributed`` is initialised, parameters are broadcast from
+rank 0 at construction, gradients are averaged over ranks before clipping (:meth:`PPO.reduce_gradients`)
+and the KL used by the learning-rate schedule is averaged over ranks, so all ranks keep identical
+weights and learning rates. Without ``torch.distributed`` these are no-ops.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+from torch import nn
+
+from warpfall.ppo.config import PPOConfig
+from warpfall.ppo.model import ActorCritic
+from warpfall.ppo.storage import RolloutStorage, bootstrap_timeouts
+
+
+def adaptive_learning_rate(
+    learning_rate: float,
+    kl: float,
+    desired_kl: float,
+    min_learning_rate: float = 1e-5,
+    max_learning_rate: float = 1e-2,
+    factor: float = 1.5,
+) -> float:
+    """rsl_rl's adaptive schedule.
+
+    ``lr / factor`` if ``kl > 2 desired_kl``; ``lr * factor`` if ``kl < desired_kl / 2``; else
+    unchanged; the result is clamped to ``[min_learning_rate, max_learning_rate]``.
+    """
+    if kl > 2.0 * desired_kl:
+        learning_rate /= factor
+    elif kl < 0.5 * desired_kl:
+        learning_rate *= factor
+    return min(max(learning_rate, min_learning_rate), max_learning_rate)
+
+
+def gaussian_kl(
+    mu_old: torch.Tensor, sigma_old: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor
+) -> torch.Tensor:
+    """``KL(N_old || N_new)`` of diagonal Gaussians, summed over actions: ``(M, A) -> (M,)``.
+
+    ``KL = Σ_i [ log(σ_i/σ_old,i) + (σ_old,i² + (μ_old,i − μ_i)²) / (2σ_i²) − ½ ]``
+    """
+    return (
+        torch.log(sigma / sigma_old)
+        + (sigma_old.square() + (mu_old - mu).square()) / (2.0 * sigma.square())
+        - 0.5
+    ).sum(dim=-1)
+
+
+def _distributed() -> bool:
+    return dist.is_available() and dist.is_initialized()
+
+
+@dataclass
+class _Transition:
+    """Policy outputs of the current step, kept until the env's reward arrives."""
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    values: torch.Tensor
+    log_probs: torch.Tensor
+    mu: torch.Tensor
+    sigma: torch.Tensor
+
+
+class PPO:
+    """PPO learner owning the optimiser and the rollout storage.
+
+    Args:
+        policy: the actor-critic (already on ``device``).
+        cfg: hyper-parameters.
+        num_envs: parallel worlds; with ``cfg.num_steps_per_env`` it fixes the rollout batch.
+        device: device of the policy and of the storage.
+
+    Raises:
+        ValueError: if ``cfg.mini_batch_size`` does not divide ``num_envs * cfg.num_steps_per_env``.
+    """
+
+    def __init__(
+        self, policy: ActorCritic, cfg: PPOConfig, num_envs: int, device: torch.device | str
+    ) -> None:
+        self.cfg = cfg
+        self.policy = policy
+        self.device = torch.device(device)
+        self.num_mini_batches = cfg.num_mini_batches(num_envs)
+        self.learning_rate = cfg.learning_rate
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.learning_rate)
+        self.storage = RolloutStorage(
+            cfg.num_steps_per_env, num_envs, policy.num_obs, policy.num_actions, self.device
+        )
+        self._transition: _Transition | None = None
+        if _distributed():
+            for tensor in [*policy.parameters(), *policy.buffers()]:
+                dist.broadcast(tensor.data, src=0)
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """Sample actions ``(N, num_actions)`` for normalised ``obs`` ``(N, num_obs)``.
+
+        ``obs`` is cloned: it may alias env memory that ``env.step`` overwrites before
+        :meth:`process_env_step` stores it.
+        """
+        distribution = self.policy.distribution(obs)
+        actions = distribution.sample()
+        self._transition = _Transition(
+            obs=obs.clone(),
+            actions=actions,
+            values=self.policy.evaluate(obs),
+            log_probs=self.policy.get_actions_log_prob(distribution, actions),
+            mu=distribution.mean,
+            sigma=distribution.stddev,
+        )
+        return actions
+
+    def process_env_step(self, rewards: torch.Tensor, dones: torch.Tensor, timeouts: torch.Tensor) -> None:
+        """Store the step begun by :meth:`act` with the env's ``(N,)`` rewards / dones / timeouts."""
+        if self._transition is None:
+            raise RuntimeError("process_env_step() called without a preceding act()")
+        tr = self._transition
+        self.storage.add_transition(
+            obs=tr.obs,
+            actions=tr.actions,
+            # r_t ← r_t + γ V(s_t) on time-limit steps (bootstrap the cut-off return, see storage.py)
+            rewards=bootstrap_timeouts(rewards, tr.values, timeouts, self.cfg.gamma),
+            dones=dones,
+            values=tr.values,
+            log_probs=tr.log_probs,
+            mu=tr.mu,
+            sigma=tr.sigma,
+        )
+        self._transition = None
+
+    def compute_returns(self, last_obs: torch.Tensor) -> None:
+        """GAE returns from the normalised observation after the last step ``(N, num_obs)``;
+        advantages are then normalised over the whole batch."""
+        last_values = self.policy.evaluate(last_obs)
+        self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam)
+        self.storage.normalize_advantages()
+
+    def reduce_gradients(self) -> None:
+        """Average gradients over ranks (one flat ``all_reduce``); no-op without ``torch.distributed``."""
+        if not _distributed():
+            return
+        params = [p for p in self.policy.parameters() if p.requires_grad]
+        grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
+        flat = torch.cat([g.reshape(-1) for g in grads])
+        dist.all_reduce(flat)
+        flat /= dist.get_world_size()
+        offset = 0
+        for p in params:
+            n = p.numel()
+            p.grad = flat[offset : offset + n].view_as(p).clone()
+            offset += n
+
+    def _mean_over_ranks(self, value: torch.Tensor) -> torch.Tensor:
+        if _distributed():
+            value = value.clone()
+            dist.all_reduce(value)
+            value /= dist.get_world_size()
+        return value
+
+    def update(self) -> dict[str, float]:
+        """``num_learning_epochs`` passes over the rollout in mini-batches; clears the storage.
+
+        Returns:
+            Means over all mini-batches of ``value_loss``, ``surrogate_loss``, ``entropy``, ``kl``,
+            plus the final ``learning_rate``.
+        """
+        cfg = self.cfg
+        sums = torch.zeros(4, device=self.device)  # value, surrogate, entropy, kl
+        num_updates = 0
+        for batch in self.storage.mini_batch_generator(self.num_mini_batches, cfg.num_learning_epochs):
+            distribution = self.policy.distribution(batch.obs)
+            log_probs = self.policy.get_actions_log_prob(distribution, batch.actions)
+            values = self.policy.evaluate(batch.obs)
+            entropy = self.policy.entropy(distribution).mean()
+
+            with torch.no_grad():
+                kl = self._mean_over_ranks(
+                    gaussian_kl(batch.mu, batch.sigma, distribution.mean, distribution.stddev).mean()
+                )
+            if cfg.schedule == "adaptive":
+                self.learning_rate = adaptive_learning_rate(
+                    self.learning_rate,
+                    kl.item(),
+                    cfg.desired_kl,
+                    cfg.min_learning_rate,
+                    cfg.max_learning_rate,
+                )
+                for group in self.optimizer.param_groups:
+                    group["lr"] = self.learning_rate
+
+            # ρ = π(a|s) / π_old(a|s);  L_clip = −E[min(ρ A, clip(ρ, 1−ε, 1+ε) A)]
+            ratio = torch.exp(log_probs - batch.log_probs)
+            surrogate = -batch.advantages * ratio
+            surrogate_clipped = -batch.advantages * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
+            surrogate_loss = torch.max(surrogate, surrogate_clipped).mean()
+
+            if cfg.use_clipped_value_loss:
+                # V_clip = V_old + clip(V − V_old, −ε, ε);  L_V = E[max((V − R)², (V_clip − R)²)]
+                values_clipped = batch.values + (values - batch.values).clamp(-cfg.clip_param, cfg.clip_param)
+                value_loss = torch.max(
+                    (values - batch.returns).square(), (values_clipped - batch.returns).square()
+                ).mean()
+            else:
+                # L_V = E[(V − R)²]
+                value_loss = (values - batch.returns).square().mean()
+
+            # L = L_clip + c_V L_V − c_H H
+            loss = surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.reduce_gradients()
+            nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+            self.optimizer.step()
+
+            sums += torch.stack([value_loss.detach(), surrogate_loss.detach(), entropy.detach(), kl])
+            num_updates += 1
+
+        self.storage.clear()
+        value_loss, surrogate_loss, entropy, kl = (sums / num_updates).tolist()
+        return {
+            "value_loss": value_loss,
+            "surrogate_loss": surrogate_loss,
+            "entropy": entropy,
+            "kl": kl,
+            "learning_rate": self.learning_rate,
+        }

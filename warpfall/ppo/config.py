@@ -1,0 +1,139 @@
+"""Typed configuration for the PPO trainer.
+
+Defaults follow the paper (Table I) and rsl_rl's legged-robot PPO defaults:
+
+* policy: actor and critic MLPs ``[512, 256, 128]`` with ELU, Gaussian noise std 1.0 at start,
+  empirical observation normalisation;
+* PPO: 24 steps per env per iteration, 5 learning epochs, mini-batches of 16384 samples, clip 0.2,
+  gamma 0.99, lambda 0.95, value-loss coefficient 1.0 with clipped value loss, entropy coefficient
+  0.01 (rsl_rl's legged default), Adam lr 1e-3 with the adaptive KL schedule (KL threshold 8e-3,
+  Table I "KL threshold"), gradient-norm clip 1.0.
+
+``TrainConfig.to_dict()`` / ``TrainConfig.from_dict()`` give a plain-dict form stored in checkpoints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+ACTIVATIONS = ("elu", "relu", "tanh", "leaky_relu")
+SCHEDULES = ("adaptive", "fixed")
+
+
+@dataclass
+class PolicyConfig:
+    """Actor-critic network settings."""
+
+    hidden_dims: tuple[int, ...] = (512, 256, 128)
+    activation: str = "elu"
+    init_noise_std: float = 1.0
+    obs_normalization: bool = True
+
+    def __post_init__(self) -> None:
+        self.hidden_dims = tuple(int(d) for d in self.hidden_dims)
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation={self.activation!r} is not one of {ACTIVATIONS}")
+        if self.init_noise_std <= 0.0:
+            raise ValueError(f"init_noise_std={self.init_noise_std} must be > 0")
+
+
+@dataclass
+class PPOConfig:
+    """PPO hyper-parameters.
+
+    ``mini_batch_size`` is given in samples; the number of mini-batches is derived from the rollout
+    size with :meth:`num_mini_batches` and must divide it exactly (no silent clipping).
+    """
+
+    num_steps_per_env: int = 24
+    num_learning_epochs: int = 5
+    mini_batch_size: int = 16384
+    clip_param: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    value_loss_coef: float = 1.0
+    use_clipped_value_loss: bool = True
+    entropy_coef: float = 0.01
+    learning_rate: float = 1e-3
+    schedule: str = "adaptive"
+    desired_kl: float = 8e-3
+    min_learning_rate: float = 1e-5
+    max_learning_rate: float = 1e-2
+    max_grad_norm: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule={self.schedule!r} is not one of {SCHEDULES}")
+        if not 0.0 < self.min_learning_rate <= self.max_learning_rate:
+            raise ValueError(
+                f"need 0 < min_learning_rate <= max_learning_rate, got "
+                f"{self.min_learning_rate} and {self.max_learning_rate}"
+            )
+
+    def batch_size(self, num_envs: int) -> int:
+        """Samples per rollout: ``num_envs * num_steps_per_env``."""
+        return num_envs * self.num_steps_per_env
+
+    def num_mini_batches(self, num_envs: int) -> int:
+        """Mini-batches per epoch, ``num_envs * num_steps_per_env / mini_batch_size``.
+
+        Raises:
+            ValueError: if ``mini_batch_size`` does not divide the rollout batch.
+        """
+        batch = self.batch_size(num_envs)
+        if self.mini_batch_size <= 0 or batch % self.mini_batch_size != 0:
+            raise ValueError(
+                f"mini_batch_size={self.mini_batch_size} does not divide the rollout batch "
+                f"num_envs * num_steps_per_env = {num_envs} * {self.num_steps_per_env} = {batch}; "
+                f"set PPOConfig.mini_batch_size to a divisor of {batch} or change num_envs"
+            )
+        return batch // self.mini_batch_size
+
+
+@dataclass
+class RunnerConfig:
+    """Training-loop settings.
+
+    ``log_dir`` is the parent folder of runs; the runner writes TensorBoard events and checkpoints
+    into its ``run_dir`` (``log_dir/<timestamp>`` unless given explicitly).
+    """
+
+    max_iterations: int = 1500
+    save_interval: int = 50
+    log_dir: str = "runs"
+    seed: int = 1
+    device: str = "cpu"
+
+
+@dataclass
+class TrainConfig:
+    """Everything a run needs besides the env."""
+
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    runner: RunnerConfig = field(default_factory=RunnerConfig)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Plain nested dict (tuples become lists) suitable for ``torch.save`` and JSON."""
+        out = dataclasses.asdict(self)
+        out["policy"]["hidden_dims"] = list(self.policy.hidden_dims)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, dict[str, Any]]) -> TrainConfig:
+        """Inverse of :meth:`to_dict`; unknown sections or keys raise ``ValueError``."""
+        sections = {"policy": PolicyConfig, "ppo": PPOConfig, "runner": RunnerConfig}
+        unknown = set(data) - set(sections)
+        if unknown:
+            raise ValueError(f"unknown config sections {sorted(unknown)}; expected {sorted(sections)}")
+        kwargs = {}
+        for name, section_cls in sections.items():
+            values = dict(data.get(name, {}))
+            known = {f.name for f in dataclasses.fields(section_cls)}
+            extra = set(values) - known
+            if extra:
+                raise ValueError(f"unknown keys {sorted(extra)} in config section {name!r}")
+            kwargs[name] = section_cls(**values)
+        return cls(**kwargs)

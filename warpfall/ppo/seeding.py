@@ -1,0 +1,44 @@
+"""The one place where global random number generators are seeded and their states captured."""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+import numpy as np
+import torch
+
+
+def seed_everything(seed: int) -> torch.Generator:
+    """Seed Python's ``random``, NumPy's global RNG and torch (CPU and all CUDA devices).
+
+    Returns:
+        A fresh CPU ``torch.Generator`` seeded with ``seed``, for code that wants its own stream.
+    """
+    random.seed(seed)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 - the global legacy RNG is what third-party code uses
+    torch.manual_seed(seed)
+    generator = torch.Generator()
+    generator.manual_seed(seed)
+    return generator
+
+
+def get_rng_state() -> dict[str, Any]:
+    """States of all global RNGs, in a form ``torch.load(weights_only=True)`` accepts."""
+    kind, key, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002
+    return {
+        "python": random.getstate(),
+        "numpy": (kind, key.tolist(), int(pos), int(has_gauss), float(cached)),
+        "torch": torch.get_rng_state(),
+        "torch_cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+    }
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    """Restore the states captured by :func:`get_rng_state`."""
+    random.setstate(state["python"])
+    kind, key, pos, has_gauss, cached = state["numpy"]
+    np.random.set_state((kind, np.asarray(key, dtype=np.uint32), pos, has_gauss, cached))  # noqa: NPY002
+    torch.set_rng_state(state["torch"])
+    if torch.cuda.is_available() and state["torch_cuda"]:
+        torch.cuda.set_rng_state_all(state["torch_cuda"])

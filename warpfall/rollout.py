@@ -1,0 +1,88 @@
+"""Fixed-pose episodes in batches: the engine of the free-fall study and of the evaluation.
+
+Every (pose, episode) pair is one world for one episode, keyed ``pose * episodes + episode`` so
+that its tilt is the same whatever the batch and whatever acts on the arms: free fall and every
+policy meet paired perturbations (paper §III-C, §V).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from warpfall.env import EPISODE_STATS, EnvConfig, FallEnv
+from warpfall.poses import PoseGrid
+from warpfall.scenarios import grid_pose_boxes
+
+# obs (W, num_obs), pose ids (W,) -> actions (W, 14); None means free fall (zero speed: targets held)
+Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def run_fixed_episodes(
+    grid: PoseGrid,
+    pose_ids: np.ndarray,
+    episodes: int,
+    cfg: EnvConfig,
+    device: str | None,
+    policy: Policy | None = None,
+    batch_worlds: int = 4096,
+    progress: bool = True,
+    desc: str = "episodes",
+    env: FallEnv | None = None,
+) -> dict[str, np.ndarray]:
+    """Run ``episodes`` episodes of each grid pose in ``pose_ids`` and return their statistics.
+
+    Returns arrays of shape ``(len(pose_ids) * episodes,)``: ``pose_id``, ``episode`` and every
+    :data:`warpfall.env.EPISODE_STATS` column (SI units), ordered pose-major. Poses are exact grid
+    values (no interval noise); each episode's perturbation comes from ``cfg.seed`` and its key.
+    An ``env`` of ``batch_worlds`` worlds may be passed to reuse its compiled kernels and graph.
+    """
+    pose_ids = np.asarray(pose_ids, np.int64)
+    if episodes <= 0:
+        raise ValueError(f"episodes must be a positive integer, got {episodes}")
+    pairs_pose = np.repeat(pose_ids, episodes)
+    pairs_ep = np.tile(np.arange(episodes), len(pose_ids))
+    total = len(pairs_pose)
+    batch = min(batch_worlds, total) if env is None else env.world_count
+    if env is None:
+        env = FallEnv(replace(cfg, world_count=batch, auto_reset=False), device=device)
+    lo, hi = grid_pose_boxes(grid, noise=False)
+    out = {k: np.zeros(total, np.float64) for k in EPISODE_STATS}
+    bar = tqdm(total=total, desc=desc, unit="ep", disable=not progress)
+    for start in range(0, total, batch):
+        stop = min(start + batch, total)
+        n = stop - start
+        # the last batch is padded with copies of its first pair; their results are dropped
+        idx = np.concatenate([np.arange(start, stop), np.full(batch - n, start)])
+        poses_b = pairs_pose[idx]
+        env.set_pose_boxes(lo, hi, choice=poses_b.astype(np.int32))
+        env.set_rng_keys((poses_b * episodes + pairs_ep[idx]).astype(np.int32))
+        obs = env.reset(seed=cfg.seed)
+        pose_t = torch.as_tensor(poses_b, device=env.device)
+        finished = torch.zeros(batch, dtype=torch.bool, device=env.device)
+        stats = torch.zeros(batch, len(EPISODE_STATS), device=env.device)
+        zero = torch.zeros(batch, env.num_actions, device=env.device)
+        max_steps = int(np.ceil(cfg.max_substeps / cfg.substeps)) + 1
+        for step in range(max_steps):
+            with torch.inference_mode():
+                act = zero if policy is None else policy(obs, pose_t)
+            obs, _, done, _, _ = env.step(act)
+            new = done & ~finished
+            stats[new] = env.episode_stats[new]
+            finished |= done
+            if step % 8 == 7 and bool(finished.all()):
+                break
+        if not bool(finished.all()):
+            raise RuntimeError("some episodes did not end within the episode length; this is a bug")
+        s = stats.cpu().numpy()[:n]
+        for i, k in enumerate(EPISODE_STATS):
+            out[k][start:stop] = s[:, i]
+        bar.update(n)
+    bar.close()
+    out["pose_id"] = pairs_pose
+    out["episode"] = pairs_ep
+    return out
