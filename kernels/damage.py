@@ -50,7 +50,7 @@ def accumulate_damage(
     if active[env_id] == 0:
         return
     t = float(substep_count[env_id] + 1) * dt
-    sum_f2 = 0.0
+    sum_f2 = float(0.0)
     best = mcf[env_id]
     best_body = mcf_body[env_id]
     best_time = mcf_time[env_id]
@@ -69,7 +69,7 @@ def accumulate_damage(
                 best_body = b
                 best_time = t
     n = joint_force_prev.shape[1]
-    yank = 0.0
+    yank = float(0.0)
     for i in range(n):
         df = joint_force[env_id * dofs_per_world + act_dof[i]]
         d = df - joint_force_prev[env_id, i]

@@ -56,7 +56,7 @@ def evaluate_episodes(
         done[env_id] = False
         timeout[env_id] = False
         return
-    sq = 0.0
+    sq = float(0.0)
     for i in range(act_dof.shape[0]):
         v = joint_qd[env_id * dofs_per_world + act_dof[i]]
         sq += v * v
@@ -66,7 +66,7 @@ def evaluate_episodes(
     lin = wp.spatial_top(twist)
     ang = wp.spatial_bottom(twist)
     at_rest = wp.length(lin) < rest_lin_speed and wp.length(ang) < rest_ang_speed
-    rc = 0
+    rc = int(0)
     if touched[env_id] != 0 and at_rest:
         rc = rest_count[env_id] + 1
     rest_count[env_id] = rc
@@ -75,8 +75,8 @@ def evaluate_episodes(
     timed_out = (not terminated) and substep_count[env_id] >= max_substeps
     finished = terminated or timed_out
     t_m = w_m * r_m
-    t_eb = 0.0
-    t_ej = 0.0
+    t_eb = float(0.0)
+    t_ej = float(0.0)
     if finished:
         t_eb = w_eb * r_eb[env_id]
         t_ej = w_ej * r_ej[env_id]
@@ -94,6 +94,19 @@ def evaluate_episodes(
     reward_terms[env_id, 2] = t_ej
     done[env_id] = finished
     timeout[env_id] = timed_out
+
+
+@wp.func
+def nearest_grid_index(grid_values: wp.array2d[wp.float32], j: int, q: float) -> int:
+    """Index of the grid value of joint ``j`` nearest to ``q``; a value on a midpoint goes up."""
+    best = int(0)
+    best_d = wp.abs(q - grid_values[j, 0])
+    for v in range(1, grid_values.shape[1]):
+        dist = wp.abs(q - grid_values[j, v])
+        if dist <= best_d:
+            best_d = dist
+            best = v
+    return best
 
 
 @wp.kernel
@@ -150,7 +163,7 @@ def sample_initial_states(
         src = i
         if symmetric != 0 and i >= half:
             src = i - half
-        q = 0.0
+        q = float(0.0)
         if src == i:
             q = wp.randf(rng, pose_lo[k, i], pose_hi[k, i])
             target_q[env_id, i] = q
@@ -184,20 +197,12 @@ def sample_initial_states(
     # the ball joint (coordinates 7..10): identity quaternion (x, y, z, w)
     joint_q[base_q + 10] = 1.0
 
-    cid = -1
+    cid = int(-1)
     if cluster_table.shape[0] > 0:
         n_val = grid_values.shape[1]
-        pose_id = 0
-        for j in range(4):
-            qj = target_q[env_id, j]
-            best = 0
-            best_d = wp.abs(qj - grid_values[j, 0])
-            for v in range(1, n_val):
-                dist = wp.abs(qj - grid_values[j, v])
-                if dist <= best_d:  # a value on a midpoint belongs to the upper interval
-                    best_d = dist
-                    best = v
-            pose_id = pose_id * n_val + best
+        pose_id = int(0)
+        for j in range(grid_values.shape[0]):
+            pose_id = pose_id * n_val + nearest_grid_index(grid_values, j, target_q[env_id, j])
         cid = cluster_table[pose_id]
     cluster_id[env_id] = cid
 

@@ -10,6 +10,8 @@ import os
 import warp as wp
 
 # Warp prints a line per compiled module; keep the CLI output readable unless asked otherwise.
-wp.config.quiet = os.environ.get("WARPFALL_VERBOSE", "0") == "0"
+if os.environ.get("WARPFALL_VERBOSE", "0") == "0":
+    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
 
 __version__ = "0.1.0"

@@ -46,6 +46,7 @@ class EnvConfig:
     force_unit: float = 10.0  # [N]: r_eb enters the reward in (force_unit)^2 = daN^2
     action_clip: float = 1.0  # normalised action bound; speed = action * max joint speed
     tilt_deg: tuple[float, float] = (0.5, 2.0)  # initial tilt about the ball centre [deg]
+    drop_height: float = 0.0  # initial gap between ball and ground [m] (drop tests)
     rest_lin_speed: float = 0.05  # [m/s]
     rest_ang_speed: float = 0.3  # [rad/s]
     rest_steps: int = 2  # control steps at rest (after a touch-down) that end an episode
@@ -57,7 +58,7 @@ class EnvConfig:
     solver_iterations: int = 100
     solver_ls_iterations: int = 50
     njmax: int = 256  # constraint rows per world (contacts x 4 pyramid rows + limits + friction)
-    nconmax: int = 48  # contacts per world
+    nconmax: int | None = None  # contacts per world (None: MuJoCo Warp's estimate)
     model_path: Path = field(default_factory=lambda: robot.USD_PATH)
 
     @property
@@ -306,10 +307,10 @@ class FallEnv:
         self._grid_values = arr((4, 5))
         self._cluster_table = arr(0, wp.int32)
         self._symmetric = 1
-        lo = np.asarray(lay.lower, np.float32)[None]
-        hi = np.asarray(lay.upper, np.float32)[None]
-        self._pose_lo = arr(None, wp.float32, lo)
-        self._pose_hi = arr(None, wp.float32, hi)
+        # until set_pose_boxes: the rest pose (arms hanging, every joint at 0)
+        rest = np.clip(np.zeros((1, n), np.float32), lay.lower, lay.upper).astype(np.float32)
+        self._pose_lo = arr(None, wp.float32, rest)
+        self._pose_hi = arr(None, wp.float32, rest)
 
         # zero-copy torch views
         self.obs = wp.to_torch(self.obs_wp)
@@ -421,6 +422,14 @@ class FallEnv:
         }
         return self.obs, self.reward, self.done, self.timeout, info
 
+    def reset_worlds(self, mask: torch.Tensor) -> None:
+        """Start a new episode in the worlds where ``mask`` ``(world_count,)`` is true; others are untouched."""
+        m = torch.as_tensor(mask, dtype=torch.bool, device=self.device)
+        wp.to_torch(self._reset_mask).copy_(m)
+        wp.to_torch(self._world_mask)[: self.world_count].copy_(m)
+        self._reset_worlds()
+        self._compute_observations()
+
     def _control_step(self) -> None:
         cfg, W, n = self.cfg, self.world_count, self.num_actions
         lay = self.layout
@@ -473,8 +482,8 @@ class FallEnv:
         tmin, tmax = (math.radians(a) for a in cfg.tilt_deg)
         wp.launch(sample_initial_states, dim=W, device=self.wp_device,
                   inputs=[self._reset_mask, int(cfg.seed), self._rng_key, self._episode_index, self._pose_lo,
-                          self._pose_hi,
-                          self._pose_choice, self._symmetric, tmin, tmax, self._ball_z, self._root_z,
+                          self._pose_hi, self._pose_choice, self._symmetric, tmin, tmax,
+                          self._ball_z + cfg.drop_height, self._root_z + cfg.drop_height,
                           self._act_coord, lay.coords_per_world, lay.dofs_per_world, self._grid_values,
                           self._cluster_table],
                   outputs=[self.state_0.joint_q, self.state_0.joint_qd, self.control.joint_target_q,
@@ -498,3 +507,57 @@ class FallEnv:
         """Ground contact force on every body at the last substep ``(world_count, body_count, 3)`` [N]."""
         f = wp.to_torch(self.sensor.force_matrix)
         return f.view(self.world_count, self.body_count, 3)
+
+
+def robot_table(path: Path = robot.USD_PATH) -> str:
+    """Markdown table of the imported robot: body index -> name -> mass, joint -> range -> limits.
+
+    Body indices are Newton's (depth-first joint order), the ones every statistic reports.
+    """
+    b = load_robot_builder(path)
+    lines = ["| body | name | mass [kg] |", "|---:|---|---:|"]
+    for i, (lbl, m) in enumerate(zip(b.body_label, b.body_mass, strict=True)):
+        lines.append(f"| {i} | {lbl.rsplit('/', 1)[-1]} | {m:.3f} |")
+    lines.append(f"| | **total** | **{sum(b.body_mass):.3f}** |")
+    lines += ["", "| joint | type | DOF | range [deg] | effort [N m] | max speed [rad/s] | ke [N m/rad] "
+              "| kd [N m s/rad] | armature [kg m^2] | friction [N m] | passive spring [N m/rad] "
+              "| passive damping [N m s/rad] |",
+              "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    kinds = {int(newton.JointType.FREE): "free", int(newton.JointType.BALL): "spherical",
+             int(newton.JointType.REVOLUTE): "revolute", int(newton.JointType.FIXED): "fixed"}
+    for j, lbl in enumerate(b.joint_label):
+        name = lbl.rsplit("/", 1)[-1] if lbl.startswith("/") else "root (free)"
+        kind = kinds.get(int(b.joint_type[j]), str(b.joint_type[j]))
+        d0 = b.joint_qd_start[j]
+        d1 = b.joint_qd_start[j + 1] if j + 1 < b.joint_count else b.joint_dof_count
+        if kind != "revolute":
+            damp = f"{b.joint_damping[d0]:.3g}" if d1 > d0 and b.joint_damping[d0] else "-"
+            lines.append(f"| {name} | {kind} | {d1 - d0} | - | - | - | - | - | - | - | - | {damp} |")
+            continue
+        act = name in robot.ACTUATED_JOINTS
+        lo, hi = math.degrees(b.joint_limit_lower[d0]), math.degrees(b.joint_limit_upper[d0])
+        rng = f"{lo:.0f} .. {hi:.0f}" if hi - lo < 720 else "continuous"
+        vel = robot.ARM_JOINT_PARAMS[name[2:]][2] if act else None
+        lines.append(
+            f"| {name} | revolute{' (actuated)' if act else ''} | 1 | {rng} | "
+            + (f"{b.joint_effort_limit[d0]:.0f} | {vel:.1f} | {b.joint_target_ke[d0]:.0f} | "
+               f"{b.joint_target_kd[d0]:.2f} | " if act else "- | - | - | - | ")
+            + f"{b.joint_armature[d0]:.3g} | {b.joint_friction[d0]:.3g} | "
+            + f"{b.joint_stiffness[d0]:.3g} | {b.joint_damping[d0]:.3g} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+ROBOT_DOC = robot.ROOT / "docs" / "ROBOT.md"
+
+
+def robot_doc(path: Path = robot.USD_PATH) -> str:
+    """The text of ``docs/ROBOT.md``: a header and :func:`robot_table`."""
+    return (
+        "# The simulated Miroki: bodies and joints\n\n"
+        "Generated by `python -m warpfall.robot --docs` from `models/miroki.usda` as Newton imports "
+        "it. Body indices are the ones every statistic reports (Newton's depth-first joint order); "
+        "a test keeps this file equal to the generator's output. The frames, the mirroring of the "
+        "left arm and the modelling choices are described in `warpfall/robot.py`.\n\n"
+        + robot_table(path)
+    )

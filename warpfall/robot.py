@@ -73,7 +73,7 @@ class Joint:
 
     kind: str  # "free", "fixed", "spherical", "revolute"
     axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    range: tuple[float, float] = (-180.0, 180.0)  # [deg]
+    range: tuple[float, float] | None = None  # [deg]; None: a continuous joint (omniwheels)
     drive: bool = False
     stiffness: float = 0.0  # drive ke for actuated joints, passive spring otherwise [N m/rad]
     damping: float = 0.0  # drive kd for actuated joints, passive damper otherwise [N m s/rad]
@@ -355,8 +355,9 @@ def write_usd(path: Path = USD_PATH) -> str:
         elif jt.kind == "revolute":
             j = UsdPhysics.RevoluteJoint.Define(stage, p)
             j.CreateAxisAttr("X")
-            j.CreateLowerLimitAttr(jt.range[0])
-            j.CreateUpperLimitAttr(jt.range[1])
+            if jt.range is not None:
+                j.CreateLowerLimitAttr(jt.range[0])
+                j.CreateUpperLimitAttr(jt.range[1])
         else:
             raise ValueError(f"unknown joint kind {jt.kind!r} on link {lk.name}")
         j.CreateBody0Rel().SetTargets([Sdf.Path(f"/miroki/{parent.name}")])
@@ -406,14 +407,21 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description="Regenerate models/miroki.usda or print its table.")
     ap.add_argument("--out", type=Path, default=USD_PATH)
     ap.add_argument("--table", action="store_true", help="print the body/joint table (Markdown)")
+    ap.add_argument("--docs", action="store_true", help="also rewrite docs/ROBOT.md from the model")
     args = ap.parse_args(argv)
     if args.table:
-        from warpfall.model import robot_table
+        from warpfall.env import robot_table
 
-        print(robot_table())
+        print(robot_table(args.out), end="")
         return
     write_usd(args.out)
     print(f"wrote {args.out} ({len(LINKS)} bodies, total mass {sum(lk.mass for lk in LINKS):.3f} kg)")
+    if args.docs:
+        from warpfall.env import ROBOT_DOC, robot_doc
+        from warpfall.io import atomic_write_text
+
+        atomic_write_text(ROBOT_DOC, robot_doc(args.out))
+        print(f"wrote {ROBOT_DOC}")
 
 
 if __name__ == "__main__":

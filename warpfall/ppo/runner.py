@@ -154,7 +154,7 @@ class OnPolicyRunner:
     def _log(
         self, it: int, losses: Mapping[str, float], collection_s: float, learning_s: float
     ) -> dict[str, float]:
-        """Write this iteration's scalars to TensorBoard (one device sync) and return them."""
+        """Write this iteration's scalars to TensorBoard and return them (one sync for the stats)."""
         num_samples = self.cfg.ppo.batch_size(self.env.num_envs)
         scalars = {
             "Loss/value": losses["value_loss"],
