@@ -85,7 +85,8 @@ def test_higher_drop_gives_larger_impact():
 def test_free_fall_timing():
     """Before touching down, the dropped robot falls as g t^2 / 2 (no drag, no support)."""
     h = 1.0
-    env = FallEnv(EnvConfig(world_count=1, tilt_deg=(0.0, 0.0), drop_height=h, auto_reset=False), device="cpu")
+    cfg = EnvConfig(world_count=1, tilt_deg=(0.0, 0.0), drop_height=h, auto_reset=False)
+    env = FallEnv(cfg, device="cpu")
     env.reset()
     z0 = float(env.state_0.body_q.numpy()[0, 2])
     env.step(torch.zeros(1, 14))  # 0.08 s

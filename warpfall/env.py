@@ -55,6 +55,7 @@ class EnvConfig:
     num_clusters: int = 0  # > 0 appends a one-hot cluster id of this size to the observation
     seed: int = 0
     auto_reset: bool = True
+    use_graph: bool = True  # on CUDA, replay the 16-substep control step as one captured graph
     solver_iterations: int = 100
     solver_ls_iterations: int = 50
     njmax: int = 256  # constraint rows per world (contacts x 4 pyramid rows + limits + friction)
@@ -405,7 +406,7 @@ class FallEnv:
         """
         if actions is not None:
             self.actions.copy_(actions)
-        if self._graph is None and wp.get_device(self.wp_device).is_cuda:
+        if self._graph is None and self.cfg.use_graph and wp.get_device(self.wp_device).is_cuda:
             with wp.ScopedCapture(device=self.wp_device) as cap:
                 self._control_step()
             self._graph = cap.graph
@@ -423,7 +424,7 @@ class FallEnv:
         return self.obs, self.reward, self.done, self.timeout, info
 
     def reset_worlds(self, mask: torch.Tensor) -> None:
-        """Start a new episode in the worlds where ``mask`` ``(world_count,)`` is true; others are untouched."""
+        """Start a new episode where ``mask`` ``(world_count,)`` is true; other worlds are untouched."""
         m = torch.as_tensor(mask, dtype=torch.bool, device=self.device)
         wp.to_torch(self._reset_mask).copy_(m)
         wp.to_torch(self._world_mask)[: self.world_count].copy_(m)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -14,7 +15,12 @@ from warpfall.robot import ROOT
 
 
 def git_commit() -> str:
-    """The checkout's commit, with ``-dirty`` when tracked files differ from it; ``unknown`` outside git."""
+    """The checkout's commit, with ``-dirty`` when tracked files differ from it; ``unknown`` outside git.
+
+    ``WARPFALL_COMMIT`` overrides it, for copies of a checkout without ``.git`` (the GPU machine).
+    """
+    if os.environ.get("WARPFALL_COMMIT"):
+        return os.environ["WARPFALL_COMMIT"]
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                              check=True).stdout.strip()

@@ -33,6 +33,8 @@ def run_fixed_episodes(
     progress: bool = True,
     desc: str = "episodes",
     env: FallEnv | None = None,
+    cluster_lookup: tuple[np.ndarray, np.ndarray] | None = None,
+    on_batch: Callable[[np.ndarray], None] | None = None,
 ) -> dict[str, np.ndarray]:
     """Run ``episodes`` episodes of each grid pose in ``pose_ids`` and return their statistics.
 
@@ -40,6 +42,9 @@ def run_fixed_episodes(
     :data:`warpfall.env.EPISODE_STATS` column (SI units), ordered pose-major. Poses are exact grid
     values (no interval noise); each episode's perturbation comes from ``cfg.seed`` and its key.
     An ``env`` of ``batch_worlds`` worlds may be passed to reuse its compiled kernels and graph.
+    ``cluster_lookup`` ``(grid values, labels)`` fills the one-hot cluster id of the observation
+    (``cfg.num_clusters`` > 0); ``on_batch(pose_ids)`` is called before each batch with the pose of
+    every world (e.g. to route worlds to the members of a multi-policy).
     """
     pose_ids = np.asarray(pose_ids, np.int64)
     if episodes <= 0:
@@ -50,6 +55,8 @@ def run_fixed_episodes(
     batch = min(batch_worlds, total) if env is None else env.world_count
     if env is None:
         env = FallEnv(replace(cfg, world_count=batch, auto_reset=False), device=device)
+    if cluster_lookup is not None:
+        env.set_cluster_lookup(*cluster_lookup)
     lo, hi = grid_pose_boxes(grid, noise=False)
     out = {k: np.zeros(total, np.float64) for k in EPISODE_STATS}
     bar = tqdm(total=total, desc=desc, unit="ep", disable=not progress)
@@ -61,6 +68,8 @@ def run_fixed_episodes(
         poses_b = pairs_pose[idx]
         env.set_pose_boxes(lo, hi, choice=poses_b.astype(np.int32))
         env.set_rng_keys((poses_b * episodes + pairs_ep[idx]).astype(np.int32))
+        if on_batch is not None:
+            on_batch(poses_b)
         obs = env.reset(seed=cfg.seed)
         pose_t = torch.as_tensor(poses_b, device=env.device)
         finished = torch.zeros(batch, dtype=torch.bool, device=env.device)

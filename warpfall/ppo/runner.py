@@ -362,7 +362,6 @@ class _EpisodeStats:
         self._reward_sum = torch.zeros((), device=self.device)
         self._finished = torch.zeros(3, device=self.device)  # episodes, sum of returns, sum of lengths
         self._episode_sums: dict[str, torch.Tensor] = {}
-        self._episode_counts: dict[str, int] = {}
         self._term_sums: dict[str, torch.Tensor] = {}
 
     def add(self, rewards: torch.Tensor, dones: torch.Tensor, info: Mapping[str, Any]) -> None:
@@ -376,10 +375,10 @@ class _EpisodeStats:
         )
         self.episode_return *= 1.0 - done
         self.episode_length *= 1.0 - done
+        # info["episode"] columns are (N,), valid where done: masked sums, no host sync
         for name, values in (info.get("episode") or {}).items():
-            total = values.to(self.device, torch.float32).sum()
+            total = (values.to(self.device, torch.float32) * done).sum()
             self._episode_sums[name] = self._episode_sums.get(name, 0.0) + total
-            self._episode_counts[name] = self._episode_counts.get(name, 0) + values.numel()
         for name, term in (info.get("reward_terms") or {}).items():
             total = term.to(self.device, torch.float32).sum()
             self._term_sums[name] = self._term_sums.get(name, 0.0) + total
@@ -400,9 +399,9 @@ class _EpisodeStats:
         if episodes > 0:
             out["Train/mean_episode_return"] = return_sum / episodes
             out["Train/mean_episode_length"] = length_sum / episodes
-        for (name, count), total in zip(self._episode_counts.items(), episode_values, strict=True):
-            if count > 0:
-                out[f"Episode/{name}"] = total / count
+        if episodes > 0:
+            for name, total in zip(self._episode_sums, episode_values, strict=True):
+                out[f"Episode/{name}"] = total / episodes
         for name, total in zip(self._term_sums, term_values, strict=True):
             out[f"Reward/{name}"] = total / num_samples
         return out

@@ -115,7 +115,7 @@ class PointMassEnv:
         timeout = (self.steps >= self.episode_length) & ~reached
         done = reached | timeout
         info = {
-            "episode": {"final_distance": distance[done], "reached": reached[done].float()},
+            "episode": {"final_distance": distance, "reached": reached.float()},
             "reward_terms": terms,
         }
         self._reset_where(done)

@@ -19,9 +19,9 @@ class VecEnv(Protocol):
     * ``reward`` ``(num_envs,)`` float32;
     * ``done`` ``(num_envs,)`` bool, terminated *or* timed out;
     * ``timeout`` ``(num_envs,)`` bool, the subset of ``done`` cut by the time limit;
-    * ``info`` dict; optional ``info["episode"]``: name -> 1-D tensor of per-episode statistics of
-      the worlds that finished this step (may be empty); optional ``info["reward_terms"]``:
-      name -> ``(num_envs,)`` tensor of this step's reward terms.
+    * ``info`` dict; optional ``info["episode"]``: name -> ``(num_envs,)`` tensor of the statistics
+      of the episode each world just finished, valid where ``done`` (other entries are ignored);
+      optional ``info["reward_terms"]``: name -> ``(num_envs,)`` tensor of this step's reward terms.
 
     Returned tensors may alias simulator memory and be overwritten by the next ``step``; consumers
     must copy what they keep.

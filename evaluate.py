@@ -1,0 +1,156 @@
+"""Evaluate trained policies against free fall with the paper's protocol (Tables III and IV).
+
+    python evaluate.py --all-poses                  # Table IV: the policies committed under policies/
+    python evaluate.py --all-poses --method mine=runs/single/model_5199.pt
+    python evaluate.py --cluster-groups             # Table III: highest-force cluster, k = 4, 12, 52
+
+Every method runs the 625 grid poses x 20 episodes (1 episode on a machine without CUDA, said so)
+with deterministic actions and the free-fall perturbations (paired seeds). Results go to
+``results/`` (``--out``): ``table_iv.{md,csv,json}``, ``table_iv_per_pose.csv``,
+``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command, commit, device), and the same
+for ``table_iii``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from warpfall import robot
+from warpfall.clustering import ClusteringFileError, load_clustering
+from warpfall.env import EnvConfig, resolve_device
+from warpfall.evaluation import (
+    PAPER_METHODS,
+    Method,
+    evaluate_methods,
+    multi_method,
+    single_method,
+    write_outputs,
+)
+from warpfall.metrics import format_table
+from warpfall.poses import PoseError
+from warpfall.ppo import CheckpointError
+from warpfall.provenance import provenance
+from warpfall.scenarios import pose_grid
+
+RESULTS = robot.ROOT / "results"
+POLICIES = robot.ROOT / "policies"
+TABLE_III_SIZES = ("large", "medium", "small")
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    what = ap.add_mutually_exclusive_group(required=True)
+    what.add_argument("--all-poses", action="store_true", help="Table IV: every method on all 625 poses")
+    what.add_argument("--cluster-groups", action="store_true", help="Table III: highest-force clusters")
+    ap.add_argument("--method", action="append", default=[], metavar="NAME=PATH",
+                    help="evaluate this actor file / checkpoint / multi-policy folder instead of policies/")
+    ap.add_argument("--policies", type=Path, default=POLICIES, help="folder of committed policies")
+    ap.add_argument("--clustering", type=Path, default=RESULTS / "clusters.json")
+    ap.add_argument("--episodes", type=int, default=None, help="episodes per pose (20; 1 on the CPU)")
+    ap.add_argument("--poses", type=int, nargs="*", default=None, help="only these pose ids (Table IV)")
+    ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="folder for the tables and figures")
+    ap.add_argument("--json", type=Path, default=None, help="also write the table rows to this JSON file")
+    ap.add_argument("--no-progress", action="store_true")
+    return ap.parse_args(argv)
+
+
+def table_iv_methods(args, device, clustering) -> list[Method]:
+    if args.method:
+        out = []
+        for spec in args.method:
+            if "=" not in spec:
+                raise ValueError(f"--method takes NAME=PATH, got {spec!r}")
+            name, path = spec.split("=", 1)
+            p = Path(path)
+            out.append(multi_method(name, p, device, clustering) if p.is_dir()
+                       else single_method(name, p, device, clustering))
+        return out
+    out = []
+    for name, rel in PAPER_METHODS:
+        p = args.policies / rel
+        if p.exists():
+            out.append(multi_method(name, p, device, clustering) if p.is_dir()
+                       else single_method(name, p, device, clustering))
+        else:
+            print(f"note: no {p}, skipping '{name}'", file=sys.stderr)
+    if not out:
+        raise FileNotFoundError(f"no policies found under {args.policies}; train them with train.py "
+                                "(see README) or name actors with --method NAME=PATH")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        device = resolve_device(args.device)
+        cpu = device == "cpu"
+        episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
+        if episodes <= 0:
+            raise ValueError(f"--episodes must be a positive integer, got {episodes}")
+        if args.episodes is None and cpu:
+            print("no CUDA device: evaluating 1 episode per pose on the CPU (the paper uses 20; "
+                  "pass --episodes 20 to insist)", file=sys.stderr)
+        batch = args.batch_worlds or (64 if cpu else 12500)
+        grid = pose_grid()
+        clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)
+        cfg = EnvConfig(seed=args.seed)
+        t0 = time.perf_counter()
+        rows = {}
+        if args.all_poses:
+            ids = np.arange(grid.num_poses) if args.poses is None else np.asarray(args.poses, np.int64)
+            if ids.size == 0 or ids.min() < 0 or ids.max() >= grid.num_poses:
+                raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
+            methods = table_iv_methods(args, device, clustering)
+            result = evaluate_methods(methods, grid, ids, episodes, cfg, device, clustering, batch,
+                                      progress=not args.no_progress)
+            meta = provenance(device, episodes=episodes, seed=args.seed, poses=int(ids.size),
+                              wall_s=round(time.perf_counter() - t0, 1), model_id=robot.model_id())
+            write_outputs(args.out, "table_iv", grid, result, "iv", meta)
+            rows = {n: r["comparison"] for n, r in result["methods"].items()}
+            print(format_table(rows, kind="iv"))
+        else:
+            for size in TABLE_III_SIZES:
+                k = clustering.chosen_sizes[size]
+                res = clustering.result(k)
+                c = res.highest_force_cluster
+                path = args.policies / "table_iii" / f"{size}.pt"
+                if not path.is_file():
+                    print(f"note: no {path} (train it with `python train.py --cluster {c} --k {k}`), "
+                          f"skipping '{size}'", file=sys.stderr)
+                    continue
+                method = single_method(size.capitalize(), path, device, clustering)
+                ids = clustering.poses_of(k, c)
+                result = evaluate_methods([method], grid, ids, episodes, cfg, device, clustering, batch,
+                                          progress=not args.no_progress)
+                rows[method.name] = result["methods"][method.name]["comparison"]
+                meta = provenance(device, episodes=episodes, seed=args.seed, k=k, cluster=int(c),
+                                  poses=int(len(ids)), model_id=robot.model_id())
+                write_outputs(args.out, f"table_iii_{size}", grid, result, "iii", meta)
+            if not rows:
+                raise FileNotFoundError(f"no Table III policies under {args.policies / 'table_iii'}")
+            from warpfall.metrics import write_tables
+
+            write_tables(rows, args.out / "table_iii", kind="iii")
+            print(format_table(rows, kind="iii"))
+        if args.json is not None:
+            from warpfall.io import atomic_write_text
+
+            summary = {n: r.summary() for n, r in rows.items()}
+            atomic_write_text(args.json, json.dumps(summary, indent=2) + "\n")
+        return 0
+    except (ValueError, FileNotFoundError, ClusteringFileError, CheckpointError, PoseError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

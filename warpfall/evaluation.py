@@ -1,0 +1,164 @@
+"""The paper's evaluation protocol (§III-C, §V): every method on the grid poses against free fall.
+
+Each method runs ``episodes`` episodes of each pose with deterministic actions (the Gaussian mean)
+and the same perturbations as free fall (paired by key, see :mod:`warpfall.rollout`). Per pose the
+mean Mcf is compared with free fall's: ΔM, success, and the table metrics TΔM, TS, sΔM, fΔM
+(:mod:`warpfall.metrics`).
+
+Methods are described by :class:`Method`: a name, how its actor acts, and what its observations
+need (a one-hot cluster id of size k for the single policy with cluster information).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from warpfall.clustering import Clustering
+from warpfall.env import NUM_BASE_OBS, EnvConfig
+from warpfall.io import atomic_write_text
+from warpfall.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
+from warpfall.policies import MultiPolicy, load_actor
+from warpfall.poses import PoseGrid
+from warpfall.rollout import run_fixed_episodes
+
+PAPER_METHODS = (
+    ("Multi-policy with clustering", "multi"),
+    ("Single-policy with cluster information", "single_cluster_info.pt"),
+    ("Single-policy w/o clustering information", "single.pt"),
+    ("Curriculum learning", "curriculum.pt"),
+)
+"""Table IV rows and their default location under ``policies/``."""
+
+
+@dataclass
+class Method:
+    """An evaluated method: ``act(obs, pose_ids)`` for deterministic actions, obs needs, routing."""
+
+    name: str
+    act: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+    num_clusters: int = 0  # one-hot size the actor expects (0: none)
+    on_batch: Callable[[np.ndarray], None] | None = None
+    sources: list[str] = field(default_factory=list)
+
+
+def single_method(name: str, path: Path, device: str, clustering: Clustering | None) -> Method:
+    """A method backed by one actor file; its observation size decides whether it wants a cluster id."""
+    actor, meta = load_actor(path, device)
+    extra = int(meta["num_obs"]) - NUM_BASE_OBS
+    if extra < 0:
+        raise ValueError(f"{path}: observation size {meta['num_obs']} is below the base {NUM_BASE_OBS}")
+    if extra and (clustering is None or extra not in clustering.ks):
+        raise ValueError(f"{path}: the actor expects a one-hot cluster id of size {extra}, "
+                         "which the clustering file does not provide")
+    return Method(name, lambda obs, pose: actor(obs), num_clusters=extra, sources=[str(path)])
+
+
+def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -> Method:
+    """The multi-policy set in ``folder`` (``manifest.json``: k and one actor file per cluster)."""
+    manifest_path = folder / "manifest.json"
+    if not manifest_path.is_file():
+        raise FileNotFoundError(f"{manifest_path} not found: a multi-policy folder needs a manifest "
+                                "(written by `python train.py --all-clusters --export-to DIR`)")
+    manifest = json.loads(manifest_path.read_text())
+    k = int(manifest["k"])
+    labels = clustering.result(k).labels
+    files = [folder / manifest["members"][str(c)] for c in range(k)]
+    actors = [load_actor(f, device, num_obs=NUM_BASE_OBS)[0] for f in files]
+    net = MultiPolicy(actors).to(device)
+    return Method(name, lambda obs, pose: net(obs), on_batch=lambda poses: net.route(labels[poses]),
+                  sources=[str(f) for f in files])
+
+
+def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray, episodes: int,
+                     cfg: EnvConfig, device: str, clustering: Clustering | None, batch_worlds: int,
+                     progress: bool = True) -> dict:
+    """Free fall and every method on ``pose_ids`` x ``episodes``; per-pose mean Mcf and comparisons."""
+    free = run_fixed_episodes(grid, pose_ids, episodes, cfg, device, None, batch_worlds, progress,
+                              desc="free fall")
+    free_pose = pose_mean_mcf(free["pose_id"], free["mcf"], grid.num_poses, allow_missing=True)[pose_ids]
+    out = {"pose_ids": pose_ids, "free_fall": free_pose, "free_episodes": free, "methods": {}}
+    for m in methods:
+        lookup = None
+        if m.num_clusters:
+            lookup = (grid.values, clustering.result(m.num_clusters).labels)
+        ep = run_fixed_episodes(grid, pose_ids, episodes, replace(cfg, num_clusters=m.num_clusters), device,
+                                m.act, batch_worlds, progress, desc=m.name, cluster_lookup=lookup,
+                                on_batch=m.on_batch)
+        pose = pose_mean_mcf(ep["pose_id"], ep["mcf"], grid.num_poses, allow_missing=True)[pose_ids]
+        out["methods"][m.name] = {"pose_mcf": pose, "episodes": ep,
+                                  "comparison": compare_to_free_fall(free_pose, pose, seed=cfg.seed),
+                                  "sources": m.sources}
+    return out
+
+
+def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
+    """One row per pose: grid indices, joint values [rad], free-fall and per-method mean Mcf [N], ΔM."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    names = list(result["methods"])
+    w.writerow(["pose_id", "i1", "i2", "i3", "i4", *(f"q_{n}" for n in grid.joint_names), "mcf_free_fall",
+                *(c for n in names for c in (f"mcf[{n}]", f"delta[{n}]", f"success[{n}]"))])
+    for row, p in enumerate(result["pose_ids"]):
+        cells = [int(p), *grid.indices[p].tolist(), *(repr(float(q)) for q in grid.poses[p]),
+                 repr(float(result["free_fall"][row]))]
+        for n in names:
+            r = result["methods"][n]
+            c: FallComparison = r["comparison"]
+            cells += [repr(float(r["pose_mcf"][row])), repr(float(c.delta[row])), int(c.success[row])]
+        w.writerow(cells)
+    return atomic_write_text(path, buf.getvalue())
+
+
+def plot_delta_heatmaps(path: Path, grid: PoseGrid, result: dict) -> Path:
+    """ΔM over the 5^4 grid per method: 5x5 panels (joints 1, 2) of 5x5 cells (joints 3, 4)."""
+    from matplotlib.figure import Figure
+
+    names = list(result["methods"])
+    n = grid.num_values
+    fig = Figure(figsize=(4.2 * len(names) + 1.0, 4.6), layout="constrained")
+    axes = fig.subplots(1, len(names), squeeze=False)[0]
+    im = None
+    for ax, name in zip(axes, names, strict=True):
+        img = np.full((n * n, n * n), np.nan)
+        comp: FallComparison = result["methods"][name]["comparison"]
+        for row, p in enumerate(result["pose_ids"]):
+            i1, i2, i3, i4 = grid.indices[p]
+            img[i1 * n + i3, i2 * n + i4] = comp.delta[row]
+        im = ax.imshow(img * 100.0, cmap="RdBu", vmin=-60, vmax=60, origin="upper")
+        for k in range(1, n):
+            ax.axhline(k * n - 0.5, color="k", linewidth=1.2)
+            ax.axvline(k * n - 0.5, color="k", linewidth=1.2)
+        ticks = [k * n + (n - 1) / 2 for k in range(n)]
+        deg = np.degrees(grid.values)
+        ax.set_xticks(ticks, [f"{v:.0f}" for v in deg[1]])
+        ax.set_yticks(ticks, [f"{v:.0f}" for v in deg[0]])
+        ax.set_xlabel(f"{grid.joint_names[1]} [deg] (cells: {grid.joint_names[3]})")
+        ax.set_ylabel(f"{grid.joint_names[0]} [deg] (cells: {grid.joint_names[2]})")
+        ax.set_title(f"{name}\nTΔM {100 * comp.TdM:+.1f} %, TS {100 * comp.TS:.0f} %", fontsize=9)
+    fig.colorbar(im, ax=list(axes), shrink=0.8, label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(path)
+    return path
+
+
+def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: str, extra: dict) -> dict:
+    """Tables (md/csv/json), the per-pose CSV and the heatmap; returns the written paths."""
+    rows = {name: r["comparison"] for name, r in result["methods"].items()}
+    paths = {k: str(v) for k, v in write_tables(rows, out_dir / stem, kind=kind).items()}
+    paths["per_pose"] = str(write_per_pose_csv(out_dir / f"{stem}_per_pose.csv", grid, result))
+    if kind == "iv":
+        paths["heatmap"] = str(plot_delta_heatmaps(out_dir / f"{stem}_delta_heatmap.png", grid, result))
+    meta = {**extra, "outputs": paths,
+            "sources": {n: r["sources"] for n, r in result["methods"].items()}}
+    atomic_write_text(out_dir / f"{stem}.meta.json", json.dumps(meta, indent=2) + "\n")
+    return paths

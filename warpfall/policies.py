@@ -1,0 +1,168 @@
+"""Trained actors for evaluation: policy files, and the multi-policy set as one batched network.
+
+A *policy file* is what ``policies/`` holds: a small ``.pt`` with the deterministic actor (the
+observation normaliser and the Gaussian mean network, no critic, no optimiser), the sizes, the
+training config and where it came from. :func:`load_actor` reads policy files and full training
+checkpoints (``model_<it>.pt``) alike.
+
+:class:`MultiPolicy` stacks the M members of a clustering into batched weight tensors, so that a
+batch of worlds, each routed to its own member, is evaluated by one forward pass of batched
+matrix products (``torch.baddbmm``), not M separate calls.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from warpfall.ppo import CheckpointError, DeterministicPolicy, TrainConfig
+from warpfall.ppo.model import ActorCritic, EmpiricalNormalization, mlp
+from warpfall.ppo.runner import _atomic_torch_save, read_checkpoint
+
+POLICY_FORMAT = "warpfall-policy"
+
+
+def save_policy_file(checkpoint: str | os.PathLike[str], out: str | os.PathLike[str], **meta: Any) -> Path:
+    """Reduce a training checkpoint to a policy file (actor + normaliser + config), atomically."""
+    ckpt = read_checkpoint(checkpoint)
+    state = ckpt["model_state_dict"]
+    keep = {k: v for k, v in state.items() if k.startswith(("actor.", "obs_normalizer."))}
+    out = Path(out)
+    _atomic_torch_save(
+        {
+            "format": POLICY_FORMAT,
+            "actor_state_dict": keep,
+            "num_obs": int(ckpt["num_obs"]),
+            "num_actions": int(ckpt["num_actions"]),
+            "config": ckpt["config"],
+            "iteration": int(ckpt["iteration"]),
+            "source": str(checkpoint),
+            **meta,
+        },
+        out,
+    )
+    return out
+
+
+def load_actor(path: str | os.PathLike[str], device: str | torch.device = "cpu",
+               num_obs: int | None = None) -> tuple[DeterministicPolicy, dict]:
+    """The deterministic actor of a policy file or checkpoint, and the file's metadata.
+
+    ``num_obs``, when given, must match the file's observation size (an actor trained with a
+    cluster one-hot cannot act on observations without it, and the reverse).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"policy file {path} not found")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise CheckpointError(f"{path}: cannot be read ({type(e).__name__}: {e}); the file is truncated or "
+                              "corrupt") from e
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{path}: expected a policy dict, found {type(data).__name__}")
+    if data.get("format") == POLICY_FORMAT:
+        try:
+            cfg = TrainConfig.from_dict(data["config"])
+            normalizer = (EmpiricalNormalization(data["num_obs"]) if cfg.policy.obs_normalization
+                          else nn.Identity())
+            actor = mlp(data["num_obs"], tuple(cfg.policy.hidden_dims), data["num_actions"],
+                        cfg.policy.activation)
+            holder = nn.Module()
+            holder.obs_normalizer, holder.actor = normalizer, actor
+            holder.load_state_dict(data["actor_state_dict"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            raise CheckpointError(f"{path}: not a valid warpfall policy file: {e}") from e
+        policy = DeterministicPolicy(normalizer, actor)
+    else:
+        read_checkpoint(path)  # validates keys with a clear message
+        try:
+            cfg = TrainConfig.from_dict(data["config"])
+            ac = ActorCritic(data["num_obs"], data["num_actions"], cfg.policy)
+            ac.load_state_dict(data["model_state_dict"])
+        except (RuntimeError, ValueError, TypeError) as e:
+            raise CheckpointError(f"{path}: config and weights do not fit together: {e}") from e
+        policy = ac.deterministic()
+    if num_obs is not None and data["num_obs"] != num_obs:
+        raise CheckpointError(
+            f"{path}: the actor takes {data['num_obs']} observations but this environment gives {num_obs}; "
+            "a policy trained with a one-hot cluster id needs the same clustering k (and the reverse)"
+        )
+    meta = {k: v for k, v in data.items() if k not in ("actor_state_dict", "model_state_dict",
+                                                         "optimizer_state_dict")}
+    return policy.to(device), meta
+
+
+class MultiPolicy(nn.Module):
+    """M deterministic actors with the same architecture, evaluated as one batched network.
+
+    ``route(member)`` fixes which member acts for each of the N worlds (``(N,)`` ints); then
+    ``forward(obs)`` gathers the worlds into an ``(M, n_max, num_obs)`` block (padded), normalises
+    with each member's statistics, applies the stacked layers with ``torch.baddbmm`` and scatters
+    the actions back to ``(N, num_actions)``. Routing is set once per batch of episodes, so a step
+    needs no host synchronisation.
+    """
+
+    def __init__(self, members: list[DeterministicPolicy]) -> None:
+        super().__init__()
+        if not members:
+            raise ValueError("a multi-policy needs at least one member")
+        self.num_members = len(members)
+        means, denoms = [], []
+        for m in members:
+            norm = m.obs_normalizer
+            if isinstance(norm, EmpiricalNormalization):
+                means.append(norm.mean.float())
+                denoms.append(norm.var.sqrt().float() + norm.eps)
+            else:
+                n_in = next(iter(m.actor.parameters())).shape[1]
+                means.append(torch.zeros(n_in))
+                denoms.append(torch.ones(n_in))
+        self.register_buffer("mean", torch.stack(means)[:, None, :])
+        self.register_buffer("denom", torch.stack(denoms)[:, None, :])
+        layers = [[mod for mod in m.actor if isinstance(mod, nn.Linear)] for m in members]
+        acts = [type(mod) for mod in members[0].actor if not isinstance(mod, nn.Linear)]
+        if any(len(ls) != len(layers[0]) for ls in layers):
+            raise ValueError("multi-policy members must share one architecture")
+        for i in range(len(layers[0])):
+            self.register_buffer(f"w{i}", torch.stack([ls[i].weight.T for ls in layers]).contiguous())
+            self.register_buffer(f"b{i}", torch.stack([ls[i].bias for ls in layers])[:, None, :])
+        self.num_layers = len(layers[0])
+        self.activation = acts[0]() if acts else nn.Identity()
+        self._gather: torch.Tensor | None = None
+        self._scatter: torch.Tensor | None = None
+
+    def route(self, member: np.ndarray | torch.Tensor) -> None:
+        """Assign member ``member[i]`` ``(N,)`` to world ``i`` (host-side, once per batch)."""
+        member = np.asarray(torch.as_tensor(member).cpu(), np.int64)
+        if member.min() < 0 or member.max() >= self.num_members:
+            raise ValueError(f"member ids must be in [0, {self.num_members - 1}], "
+                             f"got {member.min()}..{member.max()}")
+        counts = np.bincount(member, minlength=self.num_members)
+        n_max = max(int(counts.max()), 1)
+        gather = np.zeros((self.num_members, n_max), np.int64)
+        scatter = np.zeros(len(member), np.int64)
+        fill = np.zeros(self.num_members, np.int64)
+        for i, m in enumerate(member):
+            gather[m, fill[m]] = i
+            scatter[i] = m * n_max + fill[m]
+            fill[m] += 1
+        dev = self.mean.device
+        self._gather = torch.as_tensor(gather, device=dev)
+        self._scatter = torch.as_tensor(scatter, device=dev)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if self._gather is None:
+            raise RuntimeError("call route(member) before evaluating a MultiPolicy")
+        x = obs[self._gather]  # (M, n_max, num_obs)
+        x = (x - self.mean) / self.denom
+        for i in range(self.num_layers):
+            x = torch.baddbmm(getattr(self, f"b{i}"), x, getattr(self, f"w{i}"))
+            if i < self.num_layers - 1:
+                x = self.activation(x)
+        return x.reshape(-1, x.shape[-1])[self._scatter]
