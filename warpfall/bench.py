@@ -82,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=20, help="timed control steps per mode")
     ap.add_argument("--ppo-iterations", type=int, default=3, help="timed PPO iterations (0: skip)")
     ap.add_argument("--no-eager", action="store_true", help="skip the eager (no graph) timing")
+    ap.add_argument("--jacobian", default=None, choices=["dense", "sparse"],
+                    help="MuJoCo constraint Jacobian (default: auto)")
     ap.add_argument("--out", type=Path, default=None, help="folder for bench.json and bench.md")
     args = ap.parse_args(argv)
     device = resolve_device(args.device)
@@ -90,10 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     for w in args.worlds:
         modes = [True] if args.no_eager or not device.startswith("cuda") else [False, True]
         for graph in modes:
-            env = FallEnv(replace(EnvConfig(), world_count=w, use_graph=graph), device=device)
+            env = FallEnv(replace(EnvConfig(), world_count=w, use_graph=graph, jacobian=args.jacobian),
+                          device=device)
             t = time_control_steps(env, args.steps)
             row = {
                 "gpu": gpu, "commit": commit, "worlds": w, "mode": "graph" if graph else "eager",
+                "jacobian": args.jacobian or "auto",
                 "physics_world_steps_per_s": w * env.cfg.substeps / t,
                 "control_steps_per_s": 1.0 / t,
                 "ppo_iteration_s": None, "collection_s": None, "learning_s": None,

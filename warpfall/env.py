@@ -58,6 +58,7 @@ class EnvConfig:
     use_graph: bool = True  # on CUDA, replay the 16-substep control step as one captured graph
     solver_iterations: int = 100
     solver_ls_iterations: int = 50
+    jacobian: str | None = None  # MuJoCo constraint Jacobian: None (auto: sparse here), "dense", "sparse"
     njmax: int = 256  # constraint rows per world (contacts x 4 pyramid rows + limits + friction)
     nconmax: int | None = None  # contacts per world (None: MuJoCo Warp's estimate)
     model_path: Path = field(default_factory=lambda: robot.USD_PATH)
@@ -211,6 +212,11 @@ class FallEnv:
         self.wp_device = resolve_device(device)
         self.device = torch.device(self.wp_device)
         W = cfg.world_count
+        if self.device.type == "cuda":
+            # torch works on Warp's stream: actions written by the policy are seen by the next graph
+            # launch and observations read by torch are complete, without host syncs (Warp's stream,
+            # not torch's legacy default stream, because CUDA graphs cannot be captured on the latter)
+            torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(self.wp_device)))
 
         # --- model: one robot imported from USD, replicated into separate worlds, one ground
         robot_builder = load_robot_builder(cfg.model_path)
@@ -225,6 +231,7 @@ class FallEnv:
                 self.model,
                 iterations=cfg.solver_iterations,
                 ls_iterations=cfg.solver_ls_iterations,
+                jacobian=cfg.jacobian,
                 njmax=cfg.njmax,
                 nconmax=cfg.nconmax,
             )
@@ -405,6 +412,9 @@ class FallEnv:
         The returned tensors alias the environment's buffers and change with the next step.
         """
         if actions is not None:
+            if tuple(actions.shape) != (self.world_count, self.num_actions):
+                raise ValueError(f"actions must be ({self.world_count}, {self.num_actions}), "
+                                 f"got {tuple(actions.shape)}")
             self.actions.copy_(actions)
         if self._graph is None and self.cfg.use_graph and wp.get_device(self.wp_device).is_cuda:
             with wp.ScopedCapture(device=self.wp_device) as cap:

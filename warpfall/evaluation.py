@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from warpfall.clustering import Clustering
-from warpfall.env import NUM_BASE_OBS, EnvConfig
+from warpfall.env import NUM_BASE_OBS, EnvConfig, FallEnv
 from warpfall.io import atomic_write_text
 from warpfall.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 from warpfall.policies import MultiPolicy, load_actor
@@ -66,7 +66,7 @@ def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -
     manifest_path = folder / "manifest.json"
     if not manifest_path.is_file():
         raise FileNotFoundError(f"{manifest_path} not found: a multi-policy folder needs a manifest "
-                                "(written by `python train.py --all-clusters --export-to DIR`)")
+                                "(written by `python train.py --all-clusters`)")
     manifest = json.loads(manifest_path.read_text())
     k = int(manifest["k"])
     labels = clustering.result(k).labels
@@ -80,9 +80,22 @@ def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -
 def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray, episodes: int,
                      cfg: EnvConfig, device: str, clustering: Clustering | None, batch_worlds: int,
                      progress: bool = True) -> dict:
-    """Free fall and every method on ``pose_ids`` x ``episodes``; per-pose mean Mcf and comparisons."""
+    """Free fall and every method on ``pose_ids`` x ``episodes``; per-pose mean Mcf and comparisons.
+
+    One environment per observation layout is built and reused (building thousands of worlds and
+    capturing their graph costs more than running an evaluation pass).
+    """
+    batch = min(batch_worlds, len(pose_ids) * episodes)
+    envs: dict[int, FallEnv] = {}
+
+    def env_for(num_clusters: int) -> FallEnv:
+        if num_clusters not in envs:
+            envs[num_clusters] = FallEnv(replace(cfg, world_count=batch, auto_reset=False,
+                                                 num_clusters=num_clusters), device=device)
+        return envs[num_clusters]
+
     free = run_fixed_episodes(grid, pose_ids, episodes, cfg, device, None, batch_worlds, progress,
-                              desc="free fall")
+                              desc="free fall", env=env_for(0))
     free_pose = pose_mean_mcf(free["pose_id"], free["mcf"], grid.num_poses, allow_missing=True)[pose_ids]
     out = {"pose_ids": pose_ids, "free_fall": free_pose, "free_episodes": free, "methods": {}}
     for m in methods:
@@ -90,8 +103,8 @@ def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray
         if m.num_clusters:
             lookup = (grid.values, clustering.result(m.num_clusters).labels)
         ep = run_fixed_episodes(grid, pose_ids, episodes, replace(cfg, num_clusters=m.num_clusters), device,
-                                m.act, batch_worlds, progress, desc=m.name, cluster_lookup=lookup,
-                                on_batch=m.on_batch)
+                                m.act, batch_worlds, progress, desc=m.name, env=env_for(m.num_clusters),
+                                cluster_lookup=lookup, on_batch=m.on_batch)
         pose = pose_mean_mcf(ep["pose_id"], ep["mcf"], grid.num_poses, allow_missing=True)[pose_ids]
         out["methods"][m.name] = {"pose_mcf": pose, "episodes": ep,
                                   "comparison": compare_to_free_fall(free_pose, pose, seed=cfg.seed),

@@ -1,0 +1,241 @@
+"""train.py and warpfall.training on the CPU: tiny runs (8 worlds, 1-3 iterations) and the error paths.
+
+Every FallEnv step costs ~0.1-0.5 s on the CPU, so only four short trainings run; the rest checks
+what happens before an env is built, or the curriculum logic on a fake runner.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from warpfall import robot, training
+from warpfall.clustering import Clustering, cluster_poses
+from warpfall.env import EnvConfig
+from warpfall.evaluation import multi_method, single_method
+from warpfall.policies import load_actor
+from warpfall.ppo import load_policy, read_checkpoint
+from warpfall.scenarios import pose_grid, random_pose_box
+
+_spec = importlib.util.spec_from_file_location("train", robot.ROOT / "train.py")
+train = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(train)
+
+CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]  # 8 * 24 / 4
+
+
+@pytest.fixture(autouse=True)
+def no_git(monkeypatch):
+    """Provenance without calling git (another process may be committing)."""
+    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
+
+
+@pytest.fixture(scope="module")
+def clustering_file(tmp_path_factory):
+    """A clustering of the 625 grid poses on random features, k in {2, 4}, "medium" = 4."""
+    grid = pose_grid()
+    features = np.random.default_rng(0).normal(size=(grid.num_poses, 3))
+    sweep = cluster_poses(features, ks=(2, 4), n_init=1)
+    path = tmp_path_factory.mktemp("clustering") / "clusters.json"
+    Clustering(robot.model_id(), grid, sweep, chosen_sizes={"large": 2, "medium": 4}).save(path)
+    return path
+
+
+def run_cli(argv, capsys):
+    code = train.main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out + out.err
+
+
+def test_single_run_writes_the_run_and_resumes(tmp_path, capsys):
+    run = tmp_path / "single"
+    code, _ = run_cli(["--mode", "single", "--iterations", 2, "--run-dir", run, *CPU], capsys)
+    assert code == 0
+    assert (run / "model_1.pt").is_file()  # iterations 0 and 1
+    config = json.loads((run / "config.json").read_text())
+    assert config["train_args"]["mode"] == "single" and config["train_args"]["iterations"] == 2
+    assert config["env"]["world_count"] == 8 and config["env"]["num_clusters"] == 0
+    assert config["train"]["ppo"]["mini_batch_size"] == 48
+    assert config["model_id"] == robot.model_id() and config["provenance"]["device"] == "cpu"
+    assert list(run.glob("events.out.tfevents.*"))
+    events = EventAccumulator(str(run))
+    events.Reload()
+    assert [e.step for e in events.Scalars("Loss/value")] == [0, 1]
+    assert training.R_EB_SCALAR in events.Tags()["scalars"]  # the curriculum's signal exists
+    assert (run / "policy.pt").is_file() and (run / "policy.onnx").is_file()
+
+    policy_file = run / training.POLICY_FILE
+    reduced = torch.load(policy_file, weights_only=True)
+    assert all(k.startswith(("actor.", "obs_normalizer.")) for k in reduced["actor_state_dict"])
+    assert "optimizer_state_dict" not in reduced and reduced["run_config"]["method"] == "single"
+    assert policy_file.stat().st_size < (run / "model_1.pt").stat().st_size / 4
+    obs = torch.randn(5, 52)
+    actor, meta = load_actor(policy_file)
+    assert torch.equal(actor(obs), load_policy(run / "model_1.pt")(obs)) and meta["num_obs"] == 52
+
+    code, err = run_cli(["--resume", run, "--seed", 9], capsys)
+    assert code == 2 and "--seed 9 (stored: 1)" in err
+
+    code, _ = run_cli(["--resume", run, "--iterations", 3], capsys)
+    assert code == 0
+    assert read_checkpoint(run / "model_2.pt")["iteration"] == 2
+    resumed = json.loads((run / "config.json").read_text())
+    assert resumed["train_args"] == {**config["train_args"], "iterations": 3}
+    assert resumed["env"] == config["env"] and len(resumed["resumes"]) == 1
+
+
+def test_defaults_follow_the_paper_and_the_method(clustering_file, capsys):
+    member = training.resolve_args(training.TrainArgs(mode="cluster", cluster=1, clustering=clustering_file,
+                                                      device="cpu"))
+    assert (member.k, member.iterations, member.num_envs, member.mini_batch_size) == (4, 300, 16, 96)
+    assert "no CUDA device" in capsys.readouterr().out
+    assert member.run_dir == training.RUNS / "multi_k4" / "cluster_1"
+    assert member.policy_out == training.POLICIES / "multi_k4" / "cluster_1.pt"
+    single = training.resolve_args(training.TrainArgs(mode="single", num_envs=4096, device="cpu"))
+    assert (single.iterations, single.mini_batch_size) == (5200, 16384)
+    assert single.policy_out == training.POLICIES / "single.pt"
+    info = training.resolve_args(training.TrainArgs(mode="single-cluster-info", k=4, num_envs=4096,
+                                                    clustering=clustering_file, device="cpu"))
+    assert info.run_dir == training.RUNS / "single_cluster_info_k4"
+    assert training.method_name(dataclasses.replace(info, k=12)) == "single_cluster_info"  # evaluate.py's
+
+
+def test_refuses_a_run_dir_that_holds_a_run(tmp_path, capsys):
+    (tmp_path / "config.json").write_text("{}")
+    code, err = run_cli(["--mode", "single", "--run-dir", tmp_path, *CPU], capsys)
+    assert code == 2 and str(tmp_path) in err and "--resume" in err and "--overwrite" in err
+    assert "Traceback" not in err
+
+
+def test_overwrite_clears_run_files_only(tmp_path):
+    for name in ("config.json", "model_0.pt", "events.out.tfevents.1.host.1.0", "policy.onnx"):
+        (tmp_path / name).write_text("x")
+    training.prepare_run_dir(tmp_path, overwrite=True)
+    assert not list(tmp_path.iterdir())
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(training.TrainError, match="notes.txt"):
+        training.prepare_run_dir(tmp_path, overwrite=True)
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    ([], "choose a method"),
+    (["--mode", "single", "--iterations", 0], "--iterations must be a positive integer"),
+    (["--mode", "single", "--device", "cuda:7"], "cuda:7"),
+    (["--mode", "single", "--num-envs", 8, "--device", "cpu"], "--mini-batch-size 48"),
+    (["--cluster", 1, "--clustering", "missing.json"], "python -m warpfall.freefall --cluster"),
+])
+def test_user_errors_exit_2_with_a_message(argv, expected, tmp_path, capsys):
+    code, err = run_cli([*argv, "--run-dir", tmp_path / "run"], capsys)
+    assert code == 2 and expected in err and "Traceback" not in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_unknown_cluster_and_k(clustering_file, tmp_path, capsys):
+    argv = ["--clustering", clustering_file, "--run-dir", tmp_path, *CPU]
+    code, err = run_cli(["--cluster", 99, *argv], capsys)
+    assert code == 2 and "unknown cluster id 99 for k=4" in err and "0 to 3" in err
+    code, err = run_cli(["--cluster", 0, "--k", 5, "--clustering", clustering_file, *CPU], capsys)
+    assert code == 2 and "k=5" in err and "[2, 4]" in err
+
+
+def test_clustering_of_another_model_is_refused(tmp_path, capsys):
+    grid = pose_grid()
+    sweep = cluster_poses(np.random.default_rng(1).normal(size=(grid.num_poses, 3)), ks=(4,), n_init=1)
+    path = Clustering("other-model", grid, sweep, chosen_sizes={"medium": 4}).save(tmp_path / "c.json")
+    code, err = run_cli(["--cluster", 0, "--clustering", path, "--run-dir", tmp_path / "run", *CPU], capsys)
+    assert code == 2 and "other-model" in err and "Traceback" not in err
+
+
+def test_cluster_member_run(clustering_file, tmp_path, capsys):
+    run = tmp_path / "member"
+    code, _ = run_cli(["--cluster", 2, "--clustering", clustering_file, "--iterations", 1, "--run-dir", run,
+                       *CPU], capsys)
+    assert code == 0 and (run / "model_0.pt").is_file() and (run / training.POLICY_FILE).is_file()
+    config = json.loads((run / "config.json").read_text())
+    clustering = training.load_clustering(clustering_file)
+    assert config["train_args"]["k"] == 4 and config["method"] == "multi_k4/cluster_2"
+    assert config["scenario"]["pose_ids"] == clustering.poses_of(4, 2).tolist()
+    assert single_method("member", run / training.POLICY_FILE, "cpu", clustering).num_clusters == 0
+
+
+def test_all_clusters_trains_every_member_then_skips(clustering_file, tmp_path, capsys):
+    argv = ["--all-clusters", "--k", 2, "--clustering", clustering_file, "--iterations", 1,
+            "--run-dir", tmp_path, *CPU]
+    code, _ = run_cli(argv, capsys)
+    assert code == 0
+    for member in (0, 1):
+        config = json.loads((tmp_path / f"cluster_{member}" / "config.json").read_text())
+        assert config["train_args"]["seed"] == 1 + member and config["train_args"]["cluster"] == member
+    clustering = training.load_clustering(clustering_file)
+    multi = multi_method("multi", tmp_path / "policies", "cpu", clustering)  # what evaluate.py loads
+    assert len(multi.sources) == 2
+    code, out = run_cli(argv, capsys)
+    assert code == 0 and out.count("finished, skipped") == 2
+
+
+def test_single_cluster_info_appends_the_one_hot_cluster_id(clustering_file, tmp_path):
+    args = training.resolve_args(training.TrainArgs(
+        mode="single-cluster-info", clustering=clustering_file, num_envs=6, mini_batch_size=36,
+        device="cpu", run_dir=tmp_path))
+    assert args.k == 4  # the clustering's "medium" size
+    clustering = training.load_args_clustering(args)
+    env = training.make_env(args, training.env_config(args), training.scenario_data(args, clustering))
+    assert env.num_obs == 52 + 4
+    obs = env.reset().clone()
+    one_hot = obs[:, 52:]
+    assert torch.all(one_hot.sum(dim=1) == 1)
+    expected = clustering.cluster_of(obs[:, :4].double().numpy(), 4)
+    assert one_hot.argmax(dim=1).tolist() == list(expected)
+
+
+def test_curriculum_run_switches_scenarios_and_resumes_in_the_right_one(tmp_path, capsys):
+    run = tmp_path / "curriculum"
+    argv = ["--mode", "curriculum", "--curriculum-max-iterations", 1, "--run-dir", run, *CPU]
+    assert run_cli([*argv, "--iterations", 2], capsys)[0] == 0  # scenario 1, then 2, then 3 is next
+    saved = json.loads((run / training.CURRICULUM_FILE).read_text())
+    assert [t["scenario"] for t in saved["transitions"]] == [1, 2, 3]
+    assert run_cli(["--resume", run, "--iterations", 3], capsys)[0] == 0
+    events = EventAccumulator(str(run))
+    events.Reload()
+    assert [(e.step, e.value) for e in events.Scalars("Curriculum/scenario")] == [(0, 1), (1, 2), (2, 3)]
+
+
+# ---------------------------------------------------------------------------- curriculum (no simulation)
+
+
+def test_curriculum_advances_on_threshold_or_iteration_limit():
+    c = training.Curriculum(threshold=100.0, max_iterations=5, settle_iterations=1)
+    assert c.update(0, 50.0) is None  # settling: episodes may come from the previous scenario
+    assert c.update(1, 50.0) is not None and (c.scenario, c.start) == (2, 2)
+    assert c.update(2, None) is None and c.update(3, 101.0) is None  # no episode / above threshold
+    assert [c.update(it, 500.0) for it in range(4, 7)] == [None, None, c.transitions[-1]["reason"]]
+    assert (c.scenario, c.start) == (3, 7) and "5 iterations" in c.transitions[-1]["reason"]
+    c.update(7, 1.0), c.update(8, 1.0)
+    assert c.scenario == 4 and all(c.update(it, 1.0) is None for it in range(9, 20))
+    c.rewind(6)
+    assert c.scenario == 3
+    assert training.settle_iterations(EnvConfig(), 24) == 3  # 63 control steps per episode at most
+
+
+def test_curriculum_callback_switches_boxes_and_saves_state(tmp_path):
+    boxes = []
+    env = SimpleNamespace(set_pose_boxes=lambda lo, hi, symmetric: boxes.append((lo, hi)))
+    c = training.Curriculum(threshold=2e6, max_iterations=1200, settle_iterations=0)
+    callback = training.curriculum_callback(env, tmp_path, c)
+    r_eb = {"Episode/r_eb": 5e6}
+    runner = SimpleNamespace(_stats=SimpleNamespace(summary=lambda: dict(r_eb)))
+    assert callback(runner, 0) == {"Curriculum/scenario": 1.0} and not boxes
+    r_eb["Episode/r_eb"] = 1e6
+    assert callback(runner, 1) == {"Curriculum/scenario": 1.0}
+    assert c.scenario == 2 and len(boxes) == 1
+    for got, want in zip(boxes[0], random_pose_box(pose_grid(), 2), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert training.load_curriculum(tmp_path, 1, training.Curriculum()).scenario == 2
+    assert training.load_curriculum(tmp_path, 0, training.Curriculum()).scenario == 1  # before the switch

@@ -1,0 +1,76 @@
+"""Train the paper's arm policies with PPO (§IV): the multi-policy method and its three baselines.
+
+    python train.py --cluster 3                      # one member of the k=12 clustering, 300 its
+    python train.py --all-clusters                   # every member in turn (re-run to continue)
+    python train.py --mode single                    # one policy, random poses, 5200 its
+    python train.py --mode single-cluster-info       # ... with the cluster id in the observation
+    python train.py --mode curriculum                # scenarios 1..4, 5200 its
+    python train.py --resume runs/single             # continue a run with its stored config
+
+Runs go to runs/<name> (config.json, model_<it>.pt, TensorBoard events, policy.pt/.onnx) and the
+policy file to policies/<name>.pt, where evaluate.py looks: names multi/cluster_<K> (plus
+policies/multi/manifest.json), single_cluster_info, single, curriculum. The clustering comes from
+results/clusters.json (`python -m warpfall.freefall`, then `python -m warpfall.freefall
+--cluster`). Without CUDA the default is a small CPU run (16 envs). Details: warpfall/training.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from warpfall import training
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse -> build the config -> train. Mistakes exit with code 2 and a message."""
+    given = vars(build_parser().parse_args(argv))
+    try:
+        args = training.args_from_cli(given)
+        training.train(args)
+    except training.USER_ERRORS as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: continue with `python train.py --resume RUN_DIR`", file=sys.stderr)
+        return 130
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Flags left out are absent from the namespace, so that --resume can tell what was given."""
+    d = training.TrainArgs()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 argument_default=argparse.SUPPRESS)
+    method = ap.add_mutually_exclusive_group()
+    method.add_argument("--cluster", type=int, metavar="K", help="train the policy of cluster K")
+    method.add_argument("--all-clusters", action="store_true", help="train every cluster's policy")
+    method.add_argument("--mode", choices=training.MODES[1:], help="a baseline method")
+    ap.add_argument("--k", type=int, help="clustering size (default: the clustering's medium size, 12)")
+    ap.add_argument("--iterations", type=int, help="PPO iterations (default: "
+                    f"{training.CLUSTER_ITERATIONS} per cluster, {training.BASELINE_ITERATIONS} for a "
+                    "baseline); with --resume, the new total")
+    ap.add_argument("--num-envs", type=int, help=f"parallel worlds (default 4096; {training.CPU_NUM_ENVS} "
+                    "without CUDA)")
+    ap.add_argument("--mini-batch-size", type=int, help="PPO mini-batch in samples, a divisor of "
+                    f"num_envs * 24 (default 16384; {training.CPU_MINI_BATCH} without CUDA)")
+    ap.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
+    ap.add_argument("--seed", type=int, help=f"seed (default {d.seed}; --all-clusters: seed + K)")
+    ap.add_argument("--run-dir", type=Path, help="run directory (default runs/<method>)")
+    ap.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue RUN_DIR with its stored config")
+    ap.add_argument("--overwrite", action="store_true", help="replace the run in the run directory")
+    ap.add_argument("--clustering", type=Path, help="clustering file (default results/clusters.json)")
+    ap.add_argument("--curriculum-threshold", type=float, metavar="N2", help="curriculum: next scenario "
+                    f"when the mean r_eb <= this [N^2] (default {training.CURRICULUM_THRESHOLD:.3g})")
+    ap.add_argument("--curriculum-max-iterations", type=int, help="curriculum: iterations per scenario "
+                    f"at most (default {training.CURRICULUM_MAX_ITERATIONS})")
+    ap.add_argument("--save-interval", type=int, metavar="N",
+                    help=f"checkpoint every N iterations (default {d.save_interval})")
+    ap.add_argument("--policy-out", type=Path, help="policy file (default policies/<method>.pt for the "
+                    "default run directory, else RUN_DIR/policy_file.pt); a folder with --all-clusters")
+    return ap
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,686 @@
+"""Training of the paper's four methods (§III-A, §IV, Table I): the engine of ``train.py``.
+
+Methods (``TrainArgs.mode``):
+
+* ``cluster`` -- multi-policy approach (§IV-A): one policy per member ``K`` of the ``k``-cluster
+  clustering (default ``k`` = the clustering's "medium" size, 12), 300 iterations each. Every reset
+  draws one of the member's grid poses and uniform noise inside that pose's midpoint intervals.
+* ``single-cluster-info`` -- one policy, every reset a uniform random 4-joint pose, the cluster id
+  of its nearest grid pose appended to the observation as a ``k``-wide one-hot (§IV-B), 5200 its.
+* ``single`` -- one policy, uniform random 4-joint poses, no cluster id (§IV-C), 5200 iterations.
+* ``curriculum`` -- one policy over scenarios 1..4 that randomise the first 1..4 pose joints (§IV-D),
+  5200 iterations; see :class:`Curriculum` for the switching rule and its threshold.
+
+The paper counts PPO iterations as "episodes"; here they are iterations of 24 steps per env.
+Poses are always symmetric (the left arm mirrors the right).
+
+Names (:func:`method_name`): ``multi/cluster_<K>``, ``single_cluster_info``, ``single``,
+``curriculum`` (``_k<k>`` appended for another ``k`` than 12). Run directory (``runs/<name>`` by
+default): ``config.json`` (the resolved :class:`TrainArgs`, the scenario data,
+:class:`~warpfall.env.EnvConfig`, :class:`~warpfall.ppo.TrainConfig`, the model id and
+provenance), the runner's ``model_<it>.pt`` checkpoints (``it`` counted from 0, so a run of ``n``
+iterations ends with ``model_<n-1>.pt``) and TensorBoard events, ``curriculum.json`` (curriculum
+only), and after training ``policy.pt`` (TorchScript) and ``policy.onnx``. The policy file
+(:func:`write_policy_file`) goes to ``policies/<name>.pt`` when the run directory is the default
+one, else to ``<run_dir>/policy_file.pt`` (``--policy-out`` chooses); ``--all-clusters`` adds
+``policies/multi/manifest.json``: the layout ``evaluate.py`` reads.
+
+Resuming (``--resume RUN_DIR``) takes every setting from ``RUN_DIR/config.json``. Only
+``--iterations`` (a new total), ``--device``, ``--save-interval`` and ``--policy-out`` may change;
+any other flag whose value differs from the stored one is refused (exit code 2), a flag repeating the
+stored value is accepted. The resumed env is reseeded with ``seed + first iteration`` so that
+its episodes do not replay the random stream of the first iterations (the runner's RNG states are
+restored from the checkpoint).
+
+Errors a user can cause raise :class:`TrainError` (or one of :data:`USER_ERRORS`); ``train.py``
+prints them and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from warpfall import robot
+from warpfall.clustering import (
+    DEFAULT_CHOSEN_SIZES,
+    Clustering,
+    ClusteringFileError,
+    UnknownClusterError,
+    load_clustering,
+)
+from warpfall.env import EnvConfig, FallEnv, ModelFileError, resolve_device
+from warpfall.io import atomic_write_text
+from warpfall.policies import save_policy_file
+from warpfall.ppo import (
+    CheckpointError,
+    OnPolicyRunner,
+    PPOConfig,
+    RunnerConfig,
+    TrainConfig,
+    export_checkpoint,
+)
+from warpfall.ppo.runner import CHECKPOINT_PATTERN
+from warpfall.provenance import provenance
+from warpfall.scenarios import cluster_pose_boxes, pose_grid, random_pose_box
+
+MODES = ("cluster", "single-cluster-info", "single", "curriculum")
+PAPER_K = DEFAULT_CHOSEN_SIZES["medium"]  # 12: the paper's clustering (§III-C)
+CLUSTER_ITERATIONS = 300  # §III-C / §IV-A: per cluster member
+BASELINE_ITERATIONS = 5200  # §IV-B, C, D
+CURRICULUM_SCENARIOS = 4
+CURRICULUM_MAX_ITERATIONS = 1200  # §IV-D: per scenario
+CURRICULUM_THRESHOLD = 3.0e6  # [N^2]: see Curriculum
+CPU_NUM_ENVS = 16  # default on a machine without CUDA (a smoke-sized run)
+CPU_MINI_BATCH = 96  # 16 envs * 24 steps / 4 mini-batches
+DEFAULT_CLUSTERING = robot.ROOT / "results" / "clusters.json"
+RUNS = robot.ROOT / "runs"
+POLICIES = robot.ROOT / "policies"
+CONFIG_FILE = "config.json"
+CURRICULUM_FILE = "curriculum.json"
+POLICY_FILE = "policy_file.pt"
+MANIFEST_FILE = "manifest.json"  # of a multi-policy folder (read by warpfall.evaluation.multi_method)
+R_EB_SCALAR = "Episode/r_eb"  # the runner's per-iteration mean r_eb of finished episodes [N^2]
+
+# TrainArgs fields a resumed run may change; every other field must match the stored config.
+RESUMABLE = ("iterations", "device", "save_interval", "policy_out")
+_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters")
+
+
+class TrainError(Exception):
+    """A mistake in the arguments or the run directory; the message says how to fix it."""
+
+
+USER_ERRORS = (TrainError, ClusteringFileError, UnknownClusterError, CheckpointError, ModelFileError)
+"""Errors that ``train.py`` reports as ``error: <message>`` with exit code 2 (no traceback)."""
+
+
+def log(message: str) -> None:
+    tqdm.write(f"train: {message}")
+
+
+# ---------------------------------------------------------------------------- arguments
+
+
+@dataclass
+class TrainArgs:
+    """What to train. ``None`` fields get their defaults in :func:`resolve_args`:
+
+    ``k``: the clustering's "medium" size (12); ``iterations``: 300 for a cluster member, 5200 for
+    the baselines; ``num_envs``: 4096 (16 on a machine without CUDA, with a 96-sample mini-batch);
+    ``mini_batch_size``: Table I's 16384; ``device``: ``cuda:0`` if present, else ``cpu``;
+    ``run_dir``: ``runs/<method>``; ``policy_out``: see the module docstring.
+    ``curriculum_threshold`` [N^2] and ``curriculum_max_iterations`` only matter in curriculum mode.
+    """
+
+    mode: str = "single"
+    cluster: int | None = None
+    all_clusters: bool = False
+    k: int | None = None
+    iterations: int | None = None
+    num_envs: int | None = None
+    mini_batch_size: int | None = None
+    device: str | None = None
+    seed: int = 1
+    run_dir: Path | None = None
+    resume: bool = False
+    overwrite: bool = False
+    clustering: Path = DEFAULT_CLUSTERING
+    curriculum_threshold: float = CURRICULUM_THRESHOLD
+    curriculum_max_iterations: int = CURRICULUM_MAX_ITERATIONS
+    save_interval: int = 50
+    policy_out: Path | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("run_dir", "clustering", "policy_out"):
+            value = getattr(self, name)
+            if value is not None:
+                setattr(self, name, Path(value))
+
+    def to_json(self) -> dict[str, Any]:
+        return _jsonable(dataclasses.asdict(self))
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> TrainArgs:
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{key: value for key, value in data.items() if key in known})
+
+
+def uses_clustering(mode: str) -> bool:
+    return mode in ("cluster", "single-cluster-info")
+
+
+def method_name(args: TrainArgs) -> str:
+    """``single``, ``curriculum``, ``single_cluster_info``, ``multi`` or ``multi/cluster_3``.
+
+    These are the names ``evaluate.py`` looks for under ``policies/``; with another ``k`` than the
+    paper's 12, ``_k<k>`` is appended (``multi_k4/cluster_3``), so that runs do not collide.
+    """
+    suffix = "" if args.k in (None, PAPER_K) else f"_k{args.k}"
+    if args.mode == "cluster":
+        return f"multi{suffix}" + ("" if args.cluster is None else f"/cluster_{args.cluster}")
+    if args.mode == "single-cluster-info":
+        return f"single_cluster_info{suffix}"
+    return args.mode
+
+
+def _check_args(args: TrainArgs) -> None:
+    """Checks that need neither the clustering nor the device."""
+    if args.mode not in MODES:
+        raise TrainError(f"unknown mode {args.mode!r}; accepted: {', '.join(MODES)}")
+    if args.mode == "cluster" and (args.cluster is None) == (not args.all_clusters):
+        raise TrainError("the multi-policy method needs exactly one of --cluster K and --all-clusters")
+    if args.mode != "cluster" and (args.cluster is not None or args.all_clusters):
+        raise TrainError(f"--cluster / --all-clusters select the multi-policy method, not --mode {args.mode}")
+    if args.all_clusters and args.resume:
+        raise TrainError("--all-clusters resumes unfinished members by itself; run it again without --resume")
+    for name in ("iterations", "num_envs", "save_interval", "curriculum_max_iterations"):
+        value = getattr(args, name)
+        if value is not None and value <= 0:
+            raise TrainError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
+
+
+def load_args_clustering(args: TrainArgs) -> Clustering:
+    """The clustering file of ``args``, checked against the current robot model and pose grid."""
+    return load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=pose_grid())
+
+
+def resolve_args(args: TrainArgs, clustering: Clustering | None = None) -> TrainArgs:
+    """A copy of ``args`` with every default filled in and checked (:class:`TrainError` if wrong).
+
+    ``clustering`` is loaded from ``args.clustering`` when the mode needs it and none is given.
+    """
+    _check_args(args)
+    out = dataclasses.replace(args, device=_device(args.device))
+    if uses_clustering(args.mode):
+        clustering = clustering or load_args_clustering(args)
+        out.k = args.k if args.k is not None else clustering.chosen_sizes.get("medium", PAPER_K)
+        clustering.result(out.k)  # UnknownClusterError names the accepted values of k
+        if args.cluster is not None:
+            clustering.poses_of(out.k, args.cluster)  # UnknownClusterError names the accepted ids
+    if out.iterations is None:
+        out.iterations = CLUSTER_ITERATIONS if args.mode == "cluster" else BASELINE_ITERATIONS
+    if out.num_envs is None:
+        cpu = out.device == "cpu"
+        out.num_envs = CPU_NUM_ENVS if cpu else 4096
+        if cpu and args.mini_batch_size is None:
+            out.mini_batch_size = CPU_MINI_BATCH
+            log(f"no CUDA device: a small CPU run with {CPU_NUM_ENVS} envs and mini-batches of "
+                f"{CPU_MINI_BATCH} (the paper: 4096 envs, 16384; pass --num-envs and --mini-batch-size)")
+    if out.mini_batch_size is None:
+        out.mini_batch_size = PPOConfig().mini_batch_size
+    _check_mini_batch(out)
+    if out.run_dir is None:
+        out.run_dir = RUNS / method_name(out)
+        if out.policy_out is None and not out.all_clusters:
+            out.policy_out = POLICIES / f"{method_name(out)}.pt"
+    if out.policy_out is None and not out.all_clusters:
+        out.policy_out = out.run_dir / POLICY_FILE
+    return out
+
+
+def _device(device: str | None) -> str:
+    try:
+        return resolve_device(device)
+    except ValueError as exc:
+        raise TrainError(f"--device: {exc}") from None
+
+
+def _check_mini_batch(args: TrainArgs) -> None:
+    try:
+        PPOConfig(mini_batch_size=args.mini_batch_size).num_mini_batches(args.num_envs)
+    except ValueError as exc:
+        batch = PPOConfig().batch_size(args.num_envs)
+        example = batch // 4 if batch % 4 == 0 else batch
+        raise TrainError(f"{exc}. On the command line: --mini-batch-size {example} (any divisor of "
+                         f"{batch}; the paper's 16384 fits --num-envs 4096)") from None
+
+
+def args_from_cli(given: dict[str, Any]) -> TrainArgs:
+    """:class:`TrainArgs` from the flags given on the command line (absent flags are not keys).
+
+    ``resume`` holds the run directory to resume; the stored config is used, see :func:`resume_args`.
+    """
+    given = dict(given)
+    if given.get("cluster") is not None or given.get("all_clusters"):
+        given.setdefault("mode", "cluster")
+    resume_dir = given.pop("resume", None)
+    if resume_dir is None:
+        if "mode" not in given:
+            raise TrainError("choose a method: --cluster K, --all-clusters or --mode "
+                             f"{{{','.join(MODES[1:])}}} (or --resume RUN_DIR)")
+        return TrainArgs(**given)
+    run_dir = given.pop("run_dir", None)
+    if run_dir is not None and Path(run_dir) != Path(resume_dir):
+        raise TrainError(f"--run-dir {run_dir} contradicts --resume {resume_dir}; give only --resume")
+    return resume_args(Path(resume_dir), given)
+
+
+def resume_args(run_dir: Path, overrides: dict[str, Any]) -> TrainArgs:
+    """The stored :class:`TrainArgs` of ``run_dir`` with the allowed ``overrides`` applied."""
+    stored = TrainArgs.from_json(read_config(run_dir)["train_args"])
+    wanted = dataclasses.replace(stored, **overrides)
+    _refuse_changes(stored, wanted, f"--resume {run_dir}")
+    return dataclasses.replace(wanted, run_dir=run_dir, resume=True, overwrite=False)
+
+
+def _refuse_changes(stored: TrainArgs, wanted: TrainArgs, context: str) -> None:
+    """:class:`TrainError` naming every setting of ``wanted`` that a resumed run cannot change."""
+    old, new = stored.to_json(), wanted.to_json()
+    changed = [name for name in old if name not in RESUMABLE + _NOT_CONFIG and old[name] != new[name]]
+    if changed:
+        diffs = ", ".join(f"--{n.replace('_', '-')} {new[n]} (stored: {old[n]})" for n in changed)
+        allowed = ", ".join("--" + n.replace("_", "-") for n in RESUMABLE)
+        raise TrainError(f"{context}: the run's {CONFIG_FILE} has other settings: {diffs}. A resumed run "
+                         f"keeps its settings except {allowed}; drop those flags, or start a new run in "
+                         "another --run-dir")
+
+
+# ---------------------------------------------------------------------------- configs and scenario
+
+
+def scenario_data(args: TrainArgs, clustering: Clustering | None) -> dict[str, Any]:
+    """What the scenario takes from the clustering, stored in ``config.json`` (resumes reuse it)."""
+    if args.mode == "cluster":
+        return {"pose_ids": clustering.poses_of(args.k, args.cluster).tolist()}
+    if args.mode == "single-cluster-info":
+        return {"cluster_labels": clustering.result(args.k).labels.tolist()}
+    return {}
+
+
+def env_config(args: TrainArgs) -> EnvConfig:
+    """The paper's env (EnvConfig defaults), ``num_envs`` worlds, one-hot cluster ids if needed."""
+    num_clusters = args.k if args.mode == "single-cluster-info" else 0
+    return EnvConfig(world_count=args.num_envs, seed=args.seed, num_clusters=num_clusters)
+
+
+def train_config(args: TrainArgs) -> TrainConfig:
+    """Table I's PPO (TrainConfig defaults) with this run's mini-batch, seed, device and length."""
+    return TrainConfig(
+        ppo=PPOConfig(mini_batch_size=args.mini_batch_size),
+        runner=RunnerConfig(max_iterations=args.iterations, save_interval=args.save_interval,
+                            log_dir=str(args.run_dir.parent), seed=args.seed, device=args.device),
+    )
+
+
+def apply_scenario(env: FallEnv, args: TrainArgs, scenario: dict[str, Any],
+                   curriculum_stage: int = 1) -> None:
+    """Set the initial-pose boxes (and the cluster lookup) of ``env`` for ``args.mode``."""
+    grid = pose_grid()
+    if args.mode == "cluster":
+        lo, hi = cluster_pose_boxes(grid, np.asarray(scenario["pose_ids"], np.int64))
+    elif args.mode == "curriculum":
+        lo, hi = random_pose_box(grid, curriculum_stage)
+    else:
+        lo, hi = random_pose_box(grid, 4)
+    if args.mode == "single-cluster-info":
+        env.set_cluster_lookup(grid.values, np.asarray(scenario["cluster_labels"], np.int64))
+    env.set_pose_boxes(lo, hi, symmetric=True)
+
+
+_ENVS: dict[str, FallEnv] = {}
+
+
+def make_env(args: TrainArgs, cfg: EnvConfig, scenario: dict[str, Any], curriculum_stage: int = 1) -> FallEnv:
+    """The run's environment; runs of one process with the same settings but the seed share it.
+
+    Building thousands of worlds and capturing their CUDA graph takes longer than a short training
+    run, so ``--all-clusters`` builds one simulation for its members. The runner resets it (with
+    this run's seed) before its first iteration, so no state leaks from one member to the next.
+    """
+    key = f"{args.device}|{dataclasses.replace(cfg, seed=0)!r}"
+    env = _ENVS.get(key)
+    if env is None:
+        env = _ENVS[key] = FallEnv(cfg, device=args.device)
+    env.cfg.seed = cfg.seed
+    apply_scenario(env, args, scenario, curriculum_stage)
+    return env
+
+
+# ---------------------------------------------------------------------------- curriculum
+
+
+@dataclass
+class Curriculum:
+    """Scenario schedule of the curriculum baseline (§IV-D).
+
+    Scenario ``s`` = 1..4 randomises the first ``s`` pose joints (:func:`random_pose_box`). After
+    each iteration :meth:`update` moves to ``s + 1`` when the mean ``r_eb`` of the episodes that
+    finished in the iteration (the runner's ``Episode/r_eb`` [N^2]) is ``<= threshold``, or when the
+    scenario has had ``max_iterations`` iterations (1200, the paper). Scenario 4 is kept to the end.
+    The threshold is ignored during the first ``settle_iterations`` iterations of a scenario: the
+    episodes finishing then may have started in the previous, easier scenario (an episode lasts at
+    most 5 s = 63 control steps, i.e. it spans at most ``ceil(63 / 24) = 3`` iterations).
+
+    **Threshold.** The paper's ``r_eb <= 2200`` is in Isaac Gym's force units, which cannot be
+    converted. Ours is relative to free fall: in free fall (zero actions, CPU, 128 worlds per
+    scenario with the default EnvConfig) the mean ``r_eb`` was 9.1e6, 1.3e7, 1.2e7 and 1.1e7 N^2
+    in scenarios 1..4 (medians 7.7e6..1.3e7, mean Mcf 2.4..3.1 kN): about 1e7 N^2. The paper's
+    single-joint policy reduced the peak force by 45 % after 500 iterations (§IV-D,
+    ``TΔM = 45 %``); ``r_eb`` is quadratic in the force, so such a policy has ``r_eb`` of about
+    ``0.55^2 = 0.3`` times free fall. The default threshold is 0.3 x 1e7 = 3e6 N^2
+    (``--curriculum-threshold``): a scenario is left once the policy has learned it about as well
+    as the paper's single-joint policy had.
+
+    ``transitions`` lists ``{"iteration": it, "scenario": s, ...}``: from iteration ``it + 1`` on,
+    scenario ``s`` is trained; the first entry is ``{"iteration": -1, "scenario": 1}``.
+    """
+
+    threshold: float = CURRICULUM_THRESHOLD
+    max_iterations: int = CURRICULUM_MAX_ITERATIONS
+    settle_iterations: int = 3
+    transitions: list[dict[str, Any]] = field(default_factory=lambda: [{"iteration": -1, "scenario": 1}])
+
+    @property
+    def scenario(self) -> int:
+        return int(self.transitions[-1]["scenario"])
+
+    @property
+    def start(self) -> int:
+        """First iteration of the current scenario."""
+        return int(self.transitions[-1]["iteration"]) + 1
+
+    def update(self, iteration: int, r_eb: float | None) -> str | None:
+        """Decide after ``iteration``; returns why the scenario advanced, or ``None``."""
+        if self.scenario >= CURRICULUM_SCENARIOS:
+            return None
+        done = iteration - self.start + 1
+        if r_eb is not None and done > self.settle_iterations and r_eb <= self.threshold:
+            reason = f"r_eb {r_eb:.4g} N^2 <= threshold {self.threshold:.4g} N^2"
+        elif done >= self.max_iterations:
+            reason = f"{done} iterations in scenario {self.scenario} (the maximum)"
+        else:
+            return None
+        self.transitions.append({"iteration": iteration, "scenario": self.scenario + 1, "reason": reason,
+                                 "r_eb": r_eb})
+        return reason
+
+    def rewind(self, last_iteration: int) -> None:
+        """Forget transitions after ``last_iteration`` (resuming from its checkpoint)."""
+        self.transitions = [t for t in self.transitions if t["iteration"] <= last_iteration]
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Curriculum:
+        return cls(**data)
+
+
+def settle_iterations(cfg: EnvConfig, steps_per_iteration: int) -> int:
+    """Iterations after which every finishing episode started after a scenario switch."""
+    episode_steps = math.ceil(cfg.max_substeps / cfg.substeps)
+    return math.ceil(episode_steps / steps_per_iteration)
+
+
+def iteration_r_eb(runner: OnPolicyRunner) -> float | None:
+    """The runner's ``Episode/r_eb`` of the iteration just run (``None``: no episode finished).
+
+    The runner's ``extra_log`` callback does not receive the scalars, so this reads the runner's
+    per-iteration statistics (reset only at the start of the next iteration).
+    """
+    return runner._stats.summary().get(R_EB_SCALAR)
+
+
+def save_curriculum(run_dir: Path, curriculum: Curriculum) -> None:
+    atomic_write_text(run_dir / CURRICULUM_FILE, json.dumps(curriculum.to_json(), indent=1) + "\n")
+
+
+def load_curriculum(run_dir: Path, last_iteration: int, fresh: Curriculum) -> Curriculum:
+    """The schedule of a resumed run as it was after ``last_iteration`` (``fresh`` if never saved)."""
+    path = run_dir / CURRICULUM_FILE
+    if not path.is_file():
+        return fresh
+    try:
+        curriculum = Curriculum.from_json(json.loads(path.read_text(encoding="utf-8")))
+    except (ValueError, TypeError) as exc:
+        raise TrainError(f"{path} is unreadable ({exc}); delete it to restart the curriculum at "
+                         "scenario 1") from None
+    curriculum.rewind(last_iteration)
+    return curriculum
+
+
+def curriculum_callback(env: FallEnv, run_dir: Path, curriculum: Curriculum) -> Callable:
+    """``extra_log`` for the runner: logs the scenario and switches the pose boxes between iterations."""
+    grid = pose_grid()
+
+    def extra_log(runner: OnPolicyRunner, iteration: int) -> dict[str, float]:
+        trained = curriculum.scenario
+        reason = curriculum.update(iteration, iteration_r_eb(runner))
+        if reason is not None:
+            env.set_pose_boxes(*random_pose_box(grid, curriculum.scenario), symmetric=True)
+            save_curriculum(run_dir, curriculum)
+            log(f"curriculum: scenario {curriculum.scenario} from iteration {iteration + 1} ({reason})")
+        return {"Curriculum/scenario": float(trained)}
+
+    return extra_log
+
+
+# ---------------------------------------------------------------------------- run directory
+
+
+def _is_run_file(name: str) -> bool:
+    return (name in (CONFIG_FILE, CURRICULUM_FILE, POLICY_FILE, "policy.pt", "policy.onnx")
+            or CHECKPOINT_PATTERN.fullmatch(name) is not None
+            or re.fullmatch(r"\.model_\d+\.pt\..*\.tmp", name) is not None
+            or name.startswith("events.out.tfevents."))
+
+
+def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
+    """Create a fresh run directory; refuse one that holds a run unless ``overwrite`` (then clear it)."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise TrainError(f"run directory {run_dir} is a file; choose another --run-dir")
+    entries = sorted(run_dir.iterdir()) if run_dir.is_dir() else []
+    if not entries:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        return
+    if not overwrite:
+        raise TrainError(f"run directory {run_dir} already holds a run ({len(entries)} entries); pass "
+                         f"--resume {run_dir} to continue it, --overwrite to replace it, or choose another "
+                         "--run-dir")
+    foreign = [p.name for p in entries if not (p.is_file() and _is_run_file(p.name))]
+    if foreign:
+        raise TrainError(f"--overwrite: {run_dir} holds files that no run writes ({', '.join(foreign[:5])}); "
+                         "not deleting them. Choose another --run-dir or remove them yourself")
+    for path in entries:
+        path.unlink()
+    log(f"--overwrite: cleared {run_dir}")
+
+
+def last_iteration(run_dir: Path) -> int:
+    """Iteration of the latest ``model_<it>.pt`` in ``run_dir``; -1 if there is none."""
+    found = [int(m.group(1)) for p in run_dir.iterdir() if (m := CHECKPOINT_PATTERN.fullmatch(p.name))]
+    return max(found, default=-1)
+
+
+def final_checkpoint(args: TrainArgs) -> Path:
+    return args.run_dir / f"model_{args.iterations - 1}.pt"
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def config_record(args: TrainArgs, scenario: dict[str, Any], env_cfg: EnvConfig,
+                  train_cfg: TrainConfig) -> dict[str, Any]:
+    """The content of ``config.json``."""
+    return {
+        "train_args": args.to_json(),
+        "method": method_name(args),
+        "scenario": scenario,
+        "env": _jsonable(dataclasses.asdict(env_cfg)),
+        "train": train_cfg.to_dict(),
+        "model_id": robot.model_id(),
+        "provenance": provenance(args.device),
+        "resumes": [],
+    }
+
+
+def write_config(run_dir: Path, record: dict[str, Any]) -> None:
+    atomic_write_text(run_dir / CONFIG_FILE, json.dumps(record, indent=1) + "\n")
+
+
+def read_config(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        raise TrainError(f"{path} not found: {run_dir} is not a run directory of train.py")
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        record["train_args"]  # noqa: B018 - presence check
+    except (ValueError, KeyError, TypeError) as exc:
+        raise TrainError(f"{path} is unreadable ({type(exc).__name__}: {exc})") from None
+    return record
+
+
+def env_config_from(record: dict[str, Any]) -> EnvConfig:
+    data = dict(record["env"])
+    data["tilt_deg"] = tuple(data["tilt_deg"])
+    data["model_path"] = Path(data["model_path"])
+    return EnvConfig(**data)
+
+
+# ---------------------------------------------------------------------------- after training
+
+
+def write_policy_file(checkpoint: Path, out: Path, record: dict[str, Any]) -> Path:
+    """:func:`warpfall.policies.save_policy_file` (actor + normaliser + TrainConfig, no critic, no
+    optimiser) with the run's ``config.json`` record as ``run_config``; read with
+    :func:`warpfall.policies.load_actor`."""
+    return save_policy_file(checkpoint, out, run_config={k: v for k, v in record.items() if k != "resumes"})
+
+
+def write_manifest(folder: Path, k: int) -> Path:
+    """``manifest.json`` of a multi-policy folder: ``k`` and the policy file of every member."""
+    manifest = {"k": k, "members": {str(c): f"cluster_{c}.pt" for c in range(k)}}
+    return atomic_write_text(folder / MANIFEST_FILE, json.dumps(manifest, indent=1) + "\n")
+
+
+def finish(args: TrainArgs, record: dict[str, Any]) -> Path:
+    """Export the final actor (TorchScript + ONNX) into the run dir and write the policy file."""
+    checkpoint = final_checkpoint(args)
+    scripted, onnx = export_checkpoint(checkpoint, args.run_dir)
+    policy = write_policy_file(checkpoint, args.policy_out, record)
+    log(f"exported {scripted} and {onnx}; policy file {policy}")
+    return policy
+
+
+# ---------------------------------------------------------------------------- training
+
+
+def train(args: TrainArgs) -> list[Path]:
+    """Train what ``args`` asks for; returns the policy file(s) written."""
+    if args.all_clusters:
+        return train_all_clusters(args)
+    if args.resume:  # the stored arguments are resolved already; only the device may be new
+        _check_args(args)
+        return [train_run(dataclasses.replace(args, device=_device(args.device)), fresh=False)]
+    return [train_run(resolve_args(args), fresh=True)]
+
+
+def train_all_clusters(args: TrainArgs) -> list[Path]:
+    """Every member ``K`` of the clustering in turn: ``<run_dir>/cluster_<K>``, seed ``seed + K``.
+
+    A finished member (final checkpoint and policy file there) is skipped unless ``overwrite``; a
+    started one is resumed, provided its stored settings are the ones asked for now. The policy
+    files go to one folder, ``policy_out`` (default ``policies/multi``, or ``<run_dir>/policies``
+    for a given ``run_dir``), as ``cluster_<K>.pt`` with a ``manifest.json`` written at the end.
+    """
+    _check_args(args)
+    clustering = load_args_clustering(args)
+    root = resolve_args(args, clustering)
+    folder = args.policy_out or (POLICIES / method_name(root) if args.run_dir is None
+                                 else args.run_dir / "policies")
+    policies = []
+    for member in range(root.k):
+        member_args = dataclasses.replace(
+            root, all_clusters=False, cluster=member, seed=args.seed + member,
+            run_dir=None if args.run_dir is None else args.run_dir / f"cluster_{member}",
+            policy_out=folder / f"cluster_{member}.pt",
+        )
+        resolved = resolve_args(member_args, clustering)
+        started = (resolved.run_dir / CONFIG_FILE).is_file() and not args.overwrite
+        if started:
+            stored = TrainArgs.from_json(read_config(resolved.run_dir)["train_args"])
+            _refuse_changes(stored, resolved, f"--all-clusters: {resolved.run_dir}")
+            if final_checkpoint(resolved).is_file() and resolved.policy_out.is_file():
+                log(f"cluster {member}/{root.k}: finished, skipped ({resolved.run_dir})")
+                policies.append(resolved.policy_out)
+                continue
+        log(f"cluster {member}/{root.k}: {'resuming' if started else 'training'} in {resolved.run_dir}")
+        policies.append(train_run(dataclasses.replace(resolved, resume=started), fresh=not started))
+    log(f"multi-policy set: {write_manifest(folder, root.k)}")
+    return policies
+
+
+def train_run(args: TrainArgs, fresh: bool) -> Path:
+    """Train one resolved run (fresh or resumed) to ``args.iterations``; returns its policy file."""
+    record = new_run(args) if fresh else continue_run(args)
+    if last_iteration(args.run_dir) == args.iterations - 1:
+        log(f"{args.run_dir} has finished its {args.iterations} iterations")
+        return finish(args, record)
+    scenario, env_cfg = record["scenario"], env_config_from(record)
+    train_cfg = TrainConfig.from_dict(record["train"])
+    env = make_env(args, env_cfg, scenario)
+    curriculum = Curriculum(args.curriculum_threshold, args.curriculum_max_iterations,
+                            settle_iterations(env_cfg, train_cfg.ppo.num_steps_per_env))
+    extra_log = curriculum_callback(env, args.run_dir, curriculum) if args.mode == "curriculum" else None
+    runner = OnPolicyRunner(env, train_cfg, run_dir=args.run_dir, device=env.device, extra_log=extra_log)
+    if last_iteration(args.run_dir) >= 0:
+        log(f"resuming from {runner.resume(args.run_dir)}")
+        env.cfg.seed = args.seed + runner.iteration  # new episodes, not a replay of the first ones
+    if args.mode == "curriculum":
+        curriculum.transitions = load_curriculum(args.run_dir, runner.iteration - 1, curriculum).transitions
+        apply_scenario(env, args, scenario, curriculum.scenario)
+        save_curriculum(args.run_dir, curriculum)
+    log(f"{method_name(args)}: iterations {runner.iteration}..{args.iterations - 1} with {args.num_envs} "
+        f"envs on {args.device} -> {args.run_dir}")
+    try:
+        runner.learn(args.iterations - runner.iteration)
+    finally:
+        runner.close()
+    return finish(args, record)
+
+
+def new_run(args: TrainArgs) -> dict[str, Any]:
+    """Everything checked, then a fresh run directory with its ``config.json``; returns the record."""
+    clustering = load_args_clustering(args) if uses_clustering(args.mode) else None
+    scenario = scenario_data(args, clustering)
+    record = config_record(args, scenario, env_config(args), train_config(args))
+    prepare_run_dir(args.run_dir, args.overwrite)
+    write_config(args.run_dir, record)
+    return record
+
+
+def continue_run(args: TrainArgs) -> dict[str, Any]:
+    """The stored record of a run to resume, updated with the resumable settings of ``args``."""
+    record = read_config(args.run_dir)
+    if record["model_id"] != robot.model_id():
+        raise TrainError(f"{args.run_dir} was trained on robot model {record['model_id']} but "
+                         f"models/miroki.usda is now {robot.model_id()}; start a new run")
+    last = last_iteration(args.run_dir)
+    if last > args.iterations - 1:
+        raise TrainError(f"{args.run_dir} has run {last + 1} iterations, more than --iterations "
+                         f"{args.iterations}; pass a larger --iterations")
+    if last < args.iterations - 1:
+        runner = dict(record["train"]["runner"], max_iterations=args.iterations,
+                      save_interval=args.save_interval, device=args.device)
+        record["train"] = dict(record["train"], runner=runner)
+        record["train_args"].update({k: _jsonable(getattr(args, k)) for k in RESUMABLE})
+        record["resumes"].append(provenance(args.device))
+        write_config(args.run_dir, record)
+    return record
