@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # GPU machine, after `source .devpkg/boot.sh`: one stage of the reduced-budget study (issue 10).
 # Usage: bash scripts/gpu_train.sh COMMIT STAGE [ITERATIONS]
-#   members N     : kernel tests on CUDA, dense-Jacobian bench, the 12 members (N iterations each) and
+#   members N     : kernel tests on CUDA, bench at 4096 worlds (+ dense Jacobian), the 12 members (N iterations each) and
 #                   the Table III large/small members; writes $OUT/members.tgz
 #   baselines N   : the three baselines, N iterations each (curriculum: N*1200/5200 per scenario)
 #   evaluate      : Table IV and Table III on the policies trained above; writes $OUT/results.tgz
@@ -16,7 +16,8 @@ case "$stage" in
 members)
   nvidia-smi -L
   python -m pytest -q -x tests/test_kernels.py -k cuda 2>&1 | tail -3
-  # the sparse (auto) Jacobian is in results/bench.md; time the dense one beside it
+  # this card's figures at 4096 worlds (eager, graph, one PPO iteration), then the dense Jacobian
+  python -m warpfall.bench --worlds 4096 --steps 10 --ppo-iterations 2 --out "$OUT/bench" 2>&1 | quiet
   python -m warpfall.bench --worlds 4096 --steps 10 --ppo-iterations 0 --no-eager --jacobian dense 2>&1 | quiet
   echo "tests + bench: $(( $(date +%s) - t0 )) s"
   python train.py --all-clusters --iterations "$n" --run-dir runs/multi --policy-out $P/multi --overwrite 2>&1 | quiet | tail -30

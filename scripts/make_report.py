@@ -1,0 +1,162 @@
+"""Write results/REPORT.md and results/training_curves.png from a finished study.
+
+    python scripts/make_report.py [--runs runs] [--results results]
+
+Reads the evaluation tables written by ``evaluate.py`` (``table_iv.json``, ``table_iii.json`` and
+their ``.meta.json``), the training runs' ``config.json`` and TensorBoard events under ``--runs``,
+and puts our numbers beside the paper's (Tables III and IV of Buzzetti et al., quoted below).
+``results/REPORT_notes.md``, the hand-written discussion, is appended when it exists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from warpfall.io import atomic_write_text
+
+PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
+    "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
+    "Single-policy with cluster information": (11.26, 65.44, 0.39, 0.2193, -0.41, 0.3609),
+    "Single-policy w/o clustering information": (5.11, 61.12, 0.38, 0.2133, -0.47, 0.4972),
+    "Curriculum learning": (-23.63, 39.36, 0.25, 0.1713, -0.55, 0.5375),
+}
+PAPER_III = {  # Table III: TΔM %, TS (fraction, as printed), sΔM %, std, fΔM %, std
+    "Large": (-2.69, 0.54, 26.02, 0.1675, -35.87, 0.2778),
+    "Medium": (33.7, 0.92, 38.82, 0.1569, -26.0, 0.2245),
+    "Small": (32.6, 0.94, 35.58, 0.1523, -15.02, float("nan")),
+}
+PAPER_DAYS = {"Multi-policy with clustering": 3.67, "Single-policy with cluster information": 5.48,
+              "Single-policy w/o clustering information": 5.4, "Curriculum learning": 5.6}
+RUN_OF = {"Multi-policy with clustering": "multi",
+          "Single-policy with cluster information": "single_cluster_info",
+          "Single-policy w/o clustering information": "single", "Curriculum learning": "curriculum"}
+
+
+def fmt(v: float | None, spec: str = "+.2f") -> str:
+    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run), size_guidance={"scalars": 0})
+    acc.Reload()
+    if tag not in acc.Tags()["scalars"]:
+        return np.zeros(0), np.zeros(0)
+    ev = acc.Scalars(tag)
+    return np.array([e.step for e in ev]), np.array([e.value for e in ev])
+
+
+def wall_clock_s(run: Path) -> float:
+    """Sum of the logged collection and learning time of every iteration of a run [s]."""
+    return float(sum(scalars(run, t)[1].sum() for t in ("Perf/collection_s", "Perf/learning_s")))
+
+
+def member_runs(runs: Path) -> list[Path]:
+    return sorted((runs / "multi").glob("cluster_*"), key=lambda p: int(p.name.split("_")[1]))
+
+
+def plot_curves(runs: Path, out: Path) -> Path:
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    for i, run in enumerate(member_runs(runs)):
+        x, y = scalars(run, "Episode/mcf")
+        ax1.plot(x, y, color="tab:blue", alpha=0.5, lw=1, label="multi-policy members" if i == 0 else None)
+    for name, color in (("single_cluster_info", "tab:orange"), ("single", "tab:green"),
+                        ("curriculum", "tab:red")):
+        x, y = scalars(runs / name, "Episode/mcf")
+        if len(x):
+            ax1.plot(x, y, color=color, lw=1.5, label=name.replace("_", " "))
+        x, y = scalars(runs / name, "Train/mean_episode_return")
+        if len(x):
+            ax2.plot(x, y, color=color, lw=1.5, label=name.replace("_", " "))
+    for i, run in enumerate(member_runs(runs)):
+        x, y = scalars(run, "Train/mean_episode_return")
+        ax2.plot(x, y, color="tab:blue", alpha=0.5, lw=1, label="multi-policy members" if i == 0 else None)
+    ax1.set(xlabel="PPO iteration", ylabel="mean episode Mcf [N]", title="peak contact force while training")
+    ax2.set(xlabel="PPO iteration", ylabel="mean episode return", title="return (Table II reward)")
+    for a in (ax1, ax2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(out)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=Path, default=Path("runs"))
+    ap.add_argument("--results", type=Path, default=Path("results"))
+    args = ap.parse_args()
+    res = args.results
+    iv = json.loads((res / "table_iv.json").read_text())["rows"]
+    iv_meta = json.loads((res / "table_iv.meta.json").read_text())
+    iii_path = res / "table_iii.json"
+    iii = json.loads(iii_path.read_text())["rows"] if iii_path.is_file() else {}
+    curves = plot_curves(args.runs, res / "training_curves.png")
+
+    lines = ["# warpfall vs the paper: Tables III and IV", "",
+             f"Evaluation: `{iv_meta['command']}` at commit `{iv_meta['commit']}` on "
+             f"{iv_meta['device_name']}, {iv_meta['poses']} poses x {iv_meta['episodes']} episodes, "
+             f"seed {iv_meta['seed']}.", "",
+             "## Table IV: every method on the 625 poses", "",
+             "| Method | TΔM (%) ours | TΔM (%) paper | TS (%) ours | TS (%) paper | sΔM ± std ours | "
+             "sΔM ± std paper | fΔM ± std ours | fΔM ± std paper | TΔM 95% CI ours |",
+             "|---|---:|---:|---:|---:|---|---|---|---|---|"]
+    for name, p in PAPER_IV.items():
+        r = iv.get(name)
+        if r is None:
+            lines.append(f"| {name} | not run | {p[0]:+.2f} | | {p[1]:.2f} | | {p[2]:.2f} ± {p[3]:.4f} | | "
+                         f"{p[4]:.2f} ± {p[5]:.4f} | |")
+            continue
+        lines.append(
+            f"| {name} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | {fmt(100 * r['TS'], '.2f')} | {p[1]:.2f} | "
+            f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.4f')} | {p[2]:.2f} ± {p[3]:.4f} | "
+            f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
+            f"[{fmt(100 * r['TdM_ci_low'])}, {fmt(100 * r['TdM_ci_high'])}] |")
+    if iii:
+        lines += ["", "## Table III: the policy of the highest-force cluster, on its cluster's poses", "",
+                  "| Cluster size | poses | TΔM (%) ours | TΔM (%) paper | TS (%) ours | TS paper | "
+                  "sΔM (%) ours | sΔM (%) paper | fΔM (%) ours | fΔM (%) paper |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for name, p in PAPER_III.items():
+            r = iii.get(name)
+            if r is None:
+                continue
+            lines.append(f"| {name} | {r['num_poses']} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | "
+                         f"{fmt(100 * r['TS'], '.1f')} | {p[1]:.2f} | {fmt(100 * r['s_mean'])} | "
+                         f"{p[2]:+.2f} | {fmt(100 * r['f_mean'])} | {p[4]:+.2f} |")
+    lines += ["", "## Training budget and wall-clock", "",
+              "| Method | iterations (ours) | iterations (paper) | worlds | GPU time, ours | paper |",
+              "|---|---:|---:|---:|---:|---:|"]
+    for name, run in RUN_OF.items():
+        dirs = member_runs(args.runs) if run == "multi" else [args.runs / run]
+        dirs = [d for d in dirs if (d / "config.json").is_file()]
+        if not dirs:
+            continue
+        cfgs = [json.loads((d / "config.json").read_text()) for d in dirs]
+        its = sum(c["train_args"]["iterations"] for c in cfgs)
+        worlds = cfgs[0]["train_args"]["num_envs"]
+        gpu = cfgs[0].get("provenance", {}).get("device_name", "?")
+        wall = sum(wall_clock_s(d) for d in dirs)
+        paper_its = 3600 if run == "multi" else 5200
+        lines.append(f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
+                     f"{PAPER_DAYS[name]} days |")
+    lines += ["", f"![training curves]({curves.name})", ""]
+    notes = res / "REPORT_notes.md"  # the hand-written reading of the numbers above
+    if notes.is_file():
+        lines += [notes.read_text().rstrip(), ""]
+    atomic_write_text(res / "REPORT.md", "\n".join(lines) + "\n")
+    print(f"wrote {res / 'REPORT.md'} and {curves}")
+
+
+if __name__ == "__main__":
+    main()
