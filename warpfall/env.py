@@ -404,26 +404,31 @@ class FallEnv:
         self.timeout_wp.zero_()
         return self.obs
 
-    def step(self, actions: torch.Tensor | None = None):
+    def step(self, actions: torch.Tensor | None = None, on_substep=None):
         """One control step (16 substeps). Returns ``(obs, reward, done, timeout, info)``.
 
         ``info["episode"]`` maps each :data:`EPISODE_STATS` name to ``episode_stats[:, k]`` (valid
         where ``done``); ``info["reward_terms"]`` maps m, eb, ej to their weighted terms.
         The returned tensors alias the environment's buffers and change with the next step.
+        ``on_substep(env, k)``, when given, is called after each physics substep ``k`` (the step
+        then runs eagerly, not as a graph): recorders read ``env.state_0`` and the contact forces.
         """
         if actions is not None:
             if tuple(actions.shape) != (self.world_count, self.num_actions):
                 raise ValueError(f"actions must be ({self.world_count}, {self.num_actions}), "
                                  f"got {tuple(actions.shape)}")
             self.actions.copy_(actions)
-        if self._graph is None and self.cfg.use_graph and wp.get_device(self.wp_device).is_cuda:
-            with wp.ScopedCapture(device=self.wp_device) as cap:
-                self._control_step()
-            self._graph = cap.graph
-        if self._graph is not None:
-            wp.capture_launch(self._graph)
+        if on_substep is not None:
+            self._control_step(on_substep)
         else:
-            self._control_step()
+            if self._graph is None and self.cfg.use_graph and wp.get_device(self.wp_device).is_cuda:
+                with wp.ScopedCapture(device=self.wp_device) as cap:
+                    self._control_step()
+                self._graph = cap.graph
+            if self._graph is not None:
+                wp.capture_launch(self._graph)
+            else:
+                self._control_step()
         self._evaluate_episodes()
         self._reset_worlds()
         self._compute_observations()
@@ -441,7 +446,7 @@ class FallEnv:
         self._reset_worlds()
         self._compute_observations()
 
-    def _control_step(self) -> None:
+    def _control_step(self, on_substep=None) -> None:
         cfg, W, n = self.cfg, self.world_count, self.num_actions
         lay = self.layout
         # speed actions -> final targets q* and the per-substep increment
@@ -468,6 +473,8 @@ class FallEnv:
                       outputs=[self._r_eb, self._r_ej, self._mcf, self._mcf_body, self._mcf_time,
                                self.body_max_fz_wp, self._touched, self._jf_prev, self._substeps])
             self.state_0, self.state_1 = self.state_1, self.state_0
+            if on_substep is not None:
+                on_substep(self, k)
 
     def _evaluate_episodes(self) -> None:
         cfg, lay = self.cfg, self.layout
