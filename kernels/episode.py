@@ -96,6 +96,53 @@ def evaluate_episodes(
     timeout[env_id] = timed_out
 
 
+@wp.kernel
+def detect_faults(
+    joint_q: wp.array[wp.float32],
+    joint_qd: wp.array[wp.float32],
+    coords_per_world: int,
+    dofs_per_world: int,
+    auto_reset: int,
+    # outputs
+    fault: wp.array[wp.bool],
+    active: wp.array[wp.int32],
+    reward: wp.array[wp.float32],
+    reward_terms: wp.array2d[wp.float32],
+    done: wp.array[wp.bool],
+    timeout: wp.array[wp.bool],
+    ep_stats: wp.array2d[wp.float32],
+):
+    """Worlds whose state is no longer finite (NaN or inf) end their episode as a truncation.
+
+    Runs after :func:`evaluate_episodes` and overrides its outputs for such a world: ``done`` and
+    ``timeout`` (so PPO bootstraps instead of learning from garbage), zero reward, and a NaN
+    ``ep_stats`` row (so no statistic silently averages it in). With ``auto_reset == 0`` the world
+    becomes inactive. Inactive worlds are not examined. ``fault`` ``(world_count,)`` flags them.
+    """
+    env_id = wp.tid()
+    bad = bool(False)
+    if active[env_id] != 0:
+        for c in range(coords_per_world):
+            if not wp.isfinite(joint_q[env_id * coords_per_world + c]):
+                bad = True
+        for d in range(dofs_per_world):
+            if not wp.isfinite(joint_qd[env_id * dofs_per_world + d]):
+                bad = True
+    fault[env_id] = bad
+    if not bad:
+        return
+    nan = wp.nan
+    for k in range(ep_stats.shape[1]):
+        ep_stats[env_id, k] = nan
+    for k in range(reward_terms.shape[1]):
+        reward_terms[env_id, k] = 0.0
+    reward[env_id] = 0.0
+    done[env_id] = True
+    timeout[env_id] = True
+    if auto_reset == 0:
+        active[env_id] = 0
+
+
 @wp.func
 def nearest_grid_index(grid_values: wp.array2d[wp.float32], j: int, q: float) -> int:
     """Index of the grid value of joint ``j`` nearest to ``q``; a value on a midpoint goes up."""

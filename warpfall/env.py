@@ -15,6 +15,7 @@ from kernels.control import advance_joint_targets, compute_joint_targets
 from kernels.damage import accumulate_damage
 from kernels.episode import (
     compute_observations,
+    detect_faults,
     evaluate_episodes,
     reset_episode_buffers,
     sample_initial_states,
@@ -307,6 +308,7 @@ class FallEnv:
         self.reward_terms_wp = arr((W, 3))
         self.done_wp = arr(W, wp.bool)
         self.timeout_wp = arr(W, wp.bool)
+        self.fault_wp = arr(W, wp.bool)
         self.episode_stats_wp = arr((W, len(EPISODE_STATS)))
         self._reset_mask = arr(W, wp.bool)
         self._world_mask = arr(W + 1, wp.bool)
@@ -326,6 +328,7 @@ class FallEnv:
         self.reward_terms = wp.to_torch(self.reward_terms_wp)
         self.done = wp.to_torch(self.done_wp)
         self.timeout = wp.to_torch(self.timeout_wp)
+        self.fault = wp.to_torch(self.fault_wp)
         self.episode_stats = wp.to_torch(self.episode_stats_wp)
         self.actions = wp.to_torch(self.actions_wp)
         self.body_max_fz = wp.to_torch(self.body_max_fz_wp)
@@ -408,7 +411,9 @@ class FallEnv:
         """One control step (16 substeps). Returns ``(obs, reward, done, timeout, info)``.
 
         ``info["episode"]`` maps each :data:`EPISODE_STATS` name to ``episode_stats[:, k]`` (valid
-        where ``done``); ``info["reward_terms"]`` maps m, eb, ej to their weighted terms.
+        where ``done`` and not ``fault``); ``info["reward_terms"]`` maps m, eb, ej to their weighted
+        terms; ``info["fault"]`` flags worlds whose state went non-finite this step (ended as a
+        truncation and reset, their statistics NaN).
         The returned tensors alias the environment's buffers and change with the next step.
         ``on_substep(env, k)``, when given, is called after each physics substep ``k`` (the step
         then runs eagerly, not as a graph): recorders read ``env.state_0`` and the contact forces.
@@ -435,6 +440,7 @@ class FallEnv:
         info = {
             "episode": {k: self.episode_stats[:, i] for i, k in enumerate(EPISODE_STATS)},
             "reward_terms": {k: self.reward_terms[:, i] for i, k in enumerate(("m", "eb", "ej"))},
+            "fault": self.fault,
         }
         return self.obs, self.reward, self.done, self.timeout, info
 
@@ -486,6 +492,11 @@ class FallEnv:
                           cfg.w_m, cfg.w_eb / (s * s), cfg.w_ej, self._r_eb, self._r_ej, self._mcf,
                           self._mcf_body, self._mcf_time, int(cfg.auto_reset)],
                   outputs=[self._rest, self._active, self.reward_wp, self.reward_terms_wp, self.done_wp,
+                           self.timeout_wp, self.episode_stats_wp])
+        wp.launch(detect_faults, dim=self.world_count, device=self.wp_device,
+                  inputs=[self.state_0.joint_q, self.state_0.joint_qd, lay.coords_per_world, lay.dofs_per_world,
+                          int(cfg.auto_reset)],
+                  outputs=[self.fault_wp, self._active, self.reward_wp, self.reward_terms_wp, self.done_wp,
                            self.timeout_wp, self.episode_stats_wp])
         wp.launch(select_resets, dim=self.world_count, device=self.wp_device,
                   inputs=[self.done_wp, int(cfg.auto_reset)], outputs=[self._reset_mask, self._world_mask])

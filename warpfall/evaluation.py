@@ -12,6 +12,7 @@ need (a one-hot cluster id of size k for the single policy with cluster informat
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 from collections.abc import Callable
@@ -171,7 +172,27 @@ def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: 
     paths["per_pose"] = str(write_per_pose_csv(out_dir / f"{stem}_per_pose.csv", grid, result))
     if kind == "iv":
         paths["heatmap"] = str(plot_delta_heatmaps(out_dir / f"{stem}_delta_heatmap.png", grid, result))
-    meta = {**extra, "outputs": paths,
+    # written last, with the hash of every output: a set of tables is complete when they match
+    meta = {**extra, "outputs": paths, "sha256": {k: _sha256(Path(v)) for k, v in paths.items()},
             "sources": {n: r["sources"] for n, r in result["methods"].items()}}
     atomic_write_text(out_dir / f"{stem}.meta.json", json.dumps(meta, indent=2) + "\n")
     return paths
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def outputs_complete(meta_path: Path) -> bool:
+    """Whether the outputs listed in an evaluation's ``.meta.json`` are the ones it wrote.
+
+    Each output is written atomically and the meta file last, so an evaluation interrupted
+    midway leaves either the previous complete set or outputs that do not match their meta.
+    """
+    meta = json.loads(Path(meta_path).read_text())
+    base = Path(meta_path).parent
+    for key, digest in meta.get("sha256", {}).items():
+        p = base / Path(meta["outputs"][key]).name
+        if not p.is_file() or _sha256(p) != digest:
+            return False
+    return bool(meta.get("sha256"))

@@ -1,0 +1,91 @@
+"""The evaluation protocol: multi-policy routing, reproducibility, complete output sets."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import torch
+from torch import nn
+
+from warpfall.clustering import load_clustering
+from warpfall.env import EnvConfig
+from warpfall.evaluation import evaluate_methods, outputs_complete, single_method, write_outputs
+from warpfall.policies import MultiPolicy
+from warpfall.ppo import DeterministicPolicy
+from warpfall.ppo.model import EmpiricalNormalization, mlp
+from warpfall.robot import ROOT
+from warpfall.scenarios import pose_grid
+
+
+def constant_policy(value: float, num_obs: int = 52) -> DeterministicPolicy:
+    """An actor whose output is ``value`` on every action, whatever the observation."""
+    actor = mlp(num_obs, (8, 4), 14, "elu")
+    with torch.no_grad():
+        for m in actor:
+            if isinstance(m, nn.Linear):
+                m.weight.zero_()
+                m.bias.zero_()
+        actor[-1].bias.fill_(value)
+    norm = EmpiricalNormalization(num_obs)
+    norm.update(torch.randn(64, num_obs) * 3.0 + 1.0)
+    return DeterministicPolicy(norm, actor)
+
+
+def test_routing_sends_each_world_to_its_own_member():
+    members = [constant_policy(float(m)) for m in range(5)]
+    net = MultiPolicy(members)
+    member = np.array([3, 0, 4, 4, 1, 2, 0, 3, 3, 1, 4])
+    net.route(member)
+    out = net(torch.randn(len(member), 52))
+    np.testing.assert_array_equal(out.numpy(), np.repeat(member[:, None], 14, axis=1).astype(np.float32))
+
+
+def test_multi_policy_equals_its_members_on_real_weights():
+    torch.manual_seed(0)
+    members = []
+    for _ in range(3):
+        p = constant_policy(0.0)
+        for m in p.actor:
+            if isinstance(m, nn.Linear):
+                nn.init.normal_(m.weight, std=0.3)
+                nn.init.normal_(m.bias, std=0.1)
+        members.append(p)
+    net = MultiPolicy(members)
+    member = np.array([2, 2, 0, 1, 0, 2, 1])
+    net.route(member)
+    obs = torch.randn(len(member), 52) * 2
+    ref = torch.stack([members[m](obs[i:i + 1])[0] for i, m in enumerate(member)])
+    torch.testing.assert_close(net(obs), ref, rtol=1e-5, atol=1e-6)
+
+
+def test_small_cpu_evaluation_is_identical_across_runs(tmp_path):
+    """3 poses x 2 episodes of a committed policy against free fall, twice with one seed: same tables."""
+    grid = pose_grid()
+    clustering = load_clustering(ROOT / "results" / "clusters.json")
+    method = single_method("single", ROOT / "policies" / "single.pt", "cpu", clustering)
+    ids = np.array([0, 312, 624])
+    outs = []
+    for run in range(2):
+        res = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=3), "cpu", clustering, 64, progress=False)
+        out = tmp_path / f"run{run}"
+        write_outputs(out, "table_iv", grid, res, "iv", {"seed": 3})
+        assert outputs_complete(out / "table_iv.meta.json")
+        outs.append(out)
+        # paired seeds: both passes meet the same perturbations (same episode keys)
+        np.testing.assert_array_equal(res["free_episodes"]["pose_id"], np.repeat(ids, 2))
+    for name in ("table_iv.json", "table_iv.csv", "table_iv_per_pose.csv"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+    rows = json.loads((outs[0] / "table_iv.json").read_text())["rows"]
+    assert rows["single"]["num_poses"] == 3
+
+
+def test_interrupted_output_set_is_detected(tmp_path):
+    grid = pose_grid()
+    clustering = load_clustering(ROOT / "results" / "clusters.json")
+    method = single_method("single", ROOT / "policies" / "single.pt", "cpu", clustering)
+    res = evaluate_methods([method], grid, np.array([5]), 1, EnvConfig(), "cpu", clustering, 8, progress=False)
+    write_outputs(tmp_path, "table_iv", grid, res, "iv", {})
+    assert outputs_complete(tmp_path / "table_iv.meta.json")
+    (tmp_path / "table_iv.csv").write_text("a newer, partial run\n")  # as if the next run died here
+    assert not outputs_complete(tmp_path / "table_iv.meta.json")

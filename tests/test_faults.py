@@ -1,0 +1,170 @@
+"""Faults survived and bad input refused: NaN worlds, killed trainings, interrupted evaluations."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from warpfall import robot
+from warpfall.env import EnvConfig, FallEnv
+from warpfall.ppo.runner import _EpisodeStats
+
+ROOT = robot.ROOT
+CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]
+
+
+def world_rows(env: FallEnv, worlds) -> dict[str, np.ndarray]:
+    nb = env.body_count
+    q = env.state_0.body_q.numpy().reshape(env.world_count, nb, 7)
+    return {"obs": env.obs.numpy()[worlds], "body_q": q[worlds], "stats": env.episode_stats.numpy()[worlds]}
+
+
+def test_nan_world_is_reset_counted_and_isolated():
+    """A NaN injected into one world's state: that world is reset, flagged, the others bit-identical."""
+    cfg = EnvConfig(world_count=4, seed=4)
+    ref, env = FallEnv(cfg, device="cpu"), FallEnv(cfg, device="cpu")
+    ref.reset(), env.reset()
+    zero = torch.zeros(4, 14)
+    for _ in range(3):
+        ref.step(zero), env.step(zero)
+    qd = env.state_0.joint_qd.numpy()
+    qd[1 * env.layout.dofs_per_world + 14] = np.nan  # one arm joint of world 1
+    env.state_0.joint_qd.assign(qd)
+    others = [0, 2, 3]
+    for step in range(6):
+        _, rew_r, done_r, _, _ = ref.step(zero)
+        _, rew, done, timeout, info = env.step(zero)
+        if step == 0:
+            assert info["fault"].tolist() == [False, True, False, False]
+            assert bool(done[1]) and bool(timeout[1]) and float(rew[1]) == 0.0
+            assert torch.isnan(env.episode_stats[1]).all()
+            assert int(env.episode_index[1]) == 1 and int(ref.episode_index[1]) == 0
+        else:
+            assert not info["fault"].any()
+        assert torch.isfinite(env.obs).all()
+        a, b = world_rows(ref, others), world_rows(env, others)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=f"{k} of an untouched world changed")
+        np.testing.assert_array_equal(rew_r.numpy()[others], rew.numpy()[others])
+        np.testing.assert_array_equal(done_r.numpy()[others], done.numpy()[others])
+
+
+def test_runner_counts_faults_and_keeps_them_out_of_episode_means():
+    stats = _EpisodeStats(3, torch.device("cpu"))
+    done = torch.tensor([True, True, False])
+    fault = torch.tensor([False, True, False])
+    stats.add(torch.ones(3), done, {"episode": {"mcf": torch.tensor([100.0, float("nan"), 7.0])},
+                                    "fault": fault})
+    out = stats.summary()
+    assert out["Faults/worlds_reset"] == 1.0
+    assert out["Episode/mcf"] == 100.0  # the faulted world's NaN is not averaged in
+    assert out["Train/mean_episode_length"] == 1.0
+
+
+def _train(run, *extra, iterations=40, save_interval=1):
+    argv = [sys.executable, str(ROOT / "train.py"), "--mode", "single", "--iterations", str(iterations),
+            "--save-interval", str(save_interval), "--run-dir", str(run), *CPU, *extra]
+    env = dict(os.environ, WARPFALL_COMMIT="test", PYTHONUNBUFFERED="1")
+    return subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def _wait_for(path, proc, timeout=240):
+    t0 = time.time()
+    while not path.exists():
+        assert proc.poll() is None, proc.stdout.read()
+        assert time.time() - t0 < timeout, f"{path} never appeared"
+        time.sleep(0.2)
+
+
+def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path):
+    run = tmp_path / "run"
+    proc = _train(run)
+    _wait_for(run / "model_1.pt", proc)
+    proc.kill()  # SIGKILL: no handler runs
+    proc.wait()
+    done = sorted(int(p.stem.split("_")[1]) for p in run.glob("model_*.pt"))
+    last = done[-1]
+    # a half-written file from a crash mid-save must be ignored by the resume
+    (run / f".model_{last + 1}.pt.crash.tmp").write_bytes(b"\x80\x02partial")
+    code = subprocess.run([sys.executable, str(ROOT / "train.py"), "--resume", str(run), "--iterations",
+                           str(last + 2)], cwd=ROOT, capture_output=True, text=True,
+                          env=dict(os.environ, WARPFALL_COMMIT="test"))
+    assert code.returncode == 0, code.stdout + code.stderr
+    assert f"model_{last}.pt" in code.stdout + code.stderr  # resumed from the last complete checkpoint
+    assert (run / f"model_{last + 1}.pt").is_file()
+    ckpt = torch.load(run / f"model_{last + 1}.pt", weights_only=True)
+    first = torch.load(run / f"model_{last}.pt", weights_only=True)
+    assert ckpt["iteration"] == last + 1
+    # the same config, but for the total length asked for by the resume (--iterations)
+    assert ckpt["config"]["policy"] == first["config"]["policy"] and ckpt["config"]["ppo"] == first["config"]["ppo"]
+    strip = lambda c: {k: v for k, v in c["runner"].items() if k != "max_iterations"}  # noqa: E731
+    assert strip(ckpt["config"]) == strip(first["config"])
+    record = json.loads((run / "config.json").read_text())
+    assert len(record["resumes"]) == 1
+
+
+def test_sigint_writes_a_checkpoint_first(tmp_path):
+    run = tmp_path / "run"
+    proc = _train(run, save_interval=1000)
+    _wait_for(run / "config.json", proc)
+    time.sleep(8.0)  # inside the training loop
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=240)
+    assert proc.returncode != 0
+    assert "interrupted: saved" in out, out
+    assert list(run.glob("model_*.pt"))
+
+
+def _evaluate(*argv):
+    r = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *map(str, argv)], cwd=ROOT,
+                       capture_output=True, text=True, env=dict(os.environ, WARPFALL_COMMIT="test"))
+    return r.returncode, r.stdout + r.stderr
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["--all-poses", "--episodes", "0"], "--episodes must be a positive integer"),
+    (["--all-poses", "--device", "cuda:9"], "cuda:9"),
+    (["--all-poses", "--poses", "625"], "pose ids in [0, 624]"),
+    (["--all-poses", "--clustering", "missing.json"], "python -m warpfall.freefall"),
+    (["--all-poses", "--method", "broken"], "NAME=PATH"),
+])
+def test_evaluate_refuses_bad_input_clearly(argv, expected):
+    if "--device" not in argv:
+        argv = [*argv, "--device", "cpu"]
+    code, out = _evaluate(*argv)
+    assert code == 2 and expected in out and "Traceback" not in out, out
+
+
+def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    code, out = _evaluate("--all-poses", "--method", f"x={bad}", "--device", "cpu", "--poses", "0")
+    assert code == 2 and "bad.pt" in out and "corrupt" in out and "Traceback" not in out
+    # an actor trained with a one-hot of size 5, which the clustering does not have
+    from warpfall.ppo import ActorCritic, TrainConfig
+
+    cfg = TrainConfig()
+    ac = ActorCritic(57, 14, cfg.policy)
+    torch.save({"format": "warpfall-policy", "actor_state_dict": {
+        k: v for k, v in ac.state_dict().items() if k.startswith(("actor.", "obs_normalizer."))},
+        "num_obs": 57, "num_actions": 14, "config": cfg.to_dict(), "iteration": 0}, tmp_path / "k5.pt")
+    code, out = _evaluate("--all-poses", "--method", f"x={tmp_path / 'k5.pt'}", "--device", "cpu",
+                          "--poses", "0")
+    assert code == 2 and "size 5" in out and "Traceback" not in out
+
+
+def test_freefall_refuses_bad_input_clearly(tmp_path):
+    for argv, expected in ((["--episodes", "0", "--device", "cpu"], "positive integer"),
+                           (["--cluster", "--csv", str(tmp_path / "none.csv")], "none.csv")):
+        r = subprocess.run([sys.executable, "-m", "warpfall.freefall", *argv], cwd=ROOT, capture_output=True,
+                           text=True)
+        assert r.returncode == 2 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
