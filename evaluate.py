@@ -4,11 +4,12 @@
     python evaluate.py --all-poses --method mine=runs/single/model_5199.pt
     python evaluate.py --cluster-groups             # Table III: highest-force cluster, k = 4, 12, 52
 
-Every method runs the 625 grid poses x 20 episodes (1 episode on a machine without CUDA, said so)
-with deterministic actions and the free-fall perturbations (paired seeds). Results go to
-``results/`` (``--out``): ``table_iv.{md,csv,json}``, ``table_iv_per_pose.csv``,
-``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command, commit, device), and the same
-for ``table_iii``.
+Every method runs the 625 grid poses x 20 episodes with deterministic actions and the free-fall
+perturbations (paired seeds). On a machine without CUDA the default is small and says so: every
+5th pose, 1 episode, written to ``results/cpu/`` so that the committed GPU tables stay as they
+are. Results go to ``results/`` (``--out``): ``table_iv.{md,csv,json}``, ``table_iv_per_pose.csv``,
+``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command, commit, device, hashes), and the
+same for ``table_iii``.
 """
 
 from __future__ import annotations
@@ -57,7 +58,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
-    ap.add_argument("--out", type=Path, default=RESULTS, help="folder for the tables and figures")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="folder for the tables and figures (default results/, results/cpu/ on the CPU)")
     ap.add_argument("--json", type=Path, default=None, help="also write the table rows to this JSON file")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
@@ -96,9 +98,13 @@ def main(argv: list[str] | None = None) -> int:
         episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
         if episodes <= 0:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
-        if args.episodes is None and cpu:
-            print("no CUDA device: evaluating 1 episode per pose on the CPU (the paper uses 20; "
-                  "pass --episodes 20 to insist)", file=sys.stderr)
+        small = cpu and args.episodes is None and args.poses is None
+        if small:
+            print("no CUDA device: a small CPU evaluation, every 5th pose x 1 episode, into results/cpu/ "
+                  "(the paper: 625 poses x 20 episodes; pass --episodes and --poses to insist)",
+                  file=sys.stderr)
+        if args.out is None:
+            args.out = RESULTS / "cpu" if cpu else RESULTS
         batch = args.batch_worlds or (64 if cpu else 12500)
         grid = pose_grid()
         clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)
@@ -106,7 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         rows = {}
         if args.all_poses:
-            ids = np.arange(grid.num_poses) if args.poses is None else np.asarray(args.poses, np.int64)
+            if args.poses is not None:
+                ids = np.asarray(args.poses, np.int64)
+            else:
+                ids = np.arange(0, grid.num_poses, 5 if small else 1)
             if ids.size == 0 or ids.min() < 0 or ids.max() >= grid.num_poses:
                 raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
             methods = table_iv_methods(args, device, clustering)

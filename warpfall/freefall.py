@@ -5,7 +5,8 @@ Study (no policy: the arm targets are held), then clustering of its CSV::
     python -m warpfall.freefall                 # 625 poses x 20 episodes -> results/freefall.csv
     python -m warpfall.freefall --cluster       # results/clusters.json + figures
 
-On a machine without CUDA the study defaults to 2 episodes per pose and says so.
+On a machine without CUDA the study defaults to 2 episodes per pose, writes
+results/cpu/freefall.csv (the committed GPU study stays as it is) and says so.
 """
 
 from __future__ import annotations
@@ -89,7 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
-    ap.add_argument("--csv", type=Path, default=RESULTS / "freefall.csv")
+    ap.add_argument("--csv", type=Path, default=None,
+                    help="study output / clustering input (default results/freefall.csv; the study on the "
+                         "CPU writes results/cpu/freefall.csv)")
     ap.add_argument("--out", type=Path, default=RESULTS / "clusters.json")
     ap.add_argument("--sizes", type=_sizes, default=dict(DEFAULT_CHOSEN_SIZES),
                     help="large,medium,small cluster counts (default 4,12,52)")
@@ -97,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.cluster:
-            c = run_clustering(args.csv, args.out, args.sizes, args.seed, args.n_init)
+            csv = args.csv or RESULTS / "freefall.csv"
+            c = run_clustering(csv, args.out, args.sizes, args.seed, args.n_init)
             sil = [c.result(k).silhouette for k in c.ks]
             print(f"wrote {args.out}: silhouette {min(sil):.3f}..{max(sil):.3f} over k={c.ks[0]}..{c.ks[-1]}")
             for name, k in c.chosen_sizes.items():
@@ -112,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.episodes is None and cpu:
             print("no CUDA device: running 2 episodes per pose on the CPU (the paper uses 20; "
                   "pass --episodes 20 to insist)")
+        if args.csv is None:
+            args.csv = RESULTS / "cpu" / "freefall.csv" if cpu else RESULTS / "freefall.csv"
         if episodes <= 0:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         batch = args.batch_worlds or (64 if cpu else 12500)
