@@ -7,6 +7,11 @@
     python train.py --mode curriculum                # scenarios 1..4, 5200 its
     python train.py --resume runs/single             # continue a run with its stored config
 
+Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
+
+    torchrun --nproc-per-node 8 train.py --all-clusters      # members split over the ranks
+    torchrun --nproc-per-node 8 train.py --mode single       # data-parallel: 8 x num_envs worlds
+
 Runs go to runs/<name> (config.json, model_<it>.pt, TensorBoard events, policy.pt/.onnx) and the
 policy file to policies/<name>.pt, where evaluate.py looks: names multi/cluster_<K> (plus
 policies/multi/manifest.json), single_cluster_info, single, curriculum. The clustering comes from
@@ -17,6 +22,7 @@ results/clusters.json (`python -m warpfall.freefall`, then `python -m warpfall.f
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -30,10 +36,12 @@ def main(argv: list[str] | None = None) -> int:
         args = training.args_from_cli(given)
         training.train(args)
     except training.USER_ERRORS as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        if os.environ.get("RANK", "0") == "0":  # torchrun: every rank raises it, rank 0 tells
+            print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted: continue with `python train.py --resume RUN_DIR`", file=sys.stderr)
+        if os.environ.get("RANK", "0") == "0":
+            print("interrupted: continue with `python train.py --resume RUN_DIR`", file=sys.stderr)
         return 130
     return 0
 

@@ -67,7 +67,8 @@ def test_small_cpu_evaluation_is_identical_across_runs(tmp_path):
     ids = np.array([0, 312, 624])
     outs = []
     for run in range(2):
-        res = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=3), "cpu", clustering, 64, progress=False)
+        res = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=3), "cpu", clustering, 64,
+                               progress=False)
         out = tmp_path / f"run{run}"
         write_outputs(out, "table_iv", grid, res, "iv", {"seed": 3})
         assert outputs_complete(out / "table_iv.meta.json")
@@ -84,7 +85,8 @@ def test_interrupted_output_set_is_detected(tmp_path):
     grid = pose_grid()
     clustering = load_clustering(ROOT / "results" / "clusters.json")
     method = single_method("single", ROOT / "policies" / "single.pt", "cpu", clustering)
-    res = evaluate_methods([method], grid, np.array([5]), 1, EnvConfig(), "cpu", clustering, 8, progress=False)
+    res = evaluate_methods([method], grid, np.array([5]), 1, EnvConfig(), "cpu", clustering, 8,
+                           progress=False)
     write_outputs(tmp_path, "table_iv", grid, res, "iv", {})
     assert outputs_complete(tmp_path / "table_iv.meta.json")
     (tmp_path / "table_iv.csv").write_text("a newer, partial run\n")  # as if the next run died here

@@ -105,7 +105,8 @@ def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path
     first = torch.load(run / f"model_{last}.pt", weights_only=True)
     assert ckpt["iteration"] == last + 1
     # the same config, but for the total length asked for by the resume (--iterations)
-    assert ckpt["config"]["policy"] == first["config"]["policy"] and ckpt["config"]["ppo"] == first["config"]["ppo"]
+    for part in ("policy", "ppo"):
+        assert ckpt["config"][part] == first["config"][part]
     strip = lambda c: {k: v for k, v in c["runner"].items() if k != "max_iterations"}  # noqa: E731
     assert strip(ckpt["config"]) == strip(first["config"])
     record = json.loads((run / "config.json").read_text())
@@ -168,3 +169,16 @@ def test_freefall_refuses_bad_input_clearly(tmp_path):
         r = subprocess.run([sys.executable, "-m", "warpfall.freefall", *argv], cwd=ROOT, capture_output=True,
                            text=True)
         assert r.returncode == 2 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_pose_outside_the_limits_or_of_the_wrong_length_is_refused():
+    env = FallEnv(EnvConfig(world_count=2), device="cpu")
+    lo = np.zeros((1, 14), np.float32)
+    hi = lo.copy()
+    hi[0, 3] = 3.0  # the elbow's upper limit is 135 deg = 2.356 rad
+    with pytest.raises(ValueError, match=r"r_elbow = \[0.0000, 3.0000\] rad is outside its range"):
+        env.set_pose_boxes(lo, hi)
+    with pytest.raises(ValueError, match=r"pose boxes must be \(P, 14\)"):
+        env.set_pose_boxes(np.zeros((1, 4)), np.zeros((1, 4)))
+    with pytest.raises(ValueError, match="pose choice"):
+        env.set_pose_boxes(lo, lo, choice=np.array([0, 5]))

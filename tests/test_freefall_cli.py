@@ -14,7 +14,8 @@ from warpfall.scenarios import pose_grid
 def test_freefall_command_writes_a_well_formed_csv(tmp_path, monkeypatch):
     monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
     out = tmp_path / "ff.csv"
-    assert freefall.main(["--poses", "3", "400", "--episodes", "1", "--device", "cpu", "--csv", str(out)]) == 0
+    argv = ["--poses", "3", "400", "--episodes", "1", "--device", "cpu", "--csv", str(out)]
+    assert freefall.main(argv) == 0
     rows = list(csv.DictReader(out.open()))
     assert [int(r["pose_id"]) for r in rows] == [3, 400]
     grid = pose_grid()

@@ -494,8 +494,8 @@ class FallEnv:
                   outputs=[self._rest, self._active, self.reward_wp, self.reward_terms_wp, self.done_wp,
                            self.timeout_wp, self.episode_stats_wp])
         wp.launch(detect_faults, dim=self.world_count, device=self.wp_device,
-                  inputs=[self.state_0.joint_q, self.state_0.joint_qd, lay.coords_per_world, lay.dofs_per_world,
-                          int(cfg.auto_reset)],
+                  inputs=[self.state_0.joint_q, self.state_0.joint_qd, lay.coords_per_world,
+                          lay.dofs_per_world, int(cfg.auto_reset)],
                   outputs=[self.fault_wp, self._active, self.reward_wp, self.reward_terms_wp, self.done_wp,
                            self.timeout_wp, self.episode_stats_wp])
         wp.launch(select_resets, dim=self.world_count, device=self.wp_device,

@@ -21,8 +21,8 @@ import torch
 from torch import nn
 
 from warpfall.ppo import CheckpointError, DeterministicPolicy, TrainConfig
-from warpfall.ppo.model import ActorCritic, EmpiricalNormalization, mlp
-from warpfall.ppo.runner import _atomic_torch_save, read_checkpoint
+from warpfall.ppo.model import EmpiricalNormalization, mlp
+from warpfall.ppo.runner import _atomic_torch_save, load_policy, read_checkpoint
 
 POLICY_FORMAT = "warpfall-policy"
 
@@ -79,15 +79,8 @@ def load_actor(path: str | os.PathLike[str], device: str | torch.device = "cpu",
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             raise CheckpointError(f"{path}: not a valid warpfall policy file: {e}") from e
         policy = DeterministicPolicy(normalizer, actor)
-    else:
-        read_checkpoint(path)  # validates keys with a clear message
-        try:
-            cfg = TrainConfig.from_dict(data["config"])
-            ac = ActorCritic(data["num_obs"], data["num_actions"], cfg.policy)
-            ac.load_state_dict(data["model_state_dict"])
-        except (RuntimeError, ValueError, TypeError) as e:
-            raise CheckpointError(f"{path}: config and weights do not fit together: {e}") from e
-        policy = ac.deterministic()
+    else:  # a full training checkpoint
+        policy = load_policy(path)
     if num_obs is not None and data["num_obs"] != num_obs:
         raise CheckpointError(
             f"{path}: the actor takes {data['num_obs']} observations but this environment gives {num_obs}; "

@@ -34,6 +34,13 @@ restored from the checkpoint).
 
 Errors a user can cause raise :class:`TrainError` (or one of :data:`USER_ERRORS`); ``train.py``
 prints them and exits with code 2.
+
+Several processes (``torchrun --nproc-per-node N train.py ...``, :mod:`warpfall.distributed`):
+``--all-clusters`` splits the members over the ranks (round-robin), each rank training its members
+exactly as a sequential run does, and rank 0 writes the manifest after a barrier; every other
+method trains data-parallel (one policy, ``N x num_envs`` worlds, env seed ``seed + rank *
+RANK_SEED_STRIDE``, gradients and KL averaged), rank 0 alone writing the run directory and the
+policy file. A data-parallel ``config.json`` records ``world_size``.
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -50,7 +58,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from warpfall import robot
+from warpfall import distributed, robot
 from warpfall.clustering import (
     DEFAULT_CHOSEN_SIZES,
     Clustering,
@@ -104,8 +112,13 @@ USER_ERRORS = (TrainError, ClusteringFileError, UnknownClusterError, CheckpointE
 """Errors that ``train.py`` reports as ``error: <message>`` with exit code 2 (no traceback)."""
 
 
-def log(message: str) -> None:
-    tqdm.write(f"train: {message}")
+def log(message: str, every_rank: bool = False) -> None:
+    """Print ``train: message``; under torchrun only rank 0 prints, unless ``every_rank``."""
+    rank, world_size = os.environ.get("RANK", "0"), os.environ.get("WORLD_SIZE", "1")
+    if world_size in ("", "1"):
+        tqdm.write(f"train: {message}")
+    elif every_rank or rank == "0":
+        tqdm.write(f"train[rank {rank}]: {message}")
 
 
 # ---------------------------------------------------------------------------- arguments
@@ -449,16 +462,25 @@ def load_curriculum(run_dir: Path, last_iteration: int, fresh: Curriculum) -> Cu
     return curriculum
 
 
-def curriculum_callback(env: FallEnv, run_dir: Path, curriculum: Curriculum) -> Callable:
-    """``extra_log`` for the runner: logs the scenario and switches the pose boxes between iterations."""
+def curriculum_callback(env: FallEnv, run_dir: Path, curriculum: Curriculum,
+                        data_parallel: bool = False) -> Callable:
+    """``extra_log`` for the runner: logs the scenario and switches the pose boxes between iterations.
+
+    ``data_parallel``: every rank decides on rank 0's ``r_eb`` (broadcast), so that all ranks switch
+    at the same iteration; only rank 0 writes ``curriculum.json``.
+    """
     grid = pose_grid()
 
     def extra_log(runner: OnPolicyRunner, iteration: int) -> dict[str, float]:
         trained = curriculum.scenario
-        reason = curriculum.update(iteration, iteration_r_eb(runner))
+        r_eb = iteration_r_eb(runner)
+        if data_parallel:
+            r_eb = distributed.broadcast_from_main(r_eb)
+        reason = curriculum.update(iteration, r_eb)
         if reason is not None:
             env.set_pose_boxes(*random_pose_box(grid, curriculum.scenario), symmetric=True)
-            save_curriculum(run_dir, curriculum)
+            if not data_parallel or runner.is_main:
+                save_curriculum(run_dir, curriculum)
             log(f"curriculum: scenario {curriculum.scenario} from iteration {iteration + 1} ({reason})")
         return {"Curriculum/scenario": float(trained)}
 
@@ -583,13 +605,25 @@ def finish(args: TrainArgs, record: dict[str, Any]) -> Path:
 
 
 def train(args: TrainArgs) -> list[Path]:
-    """Train what ``args`` asks for; returns the policy file(s) written."""
+    """Train what ``args`` asks for; returns the policy file(s) written.
+
+    Under ``torchrun`` with several processes, ``--all-clusters`` splits the members over the ranks
+    and every other method trains data-parallel (see the module docstring).
+    """
     if args.all_clusters:
         return train_all_clusters(args)
-    if args.resume:  # the stored arguments are resolved already; only the device may be new
-        _check_args(args)
-        return [train_run(dataclasses.replace(args, device=_device(args.device)), fresh=False)]
-    return [train_run(resolve_args(args), fresh=True)]
+    owns_group = not distributed.active()
+    info = distributed.init_distributed(args.device)  # no-op in a single process
+    if info.distributed:
+        args = dataclasses.replace(args, device=info.device)
+    try:
+        if args.resume:  # the stored arguments are resolved already; only the device may be new
+            _check_args(args)
+            return [train_run(dataclasses.replace(args, device=_device(args.device)), fresh=False, info=info)]
+        return [train_run(resolve_args(args), fresh=True, info=info)]
+    finally:
+        if owns_group:
+            distributed.shutdown()
 
 
 def train_all_clusters(args: TrainArgs) -> list[Path]:
@@ -599,14 +633,26 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
     started one is resumed, provided its stored settings are the ones asked for now. The policy
     files go to one folder, ``policy_out`` (default ``policies/multi``, or ``<run_dir>/policies``
     for a given ``run_dir``), as ``cluster_<K>.pt`` with a ``manifest.json`` written at the end.
+
+    Under ``torchrun``, rank ``r`` of ``W`` trains the members ``r, r + W, ...``
+    (:func:`warpfall.distributed.split_members`) on ``cuda:LOCAL_RANK`` (or the CPU), each as an
+    independent single-process training (no collectives), so every member equals a sequential run's;
+    rank 0 writes the manifest after every rank has finished (barrier + gather).
     """
+    info = distributed.dist_info(args.device)
+    if info.distributed:
+        args = dataclasses.replace(args, device=info.device)
+        distributed.select_device(info)
     _check_args(args)
     clustering = load_args_clustering(args)
     root = resolve_args(args, clustering)
     folder = args.policy_out or (POLICIES / method_name(root) if args.run_dir is None
                                  else args.run_dir / "policies")
     policies = []
-    for member in range(root.k):
+    members = distributed.split_members(root.k, info.world_size, info.rank)
+    if info.distributed:
+        log(f"members {members} of {root.k} on {root.device}", every_rank=True)
+    for member in members:
         member_args = dataclasses.replace(
             root, all_clusters=False, cluster=member, seed=args.seed + member,
             run_dir=None if args.run_dir is None else args.run_dir / f"cluster_{member}",
@@ -618,57 +664,95 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
             stored = TrainArgs.from_json(read_config(resolved.run_dir)["train_args"])
             _refuse_changes(stored, resolved, f"--all-clusters: {resolved.run_dir}")
             if final_checkpoint(resolved).is_file() and resolved.policy_out.is_file():
-                log(f"cluster {member}/{root.k}: finished, skipped ({resolved.run_dir})")
+                log(f"cluster {member}/{root.k}: finished, skipped ({resolved.run_dir})", every_rank=True)
                 policies.append(resolved.policy_out)
                 continue
-        log(f"cluster {member}/{root.k}: {'resuming' if started else 'training'} in {resolved.run_dir}")
+        log(f"cluster {member}/{root.k}: {'resuming' if started else 'training'} in {resolved.run_dir}",
+            every_rank=True)
         policies.append(train_run(dataclasses.replace(resolved, resume=started), fresh=not started))
-    log(f"multi-policy set: {write_manifest(folder, root.k)}")
+    if not info.distributed:
+        log(f"multi-policy set: {write_manifest(folder, root.k)}")
+        return policies
+    # The process group only now (the normaliser all-reduces under any group): barrier + gather.
+    owns_group = not distributed.active()
+    distributed.init_distributed(args.device, timeout=distributed.MEMBERS_TIMEOUT)
+    try:
+        gathered = distributed.gather_to_main(dict(zip(members, policies, strict=True)))
+        if info.is_main:
+            done = {m: p for part in gathered for m, p in part.items()}
+            if sorted(done) != list(range(root.k)):
+                raise TrainError(f"--all-clusters: members {sorted(set(range(root.k)) - set(done))} missing")
+            policies = [done[m] for m in range(root.k)]
+            log(f"multi-policy set: {write_manifest(folder, root.k)}")
+    finally:
+        if owns_group:
+            distributed.shutdown()
     return policies
 
 
-def train_run(args: TrainArgs, fresh: bool) -> Path:
-    """Train one resolved run (fresh or resumed) to ``args.iterations``; returns its policy file."""
-    record = new_run(args) if fresh else continue_run(args)
+def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = None) -> Path:
+    """Train one resolved run (fresh or resumed) to ``args.iterations``; returns its policy file.
+
+    ``info`` with several ranks (and their process group): data-parallel training, rank 0 writing
+    the run directory and the policy file, rank ``r`` simulating with ``seed + r * RANK_SEED_STRIDE``.
+    """
+    info = info or distributed.DistInfo()
+    dp = info.distributed  # --- data-parallel (issue 7)
+    record = distributed.run_on_main(new_run if fresh else continue_run, args, info.world_size)
     if last_iteration(args.run_dir) == args.iterations - 1:
         log(f"{args.run_dir} has finished its {args.iterations} iterations")
-        return finish(args, record)
+        return distributed.run_on_main(finish, args, record)
+    seed_offset = info.rank * distributed.RANK_SEED_STRIDE  # 0 in a single process
     scenario, env_cfg = record["scenario"], env_config_from(record)
+    env_cfg = dataclasses.replace(env_cfg, seed=env_cfg.seed + seed_offset)
     train_cfg = TrainConfig.from_dict(record["train"])
     env = make_env(args, env_cfg, scenario)
     curriculum = Curriculum(args.curriculum_threshold, args.curriculum_max_iterations,
                             settle_iterations(env_cfg, train_cfg.ppo.num_steps_per_env))
-    extra_log = curriculum_callback(env, args.run_dir, curriculum) if args.mode == "curriculum" else None
-    runner = OnPolicyRunner(env, train_cfg, run_dir=args.run_dir, device=env.device, extra_log=extra_log)
+    extra_log = curriculum_callback(env, args.run_dir, curriculum, dp) if args.mode == "curriculum" else None
+    runner = OnPolicyRunner(env, train_cfg, run_dir=args.run_dir, device=env.device, extra_log=extra_log,
+                            data_parallel=dp)
     if last_iteration(args.run_dir) >= 0:
         log(f"resuming from {runner.resume(args.run_dir)}")
-        env.cfg.seed = args.seed + runner.iteration  # new episodes, not a replay of the first ones
+        env.cfg.seed = args.seed + runner.iteration + seed_offset  # new episodes, not a replay
     if args.mode == "curriculum":
         curriculum.transitions = load_curriculum(args.run_dir, runner.iteration - 1, curriculum).transitions
         apply_scenario(env, args, scenario, curriculum.scenario)
-        save_curriculum(args.run_dir, curriculum)
+        distributed.run_on_main(save_curriculum, args.run_dir, curriculum)
     log(f"{method_name(args)}: iterations {runner.iteration}..{args.iterations - 1} with {args.num_envs} "
         f"envs on {args.device} -> {args.run_dir}")
     try:
         runner.learn(args.iterations - runner.iteration)
     finally:
         runner.close()
-    return finish(args, record)
+    return distributed.run_on_main(finish, args, record)
 
 
-def new_run(args: TrainArgs) -> dict[str, Any]:
-    """Everything checked, then a fresh run directory with its ``config.json``; returns the record."""
+def new_run(args: TrainArgs, world_size: int = 1) -> dict[str, Any]:
+    """Everything checked, then a fresh run directory with its ``config.json``; returns the record.
+
+    ``world_size`` > 1 (data-parallel ranks) is recorded as ``world_size``.
+    """
     clustering = load_args_clustering(args) if uses_clustering(args.mode) else None
     scenario = scenario_data(args, clustering)
     record = config_record(args, scenario, env_config(args), train_config(args))
+    if world_size > 1:
+        record["world_size"] = world_size
     prepare_run_dir(args.run_dir, args.overwrite)
     write_config(args.run_dir, record)
     return record
 
 
-def continue_run(args: TrainArgs) -> dict[str, Any]:
-    """The stored record of a run to resume, updated with the resumable settings of ``args``."""
+def continue_run(args: TrainArgs, world_size: int = 1) -> dict[str, Any]:
+    """The stored record of a run to resume, updated with the resumable settings of ``args``.
+
+    A data-parallel run may be resumed with another number of ranks (``world_size``): a warning only.
+    """
     record = read_config(args.run_dir)
+    stored_ranks = record.get("world_size", 1)
+    if stored_ranks != world_size:
+        log(f"warning: {args.run_dir} was trained with {stored_ranks} process(es), now {world_size}: each "
+            f"update sees {world_size} x {args.num_envs} worlds, not {stored_ranks} x {args.num_envs}")
     if record["model_id"] != robot.model_id():
         raise TrainError(f"{args.run_dir} was trained on robot model {record['model_id']} but "
                          f"models/miroki.usda is now {robot.model_id()}; start a new run")
@@ -681,6 +765,9 @@ def continue_run(args: TrainArgs) -> dict[str, Any]:
                       save_interval=args.save_interval, device=args.device)
         record["train"] = dict(record["train"], runner=runner)
         record["train_args"].update({k: _jsonable(getattr(args, k)) for k in RESUMABLE})
-        record["resumes"].append(provenance(args.device))
+        record["resumes"].append(provenance(args.device) if world_size == 1
+                                 else {**provenance(args.device), "world_size": world_size})
+        if world_size > 1 or "world_size" in record:
+            record["world_size"] = world_size
         write_config(args.run_dir, record)
     return record

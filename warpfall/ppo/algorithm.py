@@ -3,10 +3,13 @@
 Per iteration the runner calls, in order: ``act`` + ``process_env_step`` for every env step (under
 ``torch.inference_mode``), ``compute_returns`` once, then ``update``.
 
-Data-parallel training: when ``torch.distributed`` is initialised, parameters are broadcast from
-rank 0 at construction, gradients are averaged over ranks before clipping (:meth:`PPO.reduce_gradients`)
-and the KL used by the learning-rate schedule is averaged over ranks, so all ranks keep identical
-weights and learning rates. Without ``torch.distributed`` these are no-ops.
+Data-parallel training (opt-in, ``PPO(..., data_parallel=True)``; see :mod:`warpfall.distributed`):
+when ``torch.distributed`` is initialised, parameters are broadcast from rank 0 at construction,
+gradients are averaged over ranks before clipping (:meth:`PPO.reduce_gradients`) and the KL used by
+the learning-rate schedule is averaged over ranks; every rank then computes the same learning rate
+from the same averaged KL, so all ranks keep identical weights and learning rates. Without
+``data_parallel`` (the default) or without a process group these are no-ops, so independent
+trainings may run in the processes of one group.
 """
 
 from __future__ import annotations
@@ -80,13 +83,20 @@ class PPO:
         cfg: hyper-parameters.
         num_envs: parallel worlds; with ``cfg.num_steps_per_env`` it fixes the rollout batch.
         device: device of the policy and of the storage.
+        data_parallel: average gradients and KL over the ranks of the ``torch.distributed`` group
+            (ignored when no group is initialised).
 
     Raises:
         ValueError: if ``cfg.mini_batch_size`` does not divide ``num_envs * cfg.num_steps_per_env``.
     """
 
     def __init__(
-        self, policy: ActorCritic, cfg: PPOConfig, num_envs: int, device: torch.device | str
+        self,
+        policy: ActorCritic,
+        cfg: PPOConfig,
+        num_envs: int,
+        device: torch.device | str,
+        data_parallel: bool = False,
     ) -> None:
         self.cfg = cfg
         self.policy = policy
@@ -98,7 +108,8 @@ class PPO:
             cfg.num_steps_per_env, num_envs, policy.num_obs, policy.num_actions, self.device
         )
         self._transition: _Transition | None = None
-        if _distributed():
+        self.data_parallel = data_parallel and _distributed()
+        if self.data_parallel:
             for tensor in [*policy.parameters(), *policy.buffers()]:
                 dist.broadcast(tensor.data, src=0)
 
@@ -146,8 +157,8 @@ class PPO:
         self.storage.normalize_advantages()
 
     def reduce_gradients(self) -> None:
-        """Average gradients over ranks (one flat ``all_reduce``); no-op without ``torch.distributed``."""
-        if not _distributed():
+        """Average gradients over ranks (one flat ``all_reduce``); no-op unless :attr:`data_parallel`."""
+        if not self.data_parallel:
             return
         params = [p for p in self.policy.parameters() if p.requires_grad]
         grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
@@ -161,7 +172,7 @@ class PPO:
             offset += n
 
     def _mean_over_ranks(self, value: torch.Tensor) -> torch.Tensor:
-        if _distributed():
+        if self.data_parallel:
             value = value.clone()
             dist.all_reduce(value)
             value /= dist.get_world_size()

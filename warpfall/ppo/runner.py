@@ -8,6 +8,13 @@ drops events a crashed run wrote past the checkpoint).
 
 SIGINT handling: the first Ctrl-C lets the running iteration finish, writes a checkpoint and then
 raises ``KeyboardInterrupt``; a second Ctrl-C aborts at once without a checkpoint.
+
+Data-parallel (``data_parallel=True`` under ``torch.distributed``, see :mod:`warpfall.distributed`):
+PPO averages gradients and KL over the ranks; only rank 0 writes TensorBoard events and checkpoints;
+ranks above 0 draw their action noise from ``seed + rank * RANK_SEED_STRIDE``; ``Perf/steps_per_s``
+counts the samples of all ranks; an interrupt on one rank stops every rank after the same
+iteration. A resumed data-parallel run restarts every rank's episodes (no env state is restored),
+so that all ranks make the same sequence of collective calls.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from warpfall import distributed  # data-parallel (issue 7)
 from warpfall.ppo.algorithm import PPO
 from warpfall.ppo.config import TrainConfig
 from warpfall.ppo.model import ActorCritic, DeterministicPolicy
@@ -64,6 +72,8 @@ class OnPolicyRunner:
             Env tensors are moved to it (a no-op when the env lives there too).
         extra_log: optional ``callback(runner, iteration) -> {name: value}`` called after each
             iteration; returned scalars are written to TensorBoard and the returned history.
+        data_parallel: train as one rank of a data-parallel ``torch.distributed`` group (see the
+            module docstring); ignored without a process group.
     """
 
     def __init__(
@@ -73,6 +83,7 @@ class OnPolicyRunner:
         run_dir: str | os.PathLike[str] | None = None,
         device: str | torch.device | None = None,
         extra_log: ExtraLog | None = None,
+        data_parallel: bool = False,
     ) -> None:
         self.env = env
         self.cfg = cfg or TrainConfig()
@@ -85,7 +96,13 @@ class OnPolicyRunner:
         self.extra_log = extra_log
         seed_everything(self.cfg.runner.seed)
         self.policy = ActorCritic(env.num_obs, env.num_actions, self.cfg.policy).to(self.device)
-        self.alg = PPO(self.policy, self.cfg.ppo, env.num_envs, self.device)
+        self.alg = PPO(self.policy, self.cfg.ppo, env.num_envs, self.device, data_parallel=data_parallel)
+        # --- data-parallel (issue 7): rank, world size, per-rank action noise
+        self.rank = torch.distributed.get_rank() if self.alg.data_parallel else 0
+        self.world_size = torch.distributed.get_world_size() if self.alg.data_parallel else 1
+        self.is_main = self.rank == 0
+        self._decorrelate_rng(self.cfg.runner.seed)
+        # --- end data-parallel
         self.iteration = 0  # index of the next iteration to run
         self._obs: torch.Tensor | None = None  # normalised observation carried across iterations
         self._stats = _EpisodeStats(env.num_envs, self.device)
@@ -110,7 +127,8 @@ class OnPolicyRunner:
                 self._obs = self.policy.obs_normalizer(self.env.reset().to(self.device))
         obs = self._obs
 
-        with _DeferredInterrupt() as interrupt, tqdm(range(start, stop), desc="PPO", unit="it") as progress:
+        with _DeferredInterrupt() as interrupt, tqdm(range(start, stop), desc="PPO", unit="it",
+                                                      disable=not self.is_main) as progress:
             for it in progress:
                 t0 = time.perf_counter()
                 self._stats.reset_iteration()
@@ -142,9 +160,12 @@ class OnPolicyRunner:
                     ret=f"{scalars.get('Train/mean_episode_return', float('nan')):.3g}",
                     kl=f"{losses['kl']:.2g}",
                 )
-                if it % self.cfg.runner.save_interval == 0 or it == stop - 1 or interrupt.requested:
+                requested = interrupt.requested
+                if self.alg.data_parallel:  # every rank stops after the same iteration
+                    requested = distributed.any_rank(requested, self.device)
+                if it % self.cfg.runner.save_interval == 0 or it == stop - 1 or requested:
                     self.save()
-                if interrupt.requested:
+                if requested:
                     writer.flush()
                     tqdm.write(f"interrupted: saved {self._checkpoint_path(it)}")
                     raise KeyboardInterrupt
@@ -155,7 +176,7 @@ class OnPolicyRunner:
         self, it: int, losses: Mapping[str, float], collection_s: float, learning_s: float
     ) -> dict[str, float]:
         """Write this iteration's scalars to TensorBoard and return them (one sync for the stats)."""
-        num_samples = self.cfg.ppo.batch_size(self.env.num_envs)
+        num_samples = self.cfg.ppo.batch_size(self.env.num_envs) * self.world_size  # all ranks' samples
         scalars = {
             "Loss/value": losses["value_loss"],
             "Loss/surrogate": losses["surrogate_loss"],
@@ -176,6 +197,8 @@ class OnPolicyRunner:
         return scalars
 
     def _get_writer(self) -> SummaryWriter:
+        if self._writer is None and not self.is_main:  # data-parallel: only rank 0 writes events
+            self._writer = _NullWriter()
         if self._writer is None:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             self._writer = SummaryWriter(log_dir=str(self.run_dir), purge_step=self._purge_step)
@@ -195,6 +218,8 @@ class OnPolicyRunner:
         """Atomically write ``run_dir/model_<it>.pt`` for the last completed iteration ``it``."""
         if self.iteration == 0:
             raise RuntimeError("nothing to save: no iteration has been run yet")
+        if not self.is_main:  # data-parallel: rank 0 writes the (identical) network and optimiser
+            return self._checkpoint_path(self.iteration - 1)
         state: dict[str, Any] = {
             "iteration": self.iteration - 1,
             "num_obs": self.env.num_obs,
@@ -245,12 +270,14 @@ class OnPolicyRunner:
         self.alg.learning_rate = float(ckpt["learning_rate"])
         set_rng_state(ckpt["rng_state"])
         self.iteration = int(ckpt["iteration"]) + 1
+        self._decorrelate_rng(self.cfg.runner.seed + self.iteration)  # data-parallel ranks > 0
         self._stats = _EpisodeStats(self.env.num_envs, self.device)
         self._obs = None
         if (
             "env_state" in ckpt
             and hasattr(self.env, "load_state_dict")
             and ckpt["num_envs"] == self.env.num_envs
+            and not self.alg.data_parallel  # rank 0's worlds are not the others'
         ):
             self.env.load_state_dict(ckpt["env_state"])
             runner_state = ckpt["runner_state"]
@@ -259,6 +286,11 @@ class OnPolicyRunner:
             self._stats.episode_length.copy_(runner_state["episode_length"])
         self.close()
         self._purge_step = self.iteration
+
+    def _decorrelate_rng(self, seed: int) -> None:
+        """Data-parallel ranks > 0: reseed the global RNGs (action noise) with a rank-specific seed."""
+        if self.rank > 0:
+            seed_everything(seed + self.rank * distributed.RANK_SEED_STRIDE)
 
     def resume(self, run_dir: str | os.PathLike[str] | None = None) -> Path:
         """Load the latest ``model_<it>.pt`` of ``run_dir`` (default: this runner's) and return its path."""
@@ -339,6 +371,19 @@ def _atomic_torch_save(obj: Any, path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- helpers
+class _NullWriter:
+    """Stands in for the ``SummaryWriter`` on data-parallel ranks other than 0."""
+
+    def add_scalar(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def _synchronize(device: torch.device) -> None:
     if device.type == "cuda":
         torch.cuda.synchronize(device)
@@ -360,7 +405,8 @@ class _EpisodeStats:
     def reset_iteration(self) -> None:
         self._steps = 0
         self._reward_sum = torch.zeros((), device=self.device)
-        self._finished = torch.zeros(3, device=self.device)  # episodes, sum of returns, sum of lengths
+        # episodes, sum of returns, sum of lengths, faulted episodes
+        self._finished = torch.zeros(4, device=self.device)
         self._episode_sums: dict[str, torch.Tensor] = {}
         self._term_sums: dict[str, torch.Tensor] = {}
 
@@ -370,15 +416,20 @@ class _EpisodeStats:
         self.episode_return += rewards
         self.episode_length += 1.0
         done = dones.to(self.episode_return.dtype)
+        # an episode cut by a simulation fault (info["fault"], (N,) bool) is reset but not counted
+        fault = info.get("fault")
+        fault = torch.zeros_like(done) if fault is None else fault.to(self.device, done.dtype)
+        valid = done * (1.0 - fault)
         self._finished += torch.stack(
-            [done.sum(), (self.episode_return * done).sum(), (self.episode_length * done).sum()]
+            [valid.sum(), (self.episode_return * valid).sum(), (self.episode_length * valid).sum(),
+             fault.sum()]
         )
         self.episode_return *= 1.0 - done
         self.episode_length *= 1.0 - done
-        # info["episode"] columns are (N,), valid where done: masked sums, no host sync
+        # info["episode"] columns are (N,), valid where done and not faulted: masked sums, no sync
         for name, values in (info.get("episode") or {}).items():
-            total = (values.to(self.device, torch.float32) * done).sum()
-            self._episode_sums[name] = self._episode_sums.get(name, 0.0) + total
+            v = torch.nan_to_num(values.to(self.device, torch.float32), nan=0.0, posinf=0.0, neginf=0.0)
+            self._episode_sums[name] = self._episode_sums.get(name, 0.0) + (v * valid).sum()
         for name, term in (info.get("reward_terms") or {}).items():
             total = term.to(self.device, torch.float32).sum()
             self._term_sums[name] = self._term_sums.get(name, 0.0) + total
@@ -391,11 +442,11 @@ class _EpisodeStats:
             *self._term_sums.values(),
         ]
         values = torch.stack(scalars).tolist()
-        reward_sum, episodes, return_sum, length_sum = values[:4]
-        episode_values = values[4 : 4 + len(self._episode_sums)]
-        term_values = values[4 + len(self._episode_sums) :]
+        reward_sum, episodes, return_sum, length_sum, faults = values[:5]
+        episode_values = values[5 : 5 + len(self._episode_sums)]
+        term_values = values[5 + len(self._episode_sums) :]
         num_samples = max(self._steps, 1) * self.num_envs
-        out = {"Train/mean_reward": reward_sum / num_samples}
+        out = {"Train/mean_reward": reward_sum / num_samples, "Faults/worlds_reset": faults}
         if episodes > 0:
             out["Train/mean_episode_return"] = return_sum / episodes
             out["Train/mean_episode_length"] = length_sum / episodes
