@@ -30,7 +30,8 @@ def get_rng_state() -> dict[str, Any]:
         "python": random.getstate(),
         "numpy": (kind, key.tolist(), int(pos), int(has_gauss), float(cached)),
         "torch": torch.get_rng_state(),
-        "torch_cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+        # the current CUDA device only: asking every GPU would open a context on each from every rank
+        "torch_cuda": [torch.cuda.get_rng_state()] if torch.cuda.is_initialized() else [],
     }
 
 
@@ -41,4 +42,4 @@ def set_rng_state(state: dict[str, Any]) -> None:
     np.random.set_state((kind, np.asarray(key, dtype=np.uint32), pos, has_gauss, cached))  # noqa: NPY002
     torch.set_rng_state(state["torch"])
     if torch.cuda.is_available() and state["torch_cuda"]:
-        torch.cuda.set_rng_state_all(state["torch_cuda"])
+        torch.cuda.set_rng_state(state["torch_cuda"][0])
