@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
 import warp as wp
 
 import warpfall  # noqa: F401  (quiet Warp)
@@ -14,3 +16,18 @@ def cuda_devices() -> list[str]:
 def kernel_devices() -> list[str]:
     """Devices every kernel test runs on: the CPU always (CI), CUDA where present (the GPU machine)."""
     return ["cpu", *cuda_devices()]
+
+
+@pytest.fixture(scope="session")
+def clustering_file(tmp_path_factory):
+    """A clustering of the 625 grid poses on random features, k in {2, 4}, "medium" = 4."""
+    from warpfall import robot
+    from warpfall.clustering import Clustering, cluster_poses
+    from warpfall.scenarios import pose_grid
+
+    grid = pose_grid()
+    features = np.random.default_rng(0).normal(size=(grid.num_poses, 3))
+    sweep = cluster_poses(features, ks=(2, 4), n_init=1)
+    path = tmp_path_factory.mktemp("clustering") / "clusters.json"
+    Clustering(robot.model_id(), grid, sweep, chosen_sizes={"large": 2, "medium": 4}).save(path)
+    return path

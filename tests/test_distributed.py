@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
 import pytest
 import torch
 import torch.distributed as dist
@@ -208,20 +207,6 @@ def test_dist_info_reads_torchrun_variables(monkeypatch):
 
 
 # ---------------------------------------------------------------------------- train.py under torchrun
-
-
-@pytest.fixture(scope="module")
-def clustering_file(tmp_path_factory):
-    """As in test_train.py: the 625 grid poses clustered on random features, k in {2, 4}."""
-    from warpfall.clustering import Clustering, cluster_poses  # not at the top: spawned ranks skip it
-    from warpfall.scenarios import pose_grid
-
-    grid = pose_grid()
-    features = np.random.default_rng(0).normal(size=(grid.num_poses, 3))
-    sweep = cluster_poses(features, ks=(2, 4), n_init=1)
-    path = tmp_path_factory.mktemp("clustering") / "clusters.json"
-    Clustering(robot.model_id(), grid, sweep, chosen_sizes={"large": 2, "medium": 4}).save(path)
-    return path
 
 
 def run_train(argv, nproc: int) -> subprocess.CompletedProcess:

@@ -37,17 +37,6 @@ def no_git(monkeypatch):
     monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
 
 
-@pytest.fixture(scope="module")
-def clustering_file(tmp_path_factory):
-    """A clustering of the 625 grid poses on random features, k in {2, 4}, "medium" = 4."""
-    grid = pose_grid()
-    features = np.random.default_rng(0).normal(size=(grid.num_poses, 3))
-    sweep = cluster_poses(features, ks=(2, 4), n_init=1)
-    path = tmp_path_factory.mktemp("clustering") / "clusters.json"
-    Clustering(robot.model_id(), grid, sweep, chosen_sizes={"large": 2, "medium": 4}).save(path)
-    return path
-
-
 def run_cli(argv, capsys):
     code = train.main([str(a) for a in argv])
     out = capsys.readouterr()

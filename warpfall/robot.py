@@ -288,6 +288,36 @@ def _quat_x_to(a: tuple[float, float, float]):
     return (w / n, cx / n, cy / n, cz / n)
 
 
+def define_shape_prim(stage, path: str, sh: Shape):
+    """Define the UsdGeom prim of a collision shape (in its body's frame) on ``stage`` and return it.
+
+    Spheres and capsules carry their radius and height; a box is a 2 m cube scaled to its half
+    extents. An offset is a translate op applied after the scale.
+    """
+    from pxr import Gf, UsdGeom
+
+    if sh.kind == "sphere":
+        g = UsdGeom.Sphere.Define(stage, path)
+        g.CreateRadiusAttr(sh.size[0])
+    elif sh.kind == "capsule":
+        g = UsdGeom.Capsule.Define(stage, path)
+        g.CreateRadiusAttr(sh.size[0])
+        g.CreateHeightAttr(2.0 * sh.size[1])
+        g.CreateAxisAttr(sh.axis)
+    elif sh.kind == "box":
+        g = UsdGeom.Cube.Define(stage, path)
+        g.CreateSizeAttr(2.0)
+        g.AddScaleOp().Set(Gf.Vec3f(*sh.size))
+    else:
+        raise ValueError(f"unknown shape kind {sh.kind!r} at {path}")
+    if sh.pos != (0.0, 0.0, 0.0):
+        g.AddTranslateOp(opSuffix="offset").Set(Gf.Vec3d(*sh.pos))
+        # translate before scale: USD applies ops right to left
+        if sh.kind == "box":
+            g.SetXformOpOrder([g.GetOrderedXformOps()[1], g.GetOrderedXformOps()[0]])
+    return g
+
+
 def write_usd(path: Path = USD_PATH) -> str:
     """Write the UsdPhysics model to ``path`` and return its text.
 
@@ -316,26 +346,7 @@ def write_usd(path: Path = USD_PATH) -> str:
         UsdPhysics.RigidBodyAPI.Apply(prim)
         UsdPhysics.MassAPI.Apply(prim).CreateMassAttr(float(lk.mass))
         for i, sh in enumerate(lk.shapes):
-            p = f"/miroki/{lk.name}/collision_{i}"
-            if sh.kind == "sphere":
-                g = UsdGeom.Sphere.Define(stage, p)
-                g.CreateRadiusAttr(sh.size[0])
-            elif sh.kind == "capsule":
-                g = UsdGeom.Capsule.Define(stage, p)
-                g.CreateRadiusAttr(sh.size[0])
-                g.CreateHeightAttr(2.0 * sh.size[1])
-                g.CreateAxisAttr(sh.axis)
-            elif sh.kind == "box":
-                g = UsdGeom.Cube.Define(stage, p)
-                g.CreateSizeAttr(2.0)
-                g.AddScaleOp().Set(Gf.Vec3f(*sh.size))
-            else:
-                raise ValueError(f"unknown shape kind {sh.kind!r} on link {lk.name}")
-            if sh.pos != (0.0, 0.0, 0.0):
-                g.AddTranslateOp(opSuffix="offset").Set(Gf.Vec3d(*sh.pos))
-                # translate before scale: USD applies ops right to left
-                if sh.kind == "box":
-                    g.SetXformOpOrder([g.GetOrderedXformOps()[1], g.GetOrderedXformOps()[0]])
+            g = define_shape_prim(stage, f"/miroki/{lk.name}/collision_{i}", sh)
             UsdPhysics.CollisionAPI.Apply(g.GetPrim())
         if lk.filter_with:
             rel = UsdPhysics.FilteredPairsAPI.Apply(prim).CreateFilteredPairsRel()

@@ -408,27 +408,12 @@ def write_video(recs: list[Recording], titles: list[str], mp4: Path, cfg: VideoC
 
 
 def _shape_prim(stage, path: str, sh: robot.Shape, colour):
-    from pxr import Gf, UsdGeom
+    from pxr import Gf
 
+    g = robot.define_shape_prim(stage, path, sh)
     if sh.kind == "sphere":
-        g = UsdGeom.Sphere.Define(stage, path)
-        g.CreateRadiusAttr(sh.size[0])
         r = sh.size[0]
         g.CreateExtentAttr([(-r, -r, -r), (r, r, r)])
-    elif sh.kind == "capsule":
-        g = UsdGeom.Capsule.Define(stage, path)
-        g.CreateRadiusAttr(sh.size[0])
-        g.CreateHeightAttr(2.0 * sh.size[1])
-        g.CreateAxisAttr(sh.axis)
-    elif sh.kind == "box":
-        g = UsdGeom.Cube.Define(stage, path)
-        g.CreateSizeAttr(2.0)
-    else:
-        raise ValueError(f"unknown shape kind {sh.kind!r}")
-    if sh.pos != (0.0, 0.0, 0.0):
-        g.AddTranslateOp().Set(Gf.Vec3d(*sh.pos))
-    if sh.kind == "box":
-        g.AddScaleOp().Set(Gf.Vec3f(*sh.size))
     g.CreateDisplayColorAttr([Gf.Vec3f(*colour)])
     return g
 
