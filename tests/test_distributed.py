@@ -162,8 +162,8 @@ def _curriculum_worker(rank: int, out: Path) -> None:
     curriculum = training.Curriculum(threshold=2e6, max_iterations=1200, settle_iterations=0)
     callback = training.curriculum_callback(env, out, curriculum, data_parallel=True)
     r_eb = {"Episode/r_eb": 1e6 if rank == 0 else 9e6}  # rank 0 below the threshold, rank 1 above
-    runner = SimpleNamespace(_stats=SimpleNamespace(summary=lambda: dict(r_eb)), is_main=rank == 0)
-    callback(runner, 0)
+    runner = SimpleNamespace(is_main=rank == 0)
+    callback(runner, 0, r_eb)
     torch.save({"scenario": curriculum.scenario, "switches": len(boxes)}, out / f"curriculum_{rank}.pt")
 
 

@@ -54,7 +54,7 @@ def test_resume_continues_exactly(tmp_path):
 
 
 def test_sigint_writes_checkpoint_then_raises(tmp_path):
-    def interrupt_at_1(runner, it):
+    def interrupt_at_1(runner, it, scalars):
         if it == 1:
             os.kill(os.getpid(), signal.SIGINT)
         return {"Custom/iteration_squared": float(it * it)}

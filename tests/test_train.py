@@ -219,10 +219,10 @@ def test_curriculum_callback_switches_boxes_and_saves_state(tmp_path):
     c = training.Curriculum(threshold=2e6, max_iterations=1200, settle_iterations=0)
     callback = training.curriculum_callback(env, tmp_path, c)
     r_eb = {"Episode/r_eb": 5e6}
-    runner = SimpleNamespace(_stats=SimpleNamespace(summary=lambda: dict(r_eb)))
-    assert callback(runner, 0) == {"Curriculum/scenario": 1.0} and not boxes
+    runner = SimpleNamespace()
+    assert callback(runner, 0, dict(r_eb)) == {"Curriculum/scenario": 1.0} and not boxes
     r_eb["Episode/r_eb"] = 1e6
-    assert callback(runner, 1) == {"Curriculum/scenario": 1.0}
+    assert callback(runner, 1, dict(r_eb)) == {"Curriculum/scenario": 1.0}
     assert c.scenario == 2 and len(boxes) == 1
     for got, want in zip(boxes[0], random_pose_box(pose_grid(), 2), strict=True):
         np.testing.assert_array_equal(got, want)

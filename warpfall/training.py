@@ -50,7 +50,7 @@ import json
 import math
 import os
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -435,15 +435,6 @@ def settle_iterations(cfg: EnvConfig, steps_per_iteration: int) -> int:
     return math.ceil(episode_steps / steps_per_iteration)
 
 
-def iteration_r_eb(runner: OnPolicyRunner) -> float | None:
-    """The runner's ``Episode/r_eb`` of the iteration just run (``None``: no episode finished).
-
-    The runner's ``extra_log`` callback does not receive the scalars, so this reads the runner's
-    per-iteration statistics (reset only at the start of the next iteration).
-    """
-    return runner._stats.summary().get(R_EB_SCALAR)
-
-
 def save_curriculum(run_dir: Path, curriculum: Curriculum) -> None:
     atomic_write_text(run_dir / CURRICULUM_FILE, json.dumps(curriculum.to_json(), indent=1) + "\n")
 
@@ -471,9 +462,10 @@ def curriculum_callback(env: FallEnv, run_dir: Path, curriculum: Curriculum,
     """
     grid = pose_grid()
 
-    def extra_log(runner: OnPolicyRunner, iteration: int) -> dict[str, float]:
+    def extra_log(runner: OnPolicyRunner, iteration: int,
+                  scalars: Mapping[str, float]) -> dict[str, float]:
         trained = curriculum.scenario
-        r_eb = iteration_r_eb(runner)
+        r_eb = scalars.get(R_EB_SCALAR)  # None: no episode finished in the iteration
         if data_parallel:
             r_eb = distributed.broadcast_from_main(r_eb)
         reason = curriculum.update(iteration, r_eb)

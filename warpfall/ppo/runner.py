@@ -54,7 +54,7 @@ _REQUIRED_KEYS = (
     "rng_state",
 )
 
-ExtraLog = Callable[["OnPolicyRunner", int], "Mapping[str, float] | None"]
+ExtraLog = Callable[["OnPolicyRunner", int, "Mapping[str, float]"], "Mapping[str, float] | None"]
 
 
 class CheckpointError(RuntimeError):
@@ -70,8 +70,9 @@ class OnPolicyRunner:
         run_dir: folder for TensorBoard events and checkpoints; default ``cfg.runner.log_dir/<time>``.
         device: device of the policy and of the rollout storage; default ``cfg.runner.device``.
             Env tensors are moved to it (a no-op when the env lives there too).
-        extra_log: optional ``callback(runner, iteration) -> {name: value}`` called after each
-            iteration; returned scalars are written to TensorBoard and the returned history.
+        extra_log: optional ``callback(runner, iteration, scalars) -> {name: value}`` called after
+            each iteration with that iteration's scalars (losses, ``Episode/*``, ...); the scalars
+            it returns are written to TensorBoard and the returned history too.
         data_parallel: train as one rank of a data-parallel ``torch.distributed`` group (see the
             module docstring); ignored without a process group.
     """
@@ -190,7 +191,7 @@ class OnPolicyRunner:
             "Perf/learning_s": learning_s,
         }
         if self.extra_log is not None:
-            scalars.update(self.extra_log(self, it) or {})
+            scalars.update(self.extra_log(self, it, scalars) or {})
         writer = self._get_writer()
         for name, value in scalars.items():
             writer.add_scalar(name, value, it)
