@@ -2,6 +2,7 @@
 
     python train.py --cluster 3                      # one member of the k=12 clustering, 300 its
     python train.py --all-clusters                   # every member in turn (re-run to continue)
+    python train.py --all-clusters --concurrent      # all members at once: one sim of 12 x 4096 worlds
     python train.py --mode single                    # one policy, random poses, 5200 its
     python train.py --mode single-cluster-info       # ... with the cluster id in the observation
     python train.py --mode curriculum                # scenarios 1..4, 5200 its
@@ -55,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     method.add_argument("--cluster", type=int, metavar="K", help="train the policy of cluster K")
     method.add_argument("--all-clusters", action="store_true", help="train every cluster's policy")
     method.add_argument("--mode", choices=training.MODES[1:], help="a baseline method")
+    ap.add_argument("--concurrent", action="store_true", help="with --all-clusters: train every member at "
+                    "once in one simulation of k x num_envs worlds (warpfall/ppo/concurrent.py)")
     ap.add_argument("--k", type=int, help="clustering size (default: the clustering's medium size, 12)")
     ap.add_argument("--iterations", type=int, help="PPO iterations (default: "
                     f"{training.CLUSTER_ITERATIONS} per cluster, {training.BASELINE_ITERATIONS} for a "

@@ -164,7 +164,8 @@ def sample_initial_states(
     episode_index: wp.array[wp.int32],
     pose_lo: wp.array2d[wp.float32],
     pose_hi: wp.array2d[wp.float32],
-    pose_choice: wp.array[wp.int32],
+    pose_box_start: wp.array[wp.int32],
+    pose_box_count: wp.array[wp.int32],
     symmetric: int,
     tilt_min: float,
     tilt_max: float,
@@ -184,8 +185,9 @@ def sample_initial_states(
 ):
     """Draw the initial state of each world in ``reset_mask``.
 
-    Arm pose: box ``k = pose_choice[w]`` (or uniform over the ``P`` boxes when it is -1) of
-    ``pose_lo``/``pose_hi`` ``(P, 14)`` [rad], then each joint uniform in its box; with
+    Arm pose: box ``k`` of ``pose_lo``/``pose_hi`` ``(P, 14)`` [rad], uniform over
+    ``pose_box_start[w] + [0, pose_box_count[w])`` (a count of 0: box ``pose_box_start[w]``
+    itself, with no draw), then each joint uniform in its box; with
     ``symmetric`` the right arm (first 7) is drawn and the left arm copies it (mirror). Other
     joints at 0. Perturbation: the whole robot tilted about the ball centre by an angle uniform in
     ``[tilt_min, tilt_max]`` [rad] towards a uniform azimuth, at rest. The random stream is a
@@ -199,10 +201,10 @@ def sample_initial_states(
     if not reset_mask[env_id]:
         return
     rng = wp.rand_init(seed * 1000003 + episode_index[env_id], rng_key[env_id])
-    n_box = pose_lo.shape[0]
-    k = pose_choice[env_id]
-    if k < 0:
-        k = wp.randi(rng, 0, n_box)
+    k = pose_box_start[env_id]
+    n_box = pose_box_count[env_id]
+    if n_box > 0:
+        k = k + wp.randi(rng, 0, n_box)
     n_act = act_coord.shape[0]
     half = n_act // 2
     base_q = env_id * coords_per_world

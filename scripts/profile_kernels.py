@@ -1,9 +1,13 @@
-"""Where a control step's time goes: wall time per Warp kernel, measured on the CPU device.
+"""Where a control step's time goes: time per Warp kernel, on the GPU or on the CPU device.
 
-    python scripts/profile_kernels.py [--worlds 256] [--steps 5]
+    python scripts/profile_kernels.py [--device cuda:0] [--worlds 4096] [--steps 5] [--gap 0.0]
 
-On the CPU each launch runs synchronously, so timing ``wp.launch`` per kernel gives its cost; the
-ranking is a proxy for the GPU's (use Nsight Systems or ``wp.timing_begin`` there).
+CUDA: the control step runs eagerly under Warp's activity timing (``wp.timing_begin``), which
+records each kernel's execution time on the GPU with CUDA events; the table ranks kernels by their
+summed GPU time, and the closing lines compare the summed kernel time per substep with the wall
+time of the same step replayed as a CUDA graph (their difference is what launches and gaps cost).
+CPU: each launch runs synchronously, so timing ``wp.launch`` per kernel gives its cost (a proxy).
+The MuJoCo contact records per world are printed too (``nacon``: what narrowphase wrote).
 """
 
 import argparse
@@ -13,42 +17,80 @@ import time
 import torch
 import warp as wp
 
-from warpfall.env import EnvConfig, FallEnv
+from warpfall.env import EnvConfig, FallEnv, resolve_device
+from warpfall.scenarios import pose_grid, random_pose_box
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--worlds", type=int, default=256)
-    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--device", default=None, help="cuda:0 (default when there is a GPU) or cpu")
+    ap.add_argument("--worlds", type=int, default=None, help="default: 4096 on CUDA, 256 on the CPU")
+    ap.add_argument("--steps", type=int, default=5, help="control steps timed (16 substeps each)")
+    ap.add_argument("--gap", type=float, default=EnvConfig.contact_gap, help="EnvConfig.contact_gap [m]")
+    ap.add_argument("--top", type=int, default=25)
     args = ap.parse_args()
-    env = FallEnv(EnvConfig(world_count=args.worlds), device="cpu")
-    mm = env.solver.mj_model
+    device = resolve_device(args.device)
+    cuda = device.startswith("cuda")
+    W = args.worlds or (4096 if cuda else 256)
+    env = FallEnv(EnvConfig(world_count=W, contact_gap=args.gap, use_graph=False), device=device)
+    env.set_pose_boxes(*random_pose_box(pose_grid(), 4), symmetric=True)
     env.reset()
-    acts = torch.zeros(args.worlds, 14)
-    for _ in range(3):
-        env.step(acts)
-    times, counts = collections.defaultdict(float), collections.Counter()
-    launch = wp.launch
-
-    def timed(kernel, *a, **k):
-        t = time.perf_counter()
-        out = launch(kernel, *a, **k)
-        key = getattr(kernel, "key", str(kernel))
-        times[key] += time.perf_counter() - t
-        counts[key] += 1
-        return out
-
-    wp.launch = timed
-    t0 = time.perf_counter()
-    for _ in range(args.steps):
-        env.step(acts)
-    total = time.perf_counter() - t0
-    wp.launch = launch
+    gen = torch.Generator(device=env.device).manual_seed(0)
+    acts = [torch.rand(W, env.num_actions, generator=gen, device=env.device) * 2 - 1
+            for _ in range(args.steps + 3)]
+    for a in acts[:3]:  # compile, and leave the upright start behind
+        env.step(a)
     substeps = args.steps * env.cfg.substeps
-    print(f"{args.worlds} worlds, {mm.ngeom} geoms, {args.steps} control steps: {total:.2f} s, "
-          f"{sum(times.values()):.2f} s in kernels")
-    for k, v in sorted(times.items(), key=lambda x: -x[1])[:20]:
-        print(f"{100 * v / total:5.1f} %  {counts[k] / substeps:5.2f} per substep  {k}")
+    times, counts = collections.defaultdict(float), collections.Counter()
+    t0 = time.perf_counter()
+    if cuda:
+        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+        for a in acts[3:]:
+            env.step(a)
+        for r in wp.timing_end():
+            times[r.name.removeprefix("forward kernel ")] += r.elapsed / 1000.0
+            counts[r.name.removeprefix("forward kernel ")] += 1
+    else:
+        launch = wp.launch
+
+        def timed(kernel, *a, **k):
+            t = time.perf_counter()
+            out = launch(kernel, *a, **k)
+            key = getattr(kernel, "key", str(kernel))
+            times[key] += time.perf_counter() - t
+            counts[key] += 1
+            return out
+
+        wp.launch = timed
+        for a in acts[3:]:
+            env.step(a)
+        wp.launch = launch
+    wall = time.perf_counter() - t0
+    kernel_s = sum(times.values())
+    nacon = int(env.solver.mjw_data.nacon.numpy()[0])
+    print(f"{device} ({wp.get_device(device).name}), {W} worlds, {env.solver.mj_model.ngeom} geoms, "
+          f"contact gap {args.gap} m: {args.steps} control steps eager {wall:.3f} s, {kernel_s:.3f} s in "
+          f"kernels; {nacon / W:.1f} contact records per world")
+    print(f"{'share':>6} {'ms/substep':>10} {'launches/substep':>16}  kernel")
+    for k, v in sorted(times.items(), key=lambda x: -x[1])[: args.top]:
+        print(f"{100 * v / kernel_s:5.1f}% {1000 * v / substeps:10.4f} {counts[k] / substeps:16.2f}  {k}")
+    print(f"kernels per substep: {sum(counts.values()) / substeps:.0f} launches, "
+          f"{1000 * kernel_s / substeps:.3f} ms of kernel time = "
+          f"{W * substeps / kernel_s:,.0f} world-steps/s if launches cost nothing")
+    if cuda:
+        graph_env = FallEnv(EnvConfig(world_count=W, contact_gap=args.gap), device=device)
+        graph_env.set_pose_boxes(*random_pose_box(pose_grid(), 4), symmetric=True)
+        graph_env.reset()
+        for a in acts[:3]:
+            graph_env.step(a)
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        for a in acts[3:]:
+            graph_env.step(a)
+        wp.synchronize_device(device)
+        g = time.perf_counter() - t0
+        print(f"as a CUDA graph: {1000 * g / substeps:.3f} ms per substep (all of step(): graph + "
+              f"episode kernels) = {W * substeps / g:,.0f} world-steps/s")
 
 
 if __name__ == "__main__":

@@ -235,3 +235,24 @@ def test_resetting_some_worlds_leaves_the_others_bit_identical(env_pair):
     assert touched_any  # ground contact happened in the compared worlds
     assert not np.array_equal(a.obs.numpy()[1], b.obs.numpy()[1])  # world 1 really differs
     assert len(EPISODE_STATS) == a.episode_stats.shape[1]
+
+
+def test_block_pose_boxes_give_each_block_its_own_poses(upright):
+    """set_block_pose_boxes: 3 worlds in 3 blocks, block b drawing only among its own boxes."""
+    env = upright
+    lo, hi = limits(env)
+    rest = np.clip(np.zeros(14, np.float32), lo, hi)
+    pose = [rest + np.float32(0.1) * (b + 1) * (hi - lo) for b in range(4)]
+    blocks = [(pose[0][None], pose[0][None]), (np.stack(pose[1:3]), np.stack(pose[1:3])),
+              (pose[3][None], pose[3][None])]
+    env.set_block_pose_boxes(blocks, symmetric=False)
+    for _ in range(3):
+        env.reset()
+        t = targets(env)
+        np.testing.assert_array_equal(t[0], pose[0])
+        assert any(np.array_equal(t[1], p) for p in pose[1:3])
+        np.testing.assert_array_equal(t[2], pose[3])
+    with pytest.raises(ValueError, match="equal blocks"):
+        env.set_block_pose_boxes(blocks[:2])
+    with pytest.raises(ValueError, match="outside its range"):
+        env.set_block_pose_boxes([(lo[None] - 1, hi[None])] * 3)

@@ -27,6 +27,7 @@ def test_free_fall_stats_match_the_stored_reference():
     now = ref_mod.compute()
     assert now["pose_id"] == ref["pose_id"] and now["episode"] == ref["episode"]
     np.testing.assert_array_equal(now["impact_body"], ref["impact_body"])
-    np.testing.assert_allclose(now["impact_time"], ref["impact_time"], atol=0.0051)  # one substep
-    np.testing.assert_allclose(now["mcf"], ref["mcf"], rtol=0.02)
-    np.testing.assert_allclose(now["length"], ref["length"], atol=0.081)  # one control step
+    tol = ref_mod.TOLERANCES
+    np.testing.assert_allclose(now["impact_time"], ref["impact_time"], atol=tol["impact_time"][1])
+    np.testing.assert_allclose(now["mcf"], ref["mcf"], rtol=tol["mcf"][1])
+    np.testing.assert_allclose(now["length"], ref["length"], atol=tol["length"][1])  # one control step

@@ -483,9 +483,13 @@ class Sampler:
                          episode=rng.integers(0, 9, nw), choice=np.full(nw, -1), symmetric=0,
                          tilt=(0.01, 0.05))
 
-    def run(self, device, table=None, poison=None, **kw):
+    def run(self, device, table=None, poison=None, box_range=None, **kw):
+        """``choice`` -1 (a random box of all) or a box; ``box_range = (start, count)`` overrides it."""
         a = {**self.args, **kw}
         nw = self.nw
+        if box_range is None:
+            ch = np.asarray(a["choice"])
+            box_range = (np.where(ch < 0, 0, ch), np.where(ch < 0, len(self.lo), 0))
         table = self.table if table is None else table
         p = poison or {}
         out = {
@@ -499,7 +503,8 @@ class Sampler:
         wp.launch(sample_initial_states, dim=nw, device=device,
                   inputs=[wpa(a["mask"], wp.bool, device), a["seed"], wpa(a["key"], wp.int32, device),
                           wpa(a["episode"], wp.int32, device), wpa(self.lo, wp.float32, device),
-                          wpa(self.hi, wp.float32, device), wpa(a["choice"], wp.int32, device),
+                          wpa(self.hi, wp.float32, device), wpa(box_range[0], wp.int32, device),
+                          wpa(box_range[1], wp.int32, device),
                           a["symmetric"], a["tilt"][0], a["tilt"][1], self.ball_z, self.root_z,
                           wpa(self.act_coord, wp.int32, device), self.coords, self.dofs,
                           wpa(self.grid, wp.float32, device), wpa(table, wp.int32, device)],
@@ -550,6 +555,21 @@ def test_sample_initial_states_pose_and_tilt(device):
     # a degenerate range gives exactly that angle
     one = s.run(device, choice=choice, tilt=(0.123, 0.123))["joint_q"][:, 3:7].astype(np.float64)
     close(2 * np.arctan2(np.linalg.norm(one[:, :3], axis=1), one[:, 3]), np.full(40, 0.123), atol=1e-6)
+
+
+def test_sample_initial_states_box_ranges(device):
+    """Blocks of worlds draw among their own boxes only: world w from start[w] + [0, count[w])."""
+    rng = np.random.default_rng(409)
+    s = Sampler(rng, nw=60, n_box=5)
+    start = np.repeat([0, 2, 4], 20)
+    count = np.repeat([2, 2, 1], 20)
+    k = s.box_of(s.run(device, box_range=(start, count), episode=np.arange(60))["target_q"][:, 0])
+    for b, (lo_box, hi_box) in enumerate([(0, 1), (2, 3), (4, 4)]):
+        kb = k[20 * b: 20 * (b + 1)]
+        assert set(kb) == set(range(lo_box, hi_box + 1)), (b, kb)  # all of its boxes, none other
+    # a range of all P boxes is the same draw as choice -1 (the RNG stream is consumed alike)
+    a = s.run(device, box_range=(np.zeros(60), np.full(60, 5)))["target_q"]
+    np.testing.assert_array_equal(a, s.run(device, choice=np.full(60, -1))["target_q"])
 
 
 def test_sample_initial_states_symmetric(device):

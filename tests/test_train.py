@@ -169,6 +169,31 @@ def test_all_clusters_trains_every_member_then_skips(clustering_file, tmp_path, 
     assert code == 0 and out.count("finished, skipped") == 2
 
 
+def test_concurrent_members_train_in_one_simulation_and_resume(clustering_file, tmp_path, capsys):
+    """--all-clusters --concurrent: both members in one env of 2 x 8 worlds, each with its own run
+    directory, policy file and checkpoints; a larger --iterations continues both; bad flag pairs."""
+    argv = ["--all-clusters", "--concurrent", "--k", 2, "--clustering", clustering_file,
+            "--run-dir", tmp_path, *CPU]
+    code, out = run_cli([*argv, "--iterations", 1], capsys)
+    assert code == 0, out
+    assert "2 members concurrently" in out and "2 x 8 worlds" in out
+    for member in (0, 1):
+        run = tmp_path / f"cluster_{member}"
+        config = json.loads((run / "config.json").read_text())
+        assert config["concurrent"] == {"members": 2, "block": member, "member": member}
+        assert config["train_args"]["seed"] == 1 + member and config["env"]["world_count"] == 8
+        assert (run / "model_0.pt").is_file() and (tmp_path / "policies" / f"cluster_{member}.pt").is_file()
+    clustering = training.load_clustering(clustering_file)
+    assert len(multi_method("multi", tmp_path / "policies", "cpu", clustering).sources) == 2
+    code, out = run_cli([*argv, "--iterations", 2], capsys)  # a new total: both resume
+    assert code == 0, out
+    assert all((tmp_path / f"cluster_{m}" / "model_1.pt").is_file() for m in (0, 1))
+    code, out = run_cli([*argv, "--iterations", 2], capsys)
+    assert code == 0 and "all 2 members have finished" in out
+    code, err = run_cli(["--mode", "single", "--concurrent", *CPU], capsys)
+    assert code == 2 and "--all-clusters" in err
+
+
 def test_single_cluster_info_appends_the_one_hot_cluster_id(clustering_file, tmp_path):
     args = training.resolve_args(training.TrainArgs(
         mode="single-cluster-info", clustering=clustering_file, num_envs=6, mini_batch_size=36,

@@ -84,6 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-eager", action="store_true", help="skip the eager (no graph) timing")
     ap.add_argument("--jacobian", default=None, choices=["dense", "sparse"],
                     help="MuJoCo constraint Jacobian (default: auto)")
+    ap.add_argument("--contact-gap", type=float, default=EnvConfig.contact_gap,
+                    help=f"EnvConfig.contact_gap [m] (default {EnvConfig.contact_gap}; Newton's own: 0.1)")
+    ap.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
+    ap.add_argument("--nconmax", type=int, default=None, help="contacts per world (default: MuJoCo Warp's)")
     ap.add_argument("--out", type=Path, default=None, help="folder for bench.json and bench.md")
     args = ap.parse_args(argv)
     device = resolve_device(args.device)
@@ -92,12 +96,14 @@ def main(argv: list[str] | None = None) -> int:
     for w in args.worlds:
         modes = [True] if args.no_eager or not device.startswith("cuda") else [False, True]
         for graph in modes:
-            env = FallEnv(replace(EnvConfig(), world_count=w, use_graph=graph, jacobian=args.jacobian),
+            env = FallEnv(replace(EnvConfig(), world_count=w, use_graph=graph, jacobian=args.jacobian,
+                                  contact_gap=args.contact_gap, njmax=args.njmax, nconmax=args.nconmax),
                           device=device)
             t = time_control_steps(env, args.steps)
             row = {
                 "gpu": gpu, "commit": commit, "worlds": w, "mode": "graph" if graph else "eager",
-                "jacobian": args.jacobian or "auto",
+                "jacobian": args.jacobian or "auto", "contact_gap": args.contact_gap,
+                "njmax": args.njmax, "nconmax": args.nconmax,
                 "physics_world_steps_per_s": w * env.cfg.substeps / t,
                 "control_steps_per_s": 1.0 / t,
                 "ppo_iteration_s": None, "collection_s": None, "learning_s": None,
@@ -108,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
                 row.update(ppo_iteration_s=col + lea, collection_s=col, learning_s=lea)
             row["gpu_memory_gb"] = gpu_memory_gb(device)
             rows.append(row)
-            print(f"{w:6d} worlds {row['mode']:5s}: {row['physics_world_steps_per_s'] / 1e6:7.3f} M "
+            print(f"{w:6d} worlds {row['mode']:5s} gap {args.contact_gap}: "
+                  f"{row['physics_world_steps_per_s'] / 1e6:7.3f} M "
                   f"world-steps/s, {row['control_steps_per_s']:7.2f} control steps/s"
                   + (f", PPO iteration {row['ppo_iteration_s']:.3f} s (collection {row['collection_s']:.3f}"
                      f" + learning {row['learning_s']:.3f})" if row["ppo_iteration_s"] else "")
@@ -120,7 +127,9 @@ def main(argv: list[str] | None = None) -> int:
         atomic_write_text(args.out / "bench.json", json.dumps(rows, indent=2) + "\n")
         lines = [f"# warpfall benchmark on {gpu}", "",
                  f"Command: `python -m warpfall.bench {' '.join(sys.argv[1:] if argv is None else argv)}`  ",
-                 f"Commit: `{commit}`  ", f"Device: {gpu} (`{device}`)", "",
+                 f"Commit: `{commit}`  ", f"Device: {gpu} (`{device}`)  ",
+                 f"Contact gap: {args.contact_gap} m, njmax {args.njmax}, nconmax {args.nconmax or 'auto'}, "
+                 f"Jacobian {args.jacobian or 'auto'}", "",
                  "| worlds | mode | physics world-steps/s | control steps/s | PPO iteration [s] | "
                  "collection [s] | learning [s] | GPU memory [GB] |",
                  "|---:|---|---:|---:|---:|---:|---:|---:|"]

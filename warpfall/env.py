@@ -62,6 +62,10 @@ class EnvConfig:
     jacobian: str | None = None  # MuJoCo constraint Jacobian: None (auto: sparse here), "dense", "sparse"
     njmax: int = 256  # constraint rows per world (contacts x 4 pyramid rows + limits + friction)
     nconmax: int | None = None  # contacts per world (None: MuJoCo Warp's estimate)
+    # [m] contact detection distance beyond touching (Newton's shape gap; Newton's default is 0.1).
+    # MuJoCo only solves contacts at distance < 0 here, so a gap only makes records nobody uses:
+    # 0.1 m gave ~76 contact records per world and substep instead of ~3 (docs/SPEED.md).
+    contact_gap: float = 0.0
     model_path: Path = field(default_factory=lambda: robot.USD_PATH)
 
     @property
@@ -85,8 +89,11 @@ def resolve_device(device: str | None) -> str:
     return device
 
 
-def load_robot_builder(path: Path = robot.USD_PATH) -> newton.ModelBuilder:
-    """One Miroki imported from USD with Newton's importer (MuJoCo attributes registered)."""
+def load_robot_builder(path: Path = robot.USD_PATH, contact_gap: float = 0.0) -> newton.ModelBuilder:
+    """One Miroki imported from USD with Newton's importer (MuJoCo attributes registered).
+
+    ``contact_gap`` [m] is the detection distance of its collision shapes (see :class:`EnvConfig`).
+    """
     from newton.usd import SchemaResolverMjc, SchemaResolverNewton
 
     path = Path(path)
@@ -95,6 +102,7 @@ def load_robot_builder(path: Path = robot.USD_PATH) -> newton.ModelBuilder:
             f"robot model {path} not found; regenerate it with `python -m warpfall.robot`"
         )
     b = newton.ModelBuilder(up_axis=newton.Axis.Z)
+    b.rigid_gap = contact_gap
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
     try:
         b.add_usd(
@@ -220,11 +228,12 @@ class FallEnv:
             torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(self.wp_device)))
 
         # --- model: one robot imported from USD, replicated into separate worlds, one ground
-        robot_builder = load_robot_builder(cfg.model_path)
+        robot_builder = load_robot_builder(cfg.model_path, cfg.contact_gap)
         self.layout = lay = RobotLayout.from_builder(robot_builder)
         builder = newton.ModelBuilder(up_axis=newton.Axis.Z)
         newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
         builder.replicate(robot_builder, W)
+        builder.rigid_gap = cfg.contact_gap
         builder.add_ground_plane()
         with wp.ScopedDevice(self.wp_device):
             self.model = builder.finalize(device=self.wp_device)
@@ -312,7 +321,8 @@ class FallEnv:
         self.episode_stats_wp = arr((W, len(EPISODE_STATS)))
         self._reset_mask = arr(W, wp.bool)
         self._world_mask = arr(W + 1, wp.bool)
-        self._pose_choice = arr(None, wp.int32, np.full(W, -1, np.int32))
+        self._pose_box_start = arr(W, wp.int32)
+        self._pose_box_count = arr(None, wp.int32, np.ones(W, np.int32))
         self._rng_key = arr(None, wp.int32, np.arange(W, dtype=np.int32))
         self._grid_values = arr((4, 5))
         self._cluster_table = arr(0, wp.int32)
@@ -365,8 +375,31 @@ class FallEnv:
         ch = np.full(self.world_count, -1, np.int32) if choice is None else np.asarray(choice, np.int32)
         if ch.shape != (self.world_count,) or ch.max() >= lo.shape[0]:
             raise ValueError(f"pose choice must be ({self.world_count},) ints in [-1, {lo.shape[0] - 1}]")
-        self._pose_choice = wp.array(ch, dtype=wp.int32, device=self.wp_device)
+        # choice -1: uniform over all P boxes (start 0, count P); choice c: box c, no draw
+        start = np.where(ch < 0, 0, ch).astype(np.int32)
+        count = np.where(ch < 0, lo.shape[0], 0).astype(np.int32)
+        self._pose_box_start = wp.array(start, dtype=wp.int32, device=self.wp_device)
+        self._pose_box_count = wp.array(count, dtype=wp.int32, device=self.wp_device)
         self._symmetric = int(symmetric)
+
+    def set_block_pose_boxes(self, blocks: list[tuple[np.ndarray, np.ndarray]],
+                             symmetric: bool = True) -> None:
+        """One set of pose boxes per block of worlds: ``world_count`` splits into ``len(blocks)``
+        equal, consecutive blocks, and block ``b`` draws uniformly among its own boxes
+        ``blocks[b] = (lo, hi)``, each ``(P_b, 14)`` [rad] (all members of a clustering in one
+        simulation, :mod:`warpfall.ppo.concurrent`).
+        """
+        B = len(blocks)
+        if B == 0 or self.world_count % B:
+            raise ValueError(f"{self.world_count} worlds do not split into {B} equal blocks")
+        lo = np.concatenate([np.atleast_2d(np.asarray(b[0], np.float32)) for b in blocks])
+        hi = np.concatenate([np.atleast_2d(np.asarray(b[1], np.float32)) for b in blocks])
+        self.set_pose_boxes(lo, hi, symmetric=symmetric)  # checks the shapes and the limits
+        sizes = np.array([np.atleast_2d(b[0]).shape[0] for b in blocks], np.int32)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32)
+        per = self.world_count // B
+        self._pose_box_start = wp.array(np.repeat(starts, per), dtype=wp.int32, device=self.wp_device)
+        self._pose_box_count = wp.array(np.repeat(sizes, per), dtype=wp.int32, device=self.wp_device)
 
     def set_rng_keys(self, keys: np.ndarray) -> None:
         """Per-world keys ``(world_count,)`` of the random streams (default: the world index).
@@ -511,7 +544,8 @@ class FallEnv:
         tmin, tmax = (math.radians(a) for a in cfg.tilt_deg)
         wp.launch(sample_initial_states, dim=W, device=self.wp_device,
                   inputs=[self._reset_mask, int(cfg.seed), self._rng_key, self._episode_index, self._pose_lo,
-                          self._pose_hi, self._pose_choice, self._symmetric, tmin, tmax,
+                          self._pose_hi, self._pose_box_start, self._pose_box_count, self._symmetric,
+                          tmin, tmax,
                           self._ball_z + cfg.drop_height, self._root_z + cfg.drop_height,
                           self._act_coord, lay.coords_per_world, lay.dofs_per_world, self._grid_values,
                           self._cluster_table],

@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from warpfall.ppo import CheckpointError, DeterministicPolicy, TrainConfig
+from warpfall.ppo.batched import StackedMLP
 from warpfall.ppo.model import EmpiricalNormalization, mlp
 from warpfall.ppo.runner import _atomic_torch_save, load_policy, read_checkpoint
 
@@ -118,15 +119,10 @@ class MultiPolicy(nn.Module):
                 denoms.append(torch.ones(n_in))
         self.register_buffer("mean", torch.stack(means)[:, None, :])
         self.register_buffer("denom", torch.stack(denoms)[:, None, :])
-        layers = [[mod for mod in m.actor if isinstance(mod, nn.Linear)] for m in members]
-        acts = [type(mod) for mod in members[0].actor if not isinstance(mod, nn.Linear)]
-        if any(len(ls) != len(layers[0]) for ls in layers):
-            raise ValueError("multi-policy members must share one architecture")
-        for i in range(len(layers[0])):
-            self.register_buffer(f"w{i}", torch.stack([ls[i].weight.T for ls in layers]).contiguous())
-            self.register_buffer(f"b{i}", torch.stack([ls[i].bias for ls in layers])[:, None, :])
-        self.num_layers = len(layers[0])
-        self.activation = acts[0]() if acts else nn.Identity()
+        try:
+            self.actor = StackedMLP([m.actor for m in members])
+        except ValueError as exc:
+            raise ValueError(f"multi-policy members: {exc}") from None
         self._gather: torch.Tensor | None = None
         self._scatter: torch.Tensor | None = None
 
@@ -153,9 +149,5 @@ class MultiPolicy(nn.Module):
         if self._gather is None:
             raise RuntimeError("call route(member) before evaluating a MultiPolicy")
         x = obs[self._gather]  # (M, n_max, num_obs)
-        x = (x - self.mean) / self.denom
-        for i in range(self.num_layers):
-            x = torch.baddbmm(getattr(self, f"b{i}"), x, getattr(self, f"w{i}"))
-            if i < self.num_layers - 1:
-                x = self.activation(x)
+        x = self.actor((x - self.mean) / self.denom)
         return x.reshape(-1, x.shape[-1])[self._scatter]

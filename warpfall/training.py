@@ -77,6 +77,7 @@ from warpfall.ppo import (
     TrainConfig,
     export_checkpoint,
 )
+from warpfall.ppo.concurrent import ConcurrentRunner
 from warpfall.ppo.runner import CHECKPOINT_PATTERN
 from warpfall.provenance import provenance
 from warpfall.scenarios import cluster_pose_boxes, pose_grid, random_pose_box
@@ -101,7 +102,7 @@ R_EB_SCALAR = "Episode/r_eb"  # the runner's per-iteration mean r_eb of finished
 
 # TrainArgs fields a resumed run may change; every other field must match the stored config.
 RESUMABLE = ("iterations", "device", "save_interval", "policy_out")
-_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters")
+_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters", "concurrent")
 
 
 class TrainError(Exception):
@@ -152,6 +153,7 @@ class TrainArgs:
     curriculum_max_iterations: int = CURRICULUM_MAX_ITERATIONS
     save_interval: int = 50
     policy_out: Path | None = None
+    concurrent: bool = False  # --all-clusters: all members in one simulation (warpfall.ppo.concurrent)
 
     def __post_init__(self) -> None:
         for name in ("run_dir", "clustering", "policy_out"):
@@ -194,6 +196,8 @@ def _check_args(args: TrainArgs) -> None:
         raise TrainError("the multi-policy method needs exactly one of --cluster K and --all-clusters")
     if args.mode != "cluster" and (args.cluster is not None or args.all_clusters):
         raise TrainError(f"--cluster / --all-clusters select the multi-policy method, not --mode {args.mode}")
+    if args.concurrent and not args.all_clusters:
+        raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")
     if args.all_clusters and args.resume:
         raise TrainError("--all-clusters resumes unfinished members by itself; run it again without --resume")
     for name in ("iterations", "num_envs", "save_interval", "curriculum_max_iterations"):
@@ -633,6 +637,8 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
     """
     info = distributed.dist_info(args.device)
     if info.distributed:
+        if args.concurrent:
+            raise TrainError("--concurrent runs every member in one process; start it without torchrun")
         args = dataclasses.replace(args, device=info.device)
         distributed.select_device(info)
     _check_args(args)
@@ -640,25 +646,21 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
     root = resolve_args(args, clustering)
     folder = args.policy_out or (POLICIES / method_name(root) if args.run_dir is None
                                  else args.run_dir / "policies")
+    if args.concurrent:
+        policies = train_members_concurrently(args, root, clustering, folder)
+        log(f"multi-policy set: {write_manifest(folder, root.k)}")
+        return policies
     policies = []
     members = distributed.split_members(root.k, info.world_size, info.rank)
     if info.distributed:
         log(f"members {members} of {root.k} on {root.device}", every_rank=True)
     for member in members:
-        member_args = dataclasses.replace(
-            root, all_clusters=False, cluster=member, seed=args.seed + member,
-            run_dir=None if args.run_dir is None else args.run_dir / f"cluster_{member}",
-            policy_out=folder / f"cluster_{member}.pt",
-        )
-        resolved = resolve_args(member_args, clustering)
-        started = (resolved.run_dir / CONFIG_FILE).is_file() and not args.overwrite
-        if started:
-            stored = TrainArgs.from_json(read_config(resolved.run_dir)["train_args"])
-            _refuse_changes(stored, resolved, f"--all-clusters: {resolved.run_dir}")
-            if final_checkpoint(resolved).is_file() and resolved.policy_out.is_file():
-                log(f"cluster {member}/{root.k}: finished, skipped ({resolved.run_dir})", every_rank=True)
-                policies.append(resolved.policy_out)
-                continue
+        resolved, state = member_run(args, root, clustering, folder, member)
+        if state == "finished":
+            log(f"cluster {member}/{root.k}: finished, skipped ({resolved.run_dir})", every_rank=True)
+            policies.append(resolved.policy_out)
+            continue
+        started = state == "started"
         log(f"cluster {member}/{root.k}: {'resuming' if started else 'training'} in {resolved.run_dir}",
             every_rank=True)
         policies.append(train_run(dataclasses.replace(resolved, resume=started), fresh=not started))
@@ -680,6 +682,72 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
         if owns_group:
             distributed.shutdown()
     return policies
+
+
+def member_run(args: TrainArgs, root: TrainArgs, clustering: Clustering, folder: Path,
+               member: int) -> tuple[TrainArgs, str]:
+    """Member ``member``'s resolved arguments (seed ``seed + member``, ``<run_dir>/cluster_<member>``,
+    ``<folder>/cluster_<member>.pt``) and its state: ``"new"``, ``"started"`` or ``"finished"``."""
+    member_args = dataclasses.replace(
+        root, all_clusters=False, concurrent=False, cluster=member, seed=args.seed + member,
+        run_dir=None if args.run_dir is None else args.run_dir / f"cluster_{member}",
+        policy_out=folder / f"cluster_{member}.pt",
+    )
+    resolved = resolve_args(member_args, clustering)
+    if not (resolved.run_dir / CONFIG_FILE).is_file() or args.overwrite:
+        return resolved, "new"
+    stored = TrainArgs.from_json(read_config(resolved.run_dir)["train_args"])
+    _refuse_changes(stored, resolved, f"--all-clusters: {resolved.run_dir}")
+    if final_checkpoint(resolved).is_file() and resolved.policy_out.is_file():
+        return resolved, "finished"
+    return resolved, "started"
+
+
+def train_members_concurrently(args: TrainArgs, root: TrainArgs, clustering: Clustering,
+                               folder: Path) -> list[Path]:
+    """``--all-clusters --concurrent``: the ``k`` members in one simulation of ``k x num_envs``
+    worlds (:class:`~warpfall.ppo.concurrent.ConcurrentRunner`), block ``K`` drawing member ``K``'s
+    poses. Each member keeps its own run directory, checkpoints and policy file, as in a sequential
+    run; its ``config.json`` records ``"concurrent": {"members": k, "block": K}``. An interrupted
+    set resumes when every unfinished member has reached the same checkpoint.
+    """
+    runs = [member_run(args, root, clustering, folder, m) for m in range(root.k)]
+    todo = [(m, a, state) for m, (a, state) in enumerate(runs) if state != "finished"]
+    if not todo:
+        log(f"all {root.k} members have finished")
+        return [a.policy_out for a, _ in runs]
+    states = {state for _, _, state in todo}
+    if len(states) > 1:
+        raise TrainError("--concurrent: some unfinished members have started and others not "
+                         f"({[m for m, _, s in todo if s == 'started']} started); continue without "
+                         "--concurrent, or pass --overwrite")
+    started = states == {"started"}
+    records = []
+    for m, a, _ in todo:
+        record = continue_run(a) if started else new_run(a)
+        record["concurrent"] = {"members": len(todo), "block": len(records), "member": m}
+        write_config(a.run_dir, record)
+        records.append(record)
+    env_cfg = dataclasses.replace(env_config_from(records[0]), world_count=len(todo) * root.num_envs,
+                                  seed=root.seed)
+    env = FallEnv(env_cfg, device=root.device)
+    grid = pose_grid()
+    env.set_block_pose_boxes([cluster_pose_boxes(grid, np.asarray(r["scenario"]["pose_ids"], np.int64))
+                              for r in records], symmetric=True)
+    runner = ConcurrentRunner(env, [TrainConfig.from_dict(r["train"]) for r in records],
+                              [a.run_dir for _, a, _ in todo], device=env.device)
+    if started:
+        runner.resume()
+        env.cfg.seed = root.seed + runner.iteration  # new episodes, not a replay
+    log(f"{len(todo)} members concurrently: iterations {runner.iteration}..{root.iterations - 1}, "
+        f"{len(todo)} x {root.num_envs} worlds on {root.device}")
+    try:
+        runner.learn(root.iterations - runner.iteration)
+    finally:
+        runner.close()
+    for (_, a, _), record in zip(todo, records, strict=True):
+        finish(a, record)
+    return [a.policy_out for a, _ in runs]
 
 
 def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = None) -> Path:

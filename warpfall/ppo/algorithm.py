@@ -119,12 +119,18 @@ class PPO:
         ``obs`` is cloned: it may alias env memory that ``env.step`` overwrites before
         :meth:`process_env_step` stores it.
         """
-        distribution = self.policy.distribution(obs)
+        return self.act_from(obs, self.policy.actor(obs), self.policy.evaluate(obs))
+
+    def act_from(self, obs: torch.Tensor, mean: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+        """:meth:`act` with the actor's ``mean`` ``(N, num_actions)`` and the critic's ``values``
+        ``(N,)`` for ``obs`` computed by the caller (one batched pass for several learners,
+        :mod:`warpfall.ppo.concurrent`)."""
+        distribution = self.policy.distribution_from_mean(mean)
         actions = distribution.sample()
         self._transition = _Transition(
             obs=obs.clone(),
             actions=actions,
-            values=self.policy.evaluate(obs),
+            values=values,
             log_probs=self.policy.get_actions_log_prob(distribution, actions),
             mu=distribution.mean,
             sigma=distribution.stddev,

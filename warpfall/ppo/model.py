@@ -120,7 +120,10 @@ class ActorCritic(nn.Module):
 
     def distribution(self, obs: torch.Tensor) -> Normal:
         """Diagonal Gaussian ``N(actor(obs), std²)`` for normalised ``obs`` ``(N, num_obs)``."""
-        mean = self.actor(obs)
+        return self.distribution_from_mean(self.actor(obs))
+
+    def distribution_from_mean(self, mean: torch.Tensor) -> Normal:
+        """``N(mean, std²)`` for an actor output ``mean`` ``(N, num_actions)`` computed elsewhere."""
         return Normal(mean, self.std.expand_as(mean), validate_args=False)
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:

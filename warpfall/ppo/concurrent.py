@@ -1,0 +1,205 @@
+"""K independent PPO learners trained together in one simulation of K x N worlds (issue 9).
+
+The members of a multi-policy set are independent trainings that differ only in their initial poses.
+One simulation of ``K * N`` worlds keeps the GPU busier than K simulations of ``N`` worlds run one
+after the other, and the K policies act through one batched forward pass per step.
+
+Layout: member ``k`` owns the worlds ``k*N .. (k+1)*N - 1`` (a block). Each member is an ordinary
+:class:`~warpfall.ppo.runner.OnPolicyRunner` over a :class:`MemberBlock` (its share of the env: sizes
+only), so it keeps its own networks, observation normaliser, optimiser, adaptive learning rate,
+rollout storage, episode statistics, TensorBoard events and checkpoints, all exactly as in a
+training of its own. What is shared is the stepping:
+
+1. per step, the actors and critics of all members run as one :class:`~warpfall.ppo.batched.StackedMLP`
+   pass on the ``(K, N, num_obs)`` observations; each member samples its actions from its own
+   Gaussian (:meth:`~warpfall.ppo.algorithm.PPO.act_from`);
+2. one ``env.step`` advances all ``K * N`` worlds;
+3. each member stores its block's rewards, dones and timeouts and normalises its block's
+   observations with its own statistics;
+4. after the rollout, each member computes its GAE returns and runs its own PPO update on its own
+   ``N x num_steps`` samples.
+
+Equivalence with one-by-one training: every member sees the same number of samples per iteration
+from the same pose distribution, starts from the same initial weights (its runner is seeded with its
+own seed before its networks are built) and follows the same update rule, so its curve matches a
+member trained alone in distribution. The random streams differ (the action noise of all members
+comes from one generator, the env's pose noise from the block's world keys), so the runs are not
+bit-identical.
+
+Logged per member: ``Perf/collection_s`` is the shared collection time divided by K (the member's
+share), ``Perf/learning_s`` its own update. ``Perf/concurrent_collection_s`` is the whole
+collection.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from warpfall.ppo.batched import StackedMLP
+from warpfall.ppo.config import TrainConfig
+from warpfall.ppo.runner import CheckpointError, OnPolicyRunner, _DeferredInterrupt, _synchronize
+from warpfall.ppo.vecenv import VecEnv
+
+
+class MemberBlock:
+    """Member ``k``'s view of a ``K x N``-world env: its sizes (a :class:`VecEnv` without stepping).
+
+    The :class:`ConcurrentRunner` steps the shared env; a member's runner only needs the sizes to
+    build its networks and storage, and the device.
+    """
+
+    def __init__(self, env: VecEnv, index: int, num_members: int) -> None:
+        if env.num_envs % num_members:
+            raise ValueError(f"{env.num_envs} worlds do not split into {num_members} equal member blocks")
+        self.num_envs = env.num_envs // num_members
+        self.num_obs = env.num_obs
+        self.num_actions = env.num_actions
+        self.device = env.device
+        self.index = index
+        self.rows = slice(index * self.num_envs, (index + 1) * self.num_envs)
+
+    def reset(self) -> torch.Tensor:
+        raise RuntimeError("a member block is stepped by its ConcurrentRunner, not on its own")
+
+    def step(self, actions: torch.Tensor):
+        raise RuntimeError("a member block is stepped by its ConcurrentRunner, not on its own")
+
+
+def _block_info(info: Mapping[str, Any], rows: slice) -> dict[str, Any]:
+    """The ``(K*N,)`` tensors of an env ``info`` dict restricted to one member's rows (views)."""
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        if isinstance(value, Mapping):
+            out[key] = {name: v[rows] for name, v in value.items()}
+        elif isinstance(value, torch.Tensor):
+            out[key] = value[rows]
+    return out
+
+
+class ConcurrentRunner:
+    """Trains ``len(cfgs)`` PPO members on the blocks of one env (see the module docstring).
+
+    Args:
+        env: the shared env of ``K * N`` worlds; block ``k`` must already hold member ``k``'s
+            scenario (e.g. :meth:`warpfall.env.FallEnv.set_block_pose_boxes`).
+        cfgs: one :class:`TrainConfig` per member (its seed, iterations, checkpoint interval).
+        run_dirs: one run directory per member.
+        device: device of the policies and the storage (default: the env's).
+    """
+
+    def __init__(self, env: VecEnv, cfgs: Sequence[TrainConfig], run_dirs: Sequence[str | os.PathLike[str]],
+                 device: str | torch.device | None = None) -> None:
+        if len(cfgs) != len(run_dirs) or not cfgs:
+            raise ValueError(f"one config and one run directory per member: got {len(cfgs)} and "
+                             f"{len(run_dirs)}")
+        self.env = env
+        self.num_members = K = len(cfgs)
+        self.device = torch.device(device if device is not None else env.device)
+        # each runner seeds the RNGs with its member's seed before building its networks
+        self.members = [
+            OnPolicyRunner(MemberBlock(env, k, K), cfg, run_dir=Path(d), device=self.device)
+            for k, (cfg, d) in enumerate(zip(cfgs, run_dirs, strict=True))
+        ]
+        self.block = self.members[0].env.num_envs
+        self._obs: list[torch.Tensor] | None = None  # each member's normalised block observation
+
+    @property
+    def iteration(self) -> int:
+        """Index of the next iteration (the same for every member)."""
+        its = {m.iteration for m in self.members}
+        if len(its) != 1:
+            raise RuntimeError(f"members are at different iterations {sorted(its)}")
+        return its.pop()
+
+    def resume(self) -> list[Path]:
+        """Load every member's latest checkpoint; they must all be at the same iteration."""
+        paths = [m.resume() for m in self.members]
+        its = sorted({m.iteration for m in self.members})
+        if len(its) != 1:
+            raise CheckpointError(f"the members' latest checkpoints are from different iterations "
+                                  f"{[i - 1 for i in its]}; resume each member on its own, or start again")
+        self._obs = None  # the shared env restarts its episodes
+        return paths
+
+    def learn(self, num_iterations: int) -> list[list[dict[str, float]]]:
+        """Run ``num_iterations`` more iterations for every member; returns each member's history."""
+        members, K, N = self.members, self.num_members, self.block
+        start = self.iteration
+        num_steps = members[0].cfg.ppo.num_steps_per_env
+        histories: list[list[dict[str, float]]] = [[] for _ in members]
+        for m in members:
+            m.policy.train()
+            m._get_writer()
+        if self._obs is None:
+            with torch.inference_mode():
+                raw = self.env.reset().to(self.device)
+                self._obs = [m.policy.obs_normalizer(raw[m.env.rows]) for m in members]
+        obs = self._obs
+        actions = torch.zeros(K * N, self.env.num_actions, device=self.device)
+
+        with _DeferredInterrupt() as interrupt, tqdm(range(start, start + num_iterations), desc=f"PPO x{K}",
+                                                      unit="it") as progress:
+            for it in progress:
+                t0 = time.perf_counter()
+                for m in members:
+                    m._stats.reset_iteration()
+                # this iteration's networks of all members, stacked (they change only in the update)
+                actors = StackedMLP([m.policy.actor for m in members])
+                critics = StackedMLP([m.policy.critic for m in members])
+
+                # 1. collect num_steps transitions from all K x N worlds
+                with torch.inference_mode():
+                    for _ in range(num_steps):
+                        x = torch.stack(obs)  # (K, N, num_obs)
+                        means, values = actors(x), critics(x).squeeze(-1)  # (K, N, A), (K, N)
+                        for k, m in enumerate(members):
+                            actions[m.env.rows] = m.alg.act_from(obs[k], means[k], values[k])
+                        next_obs, rewards, dones, timeouts, info = self.env.step(actions.to(self.env.device))
+                        for k, m in enumerate(members):
+                            rows = m.env.rows
+                            r, d, t = (v[rows].to(self.device) for v in (rewards, dones, timeouts))
+                            m.alg.process_env_step(r, d, t)
+                            m._stats.add(r, d, _block_info(info, rows))
+                            obs[k] = m.policy.obs_normalizer(next_obs[rows].to(self.device))
+                    # 2. each member's GAE returns, bootstrapped with its V(obs after the last step)
+                    for k, m in enumerate(members):
+                        m.alg.compute_returns(obs[k])
+                _synchronize(self.device)
+                t1 = time.perf_counter()
+
+                # 3. each member's PPO update on its own block's samples
+                for k, m in enumerate(members):
+                    t_update = time.perf_counter()
+                    losses = m.alg.update()
+                    _synchronize(self.device)
+                    m.iteration = it + 1
+                    scalars = m._log(it, losses, collection_s=(t1 - t0) / K,
+                                     learning_s=time.perf_counter() - t_update)
+                    m._get_writer().add_scalar("Perf/concurrent_collection_s", t1 - t0, it)
+                    histories[k].append({"iteration": float(it), **scalars,
+                                         "Perf/concurrent_collection_s": t1 - t0})
+                progress.set_postfix(collect=f"{t1 - t0:.2f}s", learn=f"{time.perf_counter() - t1:.2f}s")
+                requested = interrupt.requested
+                last = it == start + num_iterations - 1
+                if it % members[0].cfg.runner.save_interval == 0 or last or requested:
+                    for m in members:
+                        m.save()
+                if requested:
+                    for m in members:
+                        m._get_writer().flush()
+                    tqdm.write(f"interrupted: saved iteration {it} of all {K} members")
+                    raise KeyboardInterrupt
+        for m in members:
+            m._get_writer().flush()
+        return histories
+
+    def close(self) -> None:
+        for m in self.members:
+            m.close()
