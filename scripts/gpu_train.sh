@@ -1,62 +1,89 @@
 #!/usr/bin/env bash
-# GPU machine, after `source .devpkg/boot.sh`: one stage of the reduced-budget study (issue 10).
-# Usage: bash scripts/gpu_train.sh COMMIT STAGE [ITERATIONS]
-#   members N     : kernel tests on CUDA, bench at 4096 worlds (+ dense Jacobian), the 12 members (N iterations each) and
-#                   the Table III large/small members; writes $OUT/members.tgz
-#   baselines N   : the three baselines, N iterations each (curriculum: N*1200/5200 per scenario)
-#   all N B       : members N (without the bench), then baselines B, each stage's archive at its end
-#   evaluate E    : Table IV and Table III (E episodes per pose) on the policies trained above;
-#                   writes $OUT/results.tgz
-# runs/ is git-ignored, so it stays on the (warm) machine between stages.
+# GPU machine, after `source .devpkg/boot.sh`: the study in stages that each fit one device call.
+# Usage: bash scripts/gpu_train.sh COMMIT STAGE [N] [M]
+#   probe        : CUDA kernel tests, the pinned free-fall stats on this GPU, kernel profiles at 4096
+#                  worlds (contact gap 0.1 m and 0); writes $OUT/probe.tgz
+#   bench        : results/bench.{md,json} for 1024/4096/8192 worlds, the old contact gap, the dense
+#                  Jacobian, smaller njmax/nconmax, 16384 and 49152 worlds; writes $OUT/bench.tgz
+#   members N    : the 12 members concurrently (one simulation of 12 x 4096 worlds), N iterations
+#                  each, then 2 iterations of each member one by one (the time of the other way)
+#   baselines N M: the three baselines (N iterations; curriculum N*1200/5200 per scenario) and the
+#                  Table III members of k = 4 and 52 (M iterations), five processes side by side
+#   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
+#   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
+# runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
+# time limit continues from its checkpoints when run again.
 set -uo pipefail
 export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1
-stage="$2"; n="${3:-0}"; nb="${4:-0}"
+stage="$2"; n="${3:-0}"; m="${4:-0}"
 P=runs/policies
 quiet() { grep -v -E "it/s|s/it|ep/s|^\s*$" || true; }
 t0=$(date +%s)
-members_stage() {
+stamp() { echo "[$1: $(( $(date +%s) - t0 )) s]"; }
+case "$stage" in
+probe)
+  mkdir -p runs/probe
   nvidia-smi -L
-  python -m pytest -q -x tests/test_kernels.py -k cuda 2>&1 | tail -3
-  if [ "$stage" = members ]; then
-    # this card's figures at 4096 worlds (eager, graph, one PPO iteration), then the dense Jacobian
-    python -m warpfall.bench --worlds 4096 --steps 10 --ppo-iterations 2 --out "$OUT/bench" 2>&1 | quiet
-    python -m warpfall.bench --worlds 4096 --steps 10 --ppo-iterations 0 --no-eager --jacobian dense 2>&1 | quiet
-  fi
-  echo "tests + bench: $(( $(date +%s) - t0 )) s"
-  python train.py --all-clusters --iterations "$n" --run-dir runs/multi --policy-out $P/multi --overwrite 2>&1 | quiet | tail -30
-  echo "members: $(( $(date +%s) - t0 )) s"
+  python -m pytest -q -x tests/test_kernels.py -k cuda 2>&1 | tail -2; stamp "kernel tests"
+  python scripts/make_freefall_reference.py --check --device cuda:0 2>&1 | tee runs/probe/freefall_check.md
+  stamp "free-fall check"
+  for gap in 0.1 0.0; do
+    python scripts/profile_kernels.py --device cuda:0 --worlds 4096 --steps 3 --gap $gap 2>&1 | quiet \
+      | tee runs/probe/profile_gap$gap.txt | head -32
+    stamp "profile gap $gap"
+  done
+  tar czf "$OUT/probe.tgz" runs/probe
+  ;;
+bench)
+  mkdir -p runs/bench
+  python -m warpfall.bench --worlds 1024 4096 8192 --no-eager --steps 10 --ppo-iterations 2 --out runs/bench/results 2>&1 | quiet
+  stamp "bench"
+  python -m warpfall.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 2 --contact-gap 0.1 --out runs/bench/gap0.1 2>&1 | quiet
+  python -m warpfall.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --jacobian dense --out runs/bench/dense 2>&1 | quiet
+  python -m warpfall.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --njmax 160 --nconmax 32 --out runs/bench/small_buffers 2>&1 | quiet
+  stamp "variants"
+  python -m warpfall.bench --worlds 16384 49152 --no-eager --steps 4 --ppo-iterations 0 --out runs/bench/large 2>&1 | quiet
+  stamp "large"
+  tar czf "$OUT/bench.tgz" runs/bench
+  ;;
+members)
+  python train.py --all-clusters --concurrent --iterations "$n" --save-interval 5 --run-dir runs/multi \
+    --policy-out $P/multi 2>&1 | quiet | tail -8
+  stamp "members concurrently, $n iterations each"
+  python train.py --all-clusters --iterations 2 --run-dir runs/multi_sequential --policy-out runs/policies_sequential \
+    --overwrite 2>&1 | quiet | grep -E "cluster|multi-policy" | tail -3
+  stamp "members one by one, 2 iterations each"
+  ;;
+baselines)
+  cmax=$(( (n * 1200 + 2600) / 5200 ))
   read -r LC SC MC < <(python -c "
 import json; d = json.load(open('results/clusters.json'))
 c = {k: d['clusterings'][str(v)]['highest_force_cluster'] for k, v in d['metadata']['chosen_sizes'].items()}
 print(c['large'], c['small'], c['medium'])")
-  mkdir -p $P/table_iii
-  python train.py --cluster "$LC" --k 4 --iterations "$n" --run-dir runs/t3_large --policy-out $P/table_iii/large.pt --overwrite 2>&1 | quiet | tail -3
-  python train.py --cluster "$SC" --k 52 --iterations "$n" --run-dir runs/t3_small --policy-out $P/table_iii/small.pt --overwrite 2>&1 | quiet | tail -3
+  mkdir -p $P/table_iii runs/logs
+  resume() { [ -f "$1/config.json" ] && echo "--resume $1" || echo "--run-dir $1"; }
+  run() { name=$1; shift; python train.py "$@" --save-interval 10 > runs/logs/$name.log 2>&1; echo "$name: rc $? at $(( $(date +%s) - t0 )) s"; }
+  run single_cluster_info $(resume runs/single_cluster_info) --mode single-cluster-info --iterations "$n" --policy-out $P/single_cluster_info.pt &
+  run single $(resume runs/single) --mode single --iterations "$n" --policy-out $P/single.pt &
+  run curriculum $(resume runs/curriculum) --mode curriculum --iterations "$n" --curriculum-max-iterations "$cmax" --policy-out $P/curriculum.pt &
+  run t3_large $(resume runs/t3_large) --cluster "$LC" --k 4 --iterations "$m" --policy-out $P/table_iii/large.pt &
+  run t3_small $(resume runs/t3_small) --cluster "$SC" --k 52 --iterations "$m" --policy-out $P/table_iii/small.pt &
+  wait
   cp $P/multi/cluster_"$MC".pt $P/table_iii/medium.pt
-  echo "table iii members: $(( $(date +%s) - t0 )) s"
-  tar czf "$OUT/members.tgz" $P runs/multi/*/config.json runs/multi/*/events.* runs/t3_*/config.json runs/t3_*/events.*
-}
-baselines_stage() {
-  cmax=$(( (n * 1200 + 2600) / 5200 ))
-  python train.py --mode single-cluster-info --iterations "$n" --run-dir runs/single_cluster_info --policy-out $P/single_cluster_info.pt --overwrite 2>&1 | quiet | tail -3
-  echo "single-cluster-info: $(( $(date +%s) - t0 )) s"
-  python train.py --mode single --iterations "$n" --run-dir runs/single --policy-out $P/single.pt --overwrite 2>&1 | quiet | tail -3
-  echo "single: $(( $(date +%s) - t0 )) s"
-  python train.py --mode curriculum --iterations "$n" --curriculum-max-iterations "$cmax" --run-dir runs/curriculum --policy-out $P/curriculum.pt --overwrite 2>&1 | quiet | tail -3
-  echo "curriculum (max $cmax per scenario): $(( $(date +%s) - t0 )) s"
-  tar czf "$OUT/baselines.tgz" $P/single*.pt $P/curriculum.pt runs/single*/config.json runs/single*/events.* runs/curriculum/config.json runs/curriculum/curriculum.json runs/curriculum/events.*
-}
-case "$stage" in
-members) members_stage ;;
-baselines) baselines_stage ;;
-all) members_stage; n="$nb"; baselines_stage ;;
+  for f in runs/logs/*.log; do echo "== $f"; quiet < "$f" | grep -v "^PPO" | tail -3; done
+  stamp "baselines and Table III members"
+  ;;
+pack)
+  tar czf "$OUT/train.tgz" $P runs/*/config.json runs/*/events.* runs/multi/*/config.json runs/multi/*/events.* \
+    runs/multi_sequential/*/config.json runs/multi_sequential/*/events.* runs/curriculum/curriculum.json runs/logs
+  ls -la "$OUT"
+  ;;
 evaluate)
   mkdir -p runs/results
   python evaluate.py --all-poses --episodes "$n" --policies $P --out runs/results --no-progress 2>&1 | quiet | tail -12
-  echo "table iv: $(( $(date +%s) - t0 )) s"
+  stamp "table iv"
   python evaluate.py --cluster-groups --episodes "$n" --policies $P --out runs/results --no-progress 2>&1 | quiet | tail -8
-  echo "table iii: $(( $(date +%s) - t0 )) s"
+  stamp "table iii"
   tar czf "$OUT/results.tgz" runs/results
   ;;
 esac
-ls -la "$OUT"
