@@ -8,13 +8,14 @@
 #   members N    : the 12 members concurrently (one simulation of 12 x 4096 worlds), N iterations
 #                  each, then 2 iterations of each member one by one (the time of the other way)
 #   baselines N M: the three baselines (N iterations; curriculum N*1200/5200 per scenario) and the
-#                  Table III members of k = 4 and 52 (M iterations), five processes side by side
+#                  Table III members of k = 4 and 52 (M iterations), one after another (five
+#                  processes side by side on one GPU were 3x slower each: docs/SPEED.md)
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
 # time limit continues from its checkpoints when run again.
 set -uo pipefail
-export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1
+export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1 PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 stage="$2"; n="${3:-0}"; m="${4:-0}"
 P=runs/policies
 quiet() { grep -v -E "it/s|s/it|ep/s|^\s*$" || true; }
@@ -24,7 +25,7 @@ case "$stage" in
 probe)
   mkdir -p runs/probe
   nvidia-smi -L
-  python -m pytest -q -x tests/test_kernels.py -k cuda 2>&1 | tail -2; stamp "kernel tests"
+  [ -f runs/probe/tests_done ] || { python -m pytest -q -x tests/test_kernels.py -k cuda 2>&1 | tail -2; touch runs/probe/tests_done; }; stamp "kernel tests"
   python scripts/make_freefall_reference.py --check --device cuda:0 2>&1 | tee runs/probe/freefall_check.md
   stamp "free-fall check"
   for gap in 0.1 0.0; do
@@ -63,12 +64,11 @@ print(c['large'], c['small'], c['medium'])")
   mkdir -p $P/table_iii runs/logs
   resume() { [ -f "$1/config.json" ] && echo "--resume $1" || echo "--run-dir $1"; }
   run() { name=$1; shift; python train.py "$@" --save-interval 10 > runs/logs/$name.log 2>&1; echo "$name: rc $? at $(( $(date +%s) - t0 )) s"; }
-  run single_cluster_info $(resume runs/single_cluster_info) --mode single-cluster-info --iterations "$n" --policy-out $P/single_cluster_info.pt &
-  run single $(resume runs/single) --mode single --iterations "$n" --policy-out $P/single.pt &
-  run curriculum $(resume runs/curriculum) --mode curriculum --iterations "$n" --curriculum-max-iterations "$cmax" --policy-out $P/curriculum.pt &
-  run t3_large $(resume runs/t3_large) --cluster "$LC" --k 4 --iterations "$m" --policy-out $P/table_iii/large.pt &
-  run t3_small $(resume runs/t3_small) --cluster "$SC" --k 52 --iterations "$m" --policy-out $P/table_iii/small.pt &
-  wait
+  run single_cluster_info $(resume runs/single_cluster_info) --mode single-cluster-info --iterations "$n" --policy-out $P/single_cluster_info.pt
+  run single $(resume runs/single) --mode single --iterations "$n" --policy-out $P/single.pt
+  run curriculum $(resume runs/curriculum) --mode curriculum --iterations "$n" --curriculum-max-iterations "$cmax" --policy-out $P/curriculum.pt
+  run t3_large $(resume runs/t3_large) --cluster "$LC" --k 4 --iterations "$m" --policy-out $P/table_iii/large.pt
+  run t3_small $(resume runs/t3_small) --cluster "$SC" --k 52 --iterations "$m" --policy-out $P/table_iii/small.pt
   cp $P/multi/cluster_"$MC".pt $P/table_iii/medium.pt
   for f in runs/logs/*.log; do echo "== $f"; quiet < "$f" | grep -v "^PPO" | tail -3; done
   stamp "baselines and Table III members"

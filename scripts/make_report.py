@@ -1,6 +1,6 @@
 """Write results/REPORT.md and results/training_curves.png from a finished study.
 
-    python scripts/make_report.py [--runs runs] [--results results]
+    python scripts/make_report.py [--runs runs] [--results results] [--policies policies]
 
 Reads the evaluation tables written by ``evaluate.py`` (``table_iv.json``, ``table_iii.json`` and
 their ``.meta.json``), the training runs' ``config.json`` and TensorBoard events under ``--runs``,
@@ -58,6 +58,19 @@ def wall_clock_s(run: Path) -> float:
     return float(sum(scalars(run, t)[1].sum() for t in ("Perf/collection_s", "Perf/learning_s")))
 
 
+def trained_iterations(policy: Path) -> int | None:
+    """Iterations behind a policy file: its checkpoint's iteration + 1 (None without the file)."""
+    import torch
+
+    if not policy.is_file():
+        return None
+    return int(torch.load(policy, map_location="cpu", weights_only=False)["iteration"]) + 1
+
+
+POLICY_OF = {"single_cluster_info": "single_cluster_info.pt", "single": "single.pt",
+             "curriculum": "curriculum.pt"}
+
+
 def member_runs(runs: Path) -> list[Path]:
     return sorted((runs / "multi").glob("cluster_*"), key=lambda p: int(p.name.split("_")[1]))
 
@@ -95,6 +108,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--results", type=Path, default=Path("results"))
+    ap.add_argument("--policies", type=Path, default=Path("policies"),
+                    help="the evaluated policy files: their checkpoint iteration is the budget reported")
     args = ap.parse_args()
     res = args.results
     iv = json.loads((res / "table_iv.json").read_text())["rows"]
@@ -143,8 +158,14 @@ def main() -> None:
         if not dirs:
             continue
         cfgs = [json.loads((d / "config.json").read_text()) for d in dirs]
-        its = sum(c["train_args"]["iterations"] for c in cfgs)
-        worlds = cfgs[0]["train_args"]["num_envs"]
+        files = ([args.policies / "multi" / f"{d.name}.pt" for d in dirs] if run == "multi"
+                 else [args.policies / POLICY_OF[run]])
+        trained = [trained_iterations(f) for f in files]
+        its = sum(t if t is not None else c["train_args"]["iterations"]
+                  for t, c in zip(trained, cfgs, strict=True))
+        worlds = str(cfgs[0]["train_args"]["num_envs"])
+        if "concurrent" in cfgs[0]:  # all members in one simulation of members x num_envs worlds
+            worlds += f" each, {cfgs[0]['concurrent']['members']} members in one simulation"
         gpu = cfgs[0].get("provenance", {}).get("device_name", "?")
         wall = sum(wall_clock_s(d) for d in dirs)
         paper_its = 3600 if run == "multi" else 5200

@@ -115,3 +115,24 @@ def test_no_nan_over_whole_episodes_of_grid_poses():
             break
     assert finished.all()
     assert torch.isfinite(env.episode_stats).all()
+
+
+def test_contact_gap_changes_no_solved_contact():
+    """MuJoCo solves only contacts at distance < 0 here, so Newton's 0.1 m detection gap only adds
+    contact records: with gap 0 the falls are bit-identical while the records drop ~30x."""
+    out = {}
+    for gap in (0.1, 0.0):
+        env = FallEnv(EnvConfig(world_count=4, auto_reset=False, seed=5, contact_gap=gap), device="cpu")
+        lo, hi = grid_pose_boxes(pose_grid(), noise=False)
+        ids = [0, 200, 400, 624]
+        env.set_pose_boxes(lo[ids], hi[ids], choice=np.arange(4, dtype=np.int32))
+        env.reset()
+        gen = torch.Generator().manual_seed(2)
+        records = []
+        for _ in range(12):  # ~1 s: through the impacts
+            obs, *_ = env.step(torch.rand(4, 14, generator=gen) * 2 - 1)
+            records.append(int(env.solver.mjw_data.nacon.numpy()[0]))
+        out[gap] = (obs.clone(), env.body_max_fz.clone(), np.mean(records))
+    torch.testing.assert_close(out[0.0][0], out[0.1][0], rtol=0, atol=0)
+    torch.testing.assert_close(out[0.0][1], out[0.1][1], rtol=0, atol=0)
+    assert out[0.1][2] > 10 * out[0.0][2], (out[0.1][2], out[0.0][2])

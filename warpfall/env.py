@@ -165,6 +165,8 @@ class FallEnv:
     impact-force peaks that converge with step size, while Featherstone needs ~2 kHz and XPBD's
     contact forces are noisy (``shared/notes/newton-1.8-notes.md``); its per-contact forces are
     the solver's constraint forces, not a penalty estimate, which is what a damage measure needs.
+    Contacts are detected at touching distance (``contact_gap`` 0): Newton's default 0.1 m gap
+    only recorded pairs that MuJoCo never solves, and cost 80 % of the step rate (docs/SPEED.md).
 
     **Action** ``(world_count, 14)``: normalised target joint speeds in ``[-1, 1]`` (clipped), times
     each joint's maximum speed (:func:`warpfall.robot.max_joint_speeds`, 3-4 rad/s). Each control

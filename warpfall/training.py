@@ -820,7 +820,8 @@ def continue_run(args: TrainArgs, world_size: int = 1) -> dict[str, Any]:
     if last > args.iterations - 1:
         raise TrainError(f"{args.run_dir} has run {last + 1} iterations, more than --iterations "
                          f"{args.iterations}; pass a larger --iterations")
-    if last < args.iterations - 1:
+    if last < args.iterations - 1 or record["train_args"]["iterations"] != args.iterations:
+        # a new total (also one that ends the run at its last checkpoint) is recorded
         runner = dict(record["train"]["runner"], max_iterations=args.iterations,
                       save_interval=args.save_interval, device=args.device)
         record["train"] = dict(record["train"], runner=runner)
