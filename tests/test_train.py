@@ -79,6 +79,15 @@ def test_single_run_writes_the_run_and_resumes(tmp_path, capsys):
     assert resumed["train_args"] == {**config["train_args"], "iterations": 3}
     assert resumed["env"] == config["env"] and len(resumed["resumes"]) == 1
 
+    # a run planned longer and stopped (here: config says 10, the last checkpoint is model_2) ends
+    # at its checkpoint with --iterations 3, and the record says 3: what the policy file holds
+    resumed["train_args"]["iterations"] = 10
+    (run / "config.json").write_text(json.dumps(resumed))
+    code, out = run_cli(["--resume", run, "--iterations", 3], capsys)
+    assert code == 0 and "has finished its 3 iterations" in out
+    assert json.loads((run / "config.json").read_text())["train_args"]["iterations"] == 3
+    assert torch.load(policy_file, weights_only=False)["iteration"] == 2
+
 
 def test_defaults_follow_the_paper_and_the_method(clustering_file, capsys):
     member = training.resolve_args(training.TrainArgs(mode="cluster", cluster=1, clustering=clustering_file,
