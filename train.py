@@ -6,6 +6,7 @@
     python train.py --mode single                    # one policy, random poses, 5200 its
     python train.py --mode single-cluster-info       # ... with the cluster id in the observation
     python train.py --mode curriculum                # scenarios 1..4, 5200 its
+    python train.py --mode single --randomized-joints 1 --iterations 500   # §IV-D: one joint random
     python train.py --resume runs/single             # continue a run with its stored config
 
 Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
@@ -74,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--clustering", type=Path, help="clustering file (default results/clusters.json)")
     ap.add_argument("--curriculum-threshold", type=float, metavar="N2", help="curriculum: next scenario "
                     f"when the mean r_eb <= this [N^2] (default {training.CURRICULUM_THRESHOLD:.3g})")
+    ap.add_argument("--randomized-joints", type=int, metavar="N", help="--mode single: randomise only the "
+                    "first N of the 4 pose joints, the rest at 0 (default 4; §IV-D's experiment: 1)")
     ap.add_argument("--curriculum-max-iterations", type=int, help="curriculum: iterations per scenario "
                     f"at most (default {training.CURRICULUM_MAX_ITERATIONS})")
     ap.add_argument("--save-interval", type=int, metavar="N",

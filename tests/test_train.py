@@ -22,7 +22,7 @@ from warpfall.env import EnvConfig
 from warpfall.evaluation import multi_method, single_method
 from warpfall.policies import load_actor
 from warpfall.ppo import load_policy, read_checkpoint
-from warpfall.scenarios import pose_grid, random_pose_box
+from warpfall.scenarios import pose_grid, random_pose_box, scenario_pose_ids
 
 _spec = importlib.util.spec_from_file_location("train", robot.ROOT / "train.py")
 train = importlib.util.module_from_spec(_spec)
@@ -201,6 +201,24 @@ def test_concurrent_members_train_in_one_simulation_and_resume(clustering_file, 
     assert code == 0 and "all 2 members have finished" in out
     code, err = run_cli(["--mode", "single", "--concurrent", *CPU], capsys)
     assert code == 2 and "--all-clusters" in err
+
+
+def test_randomized_joints_sets_the_single_policy_scenario(tmp_path, capsys):
+    """§IV-D's motivating experiment: --randomized-joints 1 draws joint 1 only, the rest at 0."""
+    args = training.resolve_args(training.TrainArgs(mode="single", randomized_joints=1, num_envs=8,
+                                                    mini_batch_size=48, device="cpu", run_dir=tmp_path))
+    assert training.method_name(args) == "single_j1"
+    env = training.make_env(args, training.env_config(args), {})
+    env.reset()
+    q = env._target_q.numpy()[:, :4]
+    assert np.ptp(q[:, 0]) > 0.5 and np.all(q[:, 1:] == 0.0)
+    grid = pose_grid()
+    ids = scenario_pose_ids(grid, 1)
+    assert len(ids) == 5 and np.all(grid.poses[ids, 1:] == 0.0) and len(scenario_pose_ids(grid, 4)) == 625
+    for argv, expected in (([*CPU, "--mode", "single", "--randomized-joints", 0], "must be 1..4"),
+                           ([*CPU, "--mode", "curriculum", "--randomized-joints", 2], "--mode single")):
+        code, err = run_cli(argv, capsys)
+        assert code == 2 and expected in err
 
 
 def test_single_cluster_info_appends_the_one_hot_cluster_id(clustering_file, tmp_path):

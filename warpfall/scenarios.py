@@ -60,6 +60,16 @@ def random_pose_box(grid: PoseGrid, joints: int = 4) -> tuple[np.ndarray, np.nda
     return _expand(lo4, hi4)
 
 
+def scenario_pose_ids(grid: PoseGrid, joints: int) -> np.ndarray:
+    """The grid poses of :func:`random_pose_box`'s scenario: joints past the first ``joints`` at the
+    grid value nearest 0 (0 itself on the paper's grid). ``joints = 4``: all 625 poses."""
+    if not 1 <= joints <= 4:
+        raise ValueError(f"joints to randomise must be 1..4, got {joints}")
+    zero = np.abs(grid.values).argmin(axis=1)  # (4,): index of the value nearest 0 per joint
+    keep = np.all(grid.indices[:, joints:] == zero[joints:], axis=1)
+    return np.flatnonzero(keep)
+
+
 def cluster_pose_boxes(grid: PoseGrid, pose_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Boxes of one cluster's grid poses, each its midpoint interval (paper §IV-A)."""
     lo, hi = grid_pose_boxes(grid, noise=True)

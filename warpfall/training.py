@@ -8,6 +8,8 @@ Methods (``TrainArgs.mode``):
 * ``single-cluster-info`` -- one policy, every reset a uniform random 4-joint pose, the cluster id
   of its nearest grid pose appended to the observation as a ``k``-wide one-hot (§IV-B), 5200 its.
 * ``single`` -- one policy, uniform random 4-joint poses, no cluster id (§IV-C), 5200 iterations.
+  ``randomized_joints`` < 4 draws only the first joints (the rest at 0): §IV-D's motivating
+  experiment (500 iterations with 1 joint against 4), named ``single_j<N>``.
 * ``curriculum`` -- one policy over scenarios 1..4 that randomise the first 1..4 pose joints (§IV-D),
   5200 iterations; see :class:`Curriculum` for the switching rule and its threshold.
 
@@ -154,6 +156,7 @@ class TrainArgs:
     save_interval: int = 50
     policy_out: Path | None = None
     concurrent: bool = False  # --all-clusters: all members in one simulation (warpfall.ppo.concurrent)
+    randomized_joints: int = 4  # single: the first N of the 4 pose joints drawn at random (§IV-D)
 
     def __post_init__(self) -> None:
         for name in ("run_dir", "clustering", "policy_out"):
@@ -185,6 +188,8 @@ def method_name(args: TrainArgs) -> str:
         return f"multi{suffix}" + ("" if args.cluster is None else f"/cluster_{args.cluster}")
     if args.mode == "single-cluster-info":
         return f"single_cluster_info{suffix}"
+    if args.mode == "single" and args.randomized_joints != 4:
+        return f"single_j{args.randomized_joints}"
     return args.mode
 
 
@@ -196,6 +201,12 @@ def _check_args(args: TrainArgs) -> None:
         raise TrainError("the multi-policy method needs exactly one of --cluster K and --all-clusters")
     if args.mode != "cluster" and (args.cluster is not None or args.all_clusters):
         raise TrainError(f"--cluster / --all-clusters select the multi-policy method, not --mode {args.mode}")
+    if not 1 <= args.randomized_joints <= 4:
+        raise TrainError(f"--randomized-joints must be 1..4 (of the 4 pose joints), "
+                         f"got {args.randomized_joints}")
+    if args.randomized_joints != 4 and args.mode != "single":
+        raise TrainError(f"--randomized-joints {args.randomized_joints} sets the scenario of --mode single, "
+                         f"not of --mode {args.mode}")
     if args.concurrent and not args.all_clusters:
         raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")
     if args.all_clusters and args.resume:
@@ -338,7 +349,7 @@ def apply_scenario(env: FallEnv, args: TrainArgs, scenario: dict[str, Any],
     elif args.mode == "curriculum":
         lo, hi = random_pose_box(grid, curriculum_stage)
     else:
-        lo, hi = random_pose_box(grid, 4)
+        lo, hi = random_pose_box(grid, args.randomized_joints if args.mode == "single" else 4)
     if args.mode == "single-cluster-info":
         env.set_cluster_lookup(grid.values, np.asarray(scenario["cluster_labels"], np.int64))
     env.set_pose_boxes(lo, hi, symmetric=True)
