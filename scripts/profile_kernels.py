@@ -32,14 +32,19 @@ def main() -> None:
     device = resolve_device(args.device)
     cuda = device.startswith("cuda")
     W = args.worlds or (4096 if cuda else 256)
-    env = FallEnv(EnvConfig(world_count=W, contact_gap=args.gap, use_graph=False), device=device)
-    env.set_pose_boxes(*random_pose_box(pose_grid(), 4), symmetric=True)
-    env.reset()
-    gen = torch.Generator(device=env.device).manual_seed(0)
-    acts = [torch.rand(W, env.num_actions, generator=gen, device=env.device) * 2 - 1
-            for _ in range(args.steps + 3)]
-    for a in acts[:3]:  # compile, and leave the upright start behind
-        env.step(a)
+    gen = torch.Generator(device="cuda" if cuda else "cpu").manual_seed(0)
+    acts = [torch.rand(W, 14, generator=gen, device=gen.device) * 2 - 1 for _ in range(args.steps + 3)]
+
+    def warm_env(use_graph: bool) -> FallEnv:
+        """Random 4-joint poses, three control steps taken: compiled, past the upright start."""
+        env = FallEnv(EnvConfig(world_count=W, contact_gap=args.gap, use_graph=use_graph), device=device)
+        env.set_pose_boxes(*random_pose_box(pose_grid(), 4), symmetric=True)
+        env.reset()
+        for a in acts[:3]:
+            env.step(a)
+        return env
+
+    env = warm_env(use_graph=False)
     substeps = args.steps * env.cfg.substeps
     times, counts = collections.defaultdict(float), collections.Counter()
     t0 = time.perf_counter()
@@ -78,11 +83,7 @@ def main() -> None:
           f"{1000 * kernel_s / substeps:.3f} ms of kernel time = "
           f"{W * substeps / kernel_s:,.0f} world-steps/s if launches cost nothing")
     if cuda:
-        graph_env = FallEnv(EnvConfig(world_count=W, contact_gap=args.gap), device=device)
-        graph_env.set_pose_boxes(*random_pose_box(pose_grid(), 4), symmetric=True)
-        graph_env.reset()
-        for a in acts[:3]:
-            graph_env.step(a)
+        graph_env = warm_env(use_graph=True)
         wp.synchronize_device(device)
         t0 = time.perf_counter()
         for a in acts[3:]:

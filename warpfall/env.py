@@ -89,7 +89,8 @@ def resolve_device(device: str | None) -> str:
     return device
 
 
-def load_robot_builder(path: Path = robot.USD_PATH, contact_gap: float = 0.0) -> newton.ModelBuilder:
+def load_robot_builder(path: Path = robot.USD_PATH,
+                       contact_gap: float = EnvConfig.contact_gap) -> newton.ModelBuilder:
     """One Miroki imported from USD with Newton's importer (MuJoCo attributes registered).
 
     ``contact_gap`` [m] is the detection distance of its collision shapes (see :class:`EnvConfig`).
@@ -359,6 +360,35 @@ class FallEnv:
         Each reset draws box ``choice[w]`` for world ``w`` (``-1`` or ``None``: a uniform random box),
         then every joint uniformly inside it; ``symmetric`` draws the right arm and mirrors it.
         """
+        lo, hi = self._checked_pose_boxes(lo, hi)
+        ch = np.full(self.world_count, -1, np.int32) if choice is None else np.asarray(choice, np.int32)
+        if ch.shape != (self.world_count,) or ch.max() >= lo.shape[0]:
+            raise ValueError(f"pose choice must be ({self.world_count},) ints in [-1, {lo.shape[0] - 1}]")
+        # choice -1: uniform over all P boxes (start 0, count P); choice c: box c, no draw
+        start = np.where(ch < 0, 0, ch)
+        count = np.where(ch < 0, lo.shape[0], 0)
+        self._upload_pose_boxes(lo, hi, start, count, symmetric)
+
+    def set_block_pose_boxes(self, blocks: list[tuple[np.ndarray, np.ndarray]],
+                             symmetric: bool = True) -> None:
+        """One set of pose boxes per block of worlds: ``world_count`` splits into ``len(blocks)``
+        equal, consecutive blocks, and block ``b`` draws uniformly among its own boxes
+        ``blocks[b] = (lo, hi)``, each ``(P_b, 14)`` [rad] (all members of a clustering in one
+        simulation, :mod:`warpfall.ppo.concurrent`).
+        """
+        B = len(blocks)
+        if B == 0 or self.world_count % B:
+            raise ValueError(f"{self.world_count} worlds do not split into {B} equal blocks")
+        lo, hi = self._checked_pose_boxes(
+            np.concatenate([np.atleast_2d(np.asarray(b[0], np.float32)) for b in blocks]),
+            np.concatenate([np.atleast_2d(np.asarray(b[1], np.float32)) for b in blocks]))
+        sizes = np.array([np.atleast_2d(b[0]).shape[0] for b in blocks])
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        per = self.world_count // B
+        self._upload_pose_boxes(lo, hi, np.repeat(starts, per), np.repeat(sizes, per), symmetric)
+
+    def _checked_pose_boxes(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``lo``/``hi`` as ``(P, 14)`` float32, or a ValueError naming the box and joint out of range."""
         lo = np.atleast_2d(np.asarray(lo, np.float32))
         hi = np.atleast_2d(np.asarray(hi, np.float32))
         if lo.shape != hi.shape or lo.ndim != 2 or lo.shape[1] != self.num_actions:
@@ -372,36 +402,17 @@ class FallEnv:
                 f"pose box {p}: joint {robot.ACTUATED_JOINTS[j]} = [{lo[p, j]:.4f}, {hi[p, j]:.4f}] rad "
                 f"is outside its range [{low[j] + 1e-6:.4f}, {up[j] - 1e-6:.4f}] rad"
             )
-        self._pose_lo = wp.array(lo, dtype=wp.float32, device=self.wp_device)
-        self._pose_hi = wp.array(hi, dtype=wp.float32, device=self.wp_device)
-        ch = np.full(self.world_count, -1, np.int32) if choice is None else np.asarray(choice, np.int32)
-        if ch.shape != (self.world_count,) or ch.max() >= lo.shape[0]:
-            raise ValueError(f"pose choice must be ({self.world_count},) ints in [-1, {lo.shape[0] - 1}]")
-        # choice -1: uniform over all P boxes (start 0, count P); choice c: box c, no draw
-        start = np.where(ch < 0, 0, ch).astype(np.int32)
-        count = np.where(ch < 0, lo.shape[0], 0).astype(np.int32)
-        self._pose_box_start = wp.array(start, dtype=wp.int32, device=self.wp_device)
-        self._pose_box_count = wp.array(count, dtype=wp.int32, device=self.wp_device)
-        self._symmetric = int(symmetric)
+        return lo, hi
 
-    def set_block_pose_boxes(self, blocks: list[tuple[np.ndarray, np.ndarray]],
-                             symmetric: bool = True) -> None:
-        """One set of pose boxes per block of worlds: ``world_count`` splits into ``len(blocks)``
-        equal, consecutive blocks, and block ``b`` draws uniformly among its own boxes
-        ``blocks[b] = (lo, hi)``, each ``(P_b, 14)`` [rad] (all members of a clustering in one
-        simulation, :mod:`warpfall.ppo.concurrent`).
-        """
-        B = len(blocks)
-        if B == 0 or self.world_count % B:
-            raise ValueError(f"{self.world_count} worlds do not split into {B} equal blocks")
-        lo = np.concatenate([np.atleast_2d(np.asarray(b[0], np.float32)) for b in blocks])
-        hi = np.concatenate([np.atleast_2d(np.asarray(b[1], np.float32)) for b in blocks])
-        self.set_pose_boxes(lo, hi, symmetric=symmetric)  # checks the shapes and the limits
-        sizes = np.array([np.atleast_2d(b[0]).shape[0] for b in blocks], np.int32)
-        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32)
-        per = self.world_count // B
-        self._pose_box_start = wp.array(np.repeat(starts, per), dtype=wp.int32, device=self.wp_device)
-        self._pose_box_count = wp.array(np.repeat(sizes, per), dtype=wp.int32, device=self.wp_device)
+    def _upload_pose_boxes(self, lo: np.ndarray, hi: np.ndarray, start: np.ndarray, count: np.ndarray,
+                           symmetric: bool) -> None:
+        """Checked boxes, and per world the range ``start + [0, count)`` its resets draw from."""
+        d = self.wp_device
+        self._pose_lo = wp.array(lo, dtype=wp.float32, device=d)
+        self._pose_hi = wp.array(hi, dtype=wp.float32, device=d)
+        self._pose_box_start = wp.array(np.asarray(start, np.int32), dtype=wp.int32, device=d)
+        self._pose_box_count = wp.array(np.asarray(count, np.int32), dtype=wp.int32, device=d)
+        self._symmetric = int(symmetric)
 
     def set_rng_keys(self, keys: np.ndarray) -> None:
         """Per-world keys ``(world_count,)`` of the random streams (default: the world index).
