@@ -7,6 +7,7 @@
     python train.py --mode single-cluster-info       # ... with the cluster id in the observation
     python train.py --mode curriculum                # scenarios 1..4, 5200 its
     python train.py --mode single --randomized-joints 1 --iterations 500   # §IV-D: one joint random
+    python train.py --motivating                     # §IV-D: 1 and 4 random joints, 500 its, together
     python train.py --resume runs/single             # continue a run with its stored config
 
 Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
@@ -57,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     method.add_argument("--cluster", type=int, metavar="K", help="train the policy of cluster K")
     method.add_argument("--all-clusters", action="store_true", help="train every cluster's policy")
     method.add_argument("--mode", choices=training.MODES[1:], help="a baseline method")
+    method.add_argument("--motivating", action="store_true", help="§IV-D's experiment: the single policy "
+                        "with 1 and with 4 randomised joints (single_j1, single_j4), "
+                        f"{training.MOTIVATING_ITERATIONS} iterations each, in one simulation of "
+                        "2 x num_envs worlds (runs/motivating, policies/motivating)")
     ap.add_argument("--concurrent", action="store_true", help="with --all-clusters: train every member at "
                     "once in one simulation of k x num_envs worlds (warpfall/ppo/concurrent.py)")
     ap.add_argument("--k", type=int, help="clustering size (default: the clustering's medium size, 12)")

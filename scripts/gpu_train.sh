@@ -11,7 +11,8 @@
 #                  Table III members of k = 4 and 52 (M iterations), one after another (five
 #                  processes side by side on one GPU were 3x slower each: docs/SPEED.md)
 #   motivating N E: §IV-D's experiment: the single policy with 1 and with 4 randomised joints, N
-#                  iterations each, TΔM of each on its own poses (5 and 625), E episodes per pose;
+#                  iterations each, trained concurrently (one simulation of 2 x 4096 worlds), TΔM
+#                  of each on its own poses (5 and 625), E episodes per pose;
 #                  writes $OUT/motivating.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
@@ -78,20 +79,16 @@ print(c['large'], c['small'], c['medium'])")
   ;;
 motivating)
   mkdir -p $P/motivating runs/results
-  for j in 1 4; do
-    d=runs/motivating_j$j
-    where=$([ -f $d/config.json ] && echo "--resume $d" || echo "--run-dir $d")
-    python train.py $where --mode single --randomized-joints $j --iterations "$n" --save-interval 10 \
-      --policy-out $P/motivating/single_j$j.pt 2>&1 | quiet | grep -v "^PPO" | tail -2
-    stamp "single_j$j, $n iterations"
-  done
+  python train.py --motivating --iterations "$n" --save-interval 10 --run-dir runs/motivating \
+    --policy-out $P/motivating 2>&1 | quiet | grep -v "^PPO" | tail -4
+  stamp "single_j1 and single_j4 concurrently, $n iterations each"
   ids1=$(python -c "from warpfall.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
   python evaluate.py --all-poses --method "single_j1=$P/motivating/single_j1.pt" --poses $ids1 --episodes "$m" \
     --out runs/results/motivating_j1 --no-progress 2>&1 | grep "^|"
   python evaluate.py --all-poses --method "single_j4=$P/motivating/single_j4.pt" --episodes "$m" \
     --out runs/results/motivating_j4 --no-progress 2>&1 | grep "^|"
   stamp "evaluated"
-  tar czf "$OUT/motivating.tgz" $P/motivating runs/motivating_j*/config.json runs/motivating_j*/events.* runs/results/motivating_j*
+  tar czf "$OUT/motivating.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.* runs/results/motivating_j*
   ;;
 pack)
   tar czf "$OUT/train.tgz" $P runs/*/config.json runs/*/events.* runs/multi/*/config.json runs/multi/*/events.* \

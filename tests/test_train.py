@@ -221,6 +221,42 @@ def test_randomized_joints_sets_the_single_policy_scenario(tmp_path, capsys):
         assert code == 2 and expected in err
 
 
+def test_motivating_trains_one_and_four_random_joints_together(tmp_path, capsys, monkeypatch):
+    """--motivating: single_j1 and single_j4 in one env of 2 x 8 worlds, block 0 drawing joint 1
+    only and block 1 all four; own run directories and policy files; a rerun continues both."""
+    envs = []
+
+    class RecordedEnv(training.FallEnv):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            envs.append(self)
+
+    monkeypatch.setattr(training, "FallEnv", RecordedEnv)
+    argv = ["--motivating", "--run-dir", tmp_path, *CPU]
+    code, out = run_cli([*argv, "--iterations", 1], capsys)
+    assert code == 0, out
+    assert "2 runs concurrently (single_j1, single_j4)" in out and "2 x 8 worlds" in out
+    for block, joints in enumerate(training.MOTIVATING_JOINTS):
+        run = tmp_path / f"single_j{joints}"
+        config = json.loads((run / "config.json").read_text())
+        assert config["concurrent"] == {"members": 2, "block": block, "member": block}
+        assert config["train_args"]["randomized_joints"] == joints and config["train_args"]["seed"] == 1
+        assert config["env"]["world_count"] == 8 and (run / "model_0.pt").is_file()
+        assert single_method(f"single_j{joints}", tmp_path / "policies" / f"single_j{joints}.pt", "cpu", None)
+    (env,) = envs
+    env.reset()
+    q = env._target_q.numpy()[:, :4]  # the drawn poses: block 0 = worlds 0..7, block 1 = 8..15
+    assert np.all(q[:8, 1:] == 0.0) and np.ptp(q[:8, 0]) > 0.3
+    assert all(np.ptp(q[8:, j]) > 0.05 for j in range(4))
+    code, out = run_cli([*argv, "--iterations", 2], capsys)  # a new total: both resume
+    assert code == 0, out
+    assert all((tmp_path / f"single_j{j}" / "model_1.pt").is_file() for j in training.MOTIVATING_JOINTS)
+    code, out = run_cli([*argv, "--iterations", 2], capsys)
+    assert code == 0 and "all 2 runs have finished" in out
+    code, err = run_cli(["--motivating", "--randomized-joints", 2, *CPU], capsys)
+    assert code == 2 and "--motivating" in err
+
+
 def test_single_cluster_info_appends_the_one_hot_cluster_id(clustering_file, tmp_path):
     args = training.resolve_args(training.TrainArgs(
         mode="single-cluster-info", clustering=clustering_file, num_envs=6, mini_batch_size=36,

@@ -9,7 +9,8 @@ Methods (``TrainArgs.mode``):
   of its nearest grid pose appended to the observation as a ``k``-wide one-hot (§IV-B), 5200 its.
 * ``single`` -- one policy, uniform random 4-joint poses, no cluster id (§IV-C), 5200 iterations.
   ``randomized_joints`` < 4 draws only the first joints (the rest at 0): §IV-D's motivating
-  experiment (500 iterations with 1 joint against 4), named ``single_j<N>``.
+  experiment (500 iterations with 1 joint against 4), named ``single_j<N>``. ``motivating`` trains
+  both settings of that experiment together (:func:`train_motivating`).
 * ``curriculum`` -- one policy over scenarios 1..4 that randomise the first 1..4 pose joints (§IV-D),
   5200 iterations; see :class:`Curriculum` for the switching rule and its threshold.
 
@@ -91,6 +92,8 @@ BASELINE_ITERATIONS = 5200  # §IV-B, C, D
 CURRICULUM_SCENARIOS = 4
 CURRICULUM_MAX_ITERATIONS = 1200  # §IV-D: per scenario
 CURRICULUM_THRESHOLD = 3.0e6  # [N^2]: see Curriculum
+MOTIVATING_ITERATIONS = 500  # §IV-D: "trained a policy for 500 episodes in two settings"
+MOTIVATING_JOINTS = (1, 4)  # §IV-D: only the first joint randomised, and all four
 CPU_NUM_ENVS = 16  # default on a machine without CUDA (a smoke-sized run)
 CPU_MINI_BATCH = 96  # 16 envs * 24 steps / 4 mini-batches
 DEFAULT_CLUSTERING = robot.ROOT / "results" / "clusters.json"
@@ -104,7 +107,7 @@ R_EB_SCALAR = "Episode/r_eb"  # the runner's per-iteration mean r_eb of finished
 
 # TrainArgs fields a resumed run may change; every other field must match the stored config.
 RESUMABLE = ("iterations", "device", "save_interval", "policy_out")
-_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters", "concurrent")
+_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters", "concurrent", "motivating")
 
 
 class TrainError(Exception):
@@ -157,6 +160,7 @@ class TrainArgs:
     policy_out: Path | None = None
     concurrent: bool = False  # --all-clusters: all members in one simulation (warpfall.ppo.concurrent)
     randomized_joints: int = 4  # single: the first N of the 4 pose joints drawn at random (§IV-D)
+    motivating: bool = False  # §IV-D's experiment: single_j1 and single_j4 in one simulation
 
     def __post_init__(self) -> None:
         for name in ("run_dir", "clustering", "policy_out"):
@@ -207,6 +211,11 @@ def _check_args(args: TrainArgs) -> None:
     if args.randomized_joints != 4 and args.mode != "single":
         raise TrainError(f"--randomized-joints {args.randomized_joints} sets the scenario of --mode single, "
                          f"not of --mode {args.mode}")
+    if args.motivating and (args.mode != "single" or args.randomized_joints != 4 or args.resume
+                            or args.concurrent):
+        raise TrainError("--motivating trains the single policy with 1 and with 4 randomised joints, "
+                         "concurrently, and resumes by itself: drop --mode, --randomized-joints, "
+                         "--concurrent and --resume")
     if args.concurrent and not args.all_clusters:
         raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")
     if args.all_clusters and args.resume:
@@ -281,6 +290,8 @@ def args_from_cli(given: dict[str, Any]) -> TrainArgs:
     given = dict(given)
     if given.get("cluster") is not None or given.get("all_clusters"):
         given.setdefault("mode", "cluster")
+    if given.get("motivating"):
+        given.setdefault("mode", "single")
     resume_dir = given.pop("resume", None)
     if resume_dir is None:
         if "mode" not in given:
@@ -340,19 +351,23 @@ def train_config(args: TrainArgs) -> TrainConfig:
     )
 
 
+def pose_boxes(args: TrainArgs, scenario: dict[str, Any], curriculum_stage: int = 1
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The initial-pose boxes ``lo``/``hi`` ``(P, 14)`` [rad] of ``args.mode``'s scenario."""
+    grid = pose_grid()
+    if args.mode == "cluster":
+        return cluster_pose_boxes(grid, np.asarray(scenario["pose_ids"], np.int64))
+    if args.mode == "curriculum":
+        return random_pose_box(grid, curriculum_stage)
+    return random_pose_box(grid, args.randomized_joints if args.mode == "single" else 4)
+
+
 def apply_scenario(env: FallEnv, args: TrainArgs, scenario: dict[str, Any],
                    curriculum_stage: int = 1) -> None:
     """Set the initial-pose boxes (and the cluster lookup) of ``env`` for ``args.mode``."""
-    grid = pose_grid()
-    if args.mode == "cluster":
-        lo, hi = cluster_pose_boxes(grid, np.asarray(scenario["pose_ids"], np.int64))
-    elif args.mode == "curriculum":
-        lo, hi = random_pose_box(grid, curriculum_stage)
-    else:
-        lo, hi = random_pose_box(grid, args.randomized_joints if args.mode == "single" else 4)
     if args.mode == "single-cluster-info":
-        env.set_cluster_lookup(grid.values, np.asarray(scenario["cluster_labels"], np.int64))
-    env.set_pose_boxes(lo, hi, symmetric=True)
+        env.set_cluster_lookup(pose_grid().values, np.asarray(scenario["cluster_labels"], np.int64))
+    env.set_pose_boxes(*pose_boxes(args, scenario, curriculum_stage), symmetric=True)
 
 
 _ENVS: dict[str, FallEnv] = {}
@@ -619,6 +634,8 @@ def train(args: TrainArgs) -> list[Path]:
     """
     if args.all_clusters:
         return train_all_clusters(args)
+    if args.motivating:
+        return train_motivating(args)
     owns_group = not distributed.active()
     info = distributed.init_distributed(args.device)  # no-op in a single process
     if info.distributed:
@@ -705,34 +722,77 @@ def member_run(args: TrainArgs, root: TrainArgs, clustering: Clustering, folder:
         policy_out=folder / f"cluster_{member}.pt",
     )
     resolved = resolve_args(member_args, clustering)
-    if not (resolved.run_dir / CONFIG_FILE).is_file() or args.overwrite:
-        return resolved, "new"
+    return resolved, run_state(resolved, args.overwrite, "--all-clusters")
+
+
+def run_state(resolved: TrainArgs, overwrite: bool, context: str) -> str:
+    """``"new"``, ``"started"`` or ``"finished"``: the state of one run of a set in its run directory
+    (a started one must have the settings asked for now, else :class:`TrainError`)."""
+    if not (resolved.run_dir / CONFIG_FILE).is_file() or overwrite:
+        return "new"
     stored = TrainArgs.from_json(read_config(resolved.run_dir)["train_args"])
-    _refuse_changes(stored, resolved, f"--all-clusters: {resolved.run_dir}")
+    _refuse_changes(stored, resolved, f"{context}: {resolved.run_dir}")
     if final_checkpoint(resolved).is_file() and resolved.policy_out.is_file():
-        return resolved, "finished"
-    return resolved, "started"
+        return "finished"
+    return "started"
 
 
 def train_members_concurrently(args: TrainArgs, root: TrainArgs, clustering: Clustering,
                                folder: Path) -> list[Path]:
     """``--all-clusters --concurrent``: the ``k`` members in one simulation of ``k x num_envs``
-    worlds (:class:`~warpfall.ppo.concurrent.ConcurrentRunner`), block ``K`` drawing member ``K``'s
-    poses. Each member keeps its own run directory, checkpoints and policy file, as in a sequential
-    run; its ``config.json`` records ``"concurrent": {"members": k, "block": K}``. An interrupted
-    set resumes when every unfinished member has reached the same checkpoint.
-    """
+    worlds (:func:`train_concurrently`), block ``K`` drawing member ``K``'s poses."""
     runs = [member_run(args, root, clustering, folder, m) for m in range(root.k)]
+    return train_concurrently(runs, [f"member {m}" for m in range(root.k)], "members", "--concurrent")
+
+
+def train_motivating(args: TrainArgs) -> list[Path]:
+    """§IV-D's motivating experiment: the single policy with only the first pose joint randomised
+    (``single_j1``) and with all four (``single_j4``), 500 iterations each by default, trained
+    together in one simulation of ``2 x num_envs`` worlds (:func:`train_concurrently`), both with
+    ``seed``, so that they start from the same weights and differ only in their poses.
+
+    Run directories ``<run_dir>/single_j<N>`` (default ``runs/motivating``); policy files
+    ``<policy_out>/single_j<N>.pt`` (default ``policies/motivating``, or ``<run_dir>/policies`` for
+    a given ``run_dir``). Running it again continues both runs from their checkpoints.
+    """
+    if distributed.dist_info(args.device).distributed:
+        raise TrainError("--motivating runs both settings in one process; start it without torchrun")
+    _check_args(args)
+    base = args.run_dir or RUNS / "motivating"
+    folder = args.policy_out or (POLICIES / "motivating" if args.run_dir is None else base / "policies")
+    runs = []
+    for joints in MOTIVATING_JOINTS:
+        one = dataclasses.replace(args, motivating=False, randomized_joints=joints,
+                                  iterations=args.iterations or MOTIVATING_ITERATIONS,
+                                  run_dir=base / f"single_j{joints}",
+                                  policy_out=folder / f"single_j{joints}.pt")
+        resolved = resolve_args(one)
+        runs.append((resolved, run_state(resolved, args.overwrite, "--motivating")))
+    return train_concurrently(runs, [f"single_j{j}" for j in MOTIVATING_JOINTS], "runs", "--motivating")
+
+
+def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what: str,
+                       flag: str) -> list[Path]:
+    """Train the resolved runs ``runs`` (with their :func:`run_state`) together in one simulation of
+    ``len(runs) x num_envs`` worlds (:class:`~warpfall.ppo.concurrent.ConcurrentRunner`), block ``b``
+    drawing the poses of the ``b``-th unfinished run (:func:`pose_boxes`); returns every run's policy
+    file. The runs must share their env settings but the seed (cluster members, or single policies
+    of different pose scenarios). Each keeps its own run directory, checkpoints and policy file, as
+    when trained alone; its ``config.json`` records ``"concurrent": {"members": n, "block": b,
+    "member": m}`` (``m``: its index in ``runs``). Finished runs are skipped; the unfinished ones
+    resume together when all have started (they then stand at the same checkpoint).
+    """
     todo = [(m, a, state) for m, (a, state) in enumerate(runs) if state != "finished"]
     if not todo:
-        log(f"all {root.k} members have finished")
+        log(f"all {len(runs)} {what} have finished")
         return [a.policy_out for a, _ in runs]
     states = {state for _, _, state in todo}
     if len(states) > 1:
-        raise TrainError("--concurrent: some unfinished members have started and others not "
-                         f"({[m for m, _, s in todo if s == 'started']} started); continue without "
-                         "--concurrent, or pass --overwrite")
+        raise TrainError(f"{flag}: some unfinished {what} have started and others not "
+                         f"({[names[m] for m, _, s in todo if s == 'started']} started); continue them "
+                         "one by one, or pass --overwrite")
     started = states == {"started"}
+    root = todo[0][1]
     records = []
     for m, a, _ in todo:
         record = continue_run(a) if started else new_run(a)
@@ -742,16 +802,15 @@ def train_members_concurrently(args: TrainArgs, root: TrainArgs, clustering: Clu
     env_cfg = dataclasses.replace(env_config_from(records[0]), world_count=len(todo) * root.num_envs,
                                   seed=root.seed)
     env = FallEnv(env_cfg, device=root.device)
-    grid = pose_grid()
-    env.set_block_pose_boxes([cluster_pose_boxes(grid, np.asarray(r["scenario"]["pose_ids"], np.int64))
-                              for r in records], symmetric=True)
+    blocks = [pose_boxes(a, r["scenario"]) for (_, a, _), r in zip(todo, records, strict=True)]
+    env.set_block_pose_boxes(blocks, symmetric=True)
     runner = ConcurrentRunner(env, [TrainConfig.from_dict(r["train"]) for r in records],
                               [a.run_dir for _, a, _ in todo], device=env.device)
     if started:
         runner.resume()
         env.cfg.seed = root.seed + runner.iteration  # new episodes, not a replay
-    log(f"{len(todo)} members concurrently: iterations {runner.iteration}..{root.iterations - 1}, "
-        f"{len(todo)} x {root.num_envs} worlds on {root.device}")
+    log(f"{len(todo)} {what} concurrently ({', '.join(names[m] for m, _, _ in todo)}): iterations "
+        f"{runner.iteration}..{root.iterations - 1}, {len(todo)} x {root.num_envs} worlds on {root.device}")
     try:
         runner.learn(root.iterations - runner.iteration)
     finally:
