@@ -12,7 +12,8 @@
 #                  processes side by side on one GPU were 3x slower each: docs/SPEED.md)
 #   motivating N E: §IV-D's experiment: the single policy with 1 and with 4 randomised joints, N
 #                  iterations each, trained concurrently (one simulation of 2 x 4096 worlds), TΔM
-#                  of each on its own poses (5 and 625), E episodes per pose;
+#                  of each on its own poses (5 and 625), E episodes per pose; T=<s> in the
+#                  environment ends the training after T s at the checkpoint it then saves;
 #                  writes $OUT/motivating.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
@@ -79,9 +80,13 @@ print(c['large'], c['small'], c['medium'])")
   ;;
 motivating)
   mkdir -p $P/motivating runs/results
-  python train.py --motivating --iterations "$n" --save-interval 10 --run-dir runs/motivating \
-    --policy-out $P/motivating 2>&1 | quiet | grep -v "^PPO" | tail -4
-  stamp "single_j1 and single_j4 concurrently, $n iterations each"
+  mot=(python train.py --motivating --save-interval 10 --run-dir runs/motivating --policy-out $P/motivating)
+  # SIGINT after T s: the runner ends the iteration and saves both runs; they are then ended there
+  timeout -s INT -k 60 "${T:-100000}" "${mot[@]}" --iterations "$n" 2>&1 | quiet | grep -v "^PPO" | tail -4
+  last=$(ls runs/motivating/single_j4 | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1)
+  [ "$last" -lt $(( n - 1 )) ] && "${mot[@]}" --iterations $(( last + 1 )) 2>&1 | quiet | tail -3
+  stamp "single_j1 and single_j4 concurrently, $(( last + 1 )) of $n iterations each"
+  tar czf "$OUT/motivating_train.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.*
   ids1=$(python -c "from warpfall.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
   python evaluate.py --all-poses --method "single_j1=$P/motivating/single_j1.pt" --poses $ids1 --episodes "$m" \
     --out runs/results/motivating_j1 --no-progress 2>&1 | grep "^|"

@@ -248,10 +248,16 @@ def test_motivating_trains_one_and_four_random_joints_together(tmp_path, capsys,
     q = env._target_q.numpy()[:, :4]  # the drawn poses: block 0 = worlds 0..7, block 1 = 8..15
     assert np.all(q[:8, 1:] == 0.0) and np.ptp(q[:8, 0]) > 0.3
     assert all(np.ptp(q[8:, j]) > 0.05 for j in range(4))
-    code, out = run_cli([*argv, "--iterations", 2], capsys)  # a new total: both resume
+    code, out = run_cli([*argv, "--iterations", 3], capsys)  # a new total: both resume
     assert code == 0, out
-    assert all((tmp_path / f"single_j{j}" / "model_1.pt").is_file() for j in training.MOTIVATING_JOINTS)
-    code, out = run_cli([*argv, "--iterations", 2], capsys)
+    assert all((tmp_path / f"single_j{j}" / "model_2.pt").is_file() for j in training.MOTIVATING_JOINTS)
+    for j in training.MOTIVATING_JOINTS:  # as if stopped after their checkpoint of iteration 0
+        (tmp_path / "policies" / f"single_j{j}.pt").unlink()
+        (tmp_path / f"single_j{j}" / "model_2.pt").unlink()
+    code, out = run_cli([*argv, "--iterations", 1], capsys)  # ended there: exported, no env built
+    assert code == 0 and "2 runs have run their 1 iterations" in out and len(envs) == 2, out
+    assert all((tmp_path / "policies" / f"single_j{j}.pt").is_file() for j in training.MOTIVATING_JOINTS)
+    code, out = run_cli([*argv, "--iterations", 1], capsys)
     assert code == 0 and "all 2 runs have finished" in out
     code, err = run_cli(["--motivating", "--randomized-joints", 2, *CPU], capsys)
     assert code == 2 and "--motivating" in err

@@ -799,6 +799,9 @@ def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what
         record["concurrent"] = {"members": len(todo), "block": len(records), "member": m}
         write_config(a.run_dir, record)
         records.append(record)
+    if started and all(last_iteration(a.run_dir) == a.iterations - 1 for _, a, _ in todo):
+        log(f"{len(todo)} {what} have run their {root.iterations} iterations")  # e.g. a new, smaller total
+        return [finish(a, record) for (_, a, _), record in zip(todo, records, strict=True)]
     env_cfg = dataclasses.replace(env_config_from(records[0]), world_count=len(todo) * root.num_envs,
                                   seed=root.seed)
     env = FallEnv(env_cfg, device=root.device)
