@@ -67,6 +67,8 @@ def trained_iterations(policy: Path) -> int | None:
     return int(torch.load(policy, map_location="cpu", weights_only=False)["iteration"]) + 1
 
 
+PAPER_MOTIVATING = {1: 45.0, 4: 21.0}  # §IV-D: TΔM % after 500 iterations, 1 / all 4 joints randomised
+MOTIVATING_ITERATIONS = 500
 POLICY_OF = {"single_cluster_info": "single_cluster_info.pt", "single": "single.pt",
              "curriculum": "curriculum.pt"}
 
@@ -92,6 +94,12 @@ def plot_curves(runs: Path, out: Path) -> Path:
     for i, run in enumerate(member_runs(runs)):
         x, y = scalars(run, "Train/mean_episode_return")
         ax2.plot(x, y, color="tab:blue", alpha=0.5, lw=1, label="multi-policy members" if i == 0 else None)
+    for joints, color in ((1, "tab:purple"), (4, "tab:brown")):  # §IV-D's motivating experiment
+        run, label = runs / "motivating" / f"single_j{joints}", f"single, {joints} random joint(s) (§IV-D)"
+        for ax, tag in ((ax1, "Episode/mcf"), (ax2, "Train/mean_episode_return")):
+            x, y = scalars(run, tag)
+            if len(x):
+                ax.plot(x, y, color=color, lw=1.2, ls="--", label=label)
     ax1.set(xlabel="PPO iteration", ylabel="mean episode Mcf [N]", title="peak contact force while training")
     ax2.set(xlabel="PPO iteration", ylabel="mean episode return", title="return (Table II reward)")
     for a in (ax1, ax2):
@@ -102,6 +110,34 @@ def plot_curves(runs: Path, out: Path) -> Path:
     fig.savefig(tmp, dpi=110)
     tmp.replace(out)
     return out
+
+
+def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
+    """§IV-D's motivating experiment: ``res/motivating/j<N>/table_iv.json`` beside the paper's TΔM."""
+    rows = []
+    for joints, paper in PAPER_MOTIVATING.items():
+        table = res / "motivating" / f"j{joints}" / "table_iv.json"
+        if not table.is_file():
+            continue
+        r = json.loads(table.read_text())["rows"][f"single_j{joints}"]
+        meta = json.loads(table.with_name("table_iv.meta.json").read_text())
+        run = runs / "motivating" / f"single_j{joints}"
+        its = trained_iterations(policies / "motivating" / f"single_j{joints}.pt")
+        gpu = json.loads((run / "config.json").read_text()).get("provenance", {}).get("device_name", "?") \
+            if (run / "config.json").is_file() else "?"
+        tdm = f"{fmt(100 * r['TdM'])} [{fmt(100 * r['TdM_ci_low'])}, {fmt(100 * r['TdM_ci_high'])}]"
+        rows.append(f"| {joints} | {r['num_poses']} x {meta['episodes']} | {its} | {MOTIVATING_ITERATIONS} | "
+                    f"{tdm} | {paper:+.0f} | {fmt(100 * r['TS'], '.1f')} | "
+                    f"{wall_clock_s(run) / 60:.1f} min ({gpu}) |")
+    if not rows:
+        return []
+    return ["", "## §IV-D: one randomised joint against four", "",
+            "The single policy trained with only the first pose joint randomised (the rest at 0) and with "
+            "all four, both trained together in one simulation (`python train.py --motivating`), each "
+            "evaluated on its own poses (the 5 grid poses of its scenario, and all 625).", "",
+            "| randomised joints | poses x episodes | iterations (ours) | iterations (paper) | TΔM (%) ours "
+            "[95% CI] | TΔM (%) paper | TS (%) ours | GPU time, ours (its share of the simulation) |",
+            "|---:|---|---:|---:|---|---:|---:|---|", *rows]
 
 
 def main() -> None:
@@ -171,6 +207,7 @@ def main() -> None:
         paper_its = 3600 if run == "multi" else 5200
         lines.append(f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
                      f"{PAPER_DAYS[name]} days |")
+    lines += motivating_section(args.runs, res, args.policies)
     lines += ["", f"![training curves]({curves.name})", ""]
     notes = res / "REPORT_notes.md"  # the hand-written reading of the numbers above
     if notes.is_file():
