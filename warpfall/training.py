@@ -795,10 +795,8 @@ def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what
     root = todo[0][1]
     records = []
     for m, a, _ in todo:
-        record = continue_run(a) if started else new_run(a)
-        record["concurrent"] = {"members": len(todo), "block": len(records), "member": m}
-        write_config(a.run_dir, record)
-        records.append(record)
+        extra = {"concurrent": {"members": len(todo), "block": len(records), "member": m}}
+        records.append(continue_run(a, extra=extra) if started else new_run(a, extra=extra))
     if started and all(last_iteration(a.run_dir) == a.iterations - 1 for _, a, _ in todo):
         log(f"{len(todo)} {what} have run their {root.iterations} iterations")  # e.g. a new, smaller total
         return [finish(a, record) for (_, a, _), record in zip(todo, records, strict=True)]
@@ -861,23 +859,27 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
     return distributed.run_on_main(finish, args, record)
 
 
-def new_run(args: TrainArgs, world_size: int = 1) -> dict[str, Any]:
+def new_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Everything checked, then a fresh run directory with its ``config.json``; returns the record.
 
-    ``world_size`` > 1 (data-parallel ranks) is recorded as ``world_size``.
+    ``world_size`` > 1 (data-parallel ranks) is recorded as ``world_size``; ``extra`` entries are
+    added to the record (a concurrent run's ``concurrent``).
     """
     clustering = load_args_clustering(args) if uses_clustering(args.mode) else None
     scenario = scenario_data(args, clustering)
     record = config_record(args, scenario, env_config(args), train_config(args))
     if world_size > 1:
         record["world_size"] = world_size
+    record.update(extra or {})
     prepare_run_dir(args.run_dir, args.overwrite)
     write_config(args.run_dir, record)
     return record
 
 
-def continue_run(args: TrainArgs, world_size: int = 1) -> dict[str, Any]:
-    """The stored record of a run to resume, updated with the resumable settings of ``args``.
+def continue_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | None = None
+                 ) -> dict[str, Any]:
+    """The stored record of a run to resume, updated with the resumable settings of ``args`` and
+    the ``extra`` entries (written only when something changed).
 
     A data-parallel run may be resumed with another number of ranks (``world_size``): a warning only.
     """
@@ -893,6 +895,8 @@ def continue_run(args: TrainArgs, world_size: int = 1) -> dict[str, Any]:
     if last > args.iterations - 1:
         raise TrainError(f"{args.run_dir} has run {last + 1} iterations, more than --iterations "
                          f"{args.iterations}; pass a larger --iterations")
+    changed = any(record.get(key) != value for key, value in (extra or {}).items())
+    record.update(extra or {})
     if last < args.iterations - 1 or record["train_args"]["iterations"] != args.iterations:
         # a new total (also one that ends the run at its last checkpoint) is recorded
         runner = dict(record["train"]["runner"], max_iterations=args.iterations,
@@ -903,5 +907,7 @@ def continue_run(args: TrainArgs, world_size: int = 1) -> dict[str, Any]:
                                  else {**provenance(args.device), "world_size": world_size})
         if world_size > 1 or "world_size" in record:
             record["world_size"] = world_size
+        changed = True
+    if changed:
         write_config(args.run_dir, record)
     return record
