@@ -1,6 +1,7 @@
 """K independent PPO learners trained together in one simulation of K x N worlds (issue 9).
 
-The members of a multi-policy set are independent trainings that differ only in their initial poses.
+The members of a multi-policy set are independent trainings that differ only in their initial poses
+(and so are §IV-D's two single policies, ``train.py --motivating``).
 One simulation of ``K * N`` worlds keeps the GPU busier than K simulations of ``N`` worlds run one
 after the other, and the K policies act through one batched forward pass per step.
 
