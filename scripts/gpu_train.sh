@@ -84,6 +84,7 @@ motivating)
   # SIGINT after T s: the runner ends the iteration and saves both runs; they are then ended there
   timeout -s INT -k 60 "${T:-100000}" "${mot[@]}" --iterations "$n" 2>&1 | quiet | grep -v "^PPO" | tail -4
   last=$(ls runs/motivating/single_j4 | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1)
+  [ -n "$last" ] || { echo "motivating: no checkpoint in runs/motivating/single_j4 (raise T)"; exit 1; }
   [ "$last" -lt $(( n - 1 )) ] && "${mot[@]}" --iterations $(( last + 1 )) 2>&1 | quiet | tail -3
   stamp "single_j1 and single_j4 concurrently, $(( last + 1 )) of $n iterations each"
   tar czf "$OUT/motivating_train.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.*

@@ -799,7 +799,18 @@ def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what
         records.append(continue_run(a, extra=extra) if started else new_run(a, extra=extra))
     if started and all(last_iteration(a.run_dir) == a.iterations - 1 for _, a, _ in todo):
         log(f"{len(todo)} {what} have run their {root.iterations} iterations")  # e.g. a new, smaller total
-        return [finish(a, record) for (_, a, _), record in zip(todo, records, strict=True)]
+    else:
+        _learn_concurrently(todo, records, names, what, started)
+    for (_, a, _), record in zip(todo, records, strict=True):
+        finish(a, record)
+    return [a.policy_out for a, _ in runs]
+
+
+def _learn_concurrently(todo: list[tuple[int, TrainArgs, str]], records: list[dict[str, Any]],
+                        names: list[str], what: str, started: bool) -> None:
+    """The simulation of ``len(todo)`` blocks and the runners of :func:`train_concurrently`, trained
+    (or resumed, ``started``) to the runs' ``iterations``."""
+    root = todo[0][1]
     env_cfg = dataclasses.replace(env_config_from(records[0]), world_count=len(todo) * root.num_envs,
                                   seed=root.seed)
     env = FallEnv(env_cfg, device=root.device)
@@ -816,9 +827,6 @@ def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what
         runner.learn(root.iterations - runner.iteration)
     finally:
         runner.close()
-    for (_, a, _), record in zip(todo, records, strict=True):
-        finish(a, record)
-    return [a.policy_out for a, _ in runs]
 
 
 def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = None) -> Path:
