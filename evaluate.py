@@ -29,6 +29,7 @@ from warpfall.evaluation import (
     PAPER_METHODS,
     Method,
     evaluate_methods,
+    fault_note,
     multi_method,
     single_method,
     write_outputs,
@@ -90,6 +91,13 @@ def table_iv_methods(args, device, clustering) -> list[Method]:
     return out
 
 
+def warn_faults(result: dict) -> None:
+    """Episodes the simulator lost (non-finite state), on stderr; they are also in the meta file."""
+    note = fault_note(result)
+    if note:
+        print("warning: simulation faults\n" + note, file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
@@ -124,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             meta = provenance(device, episodes=episodes, seed=args.seed, poses=int(ids.size),
                               wall_s=round(time.perf_counter() - t0, 1), model_id=robot.model_id())
             write_outputs(args.out, "table_iv", grid, result, "iv", meta)
+            warn_faults(result)
             rows = {n: r["comparison"] for n, r in result["methods"].items()}
             print(format_table(rows, kind="iv"))
         else:
@@ -144,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
                 meta = provenance(device, episodes=episodes, seed=args.seed, k=k, cluster=int(c),
                                   poses=int(len(ids)), model_id=robot.model_id())
                 write_outputs(args.out, f"table_iii_{size}", grid, result, "iii", meta)
+                warn_faults(result)
             if not rows:
                 raise FileNotFoundError(f"no Table III policies under {args.policies / 'table_iii'}")
             from warpfall.metrics import write_tables

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 import torch
 from torch import nn
 
@@ -91,3 +92,45 @@ def test_interrupted_output_set_is_detected(tmp_path):
     assert outputs_complete(tmp_path / "table_iv.meta.json")
     (tmp_path / "table_iv.csv").write_text("a newer, partial run\n")  # as if the next run died here
     assert not outputs_complete(tmp_path / "table_iv.meta.json")
+
+
+def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypatch):
+    """The env ends a world whose state went non-finite with NaN statistics (tests/test_faults.py);
+    the evaluation averages the pose over its other episodes and lists the faulted one."""
+    import warpfall.evaluation as evaluation
+
+    grid = pose_grid()
+    clustering = load_clustering(ROOT / "results" / "clusters.json")
+    method = single_method("single", ROOT / "policies" / "single.pt", "cpu", clustering)
+    ids = np.array([7, 400])
+    clean = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
+    real = evaluation.run_fixed_episodes
+
+    def lose(pose: int, episode: int | None):  # None: every episode of the pose
+        def run(*args, **kwargs):
+            ep = real(*args, **kwargs)
+            if kwargs.get("desc") == "single":
+                hit = (ep["pose_id"] == pose) & ((ep["episode"] == episode) | (episode is None))
+                ep["mcf"][hit] = np.nan  # as the fault kernel leaves it
+                ep["fault"] = ~np.isfinite(ep["mcf"])
+            return ep
+        return run
+
+    monkeypatch.setattr(evaluation, "run_fixed_episodes", lose(400, 1))
+    res = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
+    assert res["faults"] == {"free fall": [], "single": [[400, 1]]}
+    ep = clean["methods"]["single"]["episodes"]
+    kept = ep["mcf"][(ep["pose_id"] == 400) & (ep["episode"] == 0)][0]
+    first = clean["methods"]["single"]["pose_mcf"][0]
+    np.testing.assert_allclose(res["methods"]["single"]["pose_mcf"], [first, kept])
+    np.testing.assert_array_equal(res["free_fall"], clean["free_fall"])
+    write_outputs(tmp_path, "table_iv", grid, res, "iv", {})
+    meta = json.loads((tmp_path / "table_iv.meta.json").read_text())
+    assert meta["faults"]["single"] == {"count": 1, "pose_episode": [[400, 1]]}
+    assert "single: 1 of 4 episodes faulted" in (tmp_path / "table_iv.md").read_text()
+    assert outputs_complete(tmp_path / "table_iv.meta.json")
+
+    # a pose whose every episode faulted has no Mcf at all: refused, naming it
+    monkeypatch.setattr(evaluation, "run_fixed_episodes", lose(7, None))
+    with pytest.raises(RuntimeError, match=r"single: every episode of pose\(s\) \[7\]"):
+        evaluate_methods([method], grid, ids, 1, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)

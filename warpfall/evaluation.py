@@ -7,6 +7,10 @@ mean Mcf is compared with free fall's: ΔM, success, and the table metrics TΔM,
 
 Methods are described by :class:`Method`: a name, how its actor acts, and what its observations
 need (a one-hot cluster id of size k for the single policy with cluster information).
+
+An episode whose simulation state went non-finite (a solver fault, flagged by the env) has no
+Mcf; it is left out of its pose's mean and listed, per method, in ``result["faults"]`` and the
+tables' meta file and note. A pose with no episode left is an error.
 """
 
 from __future__ import annotations
@@ -97,8 +101,9 @@ def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray
 
     free = run_fixed_episodes(grid, pose_ids, episodes, cfg, device, None, batch_worlds, progress,
                               desc="free fall", env=env_for(0))
-    free_pose = pose_mean_mcf(free["pose_id"], free["mcf"], grid.num_poses, allow_missing=True)[pose_ids]
-    out = {"pose_ids": pose_ids, "free_fall": free_pose, "free_episodes": free, "methods": {}}
+    free_pose, free_faults = _pose_means("free fall", free, grid, pose_ids)
+    out = {"pose_ids": pose_ids, "free_fall": free_pose, "free_episodes": free, "methods": {},
+           "faults": {"free fall": free_faults}}
     for m in methods:
         lookup = None
         if m.num_clusters:
@@ -106,11 +111,35 @@ def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray
         ep = run_fixed_episodes(grid, pose_ids, episodes, replace(cfg, num_clusters=m.num_clusters), device,
                                 m.act, batch_worlds, progress, desc=m.name, env=env_for(m.num_clusters),
                                 cluster_lookup=lookup, on_batch=m.on_batch)
-        pose = pose_mean_mcf(ep["pose_id"], ep["mcf"], grid.num_poses, allow_missing=True)[pose_ids]
+        pose, out["faults"][m.name] = _pose_means(m.name, ep, grid, pose_ids)
         out["methods"][m.name] = {"pose_mcf": pose, "episodes": ep,
                                   "comparison": compare_to_free_fall(free_pose, pose, seed=cfg.seed),
                                   "sources": m.sources}
     return out
+
+
+def _pose_means(name: str, ep: dict, grid: PoseGrid, pose_ids: np.ndarray) -> tuple[np.ndarray, list]:
+    """Mean Mcf ``(len(pose_ids),)`` [N] over each pose's episodes that did not fault, and the
+    faulted ``[pose_id, episode]`` pairs."""
+    ok = ~ep["fault"]
+    faults = [[int(p), int(e)] for p, e in zip(ep["pose_id"][~ok], ep["episode"][~ok], strict=True)]
+    left = np.bincount(ep["pose_id"][ok], minlength=grid.num_poses)[pose_ids]
+    if np.any(left == 0):
+        bad = pose_ids[left == 0]
+        raise RuntimeError(f"{name}: every episode of pose(s) {bad.tolist()} ended in a simulation fault "
+                           "(non-finite state), so they have no Mcf; faulted [pose, episode]: "
+                           f"{faults[:20]}{' ...' if len(faults) > 20 else ''}")
+    means = pose_mean_mcf(ep["pose_id"][ok], ep["mcf"][ok], grid.num_poses, allow_missing=True)[pose_ids]
+    return means, faults
+
+
+def fault_note(result: dict) -> str:
+    """One line per evaluated pass with faulted episodes (empty when there are none)."""
+    total = len(result["free_episodes"]["fault"])
+    lines = [f"- {name}: {len(f)} of {total} episodes faulted (non-finite state), left out of their pose's "
+             f"mean; [pose, episode]: {f[:10]}{' ...' if len(f) > 10 else ''}"
+             for name, f in result["faults"].items() if f]
+    return "\n".join(lines)
 
 
 def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
@@ -169,12 +198,17 @@ def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: 
     """Tables (md/csv/json), the per-pose CSV and the heatmap; returns the written paths."""
     rows = {name: r["comparison"] for name, r in result["methods"].items()}
     paths = {k: str(v) for k, v in write_tables(rows, out_dir / stem, kind=kind).items()}
+    note = fault_note(result)
+    if note:
+        md = Path(paths["md"])
+        atomic_write_text(md, md.read_text().rstrip("\n") + "\n\nSimulation faults:\n" + note + "\n")
     paths["per_pose"] = str(write_per_pose_csv(out_dir / f"{stem}_per_pose.csv", grid, result))
     if kind == "iv":
         paths["heatmap"] = str(plot_delta_heatmaps(out_dir / f"{stem}_delta_heatmap.png", grid, result))
     # written last, with the hash of every output: a set of tables is complete when they match
     meta = {**extra, "outputs": paths, "sha256": {k: _sha256(Path(v)) for k, v in paths.items()},
-            "sources": {n: r["sources"] for n, r in result["methods"].items()}}
+            "sources": {n: r["sources"] for n, r in result["methods"].items()},
+            "faults": {n: {"count": len(f), "pose_episode": f} for n, f in result["faults"].items()}}
     atomic_write_text(out_dir / f"{stem}.meta.json", json.dumps(meta, indent=2) + "\n")
     return paths
 

@@ -39,7 +39,9 @@ def run_fixed_episodes(
     """Run ``episodes`` episodes of each grid pose in ``pose_ids`` and return their statistics.
 
     Returns arrays of shape ``(len(pose_ids) * episodes,)``: ``pose_id``, ``episode`` and every
-    :data:`warpfall.env.EPISODE_STATS` column (SI units), ordered pose-major. Poses are exact grid
+    :data:`warpfall.env.EPISODE_STATS` column (SI units), ordered pose-major, and ``fault`` (bool):
+    the simulation state went non-finite and the env ended the episode with NaN statistics (see
+    ``kernels.episode.detect_faults``); callers decide how to count those. Poses are exact grid
     values (no interval noise); each episode's perturbation comes from ``cfg.seed`` and its key.
     An ``env`` of ``batch_worlds`` worlds may be passed to reuse its compiled kernels and graph.
     ``cluster_lookup`` ``(grid values, labels)`` fills the one-hot cluster id of the observation
@@ -94,4 +96,5 @@ def run_fixed_episodes(
     bar.close()
     out["pose_id"] = pairs_pose
     out["episode"] = pairs_ep
+    out["fault"] = ~np.isfinite(np.stack([out[k] for k in EPISODE_STATS])).all(axis=0)
     return out

@@ -239,6 +239,8 @@ class PPO:
             self.reduce_gradients()
             nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
             self.optimizer.step()
+            # projected step: σ ≤ σ_max (clipped actions give the entropy bonus nothing to oppose above it)
+            self.policy.project_noise_std()
 
             sums += torch.stack([value_loss.detach(), surrogate_loss.detach(), entropy.detach(), kl])
             num_updates += 1

@@ -2,8 +2,9 @@
 
 Defaults follow the paper (Table I) and rsl_rl's legged-robot PPO defaults:
 
-* policy: actor and critic MLPs ``[512, 256, 128]`` with ELU, Gaussian noise std 1.0 at start,
-  empirical observation normalisation;
+* policy: actor and critic MLPs ``[512, 256, 128]`` with ELU, Gaussian noise std 1.0 at start and
+  at most (the env clips actions to ±1, see :class:`PolicyConfig`), empirical observation
+  normalisation;
 * PPO: 24 steps per env per iteration, 5 learning epochs, mini-batches of 16384 samples, clip 0.2,
   gamma 0.99, lambda 0.95, value-loss coefficient 1.0 with clipped value loss, entropy coefficient
   0.01 (rsl_rl's legged default), Adam lr 1e-3 with the adaptive KL schedule (KL threshold 8e-3,
@@ -24,11 +25,19 @@ SCHEDULES = ("adaptive", "fixed")
 
 @dataclass
 class PolicyConfig:
-    """Actor-critic network settings."""
+    """Actor-critic network settings.
+
+    ``max_noise_std`` bounds the action noise σ (normalised action units): after each optimiser step
+    ``log σ ← min(log σ, log σ_max)``. The env clips actions to ±1, so a σ above the action range only
+    saturates them; the reward then hardly depends on σ and the entropy bonus grows it without end
+    (σ 1.0 → 5.8 over the 500 iterations of the §IV-D runs, whose Mcf rose again from iteration
+    ~100 on, while the surrogate had no gradient to hold it).
+    """
 
     hidden_dims: tuple[int, ...] = (512, 256, 128)
     activation: str = "elu"
     init_noise_std: float = 1.0
+    max_noise_std: float = 1.0
     obs_normalization: bool = True
 
     def __post_init__(self) -> None:
@@ -37,6 +46,9 @@ class PolicyConfig:
             raise ValueError(f"activation={self.activation!r} is not one of {ACTIVATIONS}")
         if self.init_noise_std <= 0.0:
             raise ValueError(f"init_noise_std={self.init_noise_std} must be > 0")
+        if self.max_noise_std < self.init_noise_std:
+            raise ValueError(f"max_noise_std={self.max_noise_std} must be >= "
+                             f"init_noise_std={self.init_noise_std}")
 
 
 @dataclass

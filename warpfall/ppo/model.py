@@ -112,11 +112,17 @@ class ActorCritic(nn.Module):
         self.actor = mlp(num_obs, cfg.hidden_dims, num_actions, cfg.activation)
         self.critic = mlp(num_obs, cfg.hidden_dims, 1, cfg.activation)
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_noise_std)))
+        self.max_log_std = math.log(cfg.max_noise_std)
 
     @property
     def std(self) -> torch.Tensor:
         """Action noise standard deviation ``(num_actions,)``."""
         return self.log_std.exp()
+
+    @torch.no_grad()
+    def project_noise_std(self) -> None:
+        """``log σ ← min(log σ, log σ_max)`` (after an optimiser step; see ``PolicyConfig.max_noise_std``)."""
+        self.log_std.clamp_(max=self.max_log_std)
 
     def distribution(self, obs: torch.Tensor) -> Normal:
         """Diagonal Gaussian ``N(actor(obs), std²)`` for normalised ``obs`` ``(N, num_obs)``."""
