@@ -140,6 +140,71 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
             "|---:|---|---:|---:|---|---:|---:|---|", *rows]
 
 
+NOISE_BOUND_AT = (20, 60, 100, 140)  # iterations compared in the action-noise section
+
+
+def noise_bound_section(runs: Path, res: Path) -> list[str]:
+    """The single policy with all four joints random, without (§IV-D run) and with the σ bound.
+
+    Reads ``res/noise_bound/capped_j4`` (the bounded run), ``runs/motivating/single_j4`` (the same
+    setting before the bound) and, if present, ``res/noise_bound/eval/table_iv.json``; writes
+    ``res/noise_bound.png``.
+    """
+    capped, free = res / "noise_bound" / "capped_j4", runs / "motivating" / "single_j4"
+    if not (capped / "config.json").is_file() or not (free / "config.json").is_file():
+        return []
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    curves = {}
+    for run, label, color in ((free, "σ unbounded (§IV-D run)", "tab:brown"),
+                              (capped, "σ ≤ 1 (PolicyConfig.max_noise_std)", "tab:cyan")):
+        for ax, tag in ((ax1, "Episode/mcf"), (ax2, "Policy/mean_std")):
+            x, y = scalars(run, tag)
+            curves[run, tag] = dict(zip(x.tolist(), y.tolist(), strict=True))
+            ax.plot(x, y, color=color, lw=1.2, label=label)
+    ax1.set(xlabel="PPO iteration", ylabel="mean episode Mcf [N]", title="peak contact force while training")
+    ax2.set(xlabel="PPO iteration", ylabel="mean action-noise σ (normalised actions)", yscale="log",
+            title="action noise; the env clips actions to ±1")
+    for a in (ax1, ax2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    out = res / "noise_bound.png"
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(out)
+
+    def window(run: Path, it: int) -> str:  # mean Mcf over iterations it-9..it, in kN
+        v = [curves[run, "Episode/mcf"].get(i) for i in range(it - 9, it + 1)]
+        v = [x for x in v if x is not None]
+        return f"{np.mean(v) / 1e3:.2f}" if v else "n/a"
+
+    last = max(curves[capped, "Episode/mcf"])
+    ats = [*(a for a in NOISE_BOUND_AT if a < last), last]
+    gpu = {r: json.loads((r / "config.json").read_text()).get("provenance", {}) for r in (free, capped)}
+    lines = ["", "## The action-noise bound", "",
+             "The single policy with all four joints random, trained as in §IV-D (seed 1, 4096 worlds) "
+             "before "
+             f"(commit `{gpu[free].get('commit', '?')}`, {gpu[free].get('device_name', '?')}) and after "
+             f"(commit `{gpu[capped].get('commit', '?')}`, {gpu[capped].get('device_name', '?')}, "
+             f"{last + 1} iterations in the time left) the bound σ ≤ 1. Mean episode Mcf of the training "
+             "episodes, kN, over the ten iterations up to the one named:", "",
+             "| iteration | " + " | ".join(str(a) for a in ats) + " |",
+             "|---|" + "---:|" * len(ats),
+             "| σ unbounded | " + " | ".join(window(free, a) for a in ats) + " |",
+             "| σ ≤ 1 | " + " | ".join(window(capped, a) for a in ats) + " |",
+             "", f"![noise bound]({out.name})"]
+    table = res / "noise_bound" / "eval" / "table_iv.json"
+    if table.is_file():
+        meta = json.loads(table.with_name("table_iv.meta.json").read_text())
+        lines += ["", f"Evaluated against free fall on {meta['poses']} poses x {meta['episodes']} episode(s) "
+                  f"({meta['device_name']}, `{meta['command']}`):", "",
+                  "| policy | TΔM (%) [95% CI] | TS (%) |", "|---|---|---:|"]
+        for name, r in json.loads(table.read_text())["rows"].items():
+            lines.append(f"| {name} | {fmt(100 * r['TdM'])} [{fmt(100 * r['TdM_ci_low'])}, "
+                         f"{fmt(100 * r['TdM_ci_high'])}] | {fmt(100 * r['TS'], '.1f')} |")
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=Path, default=Path("runs"))
@@ -208,6 +273,7 @@ def main() -> None:
         lines.append(f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
                      f"{PAPER_DAYS[name]} days |")
     lines += motivating_section(args.runs, res, args.policies)
+    lines += noise_bound_section(args.runs, res)
     lines += ["", f"![training curves]({curves.name})", ""]
     notes = res / "REPORT_notes.md"  # the hand-written reading of the numbers above
     if notes.is_file():
