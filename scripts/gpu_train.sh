@@ -90,9 +90,9 @@ motivating)
   tar czf "$OUT/motivating_train.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.*
   ids1=$(python -c "from warpfall.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
   python evaluate.py --all-poses --method "single_j1=$P/motivating/single_j1.pt" --poses $ids1 --episodes "$m" \
-    --out runs/results/motivating_j1 --no-progress 2>&1 | grep "^|"
+    --out runs/results/motivating_j1 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
   python evaluate.py --all-poses --method "single_j4=$P/motivating/single_j4.pt" --episodes "$m" \
-    --out runs/results/motivating_j4 --no-progress 2>&1 | grep "^|"
+    --out runs/results/motivating_j4 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
   stamp "evaluated"
   tar czf "$OUT/motivating.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.* runs/results/motivating_j*
   ;;
