@@ -6,13 +6,13 @@ import pytest
 import torch
 
 from warpfall.ppo.algorithm import PPO
-from warpfall.ppo.config import PolicyConfig, PPOConfig
+from warpfall.ppo.config import PolicyConfig, PPOConfig, TrainConfig
 from warpfall.ppo.model import ActorCritic
 
 NUM_ENVS, NUM_OBS, NUM_ACTIONS = 16, 3, 2
 
 
-def one_update(max_noise_std: float) -> torch.Tensor:
+def one_update(max_noise_std: float | None) -> torch.Tensor:
     """One epoch of one mini-batch, rewards 0, an entropy bonus that dominates: σ after the step."""
     torch.manual_seed(0)
     policy = ActorCritic(NUM_OBS, NUM_ACTIONS, PolicyConfig(hidden_dims=(8,), max_noise_std=max_noise_std))
@@ -44,3 +44,11 @@ def test_sigma_is_projected_onto_its_bound():
 def test_bound_below_the_initial_sigma_is_refused():
     with pytest.raises(ValueError, match=r"max_noise_std=0.5 must be >= init_noise_std=1.0"):
         PolicyConfig(max_noise_std=0.5)
+
+
+def test_config_saved_before_the_bound_resumes_unbounded():
+    legacy = TrainConfig().to_dict()
+    del legacy["policy"]["max_noise_std"]  # as in the checkpoints and config.json of earlier runs
+    assert TrainConfig.from_dict(legacy).policy.max_noise_std is None
+    assert TrainConfig.from_dict(TrainConfig().to_dict()).policy.max_noise_std == 1.0
+    torch.testing.assert_close(one_update(max_noise_std=None), torch.full((NUM_ACTIONS,), math.exp(0.1)))

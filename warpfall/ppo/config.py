@@ -31,13 +31,14 @@ class PolicyConfig:
     ``log σ ← min(log σ, log σ_max)``. The env clips actions to ±1, so a σ above the action range only
     saturates them; the reward then hardly depends on σ and the entropy bonus grows it without end
     (σ 1.0 → 5.8 over the 500 iterations of the §IV-D runs, whose Mcf rose again from iteration
-    ~100 on, while the surrogate had no gradient to hold it).
+    ~100 on, while the surrogate had no gradient to hold it). ``None``: no bound, which is what a
+    config saved before the bound existed (no such key) reads as, so that its run resumes as it was.
     """
 
     hidden_dims: tuple[int, ...] = (512, 256, 128)
     activation: str = "elu"
     init_noise_std: float = 1.0
-    max_noise_std: float = 1.0
+    max_noise_std: float | None = 1.0
     obs_normalization: bool = True
 
     def __post_init__(self) -> None:
@@ -46,7 +47,7 @@ class PolicyConfig:
             raise ValueError(f"activation={self.activation!r} is not one of {ACTIVATIONS}")
         if self.init_noise_std <= 0.0:
             raise ValueError(f"init_noise_std={self.init_noise_std} must be > 0")
-        if self.max_noise_std < self.init_noise_std:
+        if self.max_noise_std is not None and self.max_noise_std < self.init_noise_std:
             raise ValueError(f"max_noise_std={self.max_noise_std} must be >= "
                              f"init_noise_std={self.init_noise_std}")
 
@@ -143,6 +144,8 @@ class TrainConfig:
         kwargs = {}
         for name, section_cls in sections.items():
             values = dict(data.get(name, {}))
+            if name == "policy":  # saved before the noise bound existed: that run had none
+                values.setdefault("max_noise_std", None)
             known = {f.name for f in dataclasses.fields(section_cls)}
             extra = set(values) - known
             if extra:

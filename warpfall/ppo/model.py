@@ -112,7 +112,7 @@ class ActorCritic(nn.Module):
         self.actor = mlp(num_obs, cfg.hidden_dims, num_actions, cfg.activation)
         self.critic = mlp(num_obs, cfg.hidden_dims, 1, cfg.activation)
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_noise_std)))
-        self.max_log_std = math.log(cfg.max_noise_std)
+        self.max_log_std = None if cfg.max_noise_std is None else math.log(cfg.max_noise_std)
 
     @property
     def std(self) -> torch.Tensor:
@@ -122,7 +122,8 @@ class ActorCritic(nn.Module):
     @torch.no_grad()
     def project_noise_std(self) -> None:
         """``log σ ← min(log σ, log σ_max)`` (after an optimiser step; see ``PolicyConfig.max_noise_std``)."""
-        self.log_std.clamp_(max=self.max_log_std)
+        if self.max_log_std is not None:
+            self.log_std.clamp_(max=self.max_log_std)
 
     def distribution(self, obs: torch.Tensor) -> Normal:
         """Diagonal Gaussian ``N(actor(obs), std²)`` for normalised ``obs`` ``(N, num_obs)``."""
