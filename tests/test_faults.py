@@ -182,3 +182,20 @@ def test_pose_outside_the_limits_or_of_the_wrong_length_is_refused():
         env.set_pose_boxes(np.zeros((1, 4)), np.zeros((1, 4)))
     with pytest.raises(ValueError, match="pose choice"):
         env.set_pose_boxes(lo, lo, choice=np.array([0, 5]))
+
+
+def test_drop_faulted_keeps_the_other_episodes_and_names_a_pose_left_empty():
+    from warpfall.rollout import drop_faulted
+
+    nan = np.nan
+    ep = {"pose_id": np.array([3, 3, 8, 8]), "episode": np.array([0, 1, 0, 1]),
+          "mcf": np.array([10.0, nan, 30.0, 40.0])}
+    ep["fault"] = ~np.isfinite(ep["mcf"])
+    kept, faults = drop_faulted(ep, np.array([3, 8]), "test")
+    assert faults == [[3, 1]]
+    np.testing.assert_array_equal(kept["mcf"], [10.0, 30.0, 40.0])
+    np.testing.assert_array_equal(kept["pose_id"], [3, 8, 8])
+    ep["mcf"][0] = nan
+    ep["fault"] = ~np.isfinite(ep["mcf"])
+    with pytest.raises(RuntimeError, match=r"test: every episode of pose\(s\) \[3\].*\[\[3, 0\], \[3, 1\]\]"):
+        drop_faulted(ep, np.array([3, 8]), "test")

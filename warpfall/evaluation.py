@@ -32,7 +32,7 @@ from warpfall.io import atomic_write_text
 from warpfall.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 from warpfall.policies import MultiPolicy, load_actor
 from warpfall.poses import PoseGrid
-from warpfall.rollout import run_fixed_episodes
+from warpfall.rollout import drop_faulted, run_fixed_episodes
 
 PAPER_METHODS = (
     ("Multi-policy with clustering", "multi"),
@@ -121,16 +121,8 @@ def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray
 def _pose_means(name: str, ep: dict, grid: PoseGrid, pose_ids: np.ndarray) -> tuple[np.ndarray, list]:
     """Mean Mcf ``(len(pose_ids),)`` [N] over each pose's episodes that did not fault, and the
     faulted ``[pose_id, episode]`` pairs."""
-    ok = ~ep["fault"]
-    faults = [[int(p), int(e)] for p, e in zip(ep["pose_id"][~ok], ep["episode"][~ok], strict=True)]
-    left = np.bincount(ep["pose_id"][ok], minlength=grid.num_poses)[pose_ids]
-    if np.any(left == 0):
-        bad = pose_ids[left == 0]
-        raise RuntimeError(f"{name}: every episode of pose(s) {bad.tolist()} ended in a simulation fault "
-                           "(non-finite state), so they have no Mcf; faulted [pose, episode]: "
-                           f"{faults[:20]}{' ...' if len(faults) > 20 else ''}")
-    means = pose_mean_mcf(ep["pose_id"][ok], ep["mcf"][ok], grid.num_poses, allow_missing=True)[pose_ids]
-    return means, faults
+    kept, faults = drop_faulted(ep, pose_ids, name)
+    return pose_mean_mcf(kept["pose_id"], kept["mcf"], grid.num_poses, allow_missing=True)[pose_ids], faults
 
 
 def fault_note(result: dict) -> str:

@@ -32,7 +32,7 @@ from warpfall.clustering import (
 )
 from warpfall.env import EnvConfig, resolve_device
 from warpfall.provenance import write_provenance
-from warpfall.rollout import run_fixed_episodes
+from warpfall.rollout import drop_faulted, run_fixed_episodes
 from warpfall.scenarios import pose_grid
 
 RESULTS = robot.ROOT / "results"
@@ -47,6 +47,10 @@ def run_study(episodes: int, device: str, seed: int, out: Path, pose_ids: np.nda
     ep = run_fixed_episodes(grid, ids, episodes, EnvConfig(seed=seed), device, policy=None,
                             batch_worlds=batch_worlds, progress=progress, desc="free fall")
     wall = time.perf_counter() - t0
+    ep, faults = drop_faulted(ep, ids, "free-fall study")  # a lost simulation has no statistics
+    if faults:
+        print(f"warning: {len(faults)} free-fall episodes faulted (non-finite state) and are left out; "
+              f"[pose, episode]: {faults[:10]}", file=sys.stderr)
     if pose_ids is None:
         stats = freefall_pose_stats(ep["pose_id"], ep["impact_time"], ep["impact_body"], ep["mcf"],
                                     num_poses=grid.num_poses)
@@ -56,7 +60,8 @@ def run_study(episodes: int, device: str, seed: int, out: Path, pose_ids: np.nda
                                     num_poses=len(ids))
     write_freefall_csv(out, grid, stats, pose_ids=None if pose_ids is None else ids)
     write_provenance(out.with_suffix(".meta.json"), device, episodes=episodes, seed=seed,
-                     poses=int(len(ids)), wall_s=round(wall, 2), model_id=robot.model_id())
+                     poses=int(len(ids)), wall_s=round(wall, 2), model_id=robot.model_id(),
+                     faults={"count": len(faults), "pose_episode": faults})
     return stats
 
 

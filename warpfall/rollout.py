@@ -98,3 +98,22 @@ def run_fixed_episodes(
     out["episode"] = pairs_ep
     out["fault"] = ~np.isfinite(np.stack([out[k] for k in EPISODE_STATS])).all(axis=0)
     return out
+
+
+def drop_faulted(ep: dict[str, np.ndarray], pose_ids: np.ndarray, what: str
+                 ) -> tuple[dict[str, np.ndarray], list[list[int]]]:
+    """The episodes of :func:`run_fixed_episodes` output ``ep`` that did not fault, and the faulted
+    ``[pose_id, episode]`` pairs.
+
+    Raises:
+        RuntimeError: a pose of ``pose_ids`` has no episode left (named with ``what``).
+    """
+    ok = ~ep["fault"]
+    faults = [[int(p), int(e)] for p, e in zip(ep["pose_id"][~ok], ep["episode"][~ok], strict=True)]
+    left = np.isin(np.asarray(pose_ids), ep["pose_id"][ok])
+    if not left.all():
+        bad = np.asarray(pose_ids)[~left]
+        raise RuntimeError(f"{what}: every episode of pose(s) {bad.tolist()} ended in a simulation fault "
+                           "(non-finite state), so they have no Mcf; faulted [pose, episode]: "
+                           f"{faults[:20]}{' ...' if len(faults) > 20 else ''}")
+    return {k: v[ok] for k, v in ep.items()}, faults
