@@ -240,7 +240,8 @@ def main() -> None:
             f"[{fmt(100 * r['TdM_ci_low'])}, {fmt(100 * r['TdM_ci_high'])}] |")
     if iii:
         lines += ["", "## Table III: the policy of the highest-force cluster, on its cluster's poses", "",
-                  "| Cluster size | poses | TΔM (%) ours | TΔM (%) paper | TS (%) ours | TS paper | "
+                  "| Cluster size | poses | TΔM (%) ours | TΔM (%) paper | TS (%) ours | "
+                  "TS paper (a fraction, as printed) | "
                   "sΔM (%) ours | sΔM (%) paper | fΔM (%) ours | fΔM (%) paper |",
                   "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for name, p in PAPER_III.items():
