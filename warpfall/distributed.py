@@ -128,9 +128,17 @@ def select_device(info: DistInfo) -> None:
         torch.cuda.set_device(torch.device(info.device))
 
 
-def shutdown() -> None:
-    """Destroy the default process group if one exists."""
+def shutdown(wait: bool = False) -> None:
+    """Destroy the default process group if one exists; ``wait``: after a barrier.
+
+    Pass ``wait=True`` on a normal exit: a rank that tears its group down while another still
+    works (rank 0 exporting the policy) can abort at exit inside gloo's threads
+    ("terminate called without an active exception"). After an error, do not wait: the other
+    ranks may never arrive.
+    """
     if dist.is_available() and dist.is_initialized():
+        if wait and dist.get_world_size() > 1:
+            dist.barrier()
         dist.destroy_process_group()
 
 

@@ -640,14 +640,18 @@ def train(args: TrainArgs) -> list[Path]:
     info = distributed.init_distributed(args.device)  # no-op in a single process
     if info.distributed:
         args = dataclasses.replace(args, device=info.device)
+    ok = False
     try:
         if args.resume:  # the stored arguments are resolved already; only the device may be new
             _check_args(args)
-            return [train_run(dataclasses.replace(args, device=_device(args.device)), fresh=False, info=info)]
-        return [train_run(resolve_args(args), fresh=True, info=info)]
+            out = [train_run(dataclasses.replace(args, device=_device(args.device)), fresh=False, info=info)]
+        else:
+            out = [train_run(resolve_args(args), fresh=True, info=info)]
+        ok = True
+        return out
     finally:
         if owns_group:
-            distributed.shutdown()
+            distributed.shutdown(wait=ok)  # on success, every rank done (rank 0 exported) first
 
 
 def train_all_clusters(args: TrainArgs) -> list[Path]:
@@ -698,6 +702,7 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
     # The process group only now (the normaliser all-reduces under any group): barrier + gather.
     owns_group = not distributed.active()
     distributed.init_distributed(args.device, timeout=distributed.MEMBERS_TIMEOUT)
+    ok = False
     try:
         gathered = distributed.gather_to_main(dict(zip(members, policies, strict=True)))
         if info.is_main:
@@ -706,9 +711,10 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
                 raise TrainError(f"--all-clusters: members {sorted(set(range(root.k)) - set(done))} missing")
             policies = [done[m] for m in range(root.k)]
             log(f"multi-policy set: {write_manifest(folder, root.k)}")
+        ok = True
     finally:
         if owns_group:
-            distributed.shutdown()
+            distributed.shutdown(wait=ok)  # on success, after rank 0 wrote the manifest
     return policies
 
 
