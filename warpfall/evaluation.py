@@ -189,11 +189,9 @@ def plot_delta_heatmaps(path: Path, grid: PoseGrid, result: dict) -> Path:
 def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: str, extra: dict) -> dict:
     """Tables (md/csv/json), the per-pose CSV and the heatmap; returns the written paths."""
     rows = {name: r["comparison"] for name, r in result["methods"].items()}
-    paths = {k: str(v) for k, v in write_tables(rows, out_dir / stem, kind=kind).items()}
     note = fault_note(result)
-    if note:
-        md = Path(paths["md"])
-        atomic_write_text(md, md.read_text().rstrip("\n") + "\n\nSimulation faults:\n" + note + "\n")
+    note = f"Simulation faults:\n{note}" if note else ""
+    paths = {k: str(v) for k, v in write_tables(rows, out_dir / stem, kind=kind, note=note).items()}
     paths["per_pose"] = str(write_per_pose_csv(out_dir / f"{stem}_per_pose.csv", grid, result))
     if kind == "iv":
         paths["heatmap"] = str(plot_delta_heatmaps(out_dir / f"{stem}_delta_heatmap.png", grid, result))

@@ -313,11 +313,11 @@ def _json_number(value: float | int) -> float | int | None:
 
 
 def write_tables(
-    rows: Mapping[str, FallComparison], stem_path: str | os.PathLike[str], kind: str = "iv"
+    rows: Mapping[str, FallComparison], stem_path: str | os.PathLike[str], kind: str = "iv", note: str = ""
 ) -> dict[str, Path]:
     """Write the table as ``<stem>.md``, ``<stem>.csv`` and ``<stem>.json``, each atomically.
 
-    * ``.md``: :func:`format_table`.
+    * ``.md``: :func:`format_table`, then ``note`` (if any) as a paragraph below it.
     * ``.csv``: one row per entry, first column ``method`` (``cluster_size`` for kind ``"iii"``),
       then ``num_poses, TdM, TdM_ci_low, TdM_ci_high, TS, TS_ci_low, TS_ci_high, s_mean, s_std,
       f_mean, f_std, count_success, count_fail, bootstrap, confidence, seed``; all metrics as
@@ -329,6 +329,8 @@ def write_tables(
         ``{"md": path, "csv": path, "json": path}``.
     """
     markdown = format_table(rows, kind)
+    if note:
+        markdown = markdown.rstrip("\n") + "\n\n" + note.rstrip("\n") + "\n"
     key = _first_column(kind).lower().replace(" ", "_")
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
