@@ -49,12 +49,8 @@ def _spawn_worker(rank: int, fn, port: int, args: tuple) -> None:
     info = distributed.init_distributed("cpu")
     assert info == DistInfo(rank=rank, world_size=WORLD, local_rank=rank, device="cpu")
     assert dist.get_backend() == "gloo"
-    ok = False
-    try:
+    with distributed.owned_group(True):  # as train.py: a barrier first on success
         fn(rank, *args)
-        ok = True
-    finally:
-        distributed.shutdown(wait=ok)  # as train.py: a barrier first on success
 
 
 def spawn(fn, *args) -> None:

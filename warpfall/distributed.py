@@ -27,6 +27,8 @@ stays ``cpu`` (backend gloo, used by the tests).
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import timedelta
 from typing import Any, TypeVar
@@ -140,6 +142,20 @@ def shutdown(wait: bool = False) -> None:
         if wait and dist.get_world_size() > 1:
             dist.barrier()
         dist.destroy_process_group()
+
+
+@contextmanager
+def owned_group(owns: bool) -> Iterator[None]:
+    """A block at whose end the default process group is destroyed when ``owns`` (the caller made
+    it): after a barrier when the block succeeded (:func:`shutdown` ``wait``), at once after an error."""
+    try:
+        yield
+    except BaseException:
+        if owns:
+            shutdown()
+        raise
+    if owns:
+        shutdown(wait=True)
 
 
 def active() -> bool:

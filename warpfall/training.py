@@ -640,18 +640,11 @@ def train(args: TrainArgs) -> list[Path]:
     info = distributed.init_distributed(args.device)  # no-op in a single process
     if info.distributed:
         args = dataclasses.replace(args, device=info.device)
-    ok = False
-    try:
+    with distributed.owned_group(owns_group):  # on success, every rank done (rank 0 exported) first
         if args.resume:  # the stored arguments are resolved already; only the device may be new
             _check_args(args)
-            out = [train_run(dataclasses.replace(args, device=_device(args.device)), fresh=False, info=info)]
-        else:
-            out = [train_run(resolve_args(args), fresh=True, info=info)]
-        ok = True
-        return out
-    finally:
-        if owns_group:
-            distributed.shutdown(wait=ok)  # on success, every rank done (rank 0 exported) first
+            return [train_run(dataclasses.replace(args, device=_device(args.device)), fresh=False, info=info)]
+        return [train_run(resolve_args(args), fresh=True, info=info)]
 
 
 def train_all_clusters(args: TrainArgs) -> list[Path]:
@@ -702,8 +695,7 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
     # The process group only now (the normaliser all-reduces under any group): barrier + gather.
     owns_group = not distributed.active()
     distributed.init_distributed(args.device, timeout=distributed.MEMBERS_TIMEOUT)
-    ok = False
-    try:
+    with distributed.owned_group(owns_group):  # on success, after rank 0 wrote the manifest
         gathered = distributed.gather_to_main(dict(zip(members, policies, strict=True)))
         if info.is_main:
             done = {m: p for part in gathered for m, p in part.items()}
@@ -711,10 +703,6 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
                 raise TrainError(f"--all-clusters: members {sorted(set(range(root.k)) - set(done))} missing")
             policies = [done[m] for m in range(root.k)]
             log(f"multi-policy set: {write_manifest(folder, root.k)}")
-        ok = True
-    finally:
-        if owns_group:
-            distributed.shutdown(wait=ok)  # on success, after rank 0 wrote the manifest
     return policies
 
 
