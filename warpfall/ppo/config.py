@@ -23,6 +23,11 @@ ACTIVATIONS = ("elu", "relu", "tanh", "leaky_relu")
 SCHEDULES = ("adaptive", "fixed")
 
 
+LEGACY_DEFAULTS: dict[str, dict[str, Any]] = {"policy": {"max_noise_std": None}}
+"""Keys added after configs were first saved, with the value that reproduces a run saved without
+them (:meth:`TrainConfig.from_dict`): such runs had no bound on the action noise."""
+
+
 @dataclass
 class PolicyConfig:
     """Actor-critic network settings.
@@ -143,9 +148,7 @@ class TrainConfig:
             raise ValueError(f"unknown config sections {sorted(unknown)}; expected {sorted(sections)}")
         kwargs = {}
         for name, section_cls in sections.items():
-            values = dict(data.get(name, {}))
-            if name == "policy":  # saved before the noise bound existed: that run had none
-                values.setdefault("max_noise_std", None)
+            values = {**LEGACY_DEFAULTS.get(name, {}), **data.get(name, {})}
             known = {f.name for f in dataclasses.fields(section_cls)}
             extra = set(values) - known
             if extra:
