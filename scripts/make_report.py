@@ -11,6 +11,7 @@ and puts our numbers beside the paper's (Tables III and IV of Buzzetti et al., q
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 from pathlib import Path
@@ -42,11 +43,18 @@ def fmt(v: float | None, spec: str = "+.2f") -> str:
     return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
-def scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
+@functools.cache
+def _events(run: Path):
+    """The TensorBoard events of a run directory, read once (every tag comes from the same files)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     acc = EventAccumulator(str(run), size_guidance={"scalars": 0})
     acc.Reload()
+    return acc
+
+
+def scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
+    acc = _events(run)
     if tag not in acc.Tags()["scalars"]:
         return np.zeros(0), np.zeros(0)
     ev = acc.Scalars(tag)
@@ -180,12 +188,12 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
 
     last = max(curves[capped, "Episode/mcf"])
     ats = [*(a for a in NOISE_BOUND_AT if a < last), last]
-    gpu = {r: json.loads((r / "config.json").read_text()).get("provenance", {}) for r in (free, capped)}
+    prov = {r: json.loads((r / "config.json").read_text()).get("provenance", {}) for r in (free, capped)}
     lines = ["", "## The action-noise bound", "",
              "The single policy with all four joints random, trained as in §IV-D (seed 1, 4096 worlds) "
              "before "
-             f"(commit `{gpu[free].get('commit', '?')}`, {gpu[free].get('device_name', '?')}) and after "
-             f"(commit `{gpu[capped].get('commit', '?')}`, {gpu[capped].get('device_name', '?')}, "
+             f"(commit `{prov[free].get('commit', '?')}`, {prov[free].get('device_name', '?')}) and after "
+             f"(commit `{prov[capped].get('commit', '?')}`, {prov[capped].get('device_name', '?')}, "
              f"{last + 1} iterations in the time left) the bound σ ≤ 1. Mean episode Mcf of the training "
              "episodes, kN, over the ten iterations up to the one named:", "",
              "| iteration | " + " | ".join(str(a) for a in ats) + " |",
