@@ -18,7 +18,10 @@
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
-# time limit continues from its checkpoints when run again.
+# time limit continues from its checkpoints when run again. DEADLINE=<epoch s> in the environment
+# sends every training SIGINT at that time (it ends the iteration, saves a checkpoint and exits 130),
+# so that a call ends at a checkpoint, not at the device tool's kill; SEQ=0 skips the one-by-one
+# timing of `members`.
 set -uo pipefail
 export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1 PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 stage="$2"; n="${3:-0}"; m="${4:-0}"
@@ -26,6 +29,11 @@ P=runs/policies
 quiet() { grep -v -E "it/s|s/it|ep/s|^\s*$" || true; }
 t0=$(date +%s)
 stamp() { echo "[$1: $(( $(date +%s) - t0 )) s]"; }
+# the seconds left before DEADLINE (or a day without one); 0 once it has passed
+left() { local l=$(( ${DEADLINE:-$(( $(date +%s) + 86400 ))} - $(date +%s) )); echo $(( l > 0 ? l : 0 )); }
+# a training command, stopped by SIGINT at DEADLINE; skipped (rc 124) when less than 20 s are left
+timed() { local l; l=$(left); [ "$l" -ge 20 ] || { echo "deadline: skipped $*"; return 124; }
+          timeout -s INT -k 60 "$l" "$@"; }
 case "$stage" in
 probe)
   mkdir -p runs/probe
@@ -53,10 +61,11 @@ bench)
   tar czf "$OUT/bench.tgz" runs/bench
   ;;
 members)
-  python train.py --all-clusters --concurrent --iterations "$n" --save-interval 5 --run-dir runs/multi \
+  timed python train.py --all-clusters --concurrent --iterations "$n" --save-interval 5 --run-dir runs/multi \
     --policy-out $P/multi 2>&1 | quiet | tail -8
   stamp "members concurrently, $n iterations each"
-  python train.py --all-clusters --iterations 2 --run-dir runs/multi_sequential --policy-out runs/policies_sequential \
+  [ "${SEQ:-1}" = 0 ] && exit 0
+  timed python train.py --all-clusters --iterations 2 --run-dir runs/multi_sequential --policy-out runs/policies_sequential \
     --overwrite 2>&1 | quiet | grep -E "cluster|multi-policy" | tail -3
   stamp "members one by one, 2 iterations each"
   ;;
@@ -68,13 +77,13 @@ c = {k: d['clusterings'][str(v)]['highest_force_cluster'] for k, v in d['metadat
 print(c['large'], c['small'], c['medium'])")
   mkdir -p $P/table_iii runs/logs
   resume() { [ -f "$1/config.json" ] && echo "--resume $1" || echo "--run-dir $1"; }
-  run() { name=$1; shift; python train.py "$@" --save-interval 10 > runs/logs/$name.log 2>&1; echo "$name: rc $? at $(( $(date +%s) - t0 )) s"; }
+  run() { name=$1; shift; timed python train.py "$@" --save-interval 10 >> runs/logs/$name.log 2>&1; echo "$name: rc $? at $(( $(date +%s) - t0 )) s"; }
   run single_cluster_info $(resume runs/single_cluster_info) --mode single-cluster-info --iterations "$n" --policy-out $P/single_cluster_info.pt
   run single $(resume runs/single) --mode single --iterations "$n" --policy-out $P/single.pt
   run curriculum $(resume runs/curriculum) --mode curriculum --iterations "$n" --curriculum-max-iterations "$cmax" --policy-out $P/curriculum.pt
   run t3_large $(resume runs/t3_large) --cluster "$LC" --k 4 --iterations "$m" --policy-out $P/table_iii/large.pt
   run t3_small $(resume runs/t3_small) --cluster "$SC" --k 52 --iterations "$m" --policy-out $P/table_iii/small.pt
-  cp $P/multi/cluster_"$MC".pt $P/table_iii/medium.pt
+  [ -f $P/multi/cluster_"$MC".pt ] && cp $P/multi/cluster_"$MC".pt $P/table_iii/medium.pt
   for f in runs/logs/*.log; do echo "== $f"; quiet < "$f" | grep -v "^PPO" | tail -3; done
   stamp "baselines and Table III members"
   ;;
