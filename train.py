@@ -84,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "first N of the 4 pose joints, the rest at 0 (default 4; §IV-D's experiment: 1)")
     ap.add_argument("--curriculum-max-iterations", type=int, help="curriculum: iterations per scenario "
                     f"at most (default {training.CURRICULUM_MAX_ITERATIONS})")
+    ap.add_argument("--max-learning-rate", type=float, metavar="LR", help="cap of the adaptive KL schedule's "
+                    f"Adam learning rate (default {d.max_learning_rate:g}, rsl_rl's; at least the initial "
+                    "1e-3)")
     ap.add_argument("--save-interval", type=int, metavar="N",
                     help=f"checkpoint every N iterations (default {d.save_interval})")
     ap.add_argument("--policy-out", type=Path, help="policy file (default policies/<method>.pt for the "

@@ -148,68 +148,110 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
             "|---:|---|---:|---:|---|---:|---:|---|", *rows]
 
 
-NOISE_BOUND_AT = (20, 60, 100, 140)  # iterations compared in the action-noise section
+NOISE_BOUND_AT = (20, 60, 100, 130, 160, 178, 207)  # iterations compared in the action-noise section
+NOISE_BOUND_EVALS = ("eval", "eval_h100_e10")  # res/noise_bound/<name>/table_iv.json, if present
+
+
+def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
+    """The single policy with all four joints random (seed 1, 4096 worlds), without and with the σ
+    bound: (label, run directory, colour, line style) of those present."""
+    cands = [("unbounded, §IV-D run", runs / "motivating" / "single_j4", "tab:brown", "-"),
+             ("unbounded, Table IV's single (policy of it. 160)", runs / "single", "tab:orange", "--"),
+             ("σ ≤ 1, 179 its", res / "noise_bound" / "capped_j4", "tab:cyan", "-"),
+             ("σ ≤ 1, Table IV budget", res / "noise_bound" / "single_208", "tab:blue", "--")]
+    return [c for c in cands if (c[1] / "config.json").is_file()]
 
 
 def noise_bound_section(runs: Path, res: Path) -> list[str]:
-    """The single policy with all four joints random, without (§IV-D run) and with the σ bound.
-
-    Reads ``res/noise_bound/capped_j4`` (the bounded run), ``runs/motivating/single_j4`` (the same
-    setting before the bound) and, if present, ``res/noise_bound/eval/table_iv.json``; writes
-    ``res/noise_bound.png``.
+    """The single policy with all four joints random, without (the §IV-D run and Table IV's single
+    baseline, under ``runs``) and with the σ bound (``res/noise_bound/capped_j4`` and
+    ``res/noise_bound/single_208``), and the evaluations ``res/noise_bound/<NOISE_BOUND_EVALS>``;
+    writes ``res/noise_bound.png`` (Mcf, σ and learning rate against the iteration).
     """
-    capped, free = res / "noise_bound" / "capped_j4", runs / "motivating" / "single_j4"
-    if not (capped / "config.json").is_file() or not (free / "config.json").is_file():
+    present = noise_bound_runs(runs, res)
+    if not any("σ ≤ 1" in label for label, *_ in present):
         return []
-    fig = Figure(figsize=(11, 4), layout="constrained")
-    ax1, ax2 = fig.subplots(1, 2)
+    tags = ("Episode/mcf", "Policy/mean_std", "Policy/lr")
+    fig = Figure(figsize=(15, 4.4), layout="constrained")
+    axes = fig.subplots(1, 3)
     curves = {}
-    for run, label, color in ((free, "σ unbounded (§IV-D run)", "tab:brown"),
-                              (capped, "σ ≤ 1 (PolicyConfig.max_noise_std)", "tab:cyan")):
-        for ax, tag in ((ax1, "Episode/mcf"), (ax2, "Policy/mean_std")):
+    for label, run, color, style in present:
+        for ax, tag in zip(axes, tags, strict=True):
             x, y = scalars(run, tag)
             curves[run, tag] = dict(zip(x.tolist(), y.tolist(), strict=True))
-            ax.plot(x, y, color=color, lw=1.2, label=label)
-    ax1.set(xlabel="PPO iteration", ylabel="mean episode Mcf [N]", title="peak contact force while training")
-    ax2.set(xlabel="PPO iteration", ylabel="mean action-noise σ (normalised actions)", yscale="log",
-            title="action noise; the env clips actions to ±1")
-    for a in (ax1, ax2):
+            if tag == "Policy/lr":  # it swings by decades within an iteration: the 10-iteration mean
+                y = np.convolve(y, np.ones(10) / 10, mode="valid")
+                x = x[9:]
+            ax.plot(x, y, color=color, ls=style, lw=1.1, label=label)
+    axes[0].set(xlabel="PPO iteration", ylabel="mean episode Mcf [N]",
+                title="peak contact force while training")
+    axes[1].set(xlabel="PPO iteration", ylabel="mean action-noise σ (normalised actions)", yscale="log",
+                title="action noise; the env clips actions to ±1")
+    axes[2].set(xlabel="PPO iteration", ylabel="Adam learning rate, mean of 10 iterations", yscale="log",
+                title="adaptive KL schedule (KL threshold 8e-3, cap 1e-2)")
+    for a in axes:
         a.grid(alpha=0.3)
-        a.legend(fontsize=8)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(present),
+               fontsize=9)
     out = res / "noise_bound.png"
     tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    fig.savefig(tmp, dpi=100)
     tmp.replace(out)
 
-    def window(run: Path, it: int) -> str:  # mean Mcf over iterations it-9..it, in kN
-        v = [curves[run, "Episode/mcf"].get(i) for i in range(it - 9, it + 1)]
-        v = [x for x in v if x is not None]
-        return f"{np.mean(v) / 1e3:.2f}" if v else "n/a"
+    def window(run: Path, tag: str, it: int, spec: str, scale: float = 1.0) -> str:
+        """The mean of ``tag`` over iterations it-9..it ("" where the run stops before ``it``)."""
+        if it > max(curves[run, tag]):
+            return ""
+        v = [curves[run, tag][i] for i in range(it - 9, it + 1) if i in curves[run, tag]]
+        return format(np.mean(v) * scale, spec)
 
-    last = max(curves[capped, "Episode/mcf"])
-    ats = [*(a for a in NOISE_BOUND_AT if a < last), last]
-    prov = {r: json.loads((r / "config.json").read_text()).get("provenance", {}) for r in (free, capped)}
+    def row(label: str, run: Path, tag: str, spec: str, scale: float = 1.0) -> str:
+        return f"| {label} | " + " | ".join(window(run, tag, a, spec, scale) for a in NOISE_BOUND_AT) + " |"
+
+    def prov(run: Path) -> str:
+        p = json.loads((run / "config.json").read_text()).get("provenance", {})
+        return f"`{p.get('command', '?')}` at `{p.get('commit', '?')}` on {p.get('device_name', '?')}"
+
+    head = ["| run | " + " | ".join(str(a) for a in NOISE_BOUND_AT) + " |",
+            "|---|" + "---:|" * len(NOISE_BOUND_AT)]
     lines = ["", "## The action-noise bound", "",
-             "The single policy with all four joints random, trained as in §IV-D (seed 1, 4096 worlds) "
-             "before "
-             f"(commit `{prov[free].get('commit', '?')}`, {prov[free].get('device_name', '?')}) and after "
-             f"(commit `{prov[capped].get('commit', '?')}`, {prov[capped].get('device_name', '?')}, "
-             f"{last + 1} iterations in the time left) the bound σ ≤ 1. Mean episode Mcf of the training "
-             "episodes, kN, over the ten iterations up to the one named:", "",
-             "| iteration | " + " | ".join(str(a) for a in ats) + " |",
-             "|---|" + "---:|" * len(ats),
-             "| σ unbounded | " + " | ".join(window(free, a) for a in ats) + " |",
-             "| σ ≤ 1 | " + " | ".join(window(capped, a) for a in ats) + " |",
-             "", f"![noise bound]({out.name})"]
-    table = res / "noise_bound" / "eval" / "table_iv.json"
-    if table.is_file():
+             "The single policy with all four joints random (seed 1, 4096 worlds), trained without the "
+             "bound σ ≤ 1 and with it:", ""]
+    lines += [f"- {label}: {prov(run)}" for label, run, *_ in present]
+    lines += ["", "Mean episode Mcf of the training episodes, kN, over the ten iterations up to the one "
+              "named (blank: the run had stopped):", "", *head]
+    lines += [row(label, run, "Episode/mcf", ".2f", 1e-3) for label, run, *_ in present]
+    lines += ["", "Adam learning rate at the end of each iteration, the same windows (the adaptive schedule "
+              "multiplies it by 1.5 after every mini-batch whose KL is below 8e-3 / 2, up to 1e-2):", "",
+              *head]
+    lines += [row(label, run, "Policy/lr", ".2g") for label, run, *_ in present]
+    lines += ["", "Ten-iteration means, per run: the first iteration at which the learning rate is at 0.9 of "
+              "its cap or more, and the iteration and value of the lowest Mcf:", "",
+              "| run | lr ≥ 0.9 cap from | lowest Mcf at | lowest Mcf (kN) |", "|---|---:|---:|---:|"]
+    for label, run, *_ in present:
+        cap = json.loads((run / "config.json").read_text())["train"]["ppo"]["max_learning_rate"]
+        its, lr = (np.array(list(d)) for d in zip(*sorted(curves[run, "Policy/lr"].items()), strict=True))
+        mcf = np.array([curves[run, "Episode/mcf"][i] for i in its])
+        lr10, mcf10, its10 = np.convolve(lr, np.ones(10) / 10, "valid"), np.convolve(mcf, np.ones(10) / 10,
+                                                                                    "valid"), its[9:]
+        at_cap = its10[lr10 >= 0.9 * cap]
+        lines.append(f"| {label} | {at_cap[0] if at_cap.size else 'never'} | {its10[mcf10.argmin()]} | "
+                     f"{mcf10.min() / 1e3:.2f} |")
+    lines += ["", f"![noise bound]({out.name})"]
+    for name in NOISE_BOUND_EVALS:
+        table = res / "noise_bound" / name / "table_iv.json"
+        if not table.is_file():
+            continue
         meta = json.loads(table.with_name("table_iv.meta.json").read_text())
         lines += ["", f"Evaluated against free fall on {meta['poses']} poses x {meta['episodes']} episode(s) "
-                  f"({meta['device_name']}, `{meta['command']}`):", "",
-                  "| policy | TΔM (%) [95% CI] | TS (%) |", "|---|---|---:|"]
-        for name, r in json.loads(table.read_text())["rows"].items():
-            lines.append(f"| {name} | {fmt(100 * r['TdM'])} [{fmt(100 * r['TdM_ci_low'])}, "
-                         f"{fmt(100 * r['TdM_ci_high'])}] | {fmt(100 * r['TS'], '.1f')} |")
+                  f"({meta['device_name']}, commit `{meta['commit']}`, `{meta['command']}`; "
+                  f"`res/noise_bound/{name}/`):".replace("res/", f"{res.name}/"), "",
+                  "| policy | TΔM (%) [95% CI] | TS (%) | sΔM ± std | fΔM ± std |", "|---|---|---:|---|---|"]
+        for pname, r in json.loads(table.read_text())["rows"].items():
+            lines.append(f"| {pname} | {fmt(100 * r['TdM'])} [{fmt(100 * r['TdM_ci_low'])}, "
+                         f"{fmt(100 * r['TdM_ci_high'])}] | {fmt(100 * r['TS'], '.1f')} | "
+                         f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.3f')} | "
+                         f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.3f')} |")
     return lines
 
 

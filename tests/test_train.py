@@ -322,3 +322,18 @@ def test_curriculum_callback_switches_boxes_and_saves_state(tmp_path):
         np.testing.assert_array_equal(got, want)
     assert training.load_curriculum(tmp_path, 1, training.Curriculum()).scenario == 2
     assert training.load_curriculum(tmp_path, 0, training.Curriculum()).scenario == 1  # before the switch
+
+
+def test_max_learning_rate_caps_the_schedule_and_is_kept_on_resume(tmp_path, capsys):
+    """--max-learning-rate goes into the run's PPO config (default: rsl_rl's 1e-2); a cap below the
+    initial 1e-3 is refused by name, and a resumed run may not change it."""
+    args = training.resolve_args(training.TrainArgs(mode="single", num_envs=8, mini_batch_size=48,
+                                                    device="cpu", run_dir=tmp_path, max_learning_rate=2e-3))
+    assert training.train_config(args).ppo.max_learning_rate == 2e-3
+    assert training.TrainArgs().max_learning_rate == 1e-2
+    assert training.TrainArgs.from_json({"mode": "single"}).max_learning_rate == 1e-2  # configs from before
+    code, err = run_cli([*CPU, "--mode", "single", "--max-learning-rate", 5e-4], capsys)
+    assert code == 2
+    assert "--max-learning-rate must be at least the initial learning rate 0.001, got 0.0005" in err
+    with pytest.raises(training.TrainError, match=r"--max-learning-rate 0.01 \(stored: 0.002\)"):
+        training._refuse_changes(args, dataclasses.replace(args, max_learning_rate=1e-2), "resume")

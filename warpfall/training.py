@@ -161,6 +161,7 @@ class TrainArgs:
     concurrent: bool = False  # --all-clusters: all members in one simulation (warpfall.ppo.concurrent)
     randomized_joints: int = 4  # single: the first N of the 4 pose joints drawn at random (§IV-D)
     motivating: bool = False  # §IV-D's experiment: single_j1 and single_j4 in one simulation
+    max_learning_rate: float = PPOConfig.max_learning_rate  # cap of the adaptive KL schedule
 
     def __post_init__(self) -> None:
         for name in ("run_dir", "clustering", "policy_out"):
@@ -220,6 +221,10 @@ def _check_args(args: TrainArgs) -> None:
         raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")
     if args.all_clusters and args.resume:
         raise TrainError("--all-clusters resumes unfinished members by itself; run it again without --resume")
+    lr = PPOConfig()
+    if not lr.learning_rate <= args.max_learning_rate:
+        raise TrainError(f"--max-learning-rate must be at least the initial learning rate "
+                         f"{lr.learning_rate:g}, got {args.max_learning_rate:g}")
     for name in ("iterations", "num_envs", "save_interval", "curriculum_max_iterations"):
         value = getattr(args, name)
         if value is not None and value <= 0:
@@ -343,9 +348,10 @@ def env_config(args: TrainArgs) -> EnvConfig:
 
 
 def train_config(args: TrainArgs) -> TrainConfig:
-    """Table I's PPO (TrainConfig defaults) with this run's mini-batch, seed, device and length."""
+    """Table I's PPO (TrainConfig defaults) with this run's mini-batch, learning-rate cap, seed, device
+    and length."""
     return TrainConfig(
-        ppo=PPOConfig(mini_batch_size=args.mini_batch_size),
+        ppo=PPOConfig(mini_batch_size=args.mini_batch_size, max_learning_rate=args.max_learning_rate),
         runner=RunnerConfig(max_iterations=args.iterations, save_interval=args.save_interval,
                             log_dir=str(args.run_dir.parent), seed=args.seed, device=args.device),
     )
