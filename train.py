@@ -8,6 +8,7 @@
     python train.py --mode curriculum                # scenarios 1..4, 5200 its
     python train.py --mode single --randomized-joints 1 --iterations 500   # §IV-D: one joint random
     python train.py --motivating                     # §IV-D: 1 and 4 random joints, 500 its, together
+    python train.py --mode single --max-learning-rate 1e-3   # cap the adaptive KL schedule's lr
     python train.py --resume runs/single             # continue a run with its stored config
 
 Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
