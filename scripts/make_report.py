@@ -152,6 +152,14 @@ NOISE_BOUND_AT = (20, 60, 100, 130, 160, 178, 207)  # iterations compared in the
 NOISE_BOUND_EVALS = ("eval", "eval_h100_e10")  # res/noise_bound/<name>/table_iv.json, if present
 
 
+def trailing_means(curve: dict[int, float], n: int = 10) -> dict[int, float]:
+    """The mean of ``curve`` over iterations i-n+1..i (those present), for each iteration i of it from
+    its first + n - 1 on."""
+    first = min(curve)
+    return {i: float(np.mean([curve[j] for j in range(i - n + 1, i + 1) if j in curve]))
+            for i in sorted(curve) if i >= first + n - 1}
+
+
 def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
     """The single policy with all four joints random (seed 1, 4096 worlds), without and with the σ
     bound: (label, run directory, colour, line style) of those present."""
@@ -178,10 +186,9 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
     for label, run, color, style in present:
         for ax, tag in zip(axes, tags, strict=True):
             x, y = scalars(run, tag)
-            curves[run, tag] = dict(zip(x.tolist(), y.tolist(), strict=True))
+            curves[run, tag] = trailing_means(dict(zip(x.tolist(), y.tolist(), strict=True)))
             if tag == "Policy/lr":  # it swings by decades within an iteration: the 10-iteration mean
-                y = np.convolve(y, np.ones(10) / 10, mode="valid")
-                x = x[9:]
+                x, y = zip(*curves[run, tag].items(), strict=True)
             ax.plot(x, y, color=color, ls=style, lw=1.1, label=label)
     axes[0].set(xlabel="PPO iteration", ylabel="mean episode Mcf [N]",
                 title="peak contact force while training")
@@ -200,10 +207,7 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
 
     def window(run: Path, tag: str, it: int, spec: str, scale: float = 1.0) -> str:
         """The mean of ``tag`` over iterations it-9..it ("" where the run stops before ``it``)."""
-        if it > max(curves[run, tag]):
-            return ""
-        v = [curves[run, tag][i] for i in range(it - 9, it + 1) if i in curves[run, tag]]
-        return format(np.mean(v) * scale, spec)
+        return format(curves[run, tag][it] * scale, spec) if it in curves[run, tag] else ""
 
     def row(label: str, run: Path, tag: str, spec: str, scale: float = 1.0) -> str:
         return f"| {label} | " + " | ".join(window(run, tag, a, spec, scale) for a in NOISE_BOUND_AT) + " |"
@@ -230,13 +234,10 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
               "| run | lr ≥ 0.9 cap from | lowest Mcf at | lowest Mcf (kN) |", "|---|---:|---:|---:|"]
     for label, run, *_ in present:
         cap = json.loads((run / "config.json").read_text())["train"]["ppo"]["max_learning_rate"]
-        its, lr = (np.array(list(d)) for d in zip(*sorted(curves[run, "Policy/lr"].items()), strict=True))
-        mcf = np.array([curves[run, "Episode/mcf"][i] for i in its])
-        lr10, mcf10, its10 = np.convolve(lr, np.ones(10) / 10, "valid"), np.convolve(mcf, np.ones(10) / 10,
-                                                                                    "valid"), its[9:]
-        at_cap = its10[lr10 >= 0.9 * cap]
-        lines.append(f"| {label} | {at_cap[0] if at_cap.size else 'never'} | {its10[mcf10.argmin()]} | "
-                     f"{mcf10.min() / 1e3:.2f} |")
+        lr10, mcf10 = curves[run, "Policy/lr"], curves[run, "Episode/mcf"]
+        at_cap = next((i for i, v in lr10.items() if v >= 0.9 * cap), "never")
+        lowest = min(mcf10, key=mcf10.get)
+        lines.append(f"| {label} | {at_cap} | {lowest} | {mcf10[lowest] / 1e3:.2f} |")
     lines += ["", f"![noise bound]({out.name})"]
     for name in NOISE_BOUND_EVALS:
         table = res / "noise_bound" / name / "table_iv.json"

@@ -221,10 +221,10 @@ def _check_args(args: TrainArgs) -> None:
         raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")
     if args.all_clusters and args.resume:
         raise TrainError("--all-clusters resumes unfinished members by itself; run it again without --resume")
-    lr = PPOConfig()
-    if not lr.learning_rate <= args.max_learning_rate:
+    initial_lr = PPOConfig().learning_rate
+    if not initial_lr <= args.max_learning_rate:
         raise TrainError(f"--max-learning-rate must be at least the initial learning rate "
-                         f"{lr.learning_rate:g}, got {args.max_learning_rate:g}")
+                         f"{initial_lr:g}, got {args.max_learning_rate:g}")
     for name in ("iterations", "num_envs", "save_interval", "curriculum_max_iterations"):
         value = getattr(args, name)
         if value is not None and value <= 0:
