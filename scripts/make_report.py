@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from warpfall.io import atomic_write_text
+from warpfall.io import atomic_save_figure, atomic_write_text
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
     "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
@@ -113,11 +113,7 @@ def plot_curves(runs: Path, out: Path) -> Path:
     for a in (ax1, ax2):
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(out)
-    return out
+    return atomic_save_figure(fig, out, dpi=110)
 
 
 def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
@@ -200,10 +196,7 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
         a.grid(alpha=0.3)
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(present),
                fontsize=9)
-    out = res / "noise_bound.png"
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    tmp.replace(out)
+    out = atomic_save_figure(fig, res / "noise_bound.png", dpi=100)
 
     def window(run: Path, tag: str, it: int, spec: str, scale: float = 1.0) -> str:
         """The mean of ``tag`` over iterations it-9..it ("" where the run stops before ``it``)."""

@@ -35,7 +35,7 @@ from sklearn.metrics import silhouette_score
 from sklearn.preprocessing import StandardScaler
 from threadpoolctl import threadpool_limits
 
-from warpfall.io import atomic_write_bytes, atomic_write_text
+from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.poses import NUM_JOINTS, PoseGrid, from_full_pose
 
 __all__ = [
@@ -738,12 +738,6 @@ def load_clustering(
 # ---------------------------------------------------------------------------- figures
 
 
-def _save_figure(figure: Figure, path: str | os.PathLike[str]) -> Path:
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=130)
-    return atomic_write_bytes(path, buffer.getvalue())
-
-
 def plot_silhouette(clustering: Clustering, path: str | os.PathLike[str]) -> Path:
     """Plot the silhouette score against the number of clusters k, marking the chosen sizes; save PNG."""
     ks = np.array(clustering.ks)
@@ -769,7 +763,7 @@ def plot_silhouette(clustering: Clustering, path: str | os.PathLike[str]) -> Pat
     axes.set_title(f"K-means on {clustering.grid.num_poses} free-fall poses")
     axes.grid(True, alpha=0.3)
     axes.legend(fontsize=8, loc="best")
-    return _save_figure(figure, path)
+    return atomic_save_figure(figure, path, dpi=130)
 
 
 def plot_feature_space(
@@ -818,7 +812,7 @@ def plot_feature_space(
             markerscale=1.5,
         )
     figure.suptitle(title or f"Free-fall features of {features.shape[0]} poses, k={clusters.size} clusters")
-    return _save_figure(figure, path)
+    return atomic_save_figure(figure, path, dpi=130)
 
 
 def _cluster_colors(count: int) -> list[tuple[float, ...]]:

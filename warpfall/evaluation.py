@@ -28,7 +28,7 @@ import torch
 
 from warpfall.clustering import Clustering
 from warpfall.env import NUM_BASE_OBS, EnvConfig, FallEnv
-from warpfall.io import atomic_write_text
+from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 from warpfall.policies import MultiPolicy, load_actor
 from warpfall.poses import PoseGrid
@@ -179,11 +179,7 @@ def plot_delta_heatmaps(path: Path, grid: PoseGrid, result: dict) -> Path:
         ax.set_ylabel(f"{grid.joint_names[0]} [deg] (cells: {grid.joint_names[2]})")
         ax.set_title(f"{name}\nTΔM {100 * comp.TdM:+.1f} %, TS {100 * comp.TS:.0f} %", fontsize=9)
     fig.colorbar(im, ax=list(axes), shrink=0.8, label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
-    return path
+    return atomic_save_figure(fig, path, dpi=110)
 
 
 def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: str, extra: dict) -> dict:

@@ -7,11 +7,13 @@ never sees a half-written file and an interrupted run leaves the previous versio
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
-__all__ = ["atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_save_figure", "atomic_write_bytes", "atomic_write_text"]
 
 _FILE_MODE = 0o644
 
@@ -42,3 +44,11 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically (see :func:`atomic_write_bytes`) and return the path."""
     return atomic_write_bytes(path, text.encode(encoding))
+
+
+def atomic_save_figure(figure: Any, path: str | os.PathLike[str], dpi: int) -> Path:
+    """Render a matplotlib ``figure`` as PNG at ``dpi`` and write it to ``path`` atomically (see
+    :func:`atomic_write_bytes`); return the path."""
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi)
+    return atomic_write_bytes(path, buffer.getvalue())
