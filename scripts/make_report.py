@@ -43,6 +43,11 @@ def fmt(v: float | None, spec: str = "+.2f") -> str:
     return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
+def tdm_ci(r: dict) -> str:
+    """A table row's 95 % bootstrap interval of TΔM, in %: ``[lo, hi]``."""
+    return f"[{fmt(100 * r['TdM_ci_low'])}, {fmt(100 * r['TdM_ci_high'])}]"
+
+
 @functools.cache
 def _events(run: Path):
     """The TensorBoard events of a run directory, read once (every tag comes from the same files)."""
@@ -129,7 +134,7 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         its = trained_iterations(policies / "motivating" / f"single_j{joints}.pt")
         gpu = json.loads((run / "config.json").read_text()).get("provenance", {}).get("device_name", "?") \
             if (run / "config.json").is_file() else "?"
-        tdm = f"{fmt(100 * r['TdM'])} [{fmt(100 * r['TdM_ci_low'])}, {fmt(100 * r['TdM_ci_high'])}]"
+        tdm = f"{fmt(100 * r['TdM'])} {tdm_ci(r)}"
         rows.append(f"| {joints} | {r['num_poses']} x {meta['episodes']} | {its} | {MOTIVATING_ITERATIONS} | "
                     f"{tdm} | {paper:+.0f} | {fmt(100 * r['TS'], '.1f')} | "
                     f"{wall_clock_s(run) / 60:.1f} min ({gpu}) |")
@@ -205,8 +210,10 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
     def row(label: str, run: Path, tag: str, spec: str, scale: float = 1.0) -> str:
         return f"| {label} | " + " | ".join(window(run, tag, a, spec, scale) for a in NOISE_BOUND_AT) + " |"
 
+    configs = {run: json.loads((run / "config.json").read_text()) for _, run, *_ in present}
+
     def prov(run: Path) -> str:
-        p = json.loads((run / "config.json").read_text()).get("provenance", {})
+        p = configs[run].get("provenance", {})
         return f"`{p.get('command', '?')}` at `{p.get('commit', '?')}` on {p.get('device_name', '?')}"
 
     head = ["| run | " + " | ".join(str(a) for a in NOISE_BOUND_AT) + " |",
@@ -226,7 +233,7 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
               "its cap or more, and the iteration and value of the lowest Mcf:", "",
               "| run | lr ≥ 0.9 cap from | lowest Mcf at | lowest Mcf (kN) |", "|---|---:|---:|---:|"]
     for label, run, *_ in present:
-        cap = json.loads((run / "config.json").read_text())["train"]["ppo"]["max_learning_rate"]
+        cap = configs[run]["train"]["ppo"]["max_learning_rate"]
         lr10, mcf10 = curves[run, "Policy/lr"], curves[run, "Episode/mcf"]
         at_cap = next((i for i, v in lr10.items() if v >= 0.9 * cap), "never")
         lowest = min(mcf10, key=mcf10.get)
@@ -242,8 +249,7 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
                   f"`res/noise_bound/{name}/`):".replace("res/", f"{res.name}/"), "",
                   "| policy | TΔM (%) [95% CI] | TS (%) | sΔM ± std | fΔM ± std |", "|---|---|---:|---|---|"]
         for pname, r in json.loads(table.read_text())["rows"].items():
-            lines.append(f"| {pname} | {fmt(100 * r['TdM'])} [{fmt(100 * r['TdM_ci_low'])}, "
-                         f"{fmt(100 * r['TdM_ci_high'])}] | {fmt(100 * r['TS'], '.1f')} | "
+            lines.append(f"| {pname} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | {fmt(100 * r['TS'], '.1f')} | "
                          f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.3f')} | "
                          f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.3f')} |")
     return lines
@@ -281,7 +287,7 @@ def main() -> None:
             f"| {name} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | {fmt(100 * r['TS'], '.2f')} | {p[1]:.2f} | "
             f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.4f')} | {p[2]:.2f} ± {p[3]:.4f} | "
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
-            f"[{fmt(100 * r['TdM_ci_low'])}, {fmt(100 * r['TdM_ci_high'])}] |")
+            f"{tdm_ci(r)} |")
     if iii:
         lines += ["", "## Table III: the policy of the highest-force cluster, on its cluster's poses", "",
                   "| Cluster size | poses | TΔM (%) ours | TΔM (%) paper | TS (%) ours | "
