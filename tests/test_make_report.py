@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib.util
+import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -25,3 +27,18 @@ def test_trailing_means_by_hand(make_report):
     # a run that starts later (a resumed one) counts its window from its own first iteration
     assert make_report.trailing_means({10: 1.0, 11: 3.0}, n=2) == {11: 2.0}
     assert make_report.trailing_means({10: 1.0}, n=2) == {}
+
+
+def test_committed_report_is_what_the_script_makes_of_the_committed_results(make_report, tmp_path,
+                                                                          monkeypatch):
+    """results/REPORT.md is regenerated, not edited: the script on the committed runs, results and
+    policies (README: `python scripts/make_report.py --runs results/training_runs ...`) writes it
+    again byte for byte."""
+    root = SCRIPT.parents[1]
+    res = tmp_path / "results"  # the same folder name: the report names its files under it
+    shutil.copytree(root / "results", res, ignore=shutil.ignore_patterns("videos"))
+    (res / "REPORT.md").unlink()
+    monkeypatch.setattr(sys, "argv", ["make_report.py", "--runs", str(res / "training_runs"),
+                                      "--results", str(res), "--policies", str(root / "policies")])
+    make_report.main()
+    assert (res / "REPORT.md").read_text() == (root / "results" / "REPORT.md").read_text()
