@@ -9,6 +9,8 @@
     python train.py --mode single --randomized-joints 1 --iterations 500   # §IV-D: one joint random
     python train.py --motivating                     # §IV-D: 1 and 4 random joints, 500 its, together
     python train.py --mode single --max-learning-rate 1e-3   # cap the adaptive KL schedule's lr
+    python train.py --mode single --variant legacy   # the learning settings before the fixes
+    python train.py --motivating --variants legacy default --run-dir runs/ablation   # side by side
     python train.py --resume runs/single             # continue a run with its stored config
 
 Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
@@ -31,6 +33,7 @@ import sys
 from pathlib import Path
 
 from warpfall import training
+from warpfall.variants import VARIANTS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-learning-rate", type=float, metavar="LR", help="cap of the adaptive KL schedule's "
                     f"Adam learning rate (default {d.max_learning_rate:g}, rsl_rl's; at least the initial "
                     "1e-3)")
+    ap.add_argument("--variant", choices=list(VARIANTS), help="learning settings (warpfall/variants.py; "
+                    f"default {d.variant!r}: today's defaults; 'legacy': before the learning fixes)")
+    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), metavar="VARIANT",
+                    help="with --motivating: train these variants side by side (the learning ablation), "
+                    "in RUN_DIR/<variant>/single_j<N>")
+    ap.add_argument("--motivating-joints", nargs="+", type=int, choices=list(training.MOTIVATING_JOINTS),
+                    metavar="N", help="with --motivating: only these settings of the randomised joints "
+                    f"(default {' '.join(map(str, training.MOTIVATING_JOINTS))})")
     ap.add_argument("--save-interval", type=int, metavar="N",
                     help=f"checkpoint every N iterations (default {d.save_interval})")
     ap.add_argument("--policy-out", type=Path, help="policy file (default policies/<method>.pt for the "

@@ -2,6 +2,13 @@
 
 import warp as wp
 
+END_REST = wp.constant(0)
+"""End rule: a non-ball body has touched the ground and the base is at rest (the evaluation's)."""
+END_GROUND = wp.constant(1)
+"""End rule: the robot lies on the ground, slow, with no new force peak for a quiet time (training)."""
+END_TIME = wp.constant(2)
+"""End rule: none; every episode runs to the time limit (the reference of the end rules)."""
+
 
 @wp.kernel
 def evaluate_episodes(
@@ -14,10 +21,16 @@ def evaluate_episodes(
     touched: wp.array[wp.int32],
     substep_count: wp.array[wp.int32],
     max_substeps: int,
+    end_rule: wp.array[wp.int32],
     rest_lin_speed: float,
     rest_ang_speed: float,
+    ground_lin_speed: float,
+    ground_ang_speed: float,
+    quiet_time: float,
     rest_steps: int,
     dt: float,
+    dense_reward: wp.array[wp.int32],
+    bootstrap_time_limit: wp.array[wp.int32],
     w_m: float,
     w_eb: float,
     w_ej: float,
@@ -29,23 +42,36 @@ def evaluate_episodes(
     auto_reset: int,
     # outputs
     rest_count: wp.array[wp.int32],
+    r_eb_paid: wp.array[wp.float32],
+    r_ej_paid: wp.array[wp.float32],
     active: wp.array[wp.int32],
     reward: wp.array[wp.float32],
     reward_terms: wp.array2d[wp.float32],
     done: wp.array[wp.bool],
     timeout: wp.array[wp.bool],
+    time_limit: wp.array[wp.bool],
     ep_stats: wp.array2d[wp.float32],
 ):
     """Reward of one control step and the end-of-episode test, one thread per world.
 
-    ``reward = w_m * r_m`` every step with ``r_m = ||qd||`` of the 14 actuated joints [rad/s];
-    at the end of an episode ``+ w_eb * r_eb + w_ej * r_ej``. ``reward_terms`` ``(world_count, 3)``
-    holds the three weighted terms (m, eb, ej). An episode ends (terminated) when a non-ball body
-    has touched the ground and the root has been at rest (``|v| < rest_lin_speed`` m/s and
-    ``|w| < rest_ang_speed`` rad/s) for ``rest_steps`` control steps, or times out after
-    ``max_substeps``. ``ep_stats`` ``(world_count, 6)`` receives the finished episode's
-    (r_eb, r_ej, Mcf, impact body, impact time [s], length [s]). With ``auto_reset == 0`` a
-    finished world becomes inactive (its stats stay frozen) instead of being reset.
+    ``reward = w_m * r_m`` every step with ``r_m = ||qd||`` of the 14 actuated joints [rad/s], plus
+    the damage terms: with ``dense_reward[w] == 0`` the lump ``w_eb * r_eb + w_ej * r_ej`` at the end
+    of the episode (the paper); with ``dense_reward[w] != 0`` each step pays the growth of the running
+    maxima, ``w_eb * (r_eb - r_eb_paid) + w_ej * (r_ej - r_ej_paid)``, so that the undiscounted sum of
+    an episode is the same lump. ``reward_terms`` ``(world_count, 3)`` holds the weighted terms
+    (m, eb, ej).
+
+    The episode ends (terminated) after ``rest_steps`` consecutive control steps that pass the
+    world's ``end_rule[w]``: :data:`END_REST`, a non-ball body has touched the ground and the root is
+    at rest (``|v| < rest_lin_speed`` m/s, ``|w| < rest_ang_speed`` rad/s); :data:`END_GROUND`, a
+    non-ball body has touched, the root is slow (``ground_lin_speed``, ``ground_ang_speed``) and the
+    episode's largest force (Mcf) is at least ``quiet_time`` [s] old; :data:`END_TIME`, never.
+    Otherwise it ends at
+    ``max_substeps`` (``time_limit``); ``timeout`` (return to be bootstrapped) is set there only
+    where ``bootstrap_time_limit[w] != 0``, since the lump is paid on that step. ``ep_stats``
+    ``(world_count, 6)`` receives the finished episode's (r_eb, r_ej, Mcf, impact body, impact time
+    [s], length [s]). With ``auto_reset == 0`` a finished world becomes inactive (its stats stay
+    frozen) instead of being reset.
     """
     env_id = wp.tid()
     if active[env_id] == 0:
@@ -55,6 +81,7 @@ def evaluate_episodes(
         reward_terms[env_id, 2] = 0.0
         done[env_id] = False
         timeout[env_id] = False
+        time_limit[env_id] = False
         return
     sq = float(0.0)
     for i in range(act_dof.shape[0]):
@@ -63,11 +90,16 @@ def evaluate_episodes(
     r_m = wp.sqrt(sq)
 
     twist = body_qd[env_id * body_count + root_body]
-    lin = wp.spatial_top(twist)
-    ang = wp.spatial_bottom(twist)
-    at_rest = wp.length(lin) < rest_lin_speed and wp.length(ang) < rest_ang_speed
+    lin = wp.length(wp.spatial_top(twist))
+    ang = wp.length(wp.spatial_bottom(twist))
+    passes = bool(False)
+    if end_rule[env_id] == END_GROUND:
+        quiet = float(substep_count[env_id]) * dt - mcf_time[env_id] >= quiet_time
+        passes = quiet and lin < ground_lin_speed and ang < ground_ang_speed
+    elif end_rule[env_id] == END_REST:
+        passes = lin < rest_lin_speed and ang < rest_ang_speed
     rc = int(0)
-    if touched[env_id] != 0 and at_rest:
+    if touched[env_id] != 0 and passes:
         rc = rest_count[env_id] + 1
     rest_count[env_id] = rc
 
@@ -77,9 +109,15 @@ def evaluate_episodes(
     t_m = w_m * r_m
     t_eb = float(0.0)
     t_ej = float(0.0)
-    if finished:
+    if dense_reward[env_id] != 0:
+        t_eb = w_eb * (r_eb[env_id] - r_eb_paid[env_id])
+        t_ej = w_ej * (r_ej[env_id] - r_ej_paid[env_id])
+        r_eb_paid[env_id] = r_eb[env_id]
+        r_ej_paid[env_id] = r_ej[env_id]
+    elif finished:
         t_eb = w_eb * r_eb[env_id]
         t_ej = w_ej * r_ej[env_id]
+    if finished:
         ep_stats[env_id, 0] = r_eb[env_id]
         ep_stats[env_id, 1] = r_ej[env_id]
         ep_stats[env_id, 2] = mcf[env_id]
@@ -93,7 +131,8 @@ def evaluate_episodes(
     reward_terms[env_id, 1] = t_eb
     reward_terms[env_id, 2] = t_ej
     done[env_id] = finished
-    timeout[env_id] = timed_out
+    timeout[env_id] = timed_out and bootstrap_time_limit[env_id] != 0
+    time_limit[env_id] = timed_out
 
 
 @wp.kernel
@@ -262,6 +301,8 @@ def reset_episode_buffers(
     # outputs
     r_eb: wp.array[wp.float32],
     r_ej: wp.array[wp.float32],
+    r_eb_paid: wp.array[wp.float32],
+    r_ej_paid: wp.array[wp.float32],
     mcf: wp.array[wp.float32],
     mcf_body: wp.array[wp.int32],
     mcf_time: wp.array[wp.float32],
@@ -280,6 +321,8 @@ def reset_episode_buffers(
         return
     r_eb[env_id] = 0.0
     r_ej[env_id] = 0.0
+    r_eb_paid[env_id] = 0.0
+    r_ej_paid[env_id] = 0.0
     mcf[env_id] = 0.0
     mcf_body[env_id] = -1
     mcf_time[env_id] = 0.0

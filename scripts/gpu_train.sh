@@ -15,6 +15,13 @@
 #                  of each on its own poses (5 and 625), E episodes per pose; T=<s> in the
 #                  environment ends the training after T s at the checkpoint it then saves;
 #                  writes $OUT/motivating.tgz
+#   learning N E : the learning ablation (docs/LEARNING.md): the end rule on the free-fall study
+#                  (once), then §IV-D's two settings in each of the VARIANTS (default "legacy
+#                  default") side by side, N iterations each, resumed from their checkpoints; with
+#                  EVAL=1 the latest checkpoint of every run is evaluated on its poses (j1: 5 x 20,
+#                  j4: 625 x E). Every call returns $OUT/ablation.tgz (configs, events, results) and
+#                  $OUT/ckpt_<variant>.tgz (each run's latest checkpoint)
+#   oracle       : the open-loop oracle (python -m warpfall.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
@@ -104,6 +111,38 @@ motivating)
     --out runs/results/motivating_j4 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
   stamp "evaluated"
   tar czf "$OUT/motivating.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.* runs/results/motivating_j*
+  ;;
+learning)
+  mkdir -p runs/results
+  [ -f runs/end_rule/end_rule.json ] || { python scripts/check_end_rule.py --out runs/end_rule 2>&1 | grep -v "^$"; stamp "end rule"; }
+  variants=(${VARIANTS:-legacy default})
+  timed python train.py --motivating --variants "${variants[@]}" --iterations "$n" --save-interval 10 \
+    --run-dir runs/ablation --policy-out runs/policies/ablation 2>&1 | quiet | grep -v "^PPO" | tail -6
+  stamp "ablation: ${variants[*]}, $n iterations"
+  latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
+  if [ "${EVAL:-0}" = 1 ]; then
+    ids1=$(python -c "from warpfall.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
+    for j in 1 4; do
+      methods=(); for v in "${variants[@]}"; do d=runs/ablation/$v/single_j$j; it=$(latest $d)
+        [ -n "$it" ] && methods+=(--method "${v}_j$j=$d/model_$it.pt"); done
+      if [ "$j" = 1 ]; then poses=(--poses $ids1 --episodes 20); else poses=(--episodes "$m"); fi
+      python evaluate.py --all-poses "${methods[@]}" "${poses[@]}" --out runs/results/ablation_j$j --no-progress \
+        2>&1 | grep -E "^\||error|warning|faulted"
+    done
+    stamp "evaluated"
+  fi
+  for v in "${variants[@]}"; do
+    files=(); for d in runs/ablation/$v/single_j*; do it=$(latest $d); [ -n "$it" ] && files+=("$d/model_$it.pt"); done
+    [ ${#files[@]} -gt 0 ] && tar czf "$OUT/ckpt_${v//+/_}.tgz" "${files[@]}"
+  done
+  tar czf "$OUT/ablation.tgz" runs/end_rule runs/ablation/*/*/config.json runs/ablation/*/*/events.* \
+    $(ls -d runs/results/ablation_j* runs/policies/ablation 2>/dev/null)
+  ls -la "$OUT"
+  ;;
+oracle)
+  python -m warpfall.oracle --out runs/oracle 2>&1 | grep -v "^$"
+  stamp "oracle"
+  tar czf "$OUT/oracle.tgz" runs/oracle
   ;;
 pack)
   tar czf "$OUT/train.tgz" $P runs/*/config.json runs/*/events.* runs/multi/*/config.json runs/multi/*/events.* \

@@ -294,87 +294,162 @@ def test_accumulate_damage_touch_only_for_touch_bodies(device):
 
 def test_evaluate_episodes(device):
     for auto_reset in (0, 1):
-        _check_evaluate_episodes(device, auto_reset, np.random.default_rng(301 + auto_reset))
+        for dense in (0, 1):
+            _check_evaluate_episodes(device, auto_reset, dense, np.random.default_rng(301 + auto_reset + 2 * dense))
 
 
-def _check_evaluate_episodes(device, auto_reset, rng):
-    nw, nb, dofs, root = 12, NB, 20, 2
+def _check_evaluate_episodes(device, auto_reset, dense, rng):
+    nw, nb, dofs, root = 18, NB, 20, 2
     max_sub, rest_steps, lin_thr, ang_thr, dt = 1000, 3, 0.05, 0.3, 0.005
+    g_lin, g_ang, quiet = 0.3, 1.0, 1.25
     w_m, w_eb, w_ej = -rng.uniform(0.001, 0.01), -rng.uniform(1e-5, 1e-4), -rng.uniform(0.01, 0.1)
     act_dof = rng.choice(dofs, N_ACT, replace=False).astype(np.int32)
-    # per world: active, touched, lin at rest, ang at rest, previous rest count, substep count
+    # per world: active, touched, lin slow, ang slow, previous rest count, substep count, end rule,
+    # Mcf age [s] (substep count * dt - mcf_time), bootstrap at the time limit
+    # "slow" means below the rule's thresholds (rest: 0.05 m/s, 0.3 rad/s; ground: 0.3, 1.0)
     cases = np.array([
-        [0, 1, 1, 1, 2, 400],    # 0 inactive (would terminate)
-        [1, 0, 0, 0, 0, 100],    # 1 falling
-        [1, 1, 1, 1, 0, 200],    # 2 first step at rest
-        [1, 1, 1, 1, 2, 300],    # 3 terminated
-        [1, 1, 0, 1, 2, 300],    # 4 touched, base still moving
-        [1, 1, 1, 0, 2, 300],    # 5 touched, base still turning
-        [1, 0, 1, 1, 2, 300],    # 6 at rest, never touched
-        [1, 0, 0, 0, 0, 1000],   # 7 timeout
-        [1, 1, 1, 1, 2, 1016],   # 8 terminated at the time limit: not a timeout
-        [0, 0, 0, 0, 1, 1200],   # 9 inactive (would time out)
-        [1, 1, 1, 1, 7, 500],    # 10 terminated, rest count above rest_steps
-        [1, 1, 0, 0, 0, 999],    # 11 one substep before the limit
+        [0, 1, 1, 1, 2, 400, 0, 2.0, 1],    # 0 inactive (would terminate)
+        [1, 0, 0, 0, 0, 100, 0, 0.1, 1],    # 1 falling
+        [1, 1, 1, 1, 0, 200, 0, 0.5, 1],    # 2 first step at rest
+        [1, 1, 1, 1, 2, 300, 0, 0.2, 1],    # 3 terminated (rest: the Mcf age does not matter)
+        [1, 1, 0, 1, 2, 300, 0, 2.0, 1],    # 4 touched, base still moving
+        [1, 1, 1, 0, 2, 300, 0, 2.0, 1],    # 5 touched, base still turning
+        [1, 0, 1, 1, 2, 300, 0, 2.0, 1],    # 6 at rest, never touched
+        [1, 0, 0, 0, 0, 1000, 0, 0.1, 1],   # 7 time limit, bootstrapped
+        [1, 1, 1, 1, 2, 1016, 0, 3.0, 1],   # 8 terminated at the time limit: not a time limit
+        [0, 0, 0, 0, 1, 1200, 0, 0.1, 1],   # 9 inactive (would time out)
+        [1, 1, 1, 1, 7, 500, 1, 1.5, 0],    # 10 ground: terminated, rest count above rest_steps
+        [1, 1, 0, 0, 0, 999, 1, 0.1, 0],    # 11 one substep before the limit
+        [1, 1, 1, 1, 2, 300, 1, 1.0, 0],    # 12 ground: slow but the peak is too recent
+        [1, 1, 1, 1, 2, 300, 1, 1.3, 0],    # 13 ground: slow and quiet: terminated
+        [1, 0, 0, 0, 0, 1000, 1, 0.5, 0],   # 14 time limit, not bootstrapped
+        [1, 1, 0, 1, 2, 300, 1, 2.0, 0],    # 15 ground: quiet but the base still moving
+        [1, 1, 1, 1, 2, 300, 2, 2.0, 0],    # 16 time: slow, quiet, at rest: it goes on
+        [1, 1, 1, 1, 2, 1000, 2, 2.0, 1],   # 17 time: ends at the time limit only
     ])
-    active, touched, lin_rest, ang_rest, rc0, sc = (cases[:, i].astype(np.int32) for i in range(6))
+    active, touched, lin_slow, ang_slow, rc0, sc, rule, age, boot = (cases[:, i] for i in range(9))
+    active, touched, lin_slow, ang_slow, rc0, sc, rule, boot = (
+        x.astype(np.int32) for x in (active, touched, lin_slow, ang_slow, rc0, sc, rule, boot))
+    lin_lim = np.where(rule == 1, g_lin, lin_thr)
+    ang_lim = np.where(rule == 1, g_ang, ang_thr)
     qd = rng.normal(0, 2, nw * dofs).astype(np.float32)
     twist = rng.normal(0, 3, (nw * nb, 6))
     r = root + nb * np.arange(nw)
     for w in range(nw):
         u, v = rng.normal(size=3), rng.normal(size=3)
-        twist[r[w], :3] = u / np.linalg.norm(u) * (rng.uniform(0, 0.9) * lin_thr if lin_rest[w] else
-                                                   rng.uniform(1.2, 5) * lin_thr)
-        twist[r[w], 3:] = v / np.linalg.norm(v) * (rng.uniform(0, 0.9) * ang_thr if ang_rest[w] else
-                                                   rng.uniform(1.2, 5) * ang_thr)
+        twist[r[w], :3] = u / np.linalg.norm(u) * (rng.uniform(0, 0.9) if lin_slow[w] else rng.uniform(1.2, 5)) \
+            * lin_lim[w]
+        twist[r[w], 3:] = v / np.linalg.norm(v) * (rng.uniform(0, 0.9) if ang_slow[w] else rng.uniform(1.2, 5)) \
+            * ang_lim[w]
     twist = twist.astype(np.float32)
     r_eb, r_ej = rng.uniform(1e3, 1e6, nw).astype(np.float32), rng.uniform(1, 100, nw).astype(np.float32)
-    mcf, mcf_time = rng.uniform(10, 3000, nw).astype(np.float32), rng.uniform(0, 5, nw).astype(np.float32)
+    paid_eb = (r_eb * rng.uniform(0, 1, nw)).astype(np.float32)  # what earlier steps paid (dense)
+    paid_ej = (r_ej * rng.uniform(0, 1, nw)).astype(np.float32)
+    mcf = rng.uniform(10, 3000, nw).astype(np.float32)
+    mcf_time = (sc * dt - age).astype(np.float32)
     mcf_body = rng.integers(0, nb, nw).astype(np.int32)
 
     # reference
     qa = qd.reshape(nw, dofs)[:, act_dof].astype(np.float64)
     r_m = np.linalg.norm(qa, axis=1)
-    at_rest = (np.linalg.norm(twist[r, :3].astype(np.float64), axis=1) < lin_thr) & \
-              (np.linalg.norm(twist[r, 3:].astype(np.float64), axis=1) < ang_thr)
-    rc = np.where((touched != 0) & at_rest, rc0 + 1, 0)
+    slow = (np.linalg.norm(twist[r, :3].astype(np.float64), axis=1) < lin_lim) & \
+           (np.linalg.norm(twist[r, 3:].astype(np.float64), axis=1) < ang_lim)
+    passes = slow & ((rule == 0) | ((rule == 1) & (sc * dt - mcf_time.astype(np.float64) >= quiet)))
+    rc = np.where((touched != 0) & passes, rc0 + 1, 0)
     term = rc >= rest_steps
-    tout = ~term & (sc >= max_sub)
-    fin = (term | tout) & (active != 0)
-    terms = np.stack([w_m * r_m, np.where(fin, w_eb * r_eb, 0.0), np.where(fin, w_ej * r_ej, 0.0)], 1)
+    tlim = ~term & (sc >= max_sub) & (active != 0)
+    fin = (term | tlim) & (active != 0)
+    if dense:
+        d_eb, d_ej = w_eb * (r_eb - paid_eb.astype(np.float64)), w_ej * (r_ej - paid_ej.astype(np.float64))
+    else:
+        d_eb, d_ej = np.where(fin, w_eb * r_eb, 0.0), np.where(fin, w_ej * r_ej, 0.0)
+    terms = np.stack([w_m * r_m, d_eb, d_ej], 1)
     terms[active == 0] = 0.0
-    np.testing.assert_array_equal(fin, [0, 0, 0, 1, 0, 0, 0, 1, 1, 0, 1, 0])
-    np.testing.assert_array_equal(tout & (active != 0), [0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0])
+    np.testing.assert_array_equal(fin, [0, 0, 0, 1, 0, 0, 0, 1, 1, 0, 1, 0, 0, 1, 1, 0, 0, 1])
+    np.testing.assert_array_equal(tlim, [0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 1])
 
     stats0 = np.full((nw, 6), -7.0, np.float32)
     o = {
         "rest_count": wpa(rc0, wp.int32, device),
+        "r_eb_paid": wpa(paid_eb, wp.float32, device),
+        "r_ej_paid": wpa(paid_ej, wp.float32, device),
         "active": wpa(active, wp.int32, device),
         "reward": wp.full(nw, np.nan, dtype=wp.float32, device=device),
         "reward_terms": wp.full((nw, 3), np.nan, dtype=wp.float32, device=device),
         "done": wpa(~fin, wp.bool, device),  # poisoned with the opposite of the expected value
-        "timeout": wpa(~(tout & (active != 0)), wp.bool, device),
+        "timeout": wpa(~(tlim & (boot != 0)), wp.bool, device),
+        "time_limit": wpa(~tlim, wp.bool, device),
         "ep_stats": wpa(stats0, wp.float32, device),
     }
     wp.launch(evaluate_episodes, dim=nw, device=device,
               inputs=[wpa(qd, wp.float32, device), wpa(act_dof, wp.int32, device), dofs,
                       wp.array(twist, dtype=wp.spatial_vector, device=device), nb, root,
-                      wpa(touched, wp.int32, device), wpa(sc, wp.int32, device), max_sub, lin_thr, ang_thr,
-                      rest_steps, dt, w_m, w_eb, w_ej, wpa(r_eb, wp.float32, device),
+                      wpa(touched, wp.int32, device), wpa(sc, wp.int32, device), max_sub,
+                      wpa(rule, wp.int32, device), lin_thr, ang_thr, g_lin, g_ang, quiet, rest_steps, dt,
+                      wpa(np.full(nw, dense, np.int32), wp.int32, device), wpa(boot, wp.int32, device),
+                      w_m, w_eb, w_ej, wpa(r_eb, wp.float32, device),
                       wpa(r_ej, wp.float32, device), wpa(mcf, wp.float32, device),
                       wpa(mcf_body, wp.int32, device), wpa(mcf_time, wp.float32, device), auto_reset],
               outputs=list(o.values()))
     g = {k: v.numpy() for k, v in o.items()}
-    close(g["reward_terms"], terms)
-    close(g["reward"], terms.sum(1))
+    close(g["reward_terms"], terms, rtol=1e-4, atol=1e-4)
+    close(g["reward"], terms.sum(1), rtol=1e-4, atol=1e-4)
     np.testing.assert_array_equal(g["reward"][active == 0], 0.0)
     np.testing.assert_array_equal(g["done"], fin)
-    np.testing.assert_array_equal(g["timeout"], tout & (active != 0))
+    np.testing.assert_array_equal(g["timeout"], tlim & (boot != 0))
+    np.testing.assert_array_equal(g["time_limit"], tlim)
     np.testing.assert_array_equal(g["rest_count"], np.where(active != 0, rc, rc0))
     np.testing.assert_array_equal(g["active"], np.where(fin & (auto_reset == 0), 0, active))
+    on = active != 0
+    if dense:  # what is paid is remembered, so the episode's terms sum to the lump
+        np.testing.assert_array_equal(g["r_eb_paid"][on], r_eb[on])
+        np.testing.assert_array_equal(g["r_ej_paid"][on], r_ej[on])
+    else:
+        np.testing.assert_array_equal(g["r_eb_paid"], paid_eb)
+        np.testing.assert_array_equal(g["r_ej_paid"], paid_ej)
+    np.testing.assert_array_equal(g["r_eb_paid"][~on], paid_eb[~on])
     ref_stats = np.stack([r_eb, r_ej, mcf, mcf_body, mcf_time, sc * dt], 1)
     close(g["ep_stats"][fin], ref_stats[fin])
     np.testing.assert_array_equal(g["ep_stats"][~fin], stats0[~fin])
+
+
+def test_dense_reward_sums_to_the_lump(device):
+    """Hand-worked: running maxima r_eb = 100, 400, 400, 900 [daN^2] over four control steps, weight
+    w_eb = -0.005: dense pays -0.5, -1.5, 0, -2.5, the end mode 0, 0, 0, -4.5; both sum to -4.5."""
+    dofs = 14
+    paid = {mode: [] for mode in (0, 1)}
+    for dense in (0, 1):
+        bufs = {k: wp.zeros(1, dtype=t, device=device) for k, t in (
+            ("rest_count", wp.int32), ("r_eb_paid", wp.float32), ("r_ej_paid", wp.float32))}
+        active = wpa(np.ones(1, np.int32), wp.int32, device)
+        for step, reb in enumerate((100.0, 400.0, 400.0, 900.0)):
+            out = {"reward": wp.zeros(1, dtype=wp.float32, device=device),
+                   "reward_terms": wp.zeros((1, 3), dtype=wp.float32, device=device),
+                   "done": wp.zeros(1, dtype=wp.bool, device=device),
+                   "timeout": wp.zeros(1, dtype=wp.bool, device=device),
+                   "time_limit": wp.zeros(1, dtype=wp.bool, device=device),
+                   "ep_stats": wp.zeros((1, 6), dtype=wp.float32, device=device)}
+            sub = 16 * (step + 1)
+            wp.launch(evaluate_episodes, dim=1, device=device,
+                      inputs=[wp.zeros(dofs, dtype=wp.float32, device=device),
+                              wpa(np.arange(N_ACT, dtype=np.int32), wp.int32, device), dofs,
+                              wp.zeros(1, dtype=wp.spatial_vector, device=device), 1, 0,
+                              wpa(np.zeros(1, np.int32), wp.int32, device), wpa(np.array([sub], np.int32),
+                                                                               wp.int32, device),
+                              64, wpa(np.zeros(1, np.int32), wp.int32, device), 0.05, 0.3, 0.3, 1.0, 1.25, 2,
+                              0.005, wpa(np.array([dense], np.int32), wp.int32, device),
+                              wpa(np.zeros(1, np.int32), wp.int32, device), -0.005, -0.005, -0.05,
+                              wpa(np.array([reb], np.float32), wp.float32, device),
+                              wp.zeros(1, dtype=wp.float32, device=device), wp.zeros(1, dtype=wp.float32, device=device),
+                              wp.zeros(1, dtype=wp.int32, device=device), wp.zeros(1, dtype=wp.float32, device=device),
+                              1],
+                      outputs=[bufs["rest_count"], bufs["r_eb_paid"], bufs["r_ej_paid"], active, *out.values()])
+            paid[dense].append(float(out["reward"].numpy()[0]))
+            assert bool(out["done"].numpy()[0]) == (step == 3)  # the time limit (64 substeps) ends it
+            assert not bool(out["timeout"].numpy()[0])  # the lump is paid: nothing to bootstrap
+            assert bool(out["time_limit"].numpy()[0]) == (step == 3)
+    np.testing.assert_allclose(paid[1], [-0.5, -1.5, 0.0, -2.5], rtol=1e-6)
+    np.testing.assert_allclose(paid[0], [0.0, 0.0, 0.0, -4.5], rtol=1e-6)
 
 
 def test_select_resets(device):
@@ -392,7 +467,8 @@ def test_select_resets(device):
         np.testing.assert_array_equal(world_mask.numpy(), np.append(expected, last))  # global slot kept
 
 
-RESET_OUT = (("r_eb", wp.float32, ()), ("r_ej", wp.float32, ()), ("mcf", wp.float32, ()),
+RESET_OUT = (("r_eb", wp.float32, ()), ("r_ej", wp.float32, ()), ("r_eb_paid", wp.float32, ()),
+             ("r_ej_paid", wp.float32, ()), ("mcf", wp.float32, ()),
              ("mcf_body", wp.int32, ()), ("mcf_time", wp.float32, ()), ("body_max_fz", wp.float32, (NB,)),
              ("touched", wp.int32, ()), ("joint_force_prev", wp.float32, (N_ACT,)),
              ("substep_count", wp.int32, ()), ("rest_count", wp.int32, ()),

@@ -208,7 +208,7 @@ def test_randomized_joints_sets_the_single_policy_scenario(tmp_path, capsys):
     args = training.resolve_args(training.TrainArgs(mode="single", randomized_joints=1, num_envs=8,
                                                     mini_batch_size=48, device="cpu", run_dir=tmp_path))
     assert training.method_name(args) == "single_j1"
-    env = training.make_env(args, training.env_config(args), {})
+    env = training.make_env(args, training.run_configs(args)[0], {})
     env.reset()
     q = env._target_q.numpy()[:, :4]
     assert np.ptp(q[:, 0]) > 0.5 and np.all(q[:, 1:] == 0.0)
@@ -269,7 +269,7 @@ def test_single_cluster_info_appends_the_one_hot_cluster_id(clustering_file, tmp
         device="cpu", run_dir=tmp_path))
     assert args.k == 4  # the clustering's "medium" size
     clustering = training.load_args_clustering(args)
-    env = training.make_env(args, training.env_config(args), training.scenario_data(args, clustering))
+    env = training.make_env(args, training.run_configs(args)[0], training.scenario_data(args, clustering))
     assert env.num_obs == 52 + 4
     obs = env.reset().clone()
     one_hot = obs[:, 52:]
@@ -329,7 +329,7 @@ def test_max_learning_rate_caps_the_schedule_and_is_kept_on_resume(tmp_path, cap
     initial 1e-3 is refused by name, and a resumed run may not change it."""
     args = training.resolve_args(training.TrainArgs(mode="single", num_envs=8, mini_batch_size=48,
                                                     device="cpu", run_dir=tmp_path, max_learning_rate=2e-3))
-    assert training.train_config(args).ppo.max_learning_rate == 2e-3
+    assert training.run_configs(args)[1].ppo.max_learning_rate == 2e-3
     assert training.TrainArgs().max_learning_rate == 1e-2
     assert training.TrainArgs.from_json({"mode": "single"}).max_learning_rate == 1e-2  # configs from before
     code, err = run_cli([*CPU, "--mode", "single", "--max-learning-rate", 5e-4], capsys)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,13 @@ EPISODE_STATS = ("r_eb", "r_ej", "mcf", "impact_body", "impact_time", "length")
 """Columns of the per-episode statistics returned when a world finishes (see :class:`FallEnv`)."""
 
 NUM_BASE_OBS = 52
+END_RULES = {"rest": 0, "ground": 1, "time": 2}
+"""``EnvConfig.end_rule`` names and their codes in :func:`kernels.episode.evaluate_episodes`."""
+REWARD_MODES = ("end", "dense")
+LEGACY_ENV_DEFAULTS = {"end_rule": "rest", "reward_mode": "end", "bootstrap_time_limit": True}
+"""EnvConfig keys added after runs were first saved, with the values that reproduce such runs."""
+WORLD_OPTIONS = ("end_rule", "reward_mode", "bootstrap_time_limit")
+"""EnvConfig settings that may differ between the worlds of one simulation (:meth:`FallEnv.set_block_options`)."""
 
 
 class ModelFileError(ValueError):
@@ -48,9 +56,23 @@ class EnvConfig:
     action_clip: float = 1.0  # normalised action bound; speed = action * max joint speed
     tilt_deg: tuple[float, float] = (0.5, 2.0)  # initial tilt about the ball centre [deg]
     drop_height: float = 0.0  # initial gap between ball and ground [m] (drop tests)
-    rest_lin_speed: float = 0.05  # [m/s]
-    rest_ang_speed: float = 0.3  # [rad/s]
-    rest_steps: int = 2  # control steps at rest (after a touch-down) that end an episode
+    # how an episode ends before its time limit (kernels.episode.evaluate_episodes): "rest", the
+    # base at rest after a touch-down (the evaluation's rule), or "ground", slow on the ground with no
+    # new force peak for quiet_time (training: it ends soon after the fall, never before its peak), or
+    # "time": every episode runs to the time limit
+    end_rule: str = "ground"
+    rest_lin_speed: float = 0.05  # [m/s] "rest"
+    rest_ang_speed: float = 0.3  # [rad/s] "rest"
+    ground_lin_speed: float = 0.3  # [m/s] "ground"
+    ground_ang_speed: float = 1.0  # [rad/s] "ground"
+    quiet_time: float = 1.25  # [s] "ground": time since the episode's largest force (Mcf)
+    rest_steps: int = 2  # consecutive control steps that pass the end rule (after a touch-down)
+    # "end": the damage terms paid as one lump at the episode's end (the paper); "dense": each control
+    # step pays the growth of the running maxima r_eb, r_ej (the same undiscounted episode sum)
+    reward_mode: str = "dense"
+    # the time-limit step pays the lump, so by default its return is complete and not bootstrapped;
+    # True bootstraps it with γV(s_t) as well (the earlier behaviour, which counts the lump twice)
+    bootstrap_time_limit: bool = False
     touch_threshold: float = 1.0  # [N]: |cf_z| above which a body touches the ground
     damage_ball: bool = False  # count the ball's rolling contact as damage (off: see docs)
     num_clusters: int = 0  # > 0 appends a one-hot cluster id of this size to the observation
@@ -67,6 +89,12 @@ class EnvConfig:
     # 0.1 m gave ~76 contact records per world and substep instead of ~3 (docs/SPEED.md).
     contact_gap: float = 0.0
     model_path: Path = field(default_factory=lambda: robot.USD_PATH)
+
+    def __post_init__(self) -> None:
+        if self.end_rule not in END_RULES:
+            raise ValueError(f"end_rule={self.end_rule!r} is not one of {tuple(END_RULES)}")
+        if self.reward_mode not in REWARD_MODES:
+            raise ValueError(f"reward_mode={self.reward_mode!r} is not one of {REWARD_MODES}")
 
     @property
     def control_dt(self) -> float:
@@ -195,22 +223,32 @@ class FallEnv:
     term                                        weight    when
     ==========================================  ========  ===========================
     ``r_m = ||qd||`` actuated joints [rad/s]    -0.005    every control step
-    ``r_eb = max_t sum_b ||cf_b||^2`` [daN^2]   -0.005    end of episode
-    ``r_ej = max_t sum_i (df_i - df_i')^2``     -0.05     end of episode
+    ``r_eb = max_t sum_b ||cf_b||^2`` [daN^2]   -0.005    end of episode (or dense)
+    ``r_ej = max_t sum_i (df_i - df_i')^2``     -0.05     end of episode (or dense)
     ==========================================  ========  ===========================
 
     ``cf_b``: ground contact force on body ``b`` per substep; the ball's rolling contact is not
     damage (``damage_ball=False``: it carries m·g whenever the robot stands). ``df_i``: the torque
     of actuated joint ``i``'s drive [N m]. ``r_eb`` is in daN^2 in the reward (forces / 10 N),
     which makes ``w_eb r_eb`` O(10^2) as in the paper; all reported statistics are in SI units.
+    ``reward_mode="end"`` pays the two damage terms as one lump on the episode's last step (the
+    paper); ``"dense"`` (default) pays each control step the growth of the running maxima, so the
+    undiscounted episode sum is the same, but the damage is paid when the impact happens.
 
     **Episodes.** A world starts upright on its ball with an arm pose drawn from its pose boxes
     (:meth:`set_pose_boxes`) and the whole robot tilted about the ball centre by 0.5-2 degrees
-    towards a random azimuth (the seeded perturbation). It ends (terminated) once a non-ball body
-    has touched the ground and the base has been at rest (|v| < 0.05 m/s, |w| < 0.3 rad/s) for 2
-    control steps, or times out at 5 s. Only finished worlds reset. When a world finishes, its
+    towards a random azimuth (the seeded perturbation). It ends (terminated) after 2 control steps
+    that pass the end rule once a non-ball body has touched the ground, or at the 5 s time limit.
+    ``end_rule="rest"`` (the evaluation's): the base at rest (|v| < 0.05 m/s, |w| < 0.3 rad/s);
+    ``"ground"`` (training's default): the base slow (|v| < 0.3 m/s, |w| < 1 rad/s) and the
+    episode's largest force at least 1.25 s old, which moving arms cannot postpone for ever
+    (docs/LEARNING.md). ``timeout`` flags the returns to bootstrap: faults, and time-limit steps
+    only with ``bootstrap_time_limit``; ``info["time_limit"]`` flags every time-limit end. Only
+    finished worlds reset. When a world finishes, its
     ``episode_stats`` row ``(r_eb [N^2], r_ej [(N m)^2], Mcf [N], impact body, impact time [s],
     length [s])`` holds the episode (``Mcf = max_{t,b} |cf_bz|``, over the damage bodies).
+    The episode rules (:data:`WORLD_OPTIONS`) may differ between blocks of worlds
+    (:meth:`set_block_options`).
 
     The random stream of an episode depends only on ``(seed, world, episode index)``.
     ``obs``, ``reward``, ``done``, ``timeout``, ``episode_stats`` are torch tensors aliasing the
@@ -304,6 +342,8 @@ class FallEnv:
         self._prev_action = arr((W, n))
         self._r_eb = arr(W)
         self._r_ej = arr(W)
+        self._r_eb_paid = arr(W)
+        self._r_ej_paid = arr(W)
         self._mcf = arr(W)
         self._mcf_body = arr(W, wp.int32)
         self._mcf_time = arr(W)
@@ -320,7 +360,9 @@ class FallEnv:
         self.reward_terms_wp = arr((W, 3))
         self.done_wp = arr(W, wp.bool)
         self.timeout_wp = arr(W, wp.bool)
+        self.time_limit_wp = arr(W, wp.bool)
         self.fault_wp = arr(W, wp.bool)
+        self.set_block_options([{}])
         self.episode_stats_wp = arr((W, len(EPISODE_STATS)))
         self._reset_mask = arr(W, wp.bool)
         self._world_mask = arr(W + 1, wp.bool)
@@ -341,6 +383,7 @@ class FallEnv:
         self.reward_terms = wp.to_torch(self.reward_terms_wp)
         self.done = wp.to_torch(self.done_wp)
         self.timeout = wp.to_torch(self.timeout_wp)
+        self.time_limit = wp.to_torch(self.time_limit_wp)
         self.fault = wp.to_torch(self.fault_wp)
         self.episode_stats = wp.to_torch(self.episode_stats_wp)
         self.actions = wp.to_torch(self.actions_wp)
@@ -413,6 +456,30 @@ class FallEnv:
         self._pose_box_start = wp.array(np.asarray(start, np.int32), dtype=wp.int32, device=d)
         self._pose_box_count = wp.array(np.asarray(count, np.int32), dtype=wp.int32, device=d)
         self._symmetric = int(symmetric)
+
+    def set_block_options(self, blocks: list[dict]) -> None:
+        """Per-block :data:`WORLD_OPTIONS`: ``world_count`` splits into ``len(blocks)`` equal blocks and
+        block ``b`` takes ``blocks[b]`` (a dict of some of ``end_rule``, ``reward_mode``,
+        ``bootstrap_time_limit``; missing keys keep ``self.cfg``'s value), so that variants of the
+        episode rules train side by side in one simulation. Takes effect from the next step.
+        """
+        B = len(blocks)
+        if B == 0 or self.world_count % B:
+            raise ValueError(f"{self.world_count} worlds do not split into {B} equal blocks")
+        codes = {"end_rule": [], "reward_mode": [], "bootstrap_time_limit": []}
+        for b in blocks:
+            unknown = set(b) - set(WORLD_OPTIONS)
+            if unknown:
+                raise ValueError(f"unknown world options {sorted(unknown)}; accepted: {WORLD_OPTIONS}")
+            opt = dataclasses.replace(self.cfg, **b)  # validated by EnvConfig.__post_init__
+            codes["end_rule"].append(END_RULES[opt.end_rule])
+            codes["reward_mode"].append(int(opt.reward_mode == "dense"))
+            codes["bootstrap_time_limit"].append(int(opt.bootstrap_time_limit))
+        per = self.world_count // B
+        d = self.wp_device
+        self._end_rule, self._dense_reward, self._bootstrap_time_limit = (
+            wp.array(np.repeat(np.asarray(codes[k], np.int32), per), dtype=wp.int32, device=d)
+            for k in WORLD_OPTIONS)
 
     def set_rng_keys(self, keys: np.ndarray) -> None:
         """Per-world keys ``(world_count,)`` of the random streams (default: the world index).
@@ -487,6 +554,7 @@ class FallEnv:
             "episode": {k: self.episode_stats[:, i] for i, k in enumerate(EPISODE_STATS)},
             "reward_terms": {k: self.reward_terms[:, i] for i, k in enumerate(("m", "eb", "ej"))},
             "fault": self.fault,
+            "time_limit": self.time_limit,
         }
         return self.obs, self.reward, self.done, self.timeout, info
 
@@ -534,11 +602,14 @@ class FallEnv:
         wp.launch(evaluate_episodes, dim=self.world_count, device=self.wp_device,
                   inputs=[self.state_0.joint_qd, self._act_dof, lay.dofs_per_world, self.state_0.body_qd,
                           self.body_count, self.root_body, self._touched, self._substeps, cfg.max_substeps,
-                          cfg.rest_lin_speed, cfg.rest_ang_speed, cfg.rest_steps, cfg.physics_dt,
+                          self._end_rule, cfg.rest_lin_speed, cfg.rest_ang_speed, cfg.ground_lin_speed,
+                          cfg.ground_ang_speed, cfg.quiet_time, cfg.rest_steps, cfg.physics_dt,
+                          self._dense_reward, self._bootstrap_time_limit,
                           cfg.w_m, cfg.w_eb / (s * s), cfg.w_ej, self._r_eb, self._r_ej, self._mcf,
                           self._mcf_body, self._mcf_time, int(cfg.auto_reset)],
-                  outputs=[self._rest, self._active, self.reward_wp, self.reward_terms_wp, self.done_wp,
-                           self.timeout_wp, self.episode_stats_wp])
+                  outputs=[self._rest, self._r_eb_paid, self._r_ej_paid, self._active, self.reward_wp,
+                           self.reward_terms_wp, self.done_wp, self.timeout_wp, self.time_limit_wp,
+                           self.episode_stats_wp])
         wp.launch(detect_faults, dim=self.world_count, device=self.wp_device,
                   inputs=[self.state_0.joint_q, self.state_0.joint_qd, lay.coords_per_world,
                           lay.dofs_per_world, int(cfg.auto_reset)],
@@ -551,9 +622,9 @@ class FallEnv:
         cfg, lay = self.cfg, self.layout
         W = self.world_count
         wp.launch(reset_episode_buffers, dim=W, device=self.wp_device, inputs=[self._reset_mask],
-                  outputs=[self._r_eb, self._r_ej, self._mcf, self._mcf_body, self._mcf_time,
-                           self.body_max_fz_wp, self._touched, self._jf_prev, self._substeps, self._rest,
-                           self._prev_action, self._active, self._episode_index])
+                  outputs=[self._r_eb, self._r_ej, self._r_eb_paid, self._r_ej_paid, self._mcf,
+                           self._mcf_body, self._mcf_time, self.body_max_fz_wp, self._touched, self._jf_prev,
+                           self._substeps, self._rest, self._prev_action, self._active, self._episode_index])
         tmin, tmax = (math.radians(a) for a in cfg.tilt_deg)
         wp.launch(sample_initial_states, dim=W, device=self.wp_device,
                   inputs=[self._reset_mask, int(cfg.seed), self._rng_key, self._episode_index, self._pose_lo,

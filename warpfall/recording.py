@@ -171,6 +171,7 @@ def record_episode(
     import torch
 
     from warpfall.env import EPISODE_STATS, EnvConfig, FallEnv
+    from warpfall.rollout import MEASURE_END_RULE
     from warpfall.scenarios import grid_pose_boxes, pose_grid
 
     grid = pose_grid()
@@ -182,7 +183,7 @@ def record_episode(
     m = load_method(method, device, clustering_path)
     base = cfg or EnvConfig()
     cfg = EnvConfig(**{**base.__dict__, "world_count": 1, "auto_reset": False, "seed": int(seed),
-                       "num_clusters": m.num_clusters if m is not None else 0})
+                       "num_clusters": m.num_clusters if m is not None else 0, "end_rule": MEASURE_END_RULE})
     env = FallEnv(cfg, device=device)
     if m is not None and m.num_clusters:
         from warpfall.clustering import load_clustering

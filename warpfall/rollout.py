@@ -18,6 +18,9 @@ from warpfall.env import EPISODE_STATS, EnvConfig, FallEnv
 from warpfall.poses import PoseGrid
 from warpfall.scenarios import grid_pose_boxes
 
+MEASURE_END_RULE = "rest"
+"""How a measured episode ends (free-fall study, evaluation, videos): at rest, or at the time limit."""
+
 # obs (W, num_obs), pose ids (W,) -> actions (W, 14); None means free fall (zero speed: targets held)
 Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
@@ -35,6 +38,7 @@ def run_fixed_episodes(
     env: FallEnv | None = None,
     cluster_lookup: tuple[np.ndarray, np.ndarray] | None = None,
     on_batch: Callable[[np.ndarray], None] | None = None,
+    end_rule: str = MEASURE_END_RULE,
 ) -> dict[str, np.ndarray]:
     """Run ``episodes`` episodes of each grid pose in ``pose_ids`` and return their statistics.
 
@@ -43,6 +47,9 @@ def run_fixed_episodes(
     the simulation state went non-finite and the env ended the episode with NaN statistics (see
     ``kernels.episode.detect_faults``); callers decide how to count those. Poses are exact grid
     values (no interval noise); each episode's perturbation comes from ``cfg.seed`` and its key.
+    Whatever ``cfg.end_rule`` says, an episode here ends by ``end_rule``, by default the
+    measurement's ``"rest"`` (the base at rest after a touch-down, or the 5 s limit): Mcf is
+    measured over the whole fall.
     An ``env`` of ``batch_worlds`` worlds may be passed to reuse its compiled kernels and graph.
     ``cluster_lookup`` ``(grid values, labels)`` fills the one-hot cluster id of the observation
     (``cfg.num_clusters`` > 0); ``on_batch(pose_ids)`` is called before each batch with the pose of
@@ -56,7 +63,8 @@ def run_fixed_episodes(
     total = len(pairs_pose)
     batch = min(batch_worlds, total) if env is None else env.world_count
     if env is None:
-        env = FallEnv(replace(cfg, world_count=batch, auto_reset=False), device=device)
+        env = FallEnv(replace(cfg, world_count=batch, auto_reset=False, end_rule=end_rule), device=device)
+    env.set_block_options([{"end_rule": end_rule}])
     if cluster_lookup is not None:
         env.set_cluster_lookup(*cluster_lookup)
     lo, hi = grid_pose_boxes(grid, noise=False)

@@ -69,7 +69,14 @@ from warpfall.clustering import (
     UnknownClusterError,
     load_clustering,
 )
-from warpfall.env import EnvConfig, FallEnv, ModelFileError, resolve_device
+from warpfall.env import (
+    LEGACY_ENV_DEFAULTS,
+    WORLD_OPTIONS,
+    EnvConfig,
+    FallEnv,
+    ModelFileError,
+    resolve_device,
+)
 from warpfall.io import atomic_write_text
 from warpfall.policies import save_policy_file
 from warpfall.ppo import (
@@ -84,6 +91,8 @@ from warpfall.ppo.concurrent import ConcurrentRunner
 from warpfall.ppo.runner import CHECKPOINT_PATTERN
 from warpfall.provenance import provenance
 from warpfall.scenarios import cluster_pose_boxes, pose_grid, random_pose_box
+from warpfall.variants import DEFAULT as DEFAULT_VARIANT
+from warpfall.variants import apply_variant, check_variant
 
 MODES = ("cluster", "single-cluster-info", "single", "curriculum")
 PAPER_K = DEFAULT_CHOSEN_SIZES["medium"]  # 12: the paper's clustering (§III-C)
@@ -107,7 +116,8 @@ R_EB_SCALAR = "Episode/r_eb"  # the runner's per-iteration mean r_eb of finished
 
 # TrainArgs fields a resumed run may change; every other field must match the stored config.
 RESUMABLE = ("iterations", "device", "save_interval", "policy_out")
-_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters", "concurrent", "motivating")
+_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters", "concurrent", "motivating", "variants",
+               "motivating_joints")
 
 
 class TrainError(Exception):
@@ -161,6 +171,9 @@ class TrainArgs:
     concurrent: bool = False  # --all-clusters: all members in one simulation (warpfall.ppo.concurrent)
     randomized_joints: int = 4  # single: the first N of the 4 pose joints drawn at random (§IV-D)
     motivating: bool = False  # §IV-D's experiment: single_j1 and single_j4 in one simulation
+    motivating_joints: tuple[int, ...] = MOTIVATING_JOINTS  # --motivating: its settings of N
+    variant: str = DEFAULT_VARIANT  # learning settings (warpfall/variants.py)
+    variants: tuple[str, ...] | None = None  # --motivating: train each of these variants side by side
     max_learning_rate: float = PPOConfig.max_learning_rate  # cap of the adaptive KL schedule
 
     def __post_init__(self) -> None:
@@ -168,6 +181,9 @@ class TrainArgs:
             value = getattr(self, name)
             if value is not None:
                 setattr(self, name, Path(value))
+        self.motivating_joints = tuple(int(j) for j in self.motivating_joints)
+        if self.variants is not None:
+            self.variants = tuple(self.variants)
 
     def to_json(self) -> dict[str, Any]:
         return _jsonable(dataclasses.asdict(self))
@@ -190,12 +206,18 @@ def method_name(args: TrainArgs) -> str:
     """
     suffix = "" if args.k in (None, PAPER_K) else f"_k{args.k}"
     if args.mode == "cluster":
-        return f"multi{suffix}" + ("" if args.cluster is None else f"/cluster_{args.cluster}")
+        return f"multi{suffix}{variant_suffix(args.variant)}" + ("" if args.cluster is None
+                                                                 else f"/cluster_{args.cluster}")
     if args.mode == "single-cluster-info":
-        return f"single_cluster_info{suffix}"
+        return f"single_cluster_info{suffix}" + variant_suffix(args.variant)
     if args.mode == "single" and args.randomized_joints != 4:
-        return f"single_j{args.randomized_joints}"
-    return args.mode
+        return f"single_j{args.randomized_joints}" + variant_suffix(args.variant)
+    return args.mode + variant_suffix(args.variant)
+
+
+def variant_suffix(variant: str) -> str:
+    """``""`` for the default learning variant, else ``_<variant>`` (run and policy names)."""
+    return "" if variant == DEFAULT_VARIANT else f"_{variant}"
 
 
 def _check_args(args: TrainArgs) -> None:
@@ -212,6 +234,16 @@ def _check_args(args: TrainArgs) -> None:
     if args.randomized_joints != 4 and args.mode != "single":
         raise TrainError(f"--randomized-joints {args.randomized_joints} sets the scenario of --mode single, "
                          f"not of --mode {args.mode}")
+    for name in (args.variant, *(args.variants or ())):
+        try:
+            check_variant(name)
+        except ValueError as exc:
+            raise TrainError(f"--variant: {exc}") from None
+    if args.variants is not None and not args.motivating:
+        raise TrainError("--variants trains several learning variants side by side in --motivating; "
+                         "for one run give --variant NAME")
+    if not args.motivating_joints or not set(args.motivating_joints) <= set(MOTIVATING_JOINTS):
+        raise TrainError(f"--motivating-joints takes some of {MOTIVATING_JOINTS}, got {args.motivating_joints}")
     if args.motivating and (args.mode != "single" or args.randomized_joints != 4 or args.resume
                             or args.concurrent):
         raise TrainError("--motivating trains the single policy with 1 and with 4 randomised joints, "
@@ -341,20 +373,18 @@ def scenario_data(args: TrainArgs, clustering: Clustering | None) -> dict[str, A
     return {}
 
 
-def env_config(args: TrainArgs) -> EnvConfig:
-    """The paper's env (EnvConfig defaults), ``num_envs`` worlds, one-hot cluster ids if needed."""
+def run_configs(args: TrainArgs) -> tuple[EnvConfig, TrainConfig]:
+    """The paper's env and Table I's PPO (the config defaults) with the learning variant's settings:
+    ``num_envs`` worlds, one-hot cluster ids if needed, this run's mini-batch, learning-rate cap,
+    seed, device and length."""
     num_clusters = args.k if args.mode == "single-cluster-info" else 0
-    return EnvConfig(world_count=args.num_envs, seed=args.seed, num_clusters=num_clusters)
-
-
-def train_config(args: TrainArgs) -> TrainConfig:
-    """Table I's PPO (TrainConfig defaults) with this run's mini-batch, learning-rate cap, seed, device
-    and length."""
-    return TrainConfig(
+    env_cfg = EnvConfig(world_count=args.num_envs, seed=args.seed, num_clusters=num_clusters)
+    train_cfg = TrainConfig(
         ppo=PPOConfig(mini_batch_size=args.mini_batch_size, max_learning_rate=args.max_learning_rate),
         runner=RunnerConfig(max_iterations=args.iterations, save_interval=args.save_interval,
                             log_dir=str(args.run_dir.parent), seed=args.seed, device=args.device),
     )
+    return apply_variant(args.variant, env_cfg, train_cfg)
 
 
 def pose_boxes(args: TrainArgs, scenario: dict[str, Any], curriculum_stage: int = 1
@@ -598,7 +628,8 @@ def read_config(run_dir: Path) -> dict[str, Any]:
 
 
 def env_config_from(record: dict[str, Any]) -> EnvConfig:
-    data = dict(record["env"])
+    """The run's EnvConfig; keys its record predates get the values that reproduce it."""
+    data = {**LEGACY_ENV_DEFAULTS, **record["env"]}
     data["tilt_deg"] = tuple(data["tilt_deg"])
     data["model_path"] = Path(data["model_path"])
     return EnvConfig(**data)
@@ -754,21 +785,27 @@ def train_motivating(args: TrainArgs) -> list[Path]:
     Run directories ``<run_dir>/single_j<N>`` (default ``runs/motivating``); policy files
     ``<policy_out>/single_j<N>.pt`` (default ``policies/motivating``, or ``<run_dir>/policies`` for
     a given ``run_dir``). Running it again continues both runs from their checkpoints.
+    ``motivating_joints`` picks some of the two settings. ``variants`` (the learning ablation,
+    :mod:`warpfall.variants`) trains every setting in each of these variants, all side by side, in
+    ``<run_dir>/<variant>/single_j<N>`` with policy files ``<policy_out>/<variant>/single_j<N>.pt``.
     """
     if distributed.dist_info(args.device).distributed:
         raise TrainError("--motivating runs both settings in one process; start it without torchrun")
     _check_args(args)
     base = args.run_dir or RUNS / "motivating"
     folder = args.policy_out or (POLICIES / "motivating" if args.run_dir is None else base / "policies")
-    runs = []
-    for joints in MOTIVATING_JOINTS:
-        one = dataclasses.replace(args, motivating=False, randomized_joints=joints,
-                                  iterations=args.iterations or MOTIVATING_ITERATIONS,
-                                  run_dir=base / f"single_j{joints}",
-                                  policy_out=folder / f"single_j{joints}.pt")
-        resolved = resolve_args(one)
-        runs.append((resolved, run_state(resolved, args.overwrite, "--motivating")))
-    return train_concurrently(runs, [f"single_j{j}" for j in MOTIVATING_JOINTS], "runs", "--motivating")
+    runs, names = [], []
+    for variant in args.variants or (args.variant,):
+        sub = "" if args.variants is None else f"{variant}/"
+        for joints in args.motivating_joints:
+            one = dataclasses.replace(args, motivating=False, randomized_joints=joints, variant=variant,
+                                      variants=None, iterations=args.iterations or MOTIVATING_ITERATIONS,
+                                      run_dir=base / f"{sub}single_j{joints}",
+                                      policy_out=folder / f"{sub}single_j{joints}.pt")
+            resolved = resolve_args(one)
+            runs.append((resolved, run_state(resolved, args.overwrite, "--motivating")))
+            names.append(f"{sub}single_j{joints}")
+    return train_concurrently(runs, names, "runs", "--motivating")
 
 
 def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what: str,
@@ -811,11 +848,16 @@ def _learn_concurrently(todo: list[tuple[int, TrainArgs, str]], records: list[di
     """The simulation of ``len(todo)`` blocks and the runners of :func:`train_concurrently`, trained
     (or resumed, ``started``) to the runs' ``iterations``."""
     root = todo[0][1]
-    env_cfg = dataclasses.replace(env_config_from(records[0]), world_count=len(todo) * root.num_envs,
-                                  seed=root.seed)
+    cfgs = [env_config_from(r) for r in records]
+    shared = [dataclasses.replace(c, seed=0, **{k: getattr(cfgs[0], k) for k in WORLD_OPTIONS}) for c in cfgs]
+    if any(c != shared[0] for c in shared):
+        raise TrainError(f"the {what} differ in env settings other than {WORLD_OPTIONS} and the seed; "
+                         "they cannot share one simulation")
+    env_cfg = dataclasses.replace(cfgs[0], world_count=len(todo) * root.num_envs, seed=root.seed)
     env = FallEnv(env_cfg, device=root.device)
     blocks = [pose_boxes(a, r["scenario"]) for (_, a, _), r in zip(todo, records, strict=True)]
     env.set_block_pose_boxes(blocks, symmetric=True)
+    env.set_block_options([{k: getattr(c, k) for k in WORLD_OPTIONS} for c in cfgs])
     runner = ConcurrentRunner(env, [TrainConfig.from_dict(r["train"]) for r in records],
                               [a.run_dir for _, a, _ in todo], device=env.device)
     if started:
@@ -875,7 +917,7 @@ def new_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | Non
     """
     clustering = load_args_clustering(args) if uses_clustering(args.mode) else None
     scenario = scenario_data(args, clustering)
-    record = config_record(args, scenario, env_config(args), train_config(args))
+    record = config_record(args, scenario, *run_configs(args))
     if world_size > 1:
         record["world_size"] = world_size
     record.update(extra or {})

@@ -59,6 +59,21 @@ def gaussian_kl(
     ).sum(dim=-1)
 
 
+def explained_variance(values: torch.Tensor, returns: torch.Tensor) -> float:
+    """``1 − Var(R − V) / Var(R)`` over all samples (1: perfect critic, 0: no better than the mean,
+    negative: worse); NaN when the returns do not vary."""
+    var = returns.var()
+    if not bool(var > 0):
+        return float("nan")
+    return float(1.0 - (returns - values).var() / var)
+
+
+def bounds_loss(mu: torch.Tensor, soft_limit: float) -> torch.Tensor:
+    """rl_games' bounds loss ``mean_n Σ_i [relu(μ_ni − b)² + relu(−μ_ni − b)²]``, ``mu`` ``(M, A)``."""
+    return ((mu - soft_limit).clamp_min(0.0).square() + (-mu - soft_limit).clamp_min(0.0).square()
+            ).sum(dim=-1).mean()
+
+
 def _distributed() -> bool:
     return dist.is_available() and dist.is_initialized()
 
@@ -108,6 +123,7 @@ class PPO:
             cfg.num_steps_per_env, num_envs, policy.num_obs, policy.num_actions, self.device
         )
         self._transition: _Transition | None = None
+        self.explained_variance = float("nan")  # of the last rollout (compute_returns)
         self.data_parallel = data_parallel and _distributed()
         if self.data_parallel:
             for tensor in [*policy.parameters(), *policy.buffers()]:
@@ -157,10 +173,15 @@ class PPO:
 
     def compute_returns(self, last_obs: torch.Tensor) -> None:
         """GAE returns from the normalised observation after the last step ``(N, num_obs)``;
-        advantages are then normalised over the whole batch."""
+        advantages are then normalised over the whole batch, and the value targets' statistics
+        (value normalisation) take in this rollout's returns."""
         last_values = self.policy.evaluate(last_obs)
         self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam)
+        # EV = 1 − Var(R − V) / Var(R): the share of the return variance the critic explains
+        self.explained_variance = explained_variance(self.storage.values, self.storage.returns)
         self.storage.normalize_advantages()
+        if self.policy.value_normalizer is not None:
+            self.policy.value_normalizer.update(self.storage.returns.reshape(-1, 1))
 
     def reduce_gradients(self) -> None:
         """Average gradients over ranks (one flat ``all_reduce``); no-op unless :attr:`data_parallel`."""
@@ -189,31 +210,29 @@ class PPO:
 
         Returns:
             Means over all mini-batches of ``value_loss``, ``surrogate_loss``, ``entropy``, ``kl``,
-            plus the final ``learning_rate``.
+            ``bounds_loss``; the final ``learning_rate`` and its mean over the steps
+            (``learning_rate_mean``); the rollout's ``explained_variance`` and ``mean_abs_mu``.
         """
         cfg = self.cfg
-        sums = torch.zeros(4, device=self.device)  # value, surrogate, entropy, kl
+        sums = torch.zeros(5, device=self.device)  # value, surrogate, entropy, kl, bounds
+        lr_sum = 0.0
         num_updates = 0
-        for batch in self.storage.mini_batch_generator(self.num_mini_batches, cfg.num_learning_epochs):
+        per_batch = cfg.schedule == "adaptive" and cfg.lr_update == "mini_batch"
+        mean_abs_mu = self.storage.mu.abs().mean().item()
+        epoch_kl = torch.zeros((), device=self.device)
+        for i, batch in enumerate(self.storage.mini_batch_generator(self.num_mini_batches,
+                                                                   cfg.num_learning_epochs)):
             distribution = self.policy.distribution(batch.obs)
             log_probs = self.policy.get_actions_log_prob(distribution, batch.actions)
-            values = self.policy.evaluate(batch.obs)
+            values = self.policy.evaluate_normalized(batch.obs)  # the critic's units
             entropy = self.policy.entropy(distribution).mean()
 
             with torch.no_grad():
                 kl = self._mean_over_ranks(
                     gaussian_kl(batch.mu, batch.sigma, distribution.mean, distribution.stddev).mean()
                 )
-            if cfg.schedule == "adaptive":
-                self.learning_rate = adaptive_learning_rate(
-                    self.learning_rate,
-                    kl.item(),
-                    cfg.desired_kl,
-                    cfg.min_learning_rate,
-                    cfg.max_learning_rate,
-                )
-                for group in self.optimizer.param_groups:
-                    group["lr"] = self.learning_rate
+            if per_batch:
+                self._set_learning_rate(kl.item())
 
             # ρ = π(a|s) / π_old(a|s);  L_clip = −E[min(ρ A, clip(ρ, 1−ε, 1+ε) A)]
             ratio = torch.exp(log_probs - batch.log_probs)
@@ -221,18 +240,22 @@ class PPO:
             surrogate_clipped = -batch.advantages * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
             surrogate_loss = torch.max(surrogate, surrogate_clipped).mean()
 
+            # value targets and old values in the critic's units (normalised by the running statistics)
+            returns = self.policy.normalize_values(batch.returns)
+            old_values = self.policy.normalize_values(batch.values)
             if cfg.use_clipped_value_loss:
                 # V_clip = V_old + clip(V − V_old, −ε, ε);  L_V = E[max((V − R)², (V_clip − R)²)]
-                values_clipped = batch.values + (values - batch.values).clamp(-cfg.clip_param, cfg.clip_param)
-                value_loss = torch.max(
-                    (values - batch.returns).square(), (values_clipped - batch.returns).square()
-                ).mean()
+                values_clipped = old_values + (values - old_values).clamp(-cfg.clip_param, cfg.clip_param)
+                value_loss = torch.max((values - returns).square(), (values_clipped - returns).square()).mean()
             else:
                 # L_V = E[(V − R)²]
-                value_loss = (values - batch.returns).square().mean()
+                value_loss = (values - returns).square().mean()
 
-            # L = L_clip + c_V L_V − c_H H
-            loss = surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+            # L_b = E[Σ_i relu(|μ_i| − b)²]
+            b_loss = bounds_loss(distribution.mean, cfg.bounds_soft_limit)
+            # L = L_clip + c_V L_V − c_H H + c_b L_b
+            loss = (surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+                    + cfg.bounds_loss_coef * b_loss)
 
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -242,15 +265,35 @@ class PPO:
             # projected step: σ ≤ σ_max (clipped actions give the entropy bonus nothing to oppose above it)
             self.policy.project_noise_std()
 
-            sums += torch.stack([value_loss.detach(), surrogate_loss.detach(), entropy.detach(), kl])
+            sums += torch.stack([value_loss.detach(), surrogate_loss.detach(), entropy.detach(), kl,
+                                 b_loss.detach()])
+            lr_sum += self.learning_rate
             num_updates += 1
+            epoch_kl = epoch_kl + kl
+            if cfg.schedule == "adaptive" and not per_batch and (i + 1) % self.num_mini_batches == 0:
+                # one step of the schedule per epoch, on the epoch's mean KL
+                self._set_learning_rate(epoch_kl.item() / self.num_mini_batches)
+                epoch_kl = torch.zeros((), device=self.device)
 
         self.storage.clear()
-        value_loss, surrogate_loss, entropy, kl = (sums / num_updates).tolist()
+        value_loss, surrogate_loss, entropy, kl, b_loss = (sums / num_updates).tolist()
         return {
             "value_loss": value_loss,
             "surrogate_loss": surrogate_loss,
             "entropy": entropy,
             "kl": kl,
+            "bounds_loss": b_loss,
             "learning_rate": self.learning_rate,
+            "learning_rate_mean": lr_sum / num_updates,
+            "explained_variance": self.explained_variance,
+            "mean_abs_mu": mean_abs_mu,
         }
+
+    def _set_learning_rate(self, kl: float) -> None:
+        """One step of the adaptive schedule on ``kl``, applied to the optimiser."""
+        cfg = self.cfg
+        self.learning_rate = adaptive_learning_rate(
+            self.learning_rate, kl, cfg.desired_kl, cfg.min_learning_rate, cfg.max_learning_rate
+        )
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate

@@ -161,7 +161,8 @@ class ConcurrentRunner:
                         x = torch.stack(obs)  # (K, N, num_obs)
                         means, values = actors(x), critics(x).squeeze(-1)  # (K, N, A), (K, N)
                         for k, m in enumerate(members):
-                            actions[m.env.rows] = m.alg.act_from(obs[k], means[k], values[k])
+                            value = m.policy.denormalize_values(values[k])  # reward units
+                            actions[m.env.rows] = m.alg.act_from(obs[k], means[k], value)
                         next_obs, rewards, dones, timeouts, info = self.env.step(actions.to(self.env.device))
                         for k, m in enumerate(members):
                             rows = m.env.rows

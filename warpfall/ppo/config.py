@@ -1,14 +1,15 @@
 """Typed configuration for the PPO trainer.
 
-Defaults follow the paper (Table I) and rsl_rl's legged-robot PPO defaults:
+Defaults follow the paper (Table I) and the rl_games PPO of IsaacGymEnvs, the stack whose words
+Table I uses (docs/LEARNING.md says which setting was measured how):
 
 * policy: actor and critic MLPs ``[512, 256, 128]`` with ELU, Gaussian noise std 1.0 at start and
   at most (the env clips actions to ±1, see :class:`PolicyConfig`), empirical observation
-  normalisation;
+  normalisation, and running normalisation of the value targets;
 * PPO: 24 steps per env per iteration, 5 learning epochs, mini-batches of 16384 samples, clip 0.2,
-  gamma 0.99, lambda 0.95, value-loss coefficient 1.0 with clipped value loss, entropy coefficient
-  0.01 (rsl_rl's legged default), Adam lr 1e-3 with the adaptive KL schedule (KL threshold 8e-3,
-  Table I "KL threshold"), gradient-norm clip 1.0.
+  gamma 0.99, lambda 0.95, value-loss coefficient 1.0 with clipped value loss, no entropy bonus, a
+  bounds loss on the mean action, Adam lr 1e-3 with the adaptive KL schedule (KL threshold 8e-3,
+  Table I "KL threshold") updated once per epoch, gradient-norm clip 1.0.
 
 ``TrainConfig.to_dict()`` / ``TrainConfig.from_dict()`` give a plain-dict form stored in checkpoints.
 """
@@ -21,11 +22,15 @@ from typing import Any
 
 ACTIVATIONS = ("elu", "relu", "tanh", "leaky_relu")
 SCHEDULES = ("adaptive", "fixed")
+LR_UPDATES = ("mini_batch", "epoch")
 
 
-LEGACY_DEFAULTS: dict[str, dict[str, Any]] = {"policy": {"max_noise_std": None}}
+LEGACY_DEFAULTS: dict[str, dict[str, Any]] = {
+    "policy": {"max_noise_std": None, "value_normalization": False},
+    "ppo": {"bounds_loss_coef": 0.0, "lr_update": "mini_batch"},
+}
 """Keys added after configs were first saved, with the value that reproduces a run saved without
-them (:meth:`TrainConfig.from_dict`): such runs had no bound on the action noise."""
+them (:meth:`TrainConfig.from_dict`)."""
 
 
 @dataclass
@@ -34,10 +39,13 @@ class PolicyConfig:
 
     ``max_noise_std`` bounds the action noise σ (normalised action units): after each optimiser step
     ``log σ ← min(log σ, log σ_max)``. The env clips actions to ±1, so a σ above the action range only
-    saturates them; the reward then hardly depends on σ and the entropy bonus grows it without end
-    (σ 1.0 → 5.8 over the 500 iterations of the §IV-D runs, whose Mcf rose again from iteration
-    ~100 on, while the surrogate had no gradient to hold it). ``None``: no bound, which is what a
-    config saved before the bound existed (no such key) reads as, so that its run resumes as it was.
+    saturates them; the reward then hardly depends on σ and an entropy bonus grows it without end.
+    ``None``: no bound, which is what a config saved before the bound existed (no such key) reads
+    as, so that its run resumes as it was.
+
+    ``value_normalization``: the critic predicts value targets normalised by their running mean and
+    standard deviation (rl_games' ``normalize_value``). The returns here are O(10^2); an
+    unnormalised critic with a clipped value loss moves ~0.2 per iteration towards them.
     """
 
     hidden_dims: tuple[int, ...] = (512, 256, 128)
@@ -45,6 +53,7 @@ class PolicyConfig:
     init_noise_std: float = 1.0
     max_noise_std: float | None = 1.0
     obs_normalization: bool = True
+    value_normalization: bool = True
 
     def __post_init__(self) -> None:
         self.hidden_dims = tuple(int(d) for d in self.hidden_dims)
@@ -63,6 +72,11 @@ class PPOConfig:
 
     ``mini_batch_size`` is given in samples; the number of mini-batches is derived from the rollout
     size with :meth:`num_mini_batches` and must divide it exactly (no silent clipping).
+
+    ``bounds_loss_coef`` weighs rl_games' bounds loss ``Σ_i relu(|μ_i| − bounds_soft_limit)²``, which
+    keeps the mean action inside the range the env does not clip. ``lr_update`` is when the adaptive
+    schedule acts on the KL: after every ``"mini_batch"`` (rsl_rl) or once per ``"epoch"`` on its mean
+    KL (rl_games' standard schedule), 5 instead of 30 steps of x/÷1.5 per iteration.
     """
 
     num_steps_per_env: int = 24
@@ -73,9 +87,12 @@ class PPOConfig:
     lam: float = 0.95
     value_loss_coef: float = 1.0
     use_clipped_value_loss: bool = True
-    entropy_coef: float = 0.01
+    entropy_coef: float = 0.0
+    bounds_loss_coef: float = 0.001
+    bounds_soft_limit: float = 1.1
     learning_rate: float = 1e-3
     schedule: str = "adaptive"
+    lr_update: str = "epoch"
     desired_kl: float = 8e-3
     min_learning_rate: float = 1e-5
     max_learning_rate: float = 1e-2
@@ -84,6 +101,11 @@ class PPOConfig:
     def __post_init__(self) -> None:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule={self.schedule!r} is not one of {SCHEDULES}")
+        if self.lr_update not in LR_UPDATES:
+            raise ValueError(f"lr_update={self.lr_update!r} is not one of {LR_UPDATES}")
+        if self.bounds_loss_coef < 0.0 or self.entropy_coef < 0.0:
+            raise ValueError(f"bounds_loss_coef={self.bounds_loss_coef} and entropy_coef={self.entropy_coef} "
+                             "must be >= 0")
         if not 0.0 < self.min_learning_rate <= self.max_learning_rate:
             raise ValueError(
                 f"need 0 < min_learning_rate <= max_learning_rate, got "

@@ -4,7 +4,10 @@ Shapes: ``N`` samples, ``num_obs`` observation size, ``num_actions`` action size
 
 The actor and the critic are separate MLPs that read the same (normalised) observations. The policy
 is a diagonal Gaussian whose mean is the actor's output and whose standard deviation is a learnable,
-state-independent vector (parametrised by its log so it stays positive).
+state-independent vector (parametrised by its log so it stays positive). With value normalisation the
+critic's output is in units of the value targets' running standard deviation about their running
+mean (:attr:`ActorCritic.value_normalizer`); :meth:`ActorCritic.evaluate` returns values in reward
+units either way.
 
 :class:`ActorCritic` methods ``act``, ``act_inference`` and ``evaluate`` take *already normalised*
 observations: during training the runner calls ``policy.obs_normalizer(obs)`` once per observation
@@ -68,7 +71,15 @@ class EmpiricalNormalization(nn.Module):
         """Normalise ``x`` ``(N, num_obs)``; updates the statistics first when ``self.training``."""
         if self.training:
             self.update(x)
+        return self.normalize(x)
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """``(x - mean) / (sqrt(var) + eps)`` with the current statistics (no update)."""
         return (x - self.mean) / (self.var.sqrt() + self.eps)
+
+    def denormalize(self, y: torch.Tensor) -> torch.Tensor:
+        """The inverse of :meth:`normalize`: ``y (sqrt(var) + eps) + mean``."""
+        return y * (self.var.sqrt() + self.eps) + self.mean
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -113,6 +124,8 @@ class ActorCritic(nn.Module):
         self.critic = mlp(num_obs, cfg.hidden_dims, 1, cfg.activation)
         self.log_std = nn.Parameter(torch.full((num_actions,), math.log(cfg.init_noise_std)))
         self.max_log_std = None if cfg.max_noise_std is None else math.log(cfg.max_noise_std)
+        # statistics of the value targets (returns); updated by PPO once per rollout, not here
+        self.value_normalizer = EmpiricalNormalization(1) if cfg.value_normalization else None
 
     @property
     def std(self) -> torch.Tensor:
@@ -142,8 +155,25 @@ class ActorCritic(nn.Module):
         return self.actor(obs)
 
     def evaluate(self, obs: torch.Tensor) -> torch.Tensor:
-        """State values ``(N,)``."""
+        """State values ``(N,)`` in reward units."""
+        return self.denormalize_values(self.critic(obs).squeeze(-1))
+
+    def evaluate_normalized(self, obs: torch.Tensor) -> torch.Tensor:
+        """The critic's raw output ``(N,)``: values in normalised units (reward units without
+        value normalisation)."""
         return self.critic(obs).squeeze(-1)
+
+    def normalize_values(self, values: torch.Tensor) -> torch.Tensor:
+        """Values or returns ``(N,)`` in reward units -> the critic's units."""
+        if self.value_normalizer is None:
+            return values
+        return self.value_normalizer.normalize(values.unsqueeze(-1)).squeeze(-1)
+
+    def denormalize_values(self, values: torch.Tensor) -> torch.Tensor:
+        """The critic's units -> reward units ``(N,)``."""
+        if self.value_normalizer is None:
+            return values
+        return self.value_normalizer.denormalize(values.unsqueeze(-1)).squeeze(-1)
 
     @staticmethod
     def get_actions_log_prob(distribution: Normal, actions: torch.Tensor) -> torch.Tensor:

@@ -182,9 +182,13 @@ class OnPolicyRunner:
             "Loss/value": losses["value_loss"],
             "Loss/surrogate": losses["surrogate_loss"],
             "Loss/entropy": losses["entropy"],
+            "Loss/bounds": losses["bounds_loss"],
             "Policy/lr": losses["learning_rate"],
+            "Policy/lr_mean": losses["learning_rate_mean"],
             "Policy/kl": losses["kl"],
             "Policy/mean_std": self.policy.std.mean().item(),
+            "Policy/mean_abs_mu": losses["mean_abs_mu"],
+            "Critic/explained_variance": losses["explained_variance"],
             **self._stats.summary(),
             "Perf/steps_per_s": num_samples / (collection_s + learning_s),
             "Perf/collection_s": collection_s,
@@ -406,8 +410,8 @@ class _EpisodeStats:
     def reset_iteration(self) -> None:
         self._steps = 0
         self._reward_sum = torch.zeros((), device=self.device)
-        # episodes, sum of returns, sum of lengths, faulted episodes
-        self._finished = torch.zeros(4, device=self.device)
+        # episodes, sum of returns, sum of lengths, faulted episodes, episodes ended by the time limit
+        self._finished = torch.zeros(5, device=self.device)
         self._episode_sums: dict[str, torch.Tensor] = {}
         self._term_sums: dict[str, torch.Tensor] = {}
 
@@ -421,9 +425,11 @@ class _EpisodeStats:
         fault = info.get("fault")
         fault = torch.zeros_like(done) if fault is None else fault.to(self.device, done.dtype)
         valid = done * (1.0 - fault)
+        limit = info.get("time_limit")  # (N,) bool: the episode ran to the time limit
+        limit = torch.zeros_like(done) if limit is None else limit.to(self.device, done.dtype)
         self._finished += torch.stack(
             [valid.sum(), (self.episode_return * valid).sum(), (self.episode_length * valid).sum(),
-             fault.sum()]
+             fault.sum(), (limit * valid).sum()]
         )
         self.episode_return *= 1.0 - done
         self.episode_length *= 1.0 - done
@@ -443,14 +449,15 @@ class _EpisodeStats:
             *self._term_sums.values(),
         ]
         values = torch.stack(scalars).tolist()
-        reward_sum, episodes, return_sum, length_sum, faults = values[:5]
-        episode_values = values[5 : 5 + len(self._episode_sums)]
-        term_values = values[5 + len(self._episode_sums) :]
+        reward_sum, episodes, return_sum, length_sum, faults, limits = values[:6]
+        episode_values = values[6 : 6 + len(self._episode_sums)]
+        term_values = values[6 + len(self._episode_sums) :]
         num_samples = max(self._steps, 1) * self.num_envs
         out = {"Train/mean_reward": reward_sum / num_samples, "Faults/worlds_reset": faults}
         if episodes > 0:
             out["Train/mean_episode_return"] = return_sum / episodes
             out["Train/mean_episode_length"] = length_sum / episodes
+            out["Train/time_limit_fraction"] = limits / episodes
         if episodes > 0:
             for name, total in zip(self._episode_sums, episode_values, strict=True):
                 out[f"Episode/{name}"] = total / episodes

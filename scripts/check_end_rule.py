@@ -1,0 +1,100 @@
+"""Does training's end rule ever end a free fall before its largest impact?
+
+    python scripts/check_end_rule.py                      # GPU: 625 poses x 20 episodes
+    python scripts/check_end_rule.py --device cpu         # small: every 25th pose x 1 episode
+
+The same paired free falls (zero actions, the study's seeds) run three times: to the 5 s time limit
+(``end_rule="time"``, the reference), with training's ``"ground"`` rule and with the evaluation's
+``"rest"`` rule. Per episode it compares Mcf measured up to each rule's end with the full 5 s one.
+Acceptance (the learning issue): the ground rule's Mcf equals the full Mcf on at least 99 % of the
+episodes and is within 1 % on the others. Writes ``<out>/end_rule.{md,json}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from warpfall import robot
+from warpfall.env import EnvConfig, resolve_device
+from warpfall.io import atomic_write_text
+from warpfall.provenance import provenance
+from warpfall.rollout import run_fixed_episodes
+from warpfall.scenarios import pose_grid
+
+RULES = ("time", "ground", "rest")
+EXACT = 1e-6  # relative: the same float, up to the device's summation order
+ACCEPT_EXACT, ACCEPT_OFF = 0.99, 0.01
+
+
+def compare(full: np.ndarray, ended: np.ndarray) -> dict[str, float]:
+    """Mcf of each episode up to a rule's end against the full one: the fraction equal (to
+    :data:`EXACT`), the largest relative shortfall of the others, and how many fall short by 1 %."""
+    rel = (full - ended) / full
+    exact = rel <= EXACT
+    return {"exact_fraction": float(exact.mean()), "episodes": int(full.size),
+            "worst_shortfall": float(rel.max(initial=0.0)), "off_by_1pct": int((rel > ACCEPT_OFF).sum())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
+    ap.add_argument("--episodes", type=int, help="episodes per pose (default 20; 1 on the CPU)")
+    ap.add_argument("--every", type=int, help="every N-th grid pose (default 1; 25 on the CPU)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=robot.ROOT / "results" / "end_rule")
+    args = ap.parse_args(argv)
+    device = resolve_device(args.device)
+    cpu = device == "cpu"
+    episodes = args.episodes or (1 if cpu else 20)
+    every = args.every or (25 if cpu else 1)
+    if episodes <= 0 or every <= 0:
+        print(f"error: --episodes and --every must be positive, got {episodes} and {every}", file=sys.stderr)
+        return 2
+    ids = np.arange(0, pose_grid().num_poses, every)
+    cfg = EnvConfig(seed=args.seed)
+    runs, wall = {}, {}
+    for rule in RULES:
+        t0 = time.perf_counter()
+        runs[rule] = run_fixed_episodes(pose_grid(), ids, episodes, cfg, device, batch_worlds=len(ids) * episodes,
+                                        progress=False, end_rule=rule)
+        wall[rule] = time.perf_counter() - t0
+    ok = ~np.any([runs[r]["fault"] for r in RULES], axis=0)
+    full = runs["time"]["mcf"][ok]
+    result = {
+        "command": provenance(device)["command"],
+        "poses": len(ids), "episodes_per_pose": episodes, "faulted": int((~ok).sum()),
+        "ground_rule": {k: getattr(cfg, k) for k in ("ground_lin_speed", "ground_ang_speed", "quiet_time",
+                                                      "rest_steps")},
+        "rules": {r: {**compare(full, runs[r]["mcf"][ok]), "mean_length_s": float(runs[r]["length"][ok].mean()),
+                      "wall_s": wall[r]} for r in RULES},
+        "provenance": provenance(device),
+    }
+    g = result["rules"]["ground"]
+    result["accepted"] = bool(g["exact_fraction"] >= ACCEPT_EXACT and g["worst_shortfall"] < ACCEPT_OFF)
+    lines = [f"# End rules on free falls ({len(ids)} poses x {episodes} episodes, {result['provenance']['device_name']})",
+             "", f"`{result['command']}`", "",
+             "| end rule | Mcf = full-5 s Mcf | worst shortfall | episodes short by > 1 % | mean length [s] |",
+             "|---|---:|---:|---:|---:|"]
+    for r in RULES:
+        x = result["rules"][r]
+        lines.append(f"| {r} | {100 * x['exact_fraction']:.2f} % | {100 * x['worst_shortfall']:.2f} % | "
+                     f"{x['off_by_1pct']} | {x['mean_length_s']:.2f} |")
+    lines += ["", f"Ground rule {result['ground_rule']}: "
+              f"{'accepted' if result['accepted'] else 'NOT accepted'} (needs >= {100 * ACCEPT_EXACT:.0f} % "
+              f"equal and every other episode within {100 * ACCEPT_OFF:.0f} %). Faulted episodes left out: "
+              f"{result['faulted']}.", ""]
+    args.out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(args.out / "end_rule.json", json.dumps(result, indent=1) + "\n")
+    atomic_write_text(args.out / "end_rule.md", "\n".join(lines))
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
