@@ -37,8 +37,12 @@ def compare(full: np.ndarray, ended: np.ndarray) -> dict[str, float]:
     :data:`EXACT`), the largest relative shortfall of the others, and how many fall short by 1 %."""
     rel = (full - ended) / full
     exact = rel <= EXACT
-    return {"exact_fraction": float(exact.mean()), "episodes": int(full.size),
-            "worst_shortfall": float(rel.max(initial=0.0)), "off_by_1pct": int((rel > ACCEPT_OFF).sum())}
+    return {
+        "exact_fraction": float(exact.mean()),
+        "episodes": int(full.size),
+        "worst_shortfall": float(rel.max(initial=0.0)),
+        "off_by_1pct": int((rel > ACCEPT_OFF).sum()),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,34 +65,62 @@ def main(argv: list[str] | None = None) -> int:
     runs, wall = {}, {}
     for rule in RULES:
         t0 = time.perf_counter()
-        runs[rule] = run_fixed_episodes(pose_grid(), ids, episodes, cfg, device, batch_worlds=len(ids) * episodes,
-                                        progress=False, end_rule=rule)
+        runs[rule] = run_fixed_episodes(
+            pose_grid(),
+            ids,
+            episodes,
+            cfg,
+            device,
+            batch_worlds=len(ids) * episodes,
+            progress=False,
+            end_rule=rule,
+        )
         wall[rule] = time.perf_counter() - t0
     ok = ~np.any([runs[r]["fault"] for r in RULES], axis=0)
     full = runs["time"]["mcf"][ok]
     result = {
         "command": provenance(device)["command"],
-        "poses": len(ids), "episodes_per_pose": episodes, "faulted": int((~ok).sum()),
-        "ground_rule": {k: getattr(cfg, k) for k in ("ground_lin_speed", "ground_ang_speed", "quiet_time",
-                                                      "rest_steps")},
-        "rules": {r: {**compare(full, runs[r]["mcf"][ok]), "mean_length_s": float(runs[r]["length"][ok].mean()),
-                      "wall_s": wall[r]} for r in RULES},
+        "poses": len(ids),
+        "episodes_per_pose": episodes,
+        "faulted": int((~ok).sum()),
+        "ground_rule": {
+            k: getattr(cfg, k) for k in ("ground_lin_speed", "ground_ang_speed", "quiet_time", "rest_steps")
+        },
+        "rules": {
+            r: {
+                **compare(full, runs[r]["mcf"][ok]),
+                "mean_length_s": float(runs[r]["length"][ok].mean()),
+                "wall_s": wall[r],
+            }
+            for r in RULES
+        },
         "provenance": provenance(device),
     }
     g = result["rules"]["ground"]
     result["accepted"] = bool(g["exact_fraction"] >= ACCEPT_EXACT and g["worst_shortfall"] < ACCEPT_OFF)
-    lines = [f"# End rules on free falls ({len(ids)} poses x {episodes} episodes, {result['provenance']['device_name']})",
-             "", f"`{result['command']}`", "",
-             "| end rule | Mcf = full-5 s Mcf | worst shortfall | episodes short by > 1 % | mean length [s] |",
-             "|---|---:|---:|---:|---:|"]
+    lines = [
+        f"# End rules on free falls ({len(ids)} poses x {episodes} episodes, "
+        f"{result['provenance']['device_name']})",
+        "",
+        f"`{result['command']}`",
+        "",
+        "| end rule | Mcf = full-5 s Mcf | worst shortfall | episodes short by > 1 % | mean length [s] |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for r in RULES:
         x = result["rules"][r]
-        lines.append(f"| {r} | {100 * x['exact_fraction']:.2f} % | {100 * x['worst_shortfall']:.2f} % | "
-                     f"{x['off_by_1pct']} | {x['mean_length_s']:.2f} |")
-    lines += ["", f"Ground rule {result['ground_rule']}: "
-              f"{'accepted' if result['accepted'] else 'NOT accepted'} (needs >= {100 * ACCEPT_EXACT:.0f} % "
-              f"equal and every other episode within {100 * ACCEPT_OFF:.0f} %). Faulted episodes left out: "
-              f"{result['faulted']}.", ""]
+        lines.append(
+            f"| {r} | {100 * x['exact_fraction']:.2f} % | {100 * x['worst_shortfall']:.2f} % | "
+            f"{x['off_by_1pct']} | {x['mean_length_s']:.2f} |"
+        )
+    lines += [
+        "",
+        f"Ground rule {result['ground_rule']}: "
+        f"{'accepted' if result['accepted'] else 'NOT accepted'} (needs >= {100 * ACCEPT_EXACT:.0f} % "
+        f"equal and every other episode within {100 * ACCEPT_OFF:.0f} %). Faulted episodes left out: "
+        f"{result['faulted']}.",
+        "",
+    ]
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "end_rule.json", json.dumps(result, indent=1) + "\n")
     atomic_write_text(args.out / "end_rule.md", "\n".join(lines))

@@ -295,7 +295,8 @@ def test_accumulate_damage_touch_only_for_touch_bodies(device):
 def test_evaluate_episodes(device):
     for auto_reset in (0, 1):
         for dense in (0, 1):
-            _check_evaluate_episodes(device, auto_reset, dense, np.random.default_rng(301 + auto_reset + 2 * dense))
+            rng = np.random.default_rng(301 + auto_reset + 2 * dense)
+            _check_evaluate_episodes(device, auto_reset, dense, rng)
 
 
 def _check_evaluate_episodes(device, auto_reset, dense, rng):
@@ -337,10 +338,10 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
     r = root + nb * np.arange(nw)
     for w in range(nw):
         u, v = rng.normal(size=3), rng.normal(size=3)
-        twist[r[w], :3] = u / np.linalg.norm(u) * (rng.uniform(0, 0.9) if lin_slow[w] else rng.uniform(1.2, 5)) \
-            * lin_lim[w]
-        twist[r[w], 3:] = v / np.linalg.norm(v) * (rng.uniform(0, 0.9) if ang_slow[w] else rng.uniform(1.2, 5)) \
-            * ang_lim[w]
+        lin_f = rng.uniform(0, 0.9) if lin_slow[w] else rng.uniform(1.2, 5)
+        ang_f = rng.uniform(0, 0.9) if ang_slow[w] else rng.uniform(1.2, 5)
+        twist[r[w], :3] = u / np.linalg.norm(u) * lin_f * lin_lim[w]
+        twist[r[w], 3:] = v / np.linalg.norm(v) * ang_f * ang_lim[w]
     twist = twist.astype(np.float32)
     r_eb, r_ej = rng.uniform(1e3, 1e6, nw).astype(np.float32), rng.uniform(1, 100, nw).astype(np.float32)
     paid_eb = (r_eb * rng.uniform(0, 1, nw)).astype(np.float32)  # what earlier steps paid (dense)
@@ -440,10 +441,11 @@ def test_dense_reward_sums_to_the_lump(device):
                               0.005, wpa(np.array([dense], np.int32), wp.int32, device),
                               wpa(np.zeros(1, np.int32), wp.int32, device), -0.005, -0.005, -0.05,
                               wpa(np.array([reb], np.float32), wp.float32, device),
-                              wp.zeros(1, dtype=wp.float32, device=device), wp.zeros(1, dtype=wp.float32, device=device),
-                              wp.zeros(1, dtype=wp.int32, device=device), wp.zeros(1, dtype=wp.float32, device=device),
+                              *(wp.zeros(1, dtype=t, device=device)
+                                for t in (wp.float32, wp.float32, wp.int32, wp.float32)),
                               1],
-                      outputs=[bufs["rest_count"], bufs["r_eb_paid"], bufs["r_ej_paid"], active, *out.values()])
+                      outputs=[bufs["rest_count"], bufs["r_eb_paid"], bufs["r_ej_paid"], active,
+                               *out.values()])
             paid[dense].append(float(out["reward"].numpy()[0]))
             assert bool(out["done"].numpy()[0]) == (step == 3)  # the time limit (64 substeps) ends it
             assert not bool(out["timeout"].numpy()[0])  # the lump is paid: nothing to bootstrap

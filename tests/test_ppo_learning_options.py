@@ -53,7 +53,9 @@ def test_explained_variance_by_hand():
     assert explained_variance(torch.full((3,), 3.0), r) == pytest.approx(0.0)
     # R − V = [0, 0, 1]: Var = 1/3 (unbiased), Var(R) = 4, EV = 1 − 1/12
     assert explained_variance(torch.tensor([1.0, 3.0, 4.0]), r) == pytest.approx(11.0 / 12.0)
-    assert explained_variance(torch.zeros(3), torch.ones(3)) != explained_variance(torch.zeros(3), torch.ones(3))
+    assert explained_variance(torch.zeros(3), torch.ones(3)) != explained_variance(
+        torch.zeros(3), torch.ones(3)
+    )
 
 
 @pytest.mark.parametrize(("lr_update", "steps"), [("mini_batch", 6), ("epoch", 3)])
@@ -79,21 +81,34 @@ def test_time_limit_lump_is_counted_once():
     rewards = torch.tensor([[-0.1], [-0.1], [-5.0]])
     values = torch.tensor([[-4.0], [-4.5], [-5.0]])
     dones = torch.tensor([[False], [False], [True]])
-    for flagged, expected in ((False, [-4.24, -4.6, -5.0]), (True, [-0.1 + 0.9 * (-0.1 + 0.9 * -9.5),
-                                                                     -0.1 + 0.9 * -9.5, -9.5])):
+    for flagged, expected in (
+        (False, [-4.24, -4.6, -5.0]),
+        (True, [-0.1 + 0.9 * (-0.1 + 0.9 * -9.5), -0.1 + 0.9 * -9.5, -9.5]),
+    ):
         storage = RolloutStorage(3, 1, 1, 1, "cpu")
         for t in range(3):
             timeout = torch.tensor([flagged and t == 2])
-            storage.add_transition(torch.zeros(1, 1), torch.zeros(1, 1),
-                                   bootstrap_timeouts(rewards[t], values[t], timeout, 0.9), dones[t], values[t],
-                                   torch.zeros(1), torch.zeros(1, 1), torch.ones(1, 1))
+            storage.add_transition(
+                torch.zeros(1, 1),
+                torch.zeros(1, 1),
+                bootstrap_timeouts(rewards[t], values[t], timeout, 0.9),
+                dones[t],
+                values[t],
+                torch.zeros(1),
+                torch.zeros(1, 1),
+                torch.ones(1, 1),
+            )
         storage.compute_returns(torch.tensor([-7.0]), 0.9, 1.0)
         torch.testing.assert_close(storage.returns[:, 0], torch.tensor(expected), rtol=0, atol=1e-5)
 
 
 def test_configs_saved_before_the_options_read_as_they_were():
     old = TrainConfig().to_dict()
-    for section, key in (("policy", "value_normalization"), ("ppo", "bounds_loss_coef"), ("ppo", "lr_update")):
+    for section, key in (
+        ("policy", "value_normalization"),
+        ("ppo", "bounds_loss_coef"),
+        ("ppo", "lr_update"),
+    ):
         del old[section][key]
     cfg = TrainConfig.from_dict(old)
     assert cfg.policy.value_normalization is False
@@ -104,17 +119,37 @@ def test_configs_saved_before_the_options_read_as_they_were():
         PPOConfig(bounds_loss_coef=-1.0)
 
 
-def _ppo(num_envs: int, num_steps: int, value_normalization: bool = False, lr_update: str = "epoch",
-         gamma: float = 0.99) -> PPO:
+def _ppo(
+    num_envs: int,
+    num_steps: int,
+    value_normalization: bool = False,
+    lr_update: str = "epoch",
+    gamma: float = 0.99,
+) -> PPO:
     torch.manual_seed(0)
     policy = ActorCritic(3, 2, PolicyConfig(hidden_dims=(8,), value_normalization=value_normalization))
-    cfg = PPOConfig(num_steps_per_env=num_steps, num_learning_epochs=3, mini_batch_size=num_envs * num_steps // 2,
-                    learning_rate=1e-4, desired_kl=1.0, lr_update=lr_update, gamma=gamma)
+    cfg = PPOConfig(
+        num_steps_per_env=num_steps,
+        num_learning_epochs=3,
+        mini_batch_size=num_envs * num_steps // 2,
+        learning_rate=1e-4,
+        desired_kl=1.0,
+        lr_update=lr_update,
+        gamma=gamma,
+    )
     return PPO(policy, dataclasses.replace(cfg), num_envs, "cpu")
 
 
 def _fill(storage: RolloutStorage, rewards: torch.Tensor, values: torch.Tensor) -> None:
     T, N = rewards.shape
     for t in range(T):
-        storage.add_transition(torch.randn(N, 3), torch.randn(N, 2), rewards[t], torch.zeros(N), values[t],
-                               torch.full((N,), -2.0), torch.zeros(N, 2), torch.ones(N, 2))
+        storage.add_transition(
+            torch.randn(N, 3),
+            torch.randn(N, 2),
+            rewards[t],
+            torch.zeros(N),
+            values[t],
+            torch.full((N,), -2.0),
+            torch.zeros(N, 2),
+            torch.ones(N, 2),
+        )

@@ -34,7 +34,7 @@ REWARD_MODES = ("end", "dense")
 LEGACY_ENV_DEFAULTS = {"end_rule": "rest", "reward_mode": "end", "bootstrap_time_limit": True}
 """EnvConfig keys added after runs were first saved, with the values that reproduce such runs."""
 WORLD_OPTIONS = ("end_rule", "reward_mode", "bootstrap_time_limit")
-"""EnvConfig settings that may differ between the worlds of one simulation (:meth:`FallEnv.set_block_options`)."""
+"""EnvConfig settings that may differ between the worlds of one simulation (FallEnv.set_block_options)."""
 
 
 class ModelFileError(ValueError):

@@ -84,15 +84,32 @@ class PlanPolicy:
         return self.plans[world_plan.clamp_max(self.plans.shape[0] - 1), seg]
 
 
-def run_plans(plans: torch.Tensor, pose_ids: np.ndarray, episodes: int, device: str, seed: int,
-              env: FallEnv | None, segment_steps: int) -> np.ndarray:
+def run_plans(
+    plans: torch.Tensor,
+    pose_ids: np.ndarray,
+    episodes: int,
+    device: str,
+    seed: int,
+    env: FallEnv | None,
+    segment_steps: int,
+) -> np.ndarray:
     """Mean Mcf [N] of each plan ``(P, C, segments, 14)`` over ``episodes`` paired falls of its pose:
     ``(P, C)``. Plan ``c`` of pose ``p`` meets the falls keyed ``pose_ids[p] * episodes + e``."""
     P, C = plans.shape[:2]
     ids = np.repeat(np.asarray(pose_ids, np.int64), C)
     policy = PlanPolicy(plans.reshape(P * C, *plans.shape[2:]).to(device), episodes, segment_steps)
-    ep = run_fixed_episodes(pose_grid(), ids, episodes, EnvConfig(seed=seed), device, policy=policy,
-                            batch_worlds=len(ids) * episodes, progress=False, env=env, on_batch=policy.restart)
+    ep = run_fixed_episodes(
+        pose_grid(),
+        ids,
+        episodes,
+        EnvConfig(seed=seed),
+        device,
+        policy=policy,
+        batch_worlds=len(ids) * episodes,
+        progress=False,
+        env=env,
+        on_batch=policy.restart,
+    )
     mcf = ep["mcf"].reshape(P, C, episodes)
     return np.where(ep["fault"].reshape(P, C, episodes).any(axis=2), np.inf, mcf.mean(axis=2))
 
@@ -105,12 +122,16 @@ def search(pose_ids: np.ndarray, device: str, cfg: OracleConfig, log=print) -> d
     std = torch.full((P, cfg.segments, 14), cfg.init_std)
     best_plan, best_mcf = mean.clone(), np.full(P, np.inf)
     n_elite = max(1, int(round(cfg.elite * C)))
-    env = FallEnv(EnvConfig(world_count=P * C * E, auto_reset=False, seed=cfg.seed, end_rule=MEASURE_END_RULE),
-                  device=device)
+    env = FallEnv(
+        EnvConfig(world_count=P * C * E, auto_reset=False, seed=cfg.seed, end_rule=MEASURE_END_RULE),
+        device=device,
+    )
     history = []
     for g in range(cfg.generations):
         t0 = time.perf_counter()
-        plans = (mean[:, None] + std[:, None] * torch.randn(P, C, cfg.segments, 14, generator=gen)).clamp(-1, 1)
+        plans = (mean[:, None] + std[:, None] * torch.randn(P, C, cfg.segments, 14, generator=gen)).clamp(
+            -1, 1
+        )
         plans[:, 0] = mean
         score = run_plans(plans, pose_ids, E, device, cfg.seed, env, cfg.segment_steps)
         order = np.argsort(score, axis=1)
@@ -122,54 +143,83 @@ def search(pose_ids: np.ndarray, device: str, cfg: OracleConfig, log=print) -> d
         better = top < best_mcf
         best_mcf = np.where(better, top, best_mcf)
         best_plan[torch.as_tensor(better)] = plans[torch.arange(P), torch.as_tensor(order[:, 0])][
-            torch.as_tensor(better)]
-        history.append({"generation": g, "mean_best_mcf": float(best_mcf.mean()),
-                        "free_fall_mcf": float(score[:, 0].mean()) if g == 0 else None,
-                        "wall_s": time.perf_counter() - t0})
-        log(f"oracle: generation {g + 1}/{cfg.generations}: mean best Mcf {best_mcf.mean() / 1e3:.3f} kN "
-            f"({history[-1]['wall_s']:.1f} s)")
+            torch.as_tensor(better)
+        ]
+        history.append(
+            {
+                "generation": g,
+                "mean_best_mcf": float(best_mcf.mean()),
+                "free_fall_mcf": float(score[:, 0].mean()) if g == 0 else None,
+                "wall_s": time.perf_counter() - t0,
+            }
+        )
+        log(
+            f"oracle: generation {g + 1}/{cfg.generations}: mean best Mcf {best_mcf.mean() / 1e3:.3f} kN "
+            f"({history[-1]['wall_s']:.1f} s)"
+        )
     # the best plans against free fall, on eval_episodes fresh paired perturbations
     zero = torch.zeros_like(best_plan)
     both = torch.stack([zero, best_plan], dim=1)  # (P, 2, S, 14): free fall, oracle
     ev = run_plans(both, pose_ids, cfg.eval_episodes, device, cfg.seed, None, cfg.segment_steps)
     free, oracle = ev[:, 0], ev[:, 1]
-    return {"pose_ids": np.asarray(pose_ids).tolist(), "mcf_free": free.tolist(), "mcf_oracle": oracle.tolist(),
-            "delta_m": ((free - oracle) / free).tolist(), "search_best_mcf": best_mcf.tolist(),
-            "history": history, "plans": best_plan.numpy()}
+    return {
+        "pose_ids": np.asarray(pose_ids).tolist(),
+        "mcf_free": free.tolist(),
+        "mcf_oracle": oracle.tolist(),
+        "delta_m": ((free - oracle) / free).tolist(),
+        "search_best_mcf": best_mcf.tolist(),
+        "history": history,
+        "plans": best_plan.numpy(),
+    }
 
 
 def table(res: dict, cfg: OracleConfig, prov: dict) -> str:
     """Markdown: per pose Mcf in free fall and with the oracle's plan, ΔM; means per pose set."""
     grid = pose_grid()
     j1 = set(scenario_pose_ids(grid, 1).tolist())
-    lines = [f"# Open-loop oracle (cross-entropy method, {prov['device_name']}, commit {prov['commit']})", "",
-             f"`{prov['command']}`: {cfg.candidates} candidates x {cfg.episodes} falls, {cfg.generations} "
-             f"generations, {cfg.segments} segments x {cfg.segment_steps} control steps; measured on "
-             f"{cfg.eval_episodes} fresh paired falls per pose.", "",
-             "| pose | joints 1-4 [deg] | §IV-D one-joint pose | Mcf free fall [kN] | Mcf oracle [kN] | ΔM (%) |",
-             "|---:|---|:---:|---:|---:|---:|"]
+    lines = [
+        f"# Open-loop oracle (cross-entropy method, {prov['device_name']}, commit {prov['commit']})",
+        "",
+        f"`{prov['command']}`: {cfg.candidates} candidates x {cfg.episodes} falls, {cfg.generations} "
+        f"generations, {cfg.segments} segments x {cfg.segment_steps} control steps; measured on "
+        f"{cfg.eval_episodes} fresh paired falls per pose.",
+        "",
+        "| pose | joints 1-4 [deg] | §IV-D one-joint pose | Mcf free fall [kN] | Mcf oracle [kN] | ΔM (%) |",
+        "|---:|---|:---:|---:|---:|---:|",
+    ]
     for p, f, o, d in zip(res["pose_ids"], res["mcf_free"], res["mcf_oracle"], res["delta_m"], strict=True):
         deg = ", ".join(f"{v:.0f}" for v in np.degrees(grid.poses[p, :4]))
-        lines.append(f"| {p} | {deg} | {'yes' if p in j1 else ''} | {f / 1e3:.3f} | {o / 1e3:.3f} | {100 * d:+.1f} |")
+        lines.append(
+            f"| {p} | {deg} | {'yes' if p in j1 else ''} | {f / 1e3:.3f} | {o / 1e3:.3f} | {100 * d:+.1f} |"
+        )
     dm = np.asarray(res["delta_m"])
     ids = np.asarray(res["pose_ids"])
     lines.append("")
-    for name, sel in (("§IV-D's one-joint poses", np.isin(ids, list(j1))), ("all poses above", np.ones_like(dm, bool))):
+    for name, sel in (
+        ("§IV-D's one-joint poses", np.isin(ids, list(j1))),
+        ("all poses above", np.ones_like(dm, bool)),
+    ):
         if sel.any():
-            lines.append(f"- {name}: mean ΔM {100 * dm[sel].mean():+.1f} % over {int(sel.sum())} poses "
-                         f"(min {100 * dm[sel].min():+.1f}, max {100 * dm[sel].max():+.1f})")
+            lines.append(
+                f"- {name}: mean ΔM {100 * dm[sel].mean():+.1f} % over {int(sel.sum())} poses "
+                f"(min {100 * dm[sel].min():+.1f}, max {100 * dm[sel].max():+.1f})"
+            )
     return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
-    ap.add_argument("--poses", type=int, nargs="+", help="grid pose ids (default: the 5 + 25 of the module doc)")
+    ap.add_argument(
+        "--poses", type=int, nargs="+", help="grid pose ids (default: the 5 + 25 of the module doc)"
+    )
     ap.add_argument("--candidates", type=int)
     ap.add_argument("--episodes", type=int, help="falls per candidate in the search")
     ap.add_argument("--generations", type=int)
     ap.add_argument("--eval-episodes", type=int)
-    ap.add_argument("--out", type=Path, help="output folder (default results/oracle; results/cpu/oracle on a CPU)")
+    ap.add_argument(
+        "--out", type=Path, help="output folder (default results/oracle; results/cpu/oracle on a CPU)"
+    )
     args = ap.parse_args(argv)
     try:
         device = resolve_device(args.device)
@@ -177,12 +227,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --device: {exc}", file=sys.stderr)
         return 2
     cpu = device == "cpu"
-    cfg = OracleConfig(**({"candidates": 8, "episodes": 1, "generations": 2, "eval_episodes": 2} if cpu else {}))
+    cfg = OracleConfig(
+        **({"candidates": 8, "episodes": 1, "generations": 2, "eval_episodes": 2} if cpu else {})
+    )
     for name in ("candidates", "episodes", "generations", "eval_episodes"):
         value = getattr(args, name)
         if value is not None:
             if value <= 0:
-                print(f"error: --{name.replace('_', '-')} must be a positive integer, got {value}", file=sys.stderr)
+                print(
+                    f"error: --{name.replace('_', '-')} must be a positive integer, got {value}",
+                    file=sys.stderr,
+                )
                 return 2
             setattr(cfg, name, value)
     poses = np.asarray(args.poses) if args.poses else (np.array([10, 312]) if cpu else default_poses())
@@ -193,8 +248,11 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or (RESULTS / "cpu" / "oracle" if cpu else RESULTS / "oracle")
     out.mkdir(parents=True, exist_ok=True)
     if cpu and args.out is None:
-        print(f"oracle: no CUDA device: a small CPU run ({len(poses)} poses, {cfg.candidates} candidates) "
-              f"into {out}", file=sys.stderr)
+        print(
+            f"oracle: no CUDA device: a small CPU run ({len(poses)} poses, {cfg.candidates} candidates) "
+            f"into {out}",
+            file=sys.stderr,
+        )
     t0 = time.perf_counter()
     res = search(poses, device, cfg)
     prov = provenance(device, wall_s=time.perf_counter() - t0)
@@ -204,8 +262,9 @@ def main(argv: list[str] | None = None) -> int:
     buf = io.BytesIO()
     np.savez_compressed(buf, pose_ids=poses, plans=plans, segment_steps=cfg.segment_steps)
     atomic_write_bytes(out / "oracle_plans.npz", buf.getvalue())
-    atomic_write_text(out / "oracle.json", json.dumps({**res, "config": vars(cfg), "provenance": prov},
-                                                      indent=1) + "\n")
+    atomic_write_text(
+        out / "oracle.json", json.dumps({**res, "config": vars(cfg), "provenance": prov}, indent=1) + "\n"
+    )
     text = table(res, cfg, prov)
     atomic_write_text(out / "oracle.md", text)
     print(text)

@@ -243,7 +243,8 @@ def _check_args(args: TrainArgs) -> None:
         raise TrainError("--variants trains several learning variants side by side in --motivating; "
                          "for one run give --variant NAME")
     if not args.motivating_joints or not set(args.motivating_joints) <= set(MOTIVATING_JOINTS):
-        raise TrainError(f"--motivating-joints takes some of {MOTIVATING_JOINTS}, got {args.motivating_joints}")
+        raise TrainError(f"--motivating-joints takes some of {MOTIVATING_JOINTS}, "
+                         f"got {args.motivating_joints}")
     if args.motivating and (args.mode != "single" or args.randomized_joints != 4 or args.resume
                             or args.concurrent):
         raise TrainError("--motivating trains the single policy with 1 and with 4 randomised joints, "

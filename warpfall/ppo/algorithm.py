@@ -62,10 +62,11 @@ def gaussian_kl(
 def explained_variance(values: torch.Tensor, returns: torch.Tensor) -> float:
     """``1 − Var(R − V) / Var(R)`` over all samples (1: perfect critic, 0: no better than the mean,
     negative: worse); NaN when the returns do not vary."""
-    var = returns.var()
-    if not bool(var > 0):
-        return float("nan")
-    return float(1.0 - (returns - values).var() / var)
+    with torch.no_grad():
+        var = returns.var().item()
+        if not var > 0:
+            return float("nan")
+        return 1.0 - (returns - values).var().item() / var
 
 
 def bounds_loss(mu: torch.Tensor, soft_limit: float) -> torch.Tensor:
@@ -246,7 +247,8 @@ class PPO:
             if cfg.use_clipped_value_loss:
                 # V_clip = V_old + clip(V − V_old, −ε, ε);  L_V = E[max((V − R)², (V_clip − R)²)]
                 values_clipped = old_values + (values - old_values).clamp(-cfg.clip_param, cfg.clip_param)
-                value_loss = torch.max((values - returns).square(), (values_clipped - returns).square()).mean()
+                value_loss = torch.max((values - returns).square(),
+                                       (values_clipped - returns).square()).mean()
             else:
                 # L_V = E[(V − R)²]
                 value_loss = (values - returns).square().mean()
