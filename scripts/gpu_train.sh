@@ -140,7 +140,7 @@ learning)
   ls -la "$OUT"
   ;;
 oracle)
-  python -m warpfall.oracle --out runs/oracle 2>&1 | grep -v "^$"
+  python -m warpfall.oracle --out runs/oracle --generations "${GEN:-10}" 2>&1 | grep -v "^$"
   stamp "oracle"
   tar czf "$OUT/oracle.tgz" runs/oracle
   ;;
