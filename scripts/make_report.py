@@ -255,6 +255,82 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
     return lines
 
 
+def ablation_runs(folder: Path) -> dict[str, Path]:
+    """``folder/runs/<variant>[/single_j<N>]``: each run directory of an ablation, by its name."""
+    out = {}
+    for cfg in sorted(folder.glob("runs/**/config.json")):
+        out[str(cfg.parent.relative_to(folder / "runs"))] = cfg.parent
+    return out
+
+
+def window_means(y: np.ndarray, n: int) -> np.ndarray:
+    """Means of every ``n`` consecutive values of ``y`` (empty when ``y`` is shorter)."""
+    return np.convolve(y, np.ones(n) / n, mode="valid") if len(y) >= n else np.zeros(0)
+
+
+def ablation_section(res: Path) -> list[str]:
+    """The learning ablation (docs/LEARNING.md): per folder ``res/ablation/<name>`` its runs' curves
+    (critic explained variance, training Mcf, the late-collapse test) and their evaluation
+    (``eval_j<N>/table_iv.json``); a figure of the curves per folder."""
+    lines = []
+    for folder in sorted(p for p in (res / "ablation").glob("*") if p.is_dir()):
+        runs = ablation_runs(folder)
+        if not runs:
+            continue
+        evals = {}
+        for table in sorted(folder.glob("eval_j*/table_iv.json")):
+            meta = json.loads(table.with_name("table_iv.meta.json").read_text())
+            for name, r in json.loads(table.read_text())["rows"].items():
+                evals[name] = (r, meta)
+        cfg0 = json.loads((next(iter(runs.values())) / "config.json").read_text())
+        prov = cfg0.get("provenance", {})
+        lines += ["", f"### Ablation `{folder.name}`", "",
+                  f"Trained with `{prov.get('command', '?')}` at commit `{prov.get('commit', '?')}` on "
+                  f"{prov.get('device_name', '?')}, {cfg0['train_args']['num_envs']} worlds per run, seed "
+                  f"{cfg0['train_args']['seed']}. Training Mcf: mean Mcf of the episodes that ended in an "
+                  "iteration; late collapse: the last 20 iterations' mean more than 3 % above the best "
+                  "20-iteration window.", "",
+                  "| run | iterations | explained variance, its 10-19 | at it 50 | training Mcf its 0-9 "
+                  "[kN] | last 10 [kN] | best 20-window [kN] | late collapse | evaluated on | "
+                  "TΔM (%) [95% CI] | TS (%) |",
+                  "|---|---:|---:|---:|---:|---:|---:|---|---|---|---:|"]
+        fig = Figure(figsize=(11, 4), layout="constrained")
+        ax1, ax2 = fig.subplots(1, 2)
+        for name, run in runs.items():
+            _, mcf = scalars(run, "Episode/mcf")
+            _, ev = scalars(run, "Critic/explained_variance")
+            w20 = window_means(mcf, 20)
+            collapse = "n/a" if len(w20) == 0 else ("yes" if w20[-1] > 1.03 * w20.min() else "no")
+            ev50 = fmt(float(ev[50]), ".2f") if len(ev) > 50 else "n/a"
+            method = name.replace("/single_j", "_j") if "/" in name else name
+            r, meta = evals.get(method, evals.get(name.split("/")[0], (None, None)))
+            ev_txt = (f"{r['num_poses']} poses x {meta['episodes']} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | "
+                      f"{fmt(100 * r['TS'], '.1f')}") if r else "not evaluated | | "
+            its = len(scalars(run, "Loss/value")[0])
+            lines.append(f"| {name} | {its} | {fmt(float(ev[10:20].mean()), '.2f')} | {ev50} | "
+                         f"{mcf[:10].mean() / 1e3:.2f} | {mcf[-10:].mean() / 1e3:.2f} | "
+                         f"{fmt(w20.min() / 1e3 if len(w20) else None, '.2f')} | {collapse} | {ev_txt} |")
+            style = "-" if name.split("/")[0] == "default" else ("--" if name.startswith("legacy/") or
+                                                                  name == "legacy" else ":")
+            ax1.plot(window_means(mcf, 5), lw=1.3, ls=style, label=name)
+            ax2.plot(ev, lw=1.0, ls=style, label=name)
+        ax1.set(xlabel="PPO iteration", ylabel="training Mcf [N] (5-iteration mean)",
+                title=f"peak contact force while training ({folder.name})")
+        ax2.set(xlabel="PPO iteration", ylabel="explained variance of the returns", ylim=(-0.2, 1.0),
+                title="how much of the return the critic explains")
+        for a in (ax1, ax2):
+            a.grid(alpha=0.3)
+            a.legend(fontsize=7)
+        png = atomic_save_figure(fig, res / f"ablation_{folder.name}.png", dpi=110)
+        lines += ["", f"![ablation {folder.name}]({png.name})"]
+    if not lines:
+        return []
+    return ["", "## The learning ablation", "",
+            "Each learning fix of docs/LEARNING.md alone on top of the settings before them (`legacy`) and "
+            "all together (`default`, today's defaults), on §IV-D's scenarios (warpfall/variants.py).",
+            *lines]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=Path, default=Path("runs"))
@@ -325,6 +401,7 @@ def main() -> None:
                      f"{PAPER_DAYS[name]} days |")
     lines += motivating_section(args.runs, res, args.policies)
     lines += noise_bound_section(args.runs, res)
+    lines += ablation_section(res)
     lines += ["", f"![training curves]({curves.name})", ""]
     notes = res / "REPORT_notes.md"  # the hand-written reading of the numbers above
     if notes.is_file():
