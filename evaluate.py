@@ -34,6 +34,7 @@ from warpfall.evaluation import (
     single_method,
     write_outputs,
 )
+from warpfall.io import check_writable_dir
 from warpfall.metrics import format_table
 from warpfall.poses import PoseError
 from warpfall.ppo import CheckpointError
@@ -113,7 +114,13 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
         if args.out is None:
             args.out = RESULTS / "cpu" if cpu else RESULTS
+        if args.batch_worlds is not None and args.batch_worlds <= 0:
+            raise ValueError(f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
+                             "64 on the CPU, 12500 on a GPU)")
         batch = args.batch_worlds or (64 if cpu else 12500)
+        check_writable_dir(args.out, "--out")  # before any simulation: results are never lost at the end
+        if args.json is not None:
+            check_writable_dir(args.json.parent, "--json")
         grid = pose_grid()
         clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)
         cfg = EnvConfig(seed=args.seed)
@@ -135,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
             warn_faults(result)
             rows = {n: r["comparison"] for n, r in result["methods"].items()}
             print(format_table(rows, kind="iv"))
+            print(f"evaluate: wrote {args.out / 'table_iv'}.{{md,csv,json,meta.json}}, table_iv_per_pose.csv "
+                  f"and table_iv_delta_heatmap.png in {args.out}", file=sys.stderr)
         else:
             for size in TABLE_III_SIZES:
                 k = clustering.chosen_sizes[size]
@@ -160,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
 
             write_tables(rows, args.out / "table_iii", kind="iii")
             print(format_table(rows, kind="iii"))
+            print(f"evaluate: wrote table_iii.{{md,csv,json}} and table_iii_<size>.* in {args.out}",
+                  file=sys.stderr)
         if args.json is not None:
             from warpfall.io import atomic_write_text
 

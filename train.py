@@ -18,10 +18,12 @@ Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py
     torchrun --nproc-per-node 8 train.py --all-clusters      # members split over the ranks
     torchrun --nproc-per-node 8 train.py --mode single       # data-parallel: 8 x num_envs worlds
 
-Runs go to runs/<name> (config.json, model_<it>.pt, TensorBoard events, policy.pt/.onnx) and the
-policy file to policies/<name>.pt, where evaluate.py looks: names multi/cluster_<K> (plus
-policies/multi/manifest.json), single_cluster_info, single, curriculum. The clustering comes from
-results/clusters.json (`python -m warpfall.freefall`, then `python -m warpfall.freefall
+Runs go to runs/<name> (config.json, model_<it>.pt, TensorBoard events, policy.pt/.onnx), with the
+policy file runs/<name>/policy_file.pt (a set: runs/<name>/policies/). The committed policies/, where
+evaluate.py looks (multi/cluster_<K> plus multi/manifest.json, single_cluster_info, single,
+curriculum), are replaced only by an explicit --policy-out policies/<name>.pt (a folder for a set),
+or evaluated beside them with `evaluate.py --method NAME=runs/<name>/policy_file.pt`. The clustering
+comes from results/clusters.json (`python -m warpfall.freefall`, then `python -m warpfall.freefall
 --cluster`). Without CUDA the default is a small CPU run (16 envs). Details: warpfall/training.py.
 """
 
@@ -46,9 +48,13 @@ def main(argv: list[str] | None = None) -> int:
         if os.environ.get("RANK", "0") == "0":  # torchrun: every rank raises it, rank 0 tells
             print(f"error: {exc}", file=sys.stderr)
         return 2
+    except training.TrainingInterrupted as exc:
+        if os.environ.get("RANK", "0") == "0":
+            print(f"interrupted: continue with {exc.resume}", file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
         if os.environ.get("RANK", "0") == "0":
-            print("interrupted: continue with `python train.py --resume RUN_DIR`", file=sys.stderr)
+            print("interrupted before the first checkpoint: nothing to resume", file=sys.stderr)
         return 130
     return 0
 
@@ -75,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--num-envs", type=int, help=f"parallel worlds (default 4096; {training.CPU_NUM_ENVS} "
                     "without CUDA)")
     ap.add_argument("--mini-batch-size", type=int, help="PPO mini-batch in samples, a divisor of "
-                    f"num_envs * 24 (default 16384; {training.CPU_MINI_BATCH} without CUDA)")
+                    "num_envs * 24 (default 16384 where it divides that, else a quarter of it: "
+                    f"{training.CPU_MINI_BATCH} for the CPU's {training.CPU_NUM_ENVS} envs)")
     ap.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, help=f"seed (default {d.seed}; --all-clusters: seed + K)")
     ap.add_argument("--run-dir", type=Path, help="run directory (default runs/<method>)")
@@ -101,8 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                     f"(default {' '.join(map(str, training.MOTIVATING_JOINTS))})")
     ap.add_argument("--save-interval", type=int, metavar="N",
                     help=f"checkpoint every N iterations (default {d.save_interval})")
-    ap.add_argument("--policy-out", type=Path, help="policy file (default policies/<method>.pt for the "
-                    "default run directory, else RUN_DIR/policy_file.pt); a folder with --all-clusters")
+    ap.add_argument("--policy-out", type=Path, help="policy file (default RUN_DIR/policy_file.pt; a "
+                    "committed policies/<method>.pt is replaced only when named here); a folder with "
+                    "--all-clusters and --motivating (default RUN_DIR/policies)")
     return ap
 
 

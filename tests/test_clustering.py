@@ -276,6 +276,12 @@ def test_malformed_files_refused(tmp_path, clustering):
     with pytest.raises(ClusteringFileError, match="missing key 'scaler' in metadata"):
         load_clustering(missing_key)
 
+    stranger = tmp_path / "hello.json"  # valid JSON, another file altogether: the fix is named
+    stranger.write_text('{"hello": 1}')
+    with pytest.raises(ClusteringFileError, match="missing key 'format'") as error:
+        load_clustering(stranger)
+    assert f"git checkout -- {stranger}" in str(error.value) and CLUSTER_COMMAND in str(error.value)
+
     data = clustering.to_json_dict()
     data["clusterings"]["4"]["labels"] = data["clusterings"]["4"]["labels"][:-1]
     short = tmp_path / "short.json"

@@ -137,6 +137,10 @@ def _evaluate(*argv):
     (["--all-poses", "--poses", "625"], "pose ids in [0, 624]"),
     (["--all-poses", "--clustering", "missing.json"], "python -m warpfall.freefall"),
     (["--all-poses", "--method", "broken"], "NAME=PATH"),
+    (["--all-poses", "--batch-worlds", "0"], "--batch-worlds must be a positive integer, got 0"),
+    (["--all-poses", "--batch-worlds", "-5"], "--batch-worlds must be a positive integer, got -5"),
+    (["--all-poses", "--out", "/proc/warpfall"], "--out /proc/warpfall: cannot write there"),
+    (["--all-poses", "--out", "README.md/sub"], "--out README.md/sub: cannot write there (Not a directory)"),
 ])
 def test_evaluate_refuses_bad_input_clearly(argv, expected):
     if "--device" not in argv:

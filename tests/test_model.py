@@ -103,9 +103,15 @@ def test_left_arm_mirrors_right():
 
 
 def test_missing_or_malformed_model_is_refused(tmp_path):
-    with pytest.raises(ModelFileError, match="not found.*python -m warpfall.robot"):
+    with pytest.raises(ModelFileError, match="not found.*python -m warpfall.robot.*git checkout"):
         load_robot_builder(tmp_path / "nope.usda")
+    cut = tmp_path / "cut.usda"  # a model file cut short: named as such, not as "another model"
+    cut.write_bytes(robot.USD_PATH.read_bytes()[:5000])
+    for path in (cut, tmp_path / "empty.usda"):
+        path.touch()
+        with pytest.raises(ModelFileError, match="empty or truncated.*python -m warpfall.robot"):
+            robot.model_id(path)
     bad = tmp_path / "bad.usda"
-    bad.write_text("#usda 1.0\n( this is not usd")
+    bad.write_text("#usda 1.0\n( this is not usd }")  # whole, but not USD
     with pytest.raises(ModelFileError, match="cannot load|bodies"):
         load_robot_builder(bad)

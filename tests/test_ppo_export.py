@@ -7,6 +7,7 @@ import torch
 
 from warpfall.ppo import (
     ActorCritic,
+    CheckpointError,
     EmpiricalNormalization,
     OnPolicyRunner,
     PointMassEnv,
@@ -81,3 +82,24 @@ def test_empirical_normalization_matches_batch_statistics():
         "obs_normalizer.var",
         "obs_normalizer.count",
     }
+
+
+def test_exported_files_passed_as_policies_say_which_file_to_pass(tmp_path):
+    """evaluate.py --method with a run's policy.pt (TorchScript) or policy.onnx: not "corrupt", but
+    which file to pass; random bytes: corrupt, without torch's advice to unpickle arbitrary code."""
+    from warpfall.policies import load_actor, save_policy_file
+
+    _, ckpt = trained_checkpoint(tmp_path)
+    scripted, onnx = export_checkpoint(ckpt, tmp_path)
+    for path, kind in ((scripted, "TorchScript"), (onnx, "ONNX")):
+        with pytest.raises(CheckpointError, match=f"exported {kind} actor.*policy_file.pt"):
+            load_actor(path)
+    save_policy_file(ckpt, tmp_path / "policy_file.pt")
+    with pytest.raises(CheckpointError, match=f"pass {tmp_path / 'policy_file.pt'}, the policy file"):
+        load_actor(scripted)
+    load_actor(tmp_path / "policy_file.pt")  # the file it names loads
+    noise = tmp_path / "noise.pt"
+    noise.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(CheckpointError, match="truncated or corrupt") as err:
+        load_actor(noise)
+    assert "weights_only" not in str(err.value)

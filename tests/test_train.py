@@ -95,10 +95,14 @@ def test_defaults_follow_the_paper_and_the_method(clustering_file, capsys):
     assert (member.k, member.iterations, member.num_envs, member.mini_batch_size) == (4, 300, 16, 96)
     assert "no CUDA device" in capsys.readouterr().out
     assert member.run_dir == training.RUNS / "multi_k4" / "cluster_1"
-    assert member.policy_out == training.POLICIES / "multi_k4" / "cluster_1.pt"
+    # a default run never writes into the committed policies/: its policy file stays in its run dir
+    assert member.policy_out == training.RUNS / "multi_k4" / "cluster_1" / training.POLICY_FILE
     single = training.resolve_args(training.TrainArgs(mode="single", num_envs=4096, device="cpu"))
     assert (single.iterations, single.mini_batch_size) == (5200, 16384)
-    assert single.policy_out == training.POLICIES / "single.pt"
+    assert single.policy_out == training.RUNS / "single" / training.POLICY_FILE
+    asked = training.resolve_args(training.TrainArgs(mode="single", num_envs=4096, device="cpu",
+                                                     policy_out=training.POLICIES / "single.pt"))
+    assert asked.policy_out == training.POLICIES / "single.pt"  # only when asked in so many words
     info = training.resolve_args(training.TrainArgs(mode="single-cluster-info", k=4, num_envs=4096,
                                                     clustering=clustering_file, device="cpu"))
     assert info.run_dir == training.RUNS / "single_cluster_info_k4"
@@ -126,7 +130,8 @@ def test_overwrite_clears_run_files_only(tmp_path):
     ([], "choose a method"),
     (["--mode", "single", "--iterations", 0], "--iterations must be a positive integer"),
     (["--mode", "single", "--device", "cuda:7"], "cuda:7"),
-    (["--mode", "single", "--num-envs", 8, "--device", "cpu"], "--mini-batch-size 48"),
+    (["--mode", "single", "--num-envs", 8, "--mini-batch-size", 50, "--device", "cpu"],
+     "--mini-batch-size 48"),
     (["--cluster", 1, "--clustering", "missing.json"], "python -m warpfall.freefall --cluster"),
 ])
 def test_user_errors_exit_2_with_a_message(argv, expected, tmp_path, capsys):
@@ -337,3 +342,68 @@ def test_max_learning_rate_caps_the_schedule_and_is_kept_on_resume(tmp_path, cap
     assert "--max-learning-rate must be at least the initial learning rate 0.001, got 0.0005" in err
     with pytest.raises(training.TrainError, match=r"--max-learning-rate 0.01 \(stored: 0.002\)"):
         training._refuse_changes(args, dataclasses.replace(args, max_learning_rate=1e-2), "resume")
+
+
+def test_ctrl_c_names_the_command_that_continues(tmp_path, capsys, monkeypatch):
+    """Ctrl-C after a checkpoint: exit code 130 and the resume command with this run's directory,
+    not a placeholder; before any checkpoint: nothing to resume, said so."""
+    real_learn = training.OnPolicyRunner.learn
+
+    def learn_then_ctrl_c(self, num_iterations=None):
+        real_learn(self, 1)  # the runner saves at iteration 0 (save_interval divides it)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(training.OnPolicyRunner, "learn", learn_then_ctrl_c)
+    run = tmp_path / "single"
+    code, out = run_cli(["--mode", "single", "--iterations", 3, "--run-dir", run, *CPU], capsys)
+    assert code == 130
+    assert f"continue with `python train.py --resume {run}`" in out
+
+    def ctrl_c_at_once(self, num_iterations=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(training.OnPolicyRunner, "learn", ctrl_c_at_once)
+    code, out = run_cli(["--mode", "single", "--iterations", 3, "--run-dir", tmp_path / "b", *CPU], capsys)
+    assert code == 130 and "before the first checkpoint: nothing to resume" in out
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_training(tmp_path, capsys):
+    blocker = tmp_path / "afile"
+    blocker.write_text("not a folder")
+    code, out = run_cli(["--mode", "single", "--run-dir", blocker / "sub", *CPU], capsys)
+    assert code == 2 and f"--run-dir {blocker / 'sub'}: cannot write there (Not a directory)" in out
+    assert "Traceback" not in out
+
+
+def test_a_failed_resume_leaves_config_json_as_it_was(tmp_path, capsys):
+    run = tmp_path / "single"
+    code, _ = run_cli(["--mode", "single", "--iterations", 2, "--run-dir", run, *CPU], capsys)
+    assert code == 0
+    before = (run / "config.json").read_bytes()
+    latest = run / "model_1.pt"
+    latest.write_bytes(latest.read_bytes()[:1000])  # truncated
+    code, out = run_cli(["--resume", run, "--iterations", 4], capsys)
+    assert code == 2 and "model_1.pt" in out and "corrupt" in out and "Traceback" not in out
+    assert (run / "config.json").read_bytes() == before
+
+
+def test_the_mini_batch_default_fits_the_worlds_given():
+    # 4096 x 24 = 98304: Table I's 16384 divides it; 8 x 24 = 192 and 16 x 24 = 384: a quarter
+    assert [training.default_mini_batch(n) for n in (4096, 8, 16, 3)] == [16384, 48, 96, 18]
+    args = training.resolve_args(training.TrainArgs(mode="single", num_envs=8, device="cpu"))
+    assert args.mini_batch_size == 48  # --num-envs 8 alone trains, as --help says
+
+
+def test_a_copied_run_resumes_into_the_copy(tmp_path, capsys):
+    import shutil
+
+    first = tmp_path / "first"
+    code, _ = run_cli(["--mode", "single", "--iterations", 2, "--run-dir", first, *CPU], capsys)
+    assert code == 0
+    stamp = (first / training.POLICY_FILE).read_bytes()
+    copy = tmp_path / "copy"
+    shutil.copytree(first, copy)
+    code, _ = run_cli(["--resume", copy, "--iterations", 3], capsys)
+    assert code == 0
+    assert torch.load(copy / training.POLICY_FILE, weights_only=False)["iteration"] == 2
+    assert (first / training.POLICY_FILE).read_bytes() == stamp  # the original run is untouched

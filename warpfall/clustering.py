@@ -713,15 +713,17 @@ def load_clustering(
             f"clustering file {path} does not exist; create it by running the free-fall sweep "
             f"`{FREEFALL_COMMAND}` and then the clustering `{CLUSTER_COMMAND}`"
         )
+    rerun = f"re-create it with `{FREEFALL_COMMAND}` and `{CLUSTER_COMMAND}`"
+    restore = f"restore the committed one with `git checkout -- {path}`, or {rerun}"
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise ClusteringFileError(f"{path} is not valid JSON: {error}") from None
+        raise ClusteringFileError(f"{path} is not valid JSON: {error}; {restore}") from None
     try:
         clustering = Clustering.from_json_dict(data)
     except ClusteringFileError as error:
-        raise ClusteringFileError(f"{path}: {error}") from None
-    rerun = f"re-create it with `{FREEFALL_COMMAND}` and `{CLUSTER_COMMAND}`"
+        raise ClusteringFileError(f"{path}: {error}; it is not a warpfall clustering file: "
+                                  f"{restore}") from None
     if expected_model_id is not None and clustering.model_id != expected_model_id:
         raise ClusteringFileError(
             f"{path} was made for model {clustering.model_id!r} but the current model is "

@@ -23,6 +23,7 @@ from kernels.episode import (
     select_resets,
 )
 from warpfall import robot
+from warpfall.robot import ModelFileError
 
 EPISODE_STATS = ("r_eb", "r_ej", "mcf", "impact_body", "impact_time", "length")
 """Columns of the per-episode statistics returned when a world finishes (see :class:`FallEnv`)."""
@@ -35,10 +36,6 @@ LEGACY_ENV_DEFAULTS = {"end_rule": "rest", "reward_mode": "end", "bootstrap_time
 """EnvConfig keys added after runs were first saved, with the values that reproduce such runs."""
 WORLD_OPTIONS = ("end_rule", "reward_mode", "bootstrap_time_limit")
 """EnvConfig settings that may differ between the worlds of one simulation (FallEnv.set_block_options)."""
-
-
-class ModelFileError(ValueError):
-    """``models/miroki.usda`` is missing or cannot be read as the warpfall robot."""
 
 
 @dataclass
@@ -125,11 +122,7 @@ def load_robot_builder(path: Path = robot.USD_PATH,
     """
     from newton.usd import SchemaResolverMjc, SchemaResolverNewton
 
-    path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(
-            f"robot model {path} not found; regenerate it with `python -m warpfall.robot`"
-        )
+    robot.check_model_file(path)
     b = newton.ModelBuilder(up_axis=newton.Axis.Z)
     b.rigid_gap = contact_gap
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)

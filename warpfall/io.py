@@ -41,6 +41,22 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     return path
 
 
+def check_writable_dir(path: str | os.PathLike[str], flag: str) -> Path:
+    """Create folder ``path`` if needed and prove that a file can be written in it, before any long
+    work: a ``ValueError`` names ``flag``, the path and the reason otherwise."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".write-probe.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(f"{flag} {path}: cannot write there ({reason}); choose a folder you can write to"
+                         ) from None
+    return path
+
+
 def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically (see :func:`atomic_write_bytes`) and return the path."""
     return atomic_write_bytes(path, text.encode(encoding))

@@ -13,6 +13,7 @@ matrix products (``torch.baddbmm``), not M separate calls.
 from __future__ import annotations
 
 import os
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,17 @@ def save_policy_file(checkpoint: str | os.PathLike[str], out: str | os.PathLike[
     return out
 
 
+def _exported_format(path: Path) -> str | None:
+    """``"TorchScript"`` or ``"ONNX"`` for the files :mod:`warpfall.ppo.export` writes, else ``None``."""
+    if path.suffix == ".onnx":
+        return "ONNX"
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as archive:
+            if any(name.endswith("/constants.pkl") or "/code/" in name for name in archive.namelist()):
+                return "TorchScript"
+    return None
+
+
 def load_actor(path: str | os.PathLike[str], device: str | torch.device = "cpu",
                num_obs: int | None = None) -> tuple[DeterministicPolicy, dict]:
     """The deterministic actor of a policy file or checkpoint, and the file's metadata.
@@ -60,11 +72,18 @@ def load_actor(path: str | os.PathLike[str], device: str | torch.device = "cpu",
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"policy file {path} not found")
+    exported = _exported_format(path)
+    if exported is not None:
+        sibling = path.parent / "policy_file.pt"
+        instead = (f"pass {sibling}, the policy file of the same run" if sibling.is_file() else
+                   "pass the run's policy file (policy_file.pt) or one of its checkpoints (model_<it>.pt)")
+        raise CheckpointError(f"{path} is an exported {exported} actor, made for deployment, without the "
+                              f"config the evaluation needs; {instead}")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
-        raise CheckpointError(f"{path}: cannot be read ({type(e).__name__}: {e}); the file is truncated or "
-                              "corrupt") from e
+        raise CheckpointError(f"{path}: cannot be read as a policy file or checkpoint ({type(e).__name__}); "
+                              "the file is truncated or corrupt") from e
     if not isinstance(data, dict):
         raise CheckpointError(f"{path}: expected a policy dict, found {type(data).__name__}")
     if data.get("format") == POLICY_FORMAT:

@@ -409,9 +409,29 @@ def write_usd(path: Path = USD_PATH) -> str:
     return text
 
 
+class ModelFileError(ValueError):
+    """``models/miroki.usda`` is missing or cannot be read as the warpfall robot."""
+
+
+MODEL_FIX = ("regenerate it with `python -m warpfall.robot`, or restore the committed one with "
+             "`git checkout -- models/miroki.usda`")
+
+
+def check_model_file(path: Path = USD_PATH) -> bytes:
+    """The model file's bytes, or a :class:`ModelFileError` naming the fix when it is missing, empty or
+    cut short (it is written as one USDA layer: ``#usda 1.0`` first, a closing brace last)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"robot model {path} not found; {MODEL_FIX}")
+    data = path.read_bytes()
+    if not data.startswith(b"#usda 1.0") or not data.rstrip().endswith(b"}"):
+        raise ModelFileError(f"robot model {path} is empty or truncated ({len(data)} bytes); {MODEL_FIX}")
+    return data
+
+
 def model_id(path: Path = USD_PATH) -> str:
-    """A short content hash of the model file: clustering and checkpoint files record it."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    """A short content hash of the model file (checked first): clustering and checkpoint files record it."""
+    return hashlib.sha256(check_model_file(path)).hexdigest()[:16]
 
 
 def main(argv: list[str] | None = None) -> None:

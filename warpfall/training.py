@@ -24,8 +24,8 @@ default): ``config.json`` (the resolved :class:`TrainArgs`, the scenario data,
 provenance), the runner's ``model_<it>.pt`` checkpoints (``it`` counted from 0, so a run of ``n``
 iterations ends with ``model_<n-1>.pt``) and TensorBoard events, ``curriculum.json`` (curriculum
 only), and after training ``policy.pt`` (TorchScript) and ``policy.onnx``. The policy file
-(:func:`write_policy_file`) goes to ``policies/<name>.pt`` when the run directory is the default
-one, else to ``<run_dir>/policy_file.pt`` (``--policy-out`` chooses); ``--all-clusters`` adds
+(:func:`write_policy_file`) goes to ``<run_dir>/policy_file.pt`` (``<run_dir>/policies/`` for a
+set), never into the committed ``policies/`` unless ``--policy-out`` says so; ``--all-clusters`` adds
 ``policies/multi/manifest.json``: the layout ``evaluate.py`` reads.
 
 Resuming (``--resume RUN_DIR``) takes every setting from ``RUN_DIR/config.json``. Only
@@ -77,7 +77,7 @@ from warpfall.env import (
     ModelFileError,
     resolve_device,
 )
-from warpfall.io import atomic_write_text
+from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.policies import save_policy_file
 from warpfall.ppo import (
     CheckpointError,
@@ -86,6 +86,8 @@ from warpfall.ppo import (
     RunnerConfig,
     TrainConfig,
     export_checkpoint,
+    find_latest_checkpoint,
+    read_checkpoint,
 )
 from warpfall.ppo.concurrent import ConcurrentRunner
 from warpfall.ppo.runner import CHECKPOINT_PATTERN
@@ -122,6 +124,14 @@ _NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters", "concurrent", "
 
 class TrainError(Exception):
     """A mistake in the arguments or the run directory; the message says how to fix it."""
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C ended a training at a checkpoint; ``resume`` is the command that continues it."""
+
+    def __init__(self, resume: str) -> None:
+        super().__init__(resume)
+        self.resume = resume
 
 
 USER_ERRORS = (TrainError, ClusteringFileError, UnknownClusterError, CheckpointError, ModelFileError)
@@ -292,15 +302,22 @@ def resolve_args(args: TrainArgs, clustering: Clustering | None = None) -> Train
             log(f"no CUDA device: a small CPU run with {CPU_NUM_ENVS} envs and mini-batches of "
                 f"{CPU_MINI_BATCH} (the paper: 4096 envs, 16384; pass --num-envs and --mini-batch-size)")
     if out.mini_batch_size is None:
-        out.mini_batch_size = PPOConfig().mini_batch_size
+        out.mini_batch_size = default_mini_batch(out.num_envs)
     _check_mini_batch(out)
     if out.run_dir is None:
         out.run_dir = RUNS / method_name(out)
-        if out.policy_out is None and not out.all_clusters:
-            out.policy_out = POLICIES / f"{method_name(out)}.pt"
+    # never into policies/ unless asked: the committed policies are not replaced by a default run
     if out.policy_out is None and not out.all_clusters:
         out.policy_out = out.run_dir / POLICY_FILE
     return out
+
+
+def default_mini_batch(num_envs: int) -> int:
+    """Table I's 16384 samples where it divides the rollout ``num_envs x 24``, else a quarter of it
+    (the CPU's 16 envs: 96), else the whole rollout."""
+    batch = PPOConfig().batch_size(num_envs)
+    paper = PPOConfig().mini_batch_size
+    return paper if batch % paper == 0 else (batch // 4 if batch % 4 == 0 else batch)
 
 
 def _device(device: str | None) -> str:
@@ -347,6 +364,10 @@ def resume_args(run_dir: Path, overrides: dict[str, Any]) -> TrainArgs:
     stored = TrainArgs.from_json(read_config(run_dir)["train_args"])
     wanted = dataclasses.replace(stored, **overrides)
     _refuse_changes(stored, wanted, f"--resume {run_dir}")
+    if "policy_out" not in overrides and stored.policy_out is not None and stored.run_dir is not None:
+        # a policy file inside the run directory moves with it (a copied run writes into the copy)
+        if stored.policy_out.is_relative_to(stored.run_dir):
+            wanted.policy_out = run_dir / stored.policy_out.relative_to(stored.run_dir)
     return dataclasses.replace(wanted, run_dir=run_dir, resume=True, overwrite=False)
 
 
@@ -562,7 +583,10 @@ def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
         raise TrainError(f"run directory {run_dir} is a file; choose another --run-dir")
     entries = sorted(run_dir.iterdir()) if run_dir.is_dir() else []
     if not entries:
-        run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            check_writable_dir(run_dir, "--run-dir")
+        except ValueError as exc:
+            raise TrainError(str(exc)) from None
         return
     if not overwrite:
         raise TrainError(f"run directory {run_dir} already holds a run ({len(entries)} entries); pass "
@@ -670,10 +694,13 @@ def train(args: TrainArgs) -> list[Path]:
     Under ``torchrun`` with several processes, ``--all-clusters`` splits the members over the ranks
     and every other method trains data-parallel (see the module docstring).
     """
-    if args.all_clusters:
-        return train_all_clusters(args)
-    if args.motivating:
-        return train_motivating(args)
+    if args.all_clusters or args.motivating:
+        try:
+            return train_all_clusters(args) if args.all_clusters else train_motivating(args)
+        except TrainingInterrupted:
+            raise
+        except KeyboardInterrupt as exc:  # a set resumes every unfinished run by itself
+            raise TrainingInterrupted("the same command again (it resumes every unfinished run)") from exc
     owns_group = not distributed.active()
     info = distributed.init_distributed(args.device)  # no-op in a single process
     if info.distributed:
@@ -707,8 +734,7 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
     _check_args(args)
     clustering = load_args_clustering(args)
     root = resolve_args(args, clustering)
-    folder = args.policy_out or (POLICIES / method_name(root) if args.run_dir is None
-                                 else args.run_dir / "policies")
+    folder = args.policy_out or (args.run_dir or RUNS / method_name(root)) / "policies"
     if args.concurrent:
         policies = train_members_concurrently(args, root, clustering, folder)
         log(f"multi-policy set: {write_manifest(folder, root.k)}")
@@ -784,8 +810,9 @@ def train_motivating(args: TrainArgs) -> list[Path]:
     ``seed``, so that they start from the same weights and differ only in their poses.
 
     Run directories ``<run_dir>/single_j<N>`` (default ``runs/motivating``); policy files
-    ``<policy_out>/single_j<N>.pt`` (default ``policies/motivating``, or ``<run_dir>/policies`` for
-    a given ``run_dir``). Running it again continues both runs from their checkpoints.
+    ``<policy_out>/single_j<N>.pt`` (default ``<run_dir>/policies``; ``--policy-out
+    policies/motivating`` replaces the committed ones). Running it again continues both runs from
+    their checkpoints.
     ``motivating_joints`` picks some of the two settings. ``variants`` (the learning ablation,
     :mod:`warpfall.variants`) trains every setting in each of these variants, all side by side, in
     ``<run_dir>/<variant>/single_j<N>`` with policy files ``<policy_out>/<variant>/single_j<N>.pt``.
@@ -794,7 +821,7 @@ def train_motivating(args: TrainArgs) -> list[Path]:
         raise TrainError("--motivating runs both settings in one process; start it without torchrun")
     _check_args(args)
     base = args.run_dir or RUNS / "motivating"
-    folder = args.policy_out or (POLICIES / "motivating" if args.run_dir is None else base / "policies")
+    folder = args.policy_out or base / "policies"
     runs, names = [], []
     for variant in args.variants or (args.variant,):
         sub = "" if args.variants is None else f"{variant}/"
@@ -905,6 +932,10 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
         f"envs on {args.device} -> {args.run_dir}")
     try:
         runner.learn(args.iterations - runner.iteration)
+    except KeyboardInterrupt as exc:
+        if last_iteration(args.run_dir) < 0:
+            raise
+        raise TrainingInterrupted(f"`python train.py --resume {args.run_dir}`") from exc
     finally:
         runner.close()
     return distributed.run_on_main(finish, args, record)
@@ -935,6 +966,8 @@ def continue_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] 
     A data-parallel run may be resumed with another number of ranks (``world_size``): a warning only.
     """
     record = read_config(args.run_dir)
+    if last_iteration(args.run_dir) >= 0:  # a bad checkpoint is refused before config.json changes
+        read_checkpoint(find_latest_checkpoint(args.run_dir))
     stored_ranks = record.get("world_size", 1)
     if stored_ranks != world_size:
         log(f"warning: {args.run_dir} was trained with {stored_ranks} process(es), now {world_size}: each "

@@ -327,7 +327,7 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
         raise CheckpointError(
-            f"{path}: cannot be read ({type(e).__name__}: {e}); the file is truncated or corrupt. "
+            f"{path}: cannot be read as a checkpoint ({type(e).__name__}); the file is truncated or corrupt. "
             f"Delete it to resume from the previous checkpoint."
         ) from e
     if not isinstance(ckpt, dict):
