@@ -26,7 +26,7 @@ iterations ends with ``model_<n-1>.pt``) and TensorBoard events, ``curriculum.js
 only), and after training ``policy.pt`` (TorchScript) and ``policy.onnx``. The policy file
 (:func:`write_policy_file`) goes to ``<run_dir>/policy_file.pt`` (``<run_dir>/policies/`` for a
 set), never into the committed ``policies/`` unless ``--policy-out`` says so; ``--all-clusters`` adds
-``policies/multi/manifest.json``: the layout ``evaluate.py`` reads.
+``manifest.json`` to its folder: the layout ``evaluate.py`` reads (``policies/multi/``).
 
 Resuming (``--resume RUN_DIR``) takes every setting from ``RUN_DIR/config.json``. Only
 ``--iterations`` (a new total), ``--device``, ``--save-interval`` and ``--policy-out`` may change;
