@@ -22,7 +22,7 @@ import numpy as np
 
 from warpfall import robot
 from warpfall.env import EnvConfig, resolve_device
-from warpfall.io import atomic_write_text
+from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.rollout import run_fixed_episodes
 from warpfall.scenarios import pose_grid
@@ -53,12 +53,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=robot.ROOT / "results" / "end_rule")
     args = ap.parse_args(argv)
-    device = resolve_device(args.device)
+    try:
+        device = resolve_device(args.device)
+        check_writable_dir(args.out, "--out")  # before the falls, not after them
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     cpu = device == "cpu"
-    episodes = args.episodes or (1 if cpu else 20)
-    every = args.every or (25 if cpu else 1)
+    episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
+    every = args.every if args.every is not None else (25 if cpu else 1)
     if episodes <= 0 or every <= 0:
-        print(f"error: --episodes and --every must be positive, got {episodes} and {every}", file=sys.stderr)
+        print(f"error: --episodes and --every must be positive integers, got {episodes} and {every}",
+              file=sys.stderr)
         return 2
     ids = np.arange(0, pose_grid().num_poses, every)
     cfg = EnvConfig(seed=args.seed)
@@ -121,7 +127,6 @@ def main(argv: list[str] | None = None) -> int:
         f"{result['faulted']}.",
         "",
     ]
-    args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out / "end_rule.json", json.dumps(result, indent=1) + "\n")
     atomic_write_text(args.out / "end_rule.md", "\n".join(lines))
     print("\n".join(lines))

@@ -310,8 +310,7 @@ def ablation_section(res: Path) -> list[str]:
             lines.append(f"| {name} | {its} | {fmt(float(ev[10:20].mean()), '.2f')} | {ev50} | "
                          f"{mcf[:10].mean() / 1e3:.2f} | {mcf[-10:].mean() / 1e3:.2f} | "
                          f"{fmt(w20.min() / 1e3 if len(w20) else None, '.2f')} | {collapse} | {ev_txt} |")
-            style = "-" if name.split("/")[0] == "default" else ("--" if name.startswith("legacy/") or
-                                                                  name == "legacy" else ":")
+            style = {"default": "-", "legacy": "--"}.get(name.split("/")[0], ":")  # a fix alone: dotted
             ax1.plot(window_means(mcf, 5), lw=1.3, ls=style, label=name)
             ax2.plot(ev, lw=1.0, ls=style, label=name)
         ax1.set(xlabel="PPO iteration", ylabel="training Mcf [N] (5-iteration mean)",

@@ -83,3 +83,21 @@ def test_block_options_are_checked():
         env.set_block_options([{"end_rule": "sideways"}])
     with pytest.raises(ValueError, match="reward_mode='sparse' is not one of"):
         EnvConfig(reward_mode="sparse")
+
+
+def test_end_rule_check_refuses_bad_input_before_any_fall(tmp_path, capsys):
+    import importlib.util
+
+    from warpfall.robot import ROOT
+
+    spec = importlib.util.spec_from_file_location("check_end_rule", ROOT / "scripts" / "check_end_rule.py")
+    check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(check)
+    blocker = tmp_path / "afile"
+    blocker.write_text("not a folder")
+    for argv, expected in ((["--episodes", "0"], "must be positive integers, got 0"),
+                           (["--every", "-1"], "must be positive integers"),
+                           (["--out", str(blocker / "x")], "cannot write there (Not a directory)"),
+                           (["--device", "cuda:9"], "cuda:9")):
+        assert check.main(["--device", "cpu", *argv] if "--device" not in argv else argv) == 2
+        assert expected in capsys.readouterr().err

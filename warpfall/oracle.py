@@ -18,6 +18,7 @@ Writes ``<out>/oracle.{md,json}`` and the plans ``<out>/oracle_plans.npz``.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import sys
 import time
@@ -29,7 +30,7 @@ import torch
 
 from warpfall import robot
 from warpfall.env import EnvConfig, FallEnv, resolve_device
-from warpfall.io import atomic_write_bytes, atomic_write_text
+from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.rollout import MEASURE_END_RULE, run_fixed_episodes
 from warpfall.scenarios import pose_grid, scenario_pose_ids
@@ -246,7 +247,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --poses must be grid pose ids in [0, {n - 1}], got {poses.tolist()}", file=sys.stderr)
         return 2
     out = args.out or (RESULTS / "cpu" / "oracle" if cpu else RESULTS / "oracle")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        check_writable_dir(out, "--out")  # before the search, not after it
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if cpu and args.out is None:
         print(
             f"oracle: no CUDA device: a small CPU run ({len(poses)} poses, {cfg.candidates} candidates) "
@@ -257,8 +262,6 @@ def main(argv: list[str] | None = None) -> int:
     res = search(poses, device, cfg)
     prov = provenance(device, wall_s=time.perf_counter() - t0)
     plans = res.pop("plans")
-    import io
-
     buf = io.BytesIO()
     np.savez_compressed(buf, pose_ids=poses, plans=plans, segment_steps=cfg.segment_steps)
     atomic_write_bytes(out / "oracle_plans.npz", buf.getvalue())
