@@ -22,10 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import robot
-from warpfall.clustering import ClusteringFileError, load_clustering
-from warpfall.env import EnvConfig, resolve_device
-from warpfall.evaluation import (
+from warpfall import paths
+from warpfall.io import check_writable_dir
+from warpfall.ppo import CheckpointError
+from warpfall.provenance import provenance
+from warpfall.sim import robot
+from warpfall.sim.env import EnvConfig, resolve_device
+from warpfall.sim.poses import PoseError
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study.clustering import ClusteringFileError, load_clustering
+from warpfall.study.evaluation import (
     PAPER_METHODS,
     Method,
     evaluate_methods,
@@ -34,15 +40,10 @@ from warpfall.evaluation import (
     single_method,
     write_outputs,
 )
-from warpfall.io import check_writable_dir
-from warpfall.metrics import format_table
-from warpfall.poses import PoseError
-from warpfall.ppo import CheckpointError
-from warpfall.provenance import provenance
-from warpfall.scenarios import pose_grid
+from warpfall.study.metrics import format_table
 
-RESULTS = robot.ROOT / "results"
-POLICIES = robot.ROOT / "policies"
+RESULTS = paths.RESULTS
+POLICIES = paths.POLICIES
 TABLE_III_SIZES = ("large", "medium", "small")
 
 
@@ -165,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
                 warn_faults(result)
             if not rows:
                 raise FileNotFoundError(f"no Table III policies under {args.policies / 'table_iii'}")
-            from warpfall.metrics import write_tables
+            from warpfall.study.metrics import write_tables
 
             write_tables(rows, args.out / "table_iii", kind="iii")
             print(format_table(rows, kind="iii"))

@@ -23,8 +23,8 @@ policy file runs/<name>/policy_file.pt (a set: runs/<name>/policies/). The commi
 evaluate.py looks (multi/cluster_<K> plus multi/manifest.json, single_cluster_info, single,
 curriculum), are replaced only by an explicit --policy-out policies/<name>.pt (a folder for a set),
 or evaluated beside them with `evaluate.py --method NAME=runs/<name>/policy_file.pt`. The clustering
-comes from results/clusters.json (`python -m warpfall.freefall`, then `python -m warpfall.freefall
---cluster`). Without CUDA the default is a small CPU run (16 envs). Details: warpfall/training.py.
+comes from results/clusters.json (`python -m warpfall.study.freefall`, then `python -m warpfall.study.freefall
+--cluster`). Without CUDA the default is a small CPU run (16 envs). Details: warpfall/study/training/.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ import os
 import sys
 from pathlib import Path
 
-from warpfall import training
-from warpfall.variants import VARIANTS
+from warpfall.study import training
+from warpfall.study.variants import VARIANTS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,7 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-learning-rate", type=float, metavar="LR", help="cap of the adaptive KL schedule's "
                     f"Adam learning rate (default {d.max_learning_rate:g}, rsl_rl's; at least the initial "
                     "1e-3)")
-    ap.add_argument("--variant", choices=list(VARIANTS), help="learning settings (warpfall/variants.py; "
+    ap.add_argument("--variant", choices=list(VARIANTS),
+                    help="learning settings (warpfall/study/variants.py; "
                     f"default {d.variant!r}: today's defaults; 'legacy': before the learning fixes)")
     ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), metavar="VARIANT",
                     help="with --motivating: train these variants side by side (the learning ablation), "

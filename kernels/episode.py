@@ -371,7 +371,7 @@ def compute_observations(
     # outputs
     obs: wp.array2d[wp.float32],
 ):
-    """Observation vector ``(world_count, 52 + num_clusters)``; layout in :class:`warpfall.env.FallEnv`."""
+    """Observation vector ``(world_count, 52 + num_clusters)``; layout: :class:`warpfall.sim.env.FallEnv`."""
     env_id = wp.tid()
     n = act_coord.shape[0]
     for i in range(n):

@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import robot
-from warpfall.env import EnvConfig, resolve_device
+from warpfall import paths
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
-from warpfall.rollout import run_fixed_episodes
-from warpfall.scenarios import pose_grid
+from warpfall.sim.env import EnvConfig, resolve_device
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study.episodes import run_fixed_episodes
 
 RULES = ("time", "ground", "rest")
 EXACT = 1e-6  # relative: the same float, up to the device's summation order
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, help="episodes per pose (default 20; 1 on the CPU)")
     ap.add_argument("--every", type=int, help="every N-th grid pose (default 1; 25 on the CPU)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=robot.ROOT / "results" / "end_rule")
+    ap.add_argument("--out", type=Path, default=paths.RESULTS / "end_rule")
     args = ap.parse_args(argv)
     try:
         device = resolve_device(args.device)

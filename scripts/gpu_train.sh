@@ -21,7 +21,7 @@
 #                  EVAL=1 the latest checkpoint of every run is evaluated on its poses (j1: 5 x 20,
 #                  j4: 625 x E). Every call returns $OUT/ablation.tgz (configs, events, results) and
 #                  $OUT/ckpt_<variant>.tgz (each run's latest checkpoint)
-#   oracle       : the open-loop oracle (python -m warpfall.oracle); writes $OUT/oracle.tgz
+#   oracle       : the open-loop oracle (python -m warpfall.study.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
@@ -57,13 +57,13 @@ probe)
   ;;
 bench)
   mkdir -p runs/bench
-  python -m warpfall.bench --worlds 1024 4096 8192 --no-eager --steps 10 --ppo-iterations 2 --out runs/bench/results 2>&1 | quiet
+  python -m warpfall.study.bench --worlds 1024 4096 8192 --no-eager --steps 10 --ppo-iterations 2 --out runs/bench/results 2>&1 | quiet
   stamp "bench"
-  python -m warpfall.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 2 --contact-gap 0.1 --out runs/bench/gap0.1 2>&1 | quiet
-  python -m warpfall.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --jacobian dense --out runs/bench/dense 2>&1 | quiet
-  python -m warpfall.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --njmax 160 --nconmax 32 --out runs/bench/small_buffers 2>&1 | quiet
+  python -m warpfall.study.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 2 --contact-gap 0.1 --out runs/bench/gap0.1 2>&1 | quiet
+  python -m warpfall.study.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --jacobian dense --out runs/bench/dense 2>&1 | quiet
+  python -m warpfall.study.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --njmax 160 --nconmax 32 --out runs/bench/small_buffers 2>&1 | quiet
   stamp "variants"
-  python -m warpfall.bench --worlds 16384 49152 --no-eager --steps 4 --ppo-iterations 0 --out runs/bench/large 2>&1 | quiet
+  python -m warpfall.study.bench --worlds 16384 49152 --no-eager --steps 4 --ppo-iterations 0 --out runs/bench/large 2>&1 | quiet
   stamp "large"
   tar czf "$OUT/bench.tgz" runs/bench
   ;;
@@ -104,7 +104,7 @@ motivating)
   [ "$last" -lt $(( n - 1 )) ] && "${mot[@]}" --iterations $(( last + 1 )) 2>&1 | quiet | tail -3
   stamp "single_j1 and single_j4 concurrently, $(( last + 1 )) of $n iterations each"
   tar czf "$OUT/motivating_train.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.*
-  ids1=$(python -c "from warpfall.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
+  ids1=$(python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
   python evaluate.py --all-poses --method "single_j1=$P/motivating/single_j1.pt" --poses $ids1 --episodes "$m" \
     --out runs/results/motivating_j1 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
   python evaluate.py --all-poses --method "single_j4=$P/motivating/single_j4.pt" --episodes "$m" \
@@ -121,7 +121,7 @@ learning)
   stamp "ablation: ${variants[*]}, $n iterations"
   latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
   if [ "${EVAL:-0}" = 1 ]; then
-    ids1=$(python -c "from warpfall.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
+    ids1=$(python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
     for j in 1 4; do
       methods=(); for v in "${variants[@]}"; do d=runs/ablation/$v/single_j$j; it=$(latest $d)
         [ -n "$it" ] && methods+=(--method "${v}_j$j=$d/model_$it.pt"); done
@@ -140,7 +140,7 @@ learning)
   ls -la "$OUT"
   ;;
 oracle)
-  python -m warpfall.oracle --out runs/oracle --generations "${GEN:-10}" 2>&1 | grep -v "^$"
+  python -m warpfall.study.oracle --out runs/oracle --generations "${GEN:-10}" 2>&1 | grep -v "^$"
   stamp "oracle"
   tar czf "$OUT/oracle.tgz" runs/oracle
   ;;

@@ -13,16 +13,17 @@ import sys
 
 import numpy as np
 
-from warpfall import robot
-from warpfall.env import EPISODE_STATS, EnvConfig
+from warpfall import paths
 from warpfall.io import atomic_write_text
-from warpfall.rollout import run_fixed_episodes
-from warpfall.scenarios import pose_grid
+from warpfall.sim import robot
+from warpfall.sim.env import EPISODE_STATS, EnvConfig
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study.episodes import run_fixed_episodes
 
 POSES, EPISODES, SEED = (0, 312, 624), 2, 0
 
 
-PATH = robot.ROOT / "tests" / "data" / "freefall_reference.json"
+PATH = paths.ROOT / "tests" / "data" / "freefall_reference.json"
 # the test's tolerances: impact body exact, impact time one substep, Mcf 2 %, length one control step
 TOLERANCES = {"impact_time": ("atol", 0.0051), "mcf": ("rtol", 0.02), "length": ("atol", 0.081)}
 

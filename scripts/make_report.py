@@ -326,7 +326,7 @@ def ablation_section(res: Path) -> list[str]:
         return []
     return ["", "## The learning ablation", "",
             "Each learning fix of docs/LEARNING.md alone on top of the settings before them (`legacy`) and "
-            "all together (`default`, today's defaults), on §IV-D's scenarios (warpfall/variants.py).",
+            "all together (`default`, today's defaults), on §IV-D's scenarios (warpfall/study/variants.py).",
             *lines]
 
 

@@ -17,8 +17,8 @@ import time
 import torch
 import warp as wp
 
-from warpfall.env import EnvConfig, FallEnv, resolve_device
-from warpfall.scenarios import pose_grid, random_pose_box
+from warpfall.sim.env import EnvConfig, FallEnv, resolve_device
+from warpfall.sim.scenarios import pose_grid, random_pose_box
 
 
 def main() -> None:

@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from warpfall.env import EnvConfig
-from warpfall.rollout import run_fixed_episodes
-from warpfall.scenarios import pose_grid
+from warpfall.sim.env import EnvConfig
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study.episodes import run_fixed_episodes
 
 SETTINGS = (  # (iterations, line-search iterations, Jacobian)
     (100, 50, None), (20, 10, None), (10, 5, None), (100, 50, "dense"),

@@ -21,9 +21,9 @@ def kernel_devices() -> list[str]:
 @pytest.fixture(scope="session")
 def clustering_file(tmp_path_factory):
     """A clustering of the 625 grid poses on random features, k in {2, 4}, "medium" = 4."""
-    from warpfall import robot
-    from warpfall.clustering import Clustering, cluster_poses
-    from warpfall.scenarios import pose_grid
+    from warpfall.sim import robot
+    from warpfall.sim.scenarios import pose_grid
+    from warpfall.study.clustering import Clustering, cluster_poses
 
     grid = pose_grid()
     features = np.random.default_rng(0).normal(size=(grid.num_poses, 3))

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from sklearn.metrics import adjusted_rand_score
 
-from warpfall.clustering import (
+from warpfall.sim.poses import PoseError, PoseGrid
+from warpfall.study.clustering import (
     CLUSTER_COMMAND,
     FREEFALL_COMMAND,
     STAT_NAMES,
@@ -20,7 +21,6 @@ from warpfall.clustering import (
     read_freefall_csv,
     write_freefall_csv,
 )
-from warpfall.poses import PoseError, PoseGrid
 
 LOWER = np.array([-1.0, -0.5, -1.5, 0.0])
 UPPER = np.array([1.0, 1.5, 1.5, 2.0])

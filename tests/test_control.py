@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from warpfall import robot
-from warpfall.env import EPISODE_STATS, EnvConfig, FallEnv
+from warpfall.sim import robot
+from warpfall.sim.env import EPISODE_STATS, EnvConfig, FallEnv
 
 CONTROL_DT = 0.08  # [s]: 16 substeps of 5 ms
 V_MAX = np.asarray(robot.max_joint_speeds(), np.float64)

@@ -25,7 +25,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from warpfall import distributed, robot
+from warpfall import distributed, paths
 from warpfall.distributed import DistInfo, split_members
 from warpfall.ppo import OnPolicyRunner, PointMassEnv, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
 from warpfall.ppo.runner import read_checkpoint
@@ -153,7 +153,7 @@ def test_data_parallel_ppo_and_curriculum_keep_ranks_identical(tmp_path):
 
 
 def _curriculum_worker(rank: int, out: Path) -> None:
-    from warpfall import training
+    from warpfall.study import training
 
     boxes = []
     env = SimpleNamespace(set_pose_boxes=lambda lo, hi, symmetric: boxes.append(lo))
@@ -214,7 +214,7 @@ def run_train(argv, nproc: int) -> subprocess.CompletedProcess:
     env = dict(os.environ, WARPFALL_COMMIT="test", OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         env.pop(name, None)
-    done = subprocess.run([*launcher, str(robot.ROOT / "train.py"), *map(str, argv)], cwd=robot.ROOT, env=env,
+    done = subprocess.run([*launcher, str(paths.ROOT / "train.py"), *map(str, argv)], cwd=paths.ROOT, env=env,
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return done
@@ -225,7 +225,7 @@ def sequential_train(argv, monkeypatch) -> None:
     for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK"):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
-    spec = importlib.util.spec_from_file_location("train", robot.ROOT / "train.py")
+    spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
     train = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(train)
     assert train.main([str(a) for a in argv]) == 0

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from warpfall.env import EnvConfig, FallEnv
-from warpfall.scenarios import grid_pose_boxes, pose_grid
+from warpfall.sim.env import EnvConfig, FallEnv
+from warpfall.sim.scenarios import grid_pose_boxes, pose_grid
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +88,7 @@ def test_block_options_are_checked():
 def test_end_rule_check_refuses_bad_input_before_any_fall(tmp_path, capsys):
     import importlib.util
 
-    from warpfall.robot import ROOT
+    from warpfall.paths import ROOT
 
     spec = importlib.util.spec_from_file_location("check_end_rule", ROOT / "scripts" / "check_end_rule.py")
     check = importlib.util.module_from_spec(spec)

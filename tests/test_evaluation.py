@@ -9,14 +9,14 @@ import pytest
 import torch
 from torch import nn
 
-from warpfall.clustering import load_clustering
-from warpfall.env import EnvConfig
-from warpfall.evaluation import evaluate_methods, outputs_complete, single_method, write_outputs
-from warpfall.policies import MultiPolicy
+from warpfall import paths
 from warpfall.ppo import DeterministicPolicy
 from warpfall.ppo.model import EmpiricalNormalization, mlp
-from warpfall.robot import ROOT
-from warpfall.scenarios import pose_grid
+from warpfall.sim.env import EnvConfig
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study.clustering import load_clustering
+from warpfall.study.evaluation import evaluate_methods, outputs_complete, single_method, write_outputs
+from warpfall.study.methods import MultiPolicy
 
 
 def constant_policy(value: float, num_obs: int = 52) -> DeterministicPolicy:
@@ -63,8 +63,8 @@ def test_multi_policy_equals_its_members_on_real_weights():
 def test_small_cpu_evaluation_is_identical_across_runs(tmp_path):
     """3 poses x 2 episodes of a committed policy against free fall, twice with one seed: same tables."""
     grid = pose_grid()
-    clustering = load_clustering(ROOT / "results" / "clusters.json")
-    method = single_method("single", ROOT / "policies" / "single.pt", "cpu", clustering)
+    clustering = load_clustering(paths.RESULTS / "clusters.json")
+    method = single_method("single", paths.POLICIES / "single.pt", "cpu", clustering)
     ids = np.array([0, 312, 624])
     outs = []
     for run in range(2):
@@ -84,8 +84,8 @@ def test_small_cpu_evaluation_is_identical_across_runs(tmp_path):
 
 def test_interrupted_output_set_is_detected(tmp_path):
     grid = pose_grid()
-    clustering = load_clustering(ROOT / "results" / "clusters.json")
-    method = single_method("single", ROOT / "policies" / "single.pt", "cpu", clustering)
+    clustering = load_clustering(paths.RESULTS / "clusters.json")
+    method = single_method("single", paths.POLICIES / "single.pt", "cpu", clustering)
     res = evaluate_methods([method], grid, np.array([5]), 1, EnvConfig(), "cpu", clustering, 8,
                            progress=False)
     write_outputs(tmp_path, "table_iv", grid, res, "iv", {})
@@ -97,11 +97,11 @@ def test_interrupted_output_set_is_detected(tmp_path):
 def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypatch):
     """The env ends a world whose state went non-finite with NaN statistics (tests/test_faults.py);
     the evaluation averages the pose over its other episodes and lists the faulted one."""
-    import warpfall.evaluation as evaluation
+    import warpfall.study.evaluation as evaluation
 
     grid = pose_grid()
-    clustering = load_clustering(ROOT / "results" / "clusters.json")
-    method = single_method("single", ROOT / "policies" / "single.pt", "cpu", clustering)
+    clustering = load_clustering(paths.RESULTS / "clusters.json")
+    method = single_method("single", paths.POLICIES / "single.pt", "cpu", clustering)
     ids = np.array([7, 400])
     clean = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
     real = evaluation.run_fixed_episodes

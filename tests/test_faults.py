@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import torch
 
-from warpfall import robot
-from warpfall.env import EnvConfig, FallEnv
+from warpfall import paths
 from warpfall.ppo.runner import _EpisodeStats
+from warpfall.sim.env import EnvConfig, FallEnv
 
-ROOT = robot.ROOT
+ROOT = paths.ROOT
 CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]
 
 
@@ -135,7 +135,7 @@ def _evaluate(*argv):
     (["--all-poses", "--episodes", "0"], "--episodes must be a positive integer"),
     (["--all-poses", "--device", "cuda:9"], "cuda:9"),
     (["--all-poses", "--poses", "625"], "pose ids in [0, 624]"),
-    (["--all-poses", "--clustering", "missing.json"], "python -m warpfall.freefall"),
+    (["--all-poses", "--clustering", "missing.json"], "python -m warpfall.study.freefall"),
     (["--all-poses", "--method", "broken"], "NAME=PATH"),
     (["--all-poses", "--batch-worlds", "0"], "--batch-worlds must be a positive integer, got 0"),
     (["--all-poses", "--batch-worlds", "-5"], "--batch-worlds must be a positive integer, got -5"),
@@ -170,8 +170,8 @@ def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path):
 def test_freefall_refuses_bad_input_clearly(tmp_path):
     for argv, expected in ((["--episodes", "0", "--device", "cpu"], "positive integer"),
                            (["--cluster", "--csv", str(tmp_path / "none.csv")], "none.csv")):
-        r = subprocess.run([sys.executable, "-m", "warpfall.freefall", *argv], cwd=ROOT, capture_output=True,
-                           text=True)
+        r = subprocess.run([sys.executable, "-m", "warpfall.study.freefall", *argv], cwd=ROOT,
+                           capture_output=True, text=True)
         assert r.returncode == 2 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
@@ -189,7 +189,7 @@ def test_pose_outside_the_limits_or_of_the_wrong_length_is_refused():
 
 
 def test_drop_faulted_keeps_the_other_episodes_and_names_a_pose_left_empty():
-    from warpfall.rollout import drop_faulted
+    from warpfall.study.episodes import drop_faulted
 
     nan = np.nan
     ep = {"pose_id": np.array([3, 3, 8, 8]), "episode": np.array([0, 1, 0, 1]),

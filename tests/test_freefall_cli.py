@@ -7,8 +7,8 @@ import json
 
 import numpy as np
 
-from warpfall import freefall
-from warpfall.scenarios import pose_grid
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study import freefall
 
 
 def test_freefall_command_writes_a_well_formed_csv(tmp_path, monkeypatch):

@@ -14,15 +14,16 @@ import json
 
 import numpy as np
 
-from warpfall import robot
+from warpfall import paths
+from warpfall.sim import robot
 
-_spec = importlib.util.spec_from_file_location("ref", robot.ROOT / "scripts" / "make_freefall_reference.py")
+_spec = importlib.util.spec_from_file_location("ref", paths.ROOT / "scripts" / "make_freefall_reference.py")
 ref_mod = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(ref_mod)
 
 
 def test_free_fall_stats_match_the_stored_reference():
-    ref = json.loads((robot.ROOT / "tests" / "data" / "freefall_reference.json").read_text())
+    ref = json.loads((paths.ROOT / "tests" / "data" / "freefall_reference.json").read_text())
     assert ref["model_id"] == robot.model_id(), "the model changed: regenerate the reference on purpose"
     now = ref_mod.compute()
     assert now["pose_id"] == ref["pose_id"] and now["episode"] == ref["episode"]

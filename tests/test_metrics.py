@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from warpfall.metrics import compare_to_free_fall, format_table, pose_mean_mcf, write_tables
+from warpfall.study.metrics import compare_to_free_fall, format_table, pose_mean_mcf, write_tables
 
 
 def test_pose_mean_mcf():

@@ -8,8 +8,9 @@ import newton
 import numpy as np
 import pytest
 
-from warpfall import robot
-from warpfall.env import ROBOT_DOC, ModelFileError, RobotLayout, load_robot_builder, robot_doc
+from warpfall import paths
+from warpfall.sim import robot
+from warpfall.sim.env import ROBOT_DOC, ModelFileError, RobotLayout, load_robot_builder, robot_doc
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +20,7 @@ def builder():
 
 def test_usd_is_regenerated_identically(tmp_path):
     text = robot.write_usd(tmp_path / "miroki.usda")
-    assert text == robot.USD_PATH.read_text(), "models/miroki.usda is stale: run python -m warpfall.robot"
+    assert text == paths.USD_PATH.read_text(), "models/miroki.usda is stale: run python -m warpfall.sim.robot"
 
 
 def test_counts_mass_and_names(builder):
@@ -82,7 +83,8 @@ def test_standing_height(builder):
 
 
 def test_documented_table_matches_model():
-    assert ROBOT_DOC.read_text() == robot_doc(), "docs/ROBOT.md is stale: run python -m warpfall.robot --docs"
+    stale = "docs/ROBOT.md is stale: run python -m warpfall.sim.robot --docs"
+    assert ROBOT_DOC.read_text() == robot_doc(), stale
 
 
 def test_layout_limits_match_spec(builder):
@@ -103,13 +105,13 @@ def test_left_arm_mirrors_right():
 
 
 def test_missing_or_malformed_model_is_refused(tmp_path):
-    with pytest.raises(ModelFileError, match="not found.*python -m warpfall.robot.*git checkout"):
+    with pytest.raises(ModelFileError, match="not found.*python -m warpfall.sim.robot.*git checkout"):
         load_robot_builder(tmp_path / "nope.usda")
     cut = tmp_path / "cut.usda"  # a model file cut short: named as such, not as "another model"
-    cut.write_bytes(robot.USD_PATH.read_bytes()[:5000])
+    cut.write_bytes(paths.USD_PATH.read_bytes()[:5000])
     for path in (cut, tmp_path / "empty.usda"):
         path.touch()
-        with pytest.raises(ModelFileError, match="empty or truncated.*python -m warpfall.robot"):
+        with pytest.raises(ModelFileError, match="empty or truncated.*python -m warpfall.sim.robot"):
             robot.model_id(path)
     bad = tmp_path / "bad.usda"
     bad.write_text("#usda 1.0\n( this is not usd }")  # whole, but not USD

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from warpfall.env import EPISODE_STATS, EnvConfig, FallEnv
-from warpfall.scenarios import grid_pose_boxes, pose_grid
+from warpfall.sim.env import EPISODE_STATS, EnvConfig, FallEnv
+from warpfall.sim.scenarios import grid_pose_boxes, pose_grid
 
 G = 9.81
 MCF = EPISODE_STATS.index("mcf")

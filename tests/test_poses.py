@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from warpfall.poses import DEFAULT_JOINT_NAMES, PoseError, PoseGrid, from_full_pose
+from warpfall.sim.poses import DEFAULT_JOINT_NAMES, PoseError, PoseGrid, from_full_pose
 
 LOWER = np.array([-1.0, -0.5, -1.5, 0.0])
 UPPER = np.array([1.0, 1.5, 1.5, 2.0])

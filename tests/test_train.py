@@ -1,4 +1,4 @@
-"""train.py and warpfall.training on the CPU: tiny runs (8 worlds, 1-3 iterations) and the error paths.
+"""train.py and warpfall.study.training on the CPU: tiny runs (8 worlds, 1-3 iterations) and the error paths.
 
 Every FallEnv step costs ~0.1-0.5 s on the CPU, so only four short trainings run; the rest checks
 what happens before an env is built, or the curriculum logic on a fake runner.
@@ -16,15 +16,19 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from warpfall import robot, training
-from warpfall.clustering import Clustering, cluster_poses
-from warpfall.env import EnvConfig
-from warpfall.evaluation import multi_method, single_method
-from warpfall.policies import load_actor
-from warpfall.ppo import load_policy, read_checkpoint
-from warpfall.scenarios import pose_grid, random_pose_box, scenario_pose_ids
+from warpfall import paths
+from warpfall.ppo import OnPolicyRunner, load_policy, read_checkpoint
+from warpfall.sim import robot
+from warpfall.sim.env import EnvConfig, FallEnv
+from warpfall.sim.scenarios import pose_grid, random_pose_box, scenario_pose_ids
+from warpfall.study import training
+from warpfall.study.clustering import Clustering, cluster_poses, load_clustering
+from warpfall.study.evaluation import multi_method, single_method
+from warpfall.study.methods import load_actor
+from warpfall.study.training import args as training_args
+from warpfall.study.training import run as training_run
 
-_spec = importlib.util.spec_from_file_location("train", robot.ROOT / "train.py")
+_spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
 train = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(train)
 
@@ -132,7 +136,7 @@ def test_overwrite_clears_run_files_only(tmp_path):
     (["--mode", "single", "--device", "cuda:7"], "cuda:7"),
     (["--mode", "single", "--num-envs", 8, "--mini-batch-size", 50, "--device", "cpu"],
      "--mini-batch-size 48"),
-    (["--cluster", 1, "--clustering", "missing.json"], "python -m warpfall.freefall --cluster"),
+    (["--cluster", 1, "--clustering", "missing.json"], "python -m warpfall.study.freefall --cluster"),
 ])
 def test_user_errors_exit_2_with_a_message(argv, expected, tmp_path, capsys):
     code, err = run_cli([*argv, "--run-dir", tmp_path / "run"], capsys)
@@ -162,7 +166,7 @@ def test_cluster_member_run(clustering_file, tmp_path, capsys):
                        *CPU], capsys)
     assert code == 0 and (run / "model_0.pt").is_file() and (run / training.POLICY_FILE).is_file()
     config = json.loads((run / "config.json").read_text())
-    clustering = training.load_clustering(clustering_file)
+    clustering = load_clustering(clustering_file)
     assert config["train_args"]["k"] == 4 and config["method"] == "multi_k4/cluster_2"
     assert config["scenario"]["pose_ids"] == clustering.poses_of(4, 2).tolist()
     assert single_method("member", run / training.POLICY_FILE, "cpu", clustering).num_clusters == 0
@@ -176,7 +180,7 @@ def test_all_clusters_trains_every_member_then_skips(clustering_file, tmp_path, 
     for member in (0, 1):
         config = json.loads((tmp_path / f"cluster_{member}" / "config.json").read_text())
         assert config["train_args"]["seed"] == 1 + member and config["train_args"]["cluster"] == member
-    clustering = training.load_clustering(clustering_file)
+    clustering = load_clustering(clustering_file)
     multi = multi_method("multi", tmp_path / "policies", "cpu", clustering)  # what evaluate.py loads
     assert len(multi.sources) == 2
     code, out = run_cli(argv, capsys)
@@ -197,7 +201,7 @@ def test_concurrent_members_train_in_one_simulation_and_resume(clustering_file, 
         assert config["concurrent"] == {"members": 2, "block": member, "member": member}
         assert config["train_args"]["seed"] == 1 + member and config["env"]["world_count"] == 8
         assert (run / "model_0.pt").is_file() and (tmp_path / "policies" / f"cluster_{member}.pt").is_file()
-    clustering = training.load_clustering(clustering_file)
+    clustering = load_clustering(clustering_file)
     assert len(multi_method("multi", tmp_path / "policies", "cpu", clustering).sources) == 2
     code, out = run_cli([*argv, "--iterations", 2], capsys)  # a new total: both resume
     assert code == 0, out
@@ -231,12 +235,12 @@ def test_motivating_trains_one_and_four_random_joints_together(tmp_path, capsys,
     only and block 1 all four; own run directories and policy files; a rerun continues both."""
     envs = []
 
-    class RecordedEnv(training.FallEnv):
+    class RecordedEnv(FallEnv):
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
             envs.append(self)
 
-    monkeypatch.setattr(training, "FallEnv", RecordedEnv)
+    monkeypatch.setattr(training_run, "FallEnv", RecordedEnv)
     argv = ["--motivating", "--run-dir", tmp_path, *CPU]
     code, out = run_cli([*argv, "--iterations", 1], capsys)
     assert code == 0, out
@@ -341,19 +345,19 @@ def test_max_learning_rate_caps_the_schedule_and_is_kept_on_resume(tmp_path, cap
     assert code == 2
     assert "--max-learning-rate must be at least the initial learning rate 0.001, got 0.0005" in err
     with pytest.raises(training.TrainError, match=r"--max-learning-rate 0.01 \(stored: 0.002\)"):
-        training._refuse_changes(args, dataclasses.replace(args, max_learning_rate=1e-2), "resume")
+        training_args._refuse_changes(args, dataclasses.replace(args, max_learning_rate=1e-2), "resume")
 
 
 def test_ctrl_c_names_the_command_that_continues(tmp_path, capsys, monkeypatch):
     """Ctrl-C after a checkpoint: exit code 130 and the resume command with this run's directory,
     not a placeholder; before any checkpoint: nothing to resume, said so."""
-    real_learn = training.OnPolicyRunner.learn
+    real_learn = OnPolicyRunner.learn
 
     def learn_then_ctrl_c(self, num_iterations=None):
         real_learn(self, 1)  # the runner saves at iteration 0 (save_interval divides it)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(training.OnPolicyRunner, "learn", learn_then_ctrl_c)
+    monkeypatch.setattr(OnPolicyRunner, "learn", learn_then_ctrl_c)
     run = tmp_path / "single"
     code, out = run_cli(["--mode", "single", "--iterations", 3, "--run-dir", run, *CPU], capsys)
     assert code == 130
@@ -362,7 +366,7 @@ def test_ctrl_c_names_the_command_that_continues(tmp_path, capsys, monkeypatch):
     def ctrl_c_at_once(self, num_iterations=None):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(training.OnPolicyRunner, "learn", ctrl_c_at_once)
+    monkeypatch.setattr(OnPolicyRunner, "learn", ctrl_c_at_once)
     code, out = run_cli(["--mode", "single", "--iterations", 3, "--run-dir", tmp_path / "b", *CPU], capsys)
     assert code == 130 and "before the first checkpoint: nothing to resume" in out
 

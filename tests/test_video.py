@@ -14,8 +14,8 @@ import os
 import numpy as np
 import pytest
 
-from warpfall import video  # first: sets MUJOCO_GL before MuJoCo is imported
-from warpfall.recording import Recording, record_episode
+from warpfall.media import video  # first: sets MUJOCO_GL before MuJoCo is imported
+from warpfall.media.recording import Recording, record_episode
 
 POSE, EPISODES = 312, 2
 MAX_TIME = 0.16  # two control steps: 32 substeps + the reset state

@@ -5,7 +5,7 @@ environment variables ``RANK``, ``WORLD_SIZE`` and ``LOCAL_RANK`` (and ``MASTER_
 ``MASTER_PORT`` for the rendezvous). :func:`dist_info` reads them; without them (a plain
 ``python train.py``) everything here is a single-process no-op.
 
-Two ways of using the processes, chosen by the training mode (see :mod:`warpfall.training`):
+Two ways of using the processes, chosen by the training mode (see :mod:`warpfall.study.training`):
 
 * ``--all-clusters``: the members are split over the ranks (:func:`split_members`, round-robin);
   every rank trains its members one after the other exactly as a sequential run would (seed

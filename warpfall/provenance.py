@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from warpfall.io import atomic_write_text
-from warpfall.robot import ROOT
+from warpfall.paths import ROOT
 
 
 def git_commit() -> str:

@@ -89,7 +89,7 @@ class ConcurrentRunner:
 
     Args:
         env: the shared env of ``K * N`` worlds; block ``k`` must already hold member ``k``'s
-            scenario (e.g. :meth:`warpfall.env.FallEnv.set_block_pose_boxes`).
+            scenario (e.g. :meth:`warpfall.sim.env.FallEnv.set_block_pose_boxes`).
         cfgs: one :class:`TrainConfig` per member (its seed, iterations, checkpoint interval).
         run_dirs: one run directory per member.
         device: device of the policies and the storage (default: the env's).

@@ -1,10 +1,10 @@
 """Fall videos and USD animations of evaluation episodes, rendered headless on the CPU.
 
-    python -m warpfall.video --pose 312 --episode 0 --seed 0 --method policies/multi --gif
-    python -m warpfall.video --examples          # the three committed examples in results/videos/
+    python -m warpfall.media.video --pose 312 --episode 0 --seed 0 --method policies/multi --gif
+    python -m warpfall.media.video --examples          # the three committed examples in results/videos/
 
 One (pose, episode, seed) of the evaluation is recorded twice at physics rate (200 Hz,
-:mod:`warpfall.recording`): free fall and the chosen method, with the same perturbation (paired
+:mod:`warpfall.media.recording`): free fall and the chosen method, with the same perturbation (paired
 key). Each recording is rendered with MuJoCo's offscreen renderer (``mujoco.Renderer``) on the
 single-world MuJoCo model that Newton's :class:`~newton.solvers.SolverMuJoCo` exports for the
 robot, posed from the recorded joint coordinates (``mj_kinematics``); the two views stand side by
@@ -35,8 +35,8 @@ if "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules:
 
 import numpy as np  # noqa: E402
 
-from warpfall import robot  # noqa: E402
-from warpfall.recording import RESULTS, Recording, record_episode, table_episodes  # noqa: E402
+from warpfall.media.recording import RESULTS, Recording, record_episode, table_episodes  # noqa: E402
+from warpfall.sim import robot  # noqa: E402
 
 VIDEOS = RESULTS / "videos"
 MULTI = "Multi-policy with clustering"
@@ -98,7 +98,7 @@ def export_mjcf(path: Path) -> Path:
     """The single-world MJCF that Newton's SolverMuJoCo builds from ``models/miroki.usda``."""
     import newton
 
-    from warpfall.env import load_robot_builder
+    from warpfall.sim.env import load_robot_builder
 
     b = newton.ModelBuilder(up_axis=newton.Axis.Z)
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
@@ -121,7 +121,7 @@ class FallScene:
         import mujoco
         import newton
 
-        from warpfall.env import load_robot_builder
+        from warpfall.sim.env import load_robot_builder
 
         self.mj = mujoco
         with tempfile.TemporaryDirectory() as tmp:
@@ -424,7 +424,7 @@ def export_usd(rec: Recording, path: str | os.PathLike[str], rate: float | None 
     ``/fall/<body>`` is an Xform per body with ``xformOp:translate`` (float3) and ``xformOp:orient``
     (quatf) sampled at ``rate`` Hz (default: the recording's, 200 Hz); time code ``k`` is time
     ``k / rate`` s (``timeCodesPerSecond = rate``). Children are the body's collision shapes
-    (:data:`warpfall.robot.LINKS`); ``/fall/<body>.warpfall:contactFz`` holds the sampled vertical
+    (:data:`warpfall.sim.robot.LINKS`); ``/fall/<body>.warpfall:contactFz`` holds the sampled vertical
     ground force [N]; the stage's ``customLayerData`` holds the episode statistics.
     """
     from pxr import Gf, Sdf, Usd, UsdGeom
@@ -540,7 +540,8 @@ def write_examples(out: Path, device: str, cfg: VideoConfig, frames_dir: Path | 
 
     examples = choose_examples()
     lines = ["# Fall videos: the multi-policy set against free fall", "",
-             "Made by `python -m warpfall.video --examples` (episode 0, seed 0, the evaluation's random "
+             "Made by `python -m warpfall.media.video --examples` (episode 0, seed 0, the evaluation's "
+             "random "
              f"key with {table_episodes()} episodes per pose; recorded on the {device.upper()}). Left: free "
              "fall, right: the multi-policy set (`policies/multi`), with the same perturbation; below: "
              "max_b |cf_z| over the damage bodies (all but the ball), whose peak is Mcf. Bodies in ground "

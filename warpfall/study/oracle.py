@@ -1,7 +1,7 @@
 """What the arms can do at all: an open-loop oracle per pose, found by the cross-entropy method.
 
-    python -m warpfall.oracle                  # GPU: §IV-D's 5 one-joint poses + 25 spread poses
-    python -m warpfall.oracle --device cpu     # a small CPU run (2 poses, 8 candidates), into results/cpu/
+    python -m warpfall.study.oracle               # GPU: §IV-D's 5 one-joint poses + 25 spread poses
+    python -m warpfall.study.oracle --device cpu  # small CPU run (2 poses, 8 candidates), into results/cpu/
 
 For each grid pose it searches an open-loop arm plan: the 14 normalised joint speeds held for
 ``segment_steps`` control steps, ``segments`` times (default 8 x 2 steps = the first 1.28 s, which
@@ -28,14 +28,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from warpfall import robot
-from warpfall.env import EnvConfig, FallEnv, resolve_device
+from warpfall import paths
 from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
-from warpfall.rollout import MEASURE_END_RULE, run_fixed_episodes
-from warpfall.scenarios import pose_grid, scenario_pose_ids
+from warpfall.sim.env import EnvConfig, FallEnv, resolve_device
+from warpfall.sim.scenarios import pose_grid, scenario_pose_ids
+from warpfall.study.episodes import MEASURE_END_RULE, run_fixed_episodes
 
-RESULTS = robot.ROOT / "results"
+RESULTS = paths.RESULTS
 
 
 @dataclass
@@ -65,7 +65,7 @@ def default_poses() -> np.ndarray:
 class PlanPolicy:
     """Acts out open-loop plans ``(n, segments, 14)``: world ``i`` follows plan ``i // per_plan``.
 
-    :func:`warpfall.rollout.run_fixed_episodes` calls it once per control step of its single batch;
+    :func:`warpfall.study.episodes.run_fixed_episodes` calls it once per control step of its single batch;
     :meth:`restart` (its ``on_batch``) sets the clock back to 0.
     """
 

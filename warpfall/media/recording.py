@@ -1,9 +1,9 @@
 """Record one evaluation episode at physics rate: body poses, joint coordinates and contact forces.
 
 :func:`record_episode` replays exactly one (pose, episode) pair of the evaluation protocol
-(:mod:`warpfall.rollout`): one world, the grid pose as the only box, the random stream keyed
+(:mod:`warpfall.study.episodes`): one world, the grid pose as the only box, the random stream keyed
 ``pose * episodes + episode`` with the evaluation's seed, and the same actor (free fall, a policy
-file, or the multi-policy folder routed by cluster label, built by :mod:`warpfall.evaluation`).
+file, or the multi-policy folder routed by cluster label, built by :mod:`warpfall.study.evaluation`).
 Every physics substep (200 Hz) it keeps
 
 * ``body_q``: each body's world transform, Newton/Warp layout ``(px, py, pz, qx, qy, qz, qw)``,
@@ -26,10 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import robot
+from warpfall import paths
+from warpfall.sim import robot
 
-RESULTS = robot.ROOT / "results"
-POLICIES = robot.ROOT / "policies"
+RESULTS = paths.RESULTS
+POLICIES = paths.POLICIES
 FREE_FALL = "free fall"
 
 
@@ -122,19 +123,19 @@ class Recording:
 
 
 def load_method(method: str | os.PathLike[str] | None, device: str, clustering_path: Path | None = None):
-    """The evaluation's :class:`~warpfall.evaluation.Method` for a policy file or multi-policy folder.
+    """The evaluation's :class:`~warpfall.study.evaluation.Method` for a policy file or multi-policy folder.
 
     ``None`` (or ``"free"``) is free fall and returns ``None``. The clustering (``results/clusters.json``)
     is loaded when the method needs it (routing, or a cluster one-hot in the observation).
     """
     if method is None or str(method) in ("free", "free_fall", FREE_FALL):
         return None
-    from warpfall.clustering import load_clustering
-    from warpfall.evaluation import PAPER_METHODS, multi_method, single_method
-    from warpfall.scenarios import pose_grid
+    from warpfall.sim.scenarios import pose_grid
+    from warpfall.study.clustering import load_clustering
+    from warpfall.study.evaluation import PAPER_METHODS, multi_method, single_method
 
     path = Path(method)
-    for base in (POLICIES, robot.ROOT):  # "multi", "policies/multi" from anywhere
+    for base in (POLICIES, paths.ROOT):  # "multi", "policies/multi" from anywhere
         if not path.exists() and (base / path).exists():
             path = base / path
     if not path.exists():
@@ -170,9 +171,9 @@ def record_episode(
     """
     import torch
 
-    from warpfall.env import EPISODE_STATS, EnvConfig, FallEnv
-    from warpfall.rollout import MEASURE_END_RULE
-    from warpfall.scenarios import grid_pose_boxes, pose_grid
+    from warpfall.sim.env import EPISODE_STATS, EnvConfig, FallEnv
+    from warpfall.sim.scenarios import grid_pose_boxes, pose_grid
+    from warpfall.study.episodes import MEASURE_END_RULE
 
     grid = pose_grid()
     if not 0 <= int(pose_id) < grid.num_poses:
@@ -186,7 +187,7 @@ def record_episode(
                        "num_clusters": m.num_clusters if m is not None else 0, "end_rule": MEASURE_END_RULE})
     env = FallEnv(cfg, device=device)
     if m is not None and m.num_clusters:
-        from warpfall.clustering import load_clustering
+        from warpfall.study.clustering import load_clustering
 
         cl = load_clustering(clustering_path or RESULTS / "clusters.json")
         env.set_cluster_lookup(grid.values, cl.result(m.num_clusters).labels)

@@ -36,7 +36,7 @@ from sklearn.preprocessing import StandardScaler
 from threadpoolctl import threadpool_limits
 
 from warpfall.io import atomic_save_figure, atomic_write_text
-from warpfall.poses import NUM_JOINTS, PoseGrid, from_full_pose
+from warpfall.sim.poses import NUM_JOINTS, PoseGrid, from_full_pose
 
 __all__ = [
     "CLUSTER_COMMAND",
@@ -83,10 +83,10 @@ DEFAULT_KS = tuple(range(2, 70, 2))
 DEFAULT_CHOSEN_SIZES = MappingProxyType({"large": 4, "medium": 12, "small": 52})
 """Chosen cluster counts per cluster-size name (large clusters = few of them)."""
 
-FREEFALL_COMMAND = "python -m warpfall.freefall"
+FREEFALL_COMMAND = "python -m warpfall.study.freefall"
 """Command that runs the free-fall sweep and writes the per-pose statistics."""
 
-CLUSTER_COMMAND = "python -m warpfall.freefall --cluster"
+CLUSTER_COMMAND = "python -m warpfall.study.freefall --cluster"
 """Command that clusters the free-fall statistics and writes ``results/clusters.json``."""
 
 FORMAT_NAME = "warpfall-clusters"

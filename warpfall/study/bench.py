@@ -1,7 +1,7 @@
 """Benchmark: physics world-steps/s, control steps/s, one PPO iteration, GPU memory.
 
-    python -m warpfall.bench --worlds 1024 4096 8192            # on the GPU
-    python -m warpfall.bench --worlds 16 --device cpu --steps 4  # a look on the CPU
+    python -m warpfall.study.bench --worlds 1024 4096 8192            # on the GPU
+    python -m warpfall.study.bench --worlds 16 --device cpu --steps 4  # a look on the CPU
 
 For each world count it times ``--steps`` control steps (16 physics substeps each, ground contact,
 damage kernels, reset and observation kernels included) eagerly and as a CUDA graph, then
@@ -23,9 +23,9 @@ from pathlib import Path
 import torch
 import warp as wp
 
-from warpfall.env import EnvConfig, FallEnv, resolve_device
 from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
+from warpfall.sim.env import EnvConfig, FallEnv, resolve_device
 
 
 def _sync(device: str) -> None:
@@ -125,8 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / "bench.json", json.dumps(rows, indent=2) + "\n")
+        cli = " ".join(sys.argv[1:] if argv is None else argv)
         lines = [f"# warpfall benchmark on {gpu}", "",
-                 f"Command: `python -m warpfall.bench {' '.join(sys.argv[1:] if argv is None else argv)}`  ",
+                 f"Command: `python -m warpfall.study.bench {cli}`  ",
                  f"Commit: `{commit}`  ", f"Device: {gpu} (`{device}`)  ",
                  f"Contact gap: {args.contact_gap} m, njmax {args.njmax}, nconmax {args.nconmax or 'auto'}, "
                  f"Jacobian {args.jacobian or 'auto'}", "",

@@ -1,6 +1,6 @@
 """Initial arm poses of every experiment, as pose boxes for :meth:`FallEnv.set_pose_boxes`.
 
-A pose box is a pair ``lo, hi`` of 14-joint poses [rad] in :data:`warpfall.robot.ACTUATED_JOINTS`
+A pose box is a pair ``lo, hi`` of 14-joint poses [rad] in :data:`warpfall.sim.robot.ACTUATED_JOINTS`
 order. The paper's poses are symmetric 4-joint poses (shoulder sagittal, frontal, transversal,
 elbow; the left arm mirrors the right, the wrists at 0): the boxes hold the right arm's values,
 and the environment mirrors them.
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from warpfall import robot
-from warpfall.poses import PoseGrid
+from warpfall.sim import robot
+from warpfall.sim.poses import PoseGrid
 
 NUM_ACT = len(robot.ACTUATED_JOINTS)
 

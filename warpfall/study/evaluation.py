@@ -1,9 +1,9 @@
 """The paper's evaluation protocol (§III-C, §V): every method on the grid poses against free fall.
 
 Each method runs ``episodes`` episodes of each pose with deterministic actions (the Gaussian mean)
-and the same perturbations as free fall (paired by key, see :mod:`warpfall.rollout`). Per pose the
+and the same perturbations as free fall (paired by key, see :mod:`warpfall.study.episodes`). Per pose the
 mean Mcf is compared with free fall's: ΔM, success, and the table metrics TΔM, TS, sΔM, fΔM
-(:mod:`warpfall.metrics`).
+(:mod:`warpfall.study.metrics`).
 
 Methods are described by :class:`Method`: a name, how its actor acts, and what its observations
 need (a one-hot cluster id of size k for the single policy with cluster information).
@@ -26,13 +26,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from warpfall.clustering import Clustering
-from warpfall.env import NUM_BASE_OBS, EnvConfig, FallEnv
 from warpfall.io import atomic_save_figure, atomic_write_text
-from warpfall.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
-from warpfall.policies import MultiPolicy, load_actor
-from warpfall.poses import PoseGrid
-from warpfall.rollout import drop_faulted, run_fixed_episodes
+from warpfall.sim.env import NUM_BASE_OBS, EnvConfig, FallEnv
+from warpfall.sim.poses import PoseGrid
+from warpfall.study.clustering import Clustering
+from warpfall.study.episodes import drop_faulted, run_fixed_episodes
+from warpfall.study.methods import MultiPolicy, load_actor
+from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 
 PAPER_METHODS = (
     ("Multi-policy with clustering", "multi"),

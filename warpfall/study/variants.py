@@ -1,6 +1,6 @@
 """Named learning variants: the settings of the learning fixes, one table for the ablation.
 
-A variant is a set of overrides of :class:`~warpfall.env.EnvConfig`, :class:`~warpfall.ppo.PolicyConfig`
+A variant is a set of overrides of :class:`~warpfall.sim.env.EnvConfig`, :class:`~warpfall.ppo.PolicyConfig`
 and :class:`~warpfall.ppo.PPOConfig` on top of their defaults. ``default`` changes nothing: it is
 today's configuration. ``legacy`` is the configuration before the learning fixes (the paper's
 lump reward with the at-rest end rule and rsl_rl's PPO); each ``legacy+<fix>`` adds one fix to it,
@@ -13,8 +13,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from warpfall.env import LEGACY_ENV_DEFAULTS, EnvConfig
 from warpfall.ppo import PolicyConfig, PPOConfig, TrainConfig
+from warpfall.sim.env import LEGACY_ENV_DEFAULTS, EnvConfig
 
 DEFAULT = "default"
 

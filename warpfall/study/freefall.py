@@ -2,8 +2,8 @@
 
 Study (no policy: the arm targets are held), then clustering of its CSV::
 
-    python -m warpfall.freefall                 # 625 poses x 20 episodes -> results/freefall.csv
-    python -m warpfall.freefall --cluster       # results/clusters.json + figures
+    python -m warpfall.study.freefall                 # 625 poses x 20 episodes -> results/freefall.csv
+    python -m warpfall.study.freefall --cluster       # results/clusters.json + figures
 
 On a machine without CUDA the study defaults to 2 episodes per pose, writes
 results/cpu/freefall.csv (the committed GPU study stays as it is) and says so.
@@ -18,8 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import robot
-from warpfall.clustering import (
+from warpfall import paths
+from warpfall.provenance import write_provenance
+from warpfall.sim import robot
+from warpfall.sim.env import EnvConfig, resolve_device
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study.clustering import (
     DEFAULT_CHOSEN_SIZES,
     DEFAULT_KS,
     Clustering,
@@ -30,12 +34,9 @@ from warpfall.clustering import (
     read_freefall_csv,
     write_freefall_csv,
 )
-from warpfall.env import EnvConfig, resolve_device
-from warpfall.provenance import write_provenance
-from warpfall.rollout import drop_faulted, run_fixed_episodes
-from warpfall.scenarios import pose_grid
+from warpfall.study.episodes import drop_faulted, run_fixed_episodes
 
-RESULTS = robot.ROOT / "results"
+RESULTS = paths.RESULTS
 
 
 def run_study(episodes: int, device: str, seed: int, out: Path, pose_ids: np.ndarray | None = None,

@@ -1,0 +1,1 @@
+"""The paper's study: free falls and clustering, training, evaluation, metrics and the report."""

@@ -1,0 +1,293 @@
+"""What to train: :class:`TrainArgs`, its defaults and checks, and the errors a user can cause."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from warpfall import paths
+from warpfall.ppo import (
+    CheckpointError,
+    PPOConfig,
+)
+from warpfall.sim import robot
+from warpfall.sim.env import (
+    ModelFileError,
+    resolve_device,
+)
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study.clustering import (
+    DEFAULT_CHOSEN_SIZES,
+    Clustering,
+    ClusteringFileError,
+    UnknownClusterError,
+    load_clustering,
+)
+from warpfall.study.variants import DEFAULT as DEFAULT_VARIANT
+from warpfall.study.variants import check_variant
+
+MODES = ("cluster", "single-cluster-info", "single", "curriculum")
+PAPER_K = DEFAULT_CHOSEN_SIZES["medium"]  # 12: the paper's clustering (§III-C)
+CLUSTER_ITERATIONS = 300  # §III-C / §IV-A: per cluster member
+BASELINE_ITERATIONS = 5200  # §IV-B, C, D
+CURRICULUM_MAX_ITERATIONS = 1200  # §IV-D: per scenario
+CURRICULUM_THRESHOLD = 3.0e6  # [N^2]: see Curriculum
+MOTIVATING_ITERATIONS = 500  # §IV-D: "trained a policy for 500 episodes in two settings"
+MOTIVATING_JOINTS = (1, 4)  # §IV-D: only the first joint randomised, and all four
+CPU_NUM_ENVS = 16  # default on a machine without CUDA (a smoke-sized run)
+CPU_MINI_BATCH = 96  # 16 envs * 24 steps / 4 mini-batches
+DEFAULT_CLUSTERING = paths.RESULTS / "clusters.json"
+RUNS = paths.RUNS
+POLICIES = paths.POLICIES
+CONFIG_FILE = "config.json"
+CURRICULUM_FILE = "curriculum.json"
+POLICY_FILE = "policy_file.pt"
+
+# TrainArgs fields a resumed run may change; every other field must match the stored config.
+RESUMABLE = ("iterations", "device", "save_interval", "policy_out")
+_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters", "concurrent", "motivating", "variants",
+               "motivating_joints")
+
+
+class TrainError(Exception):
+    """A mistake in the arguments or the run directory; the message says how to fix it."""
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C ended a training at a checkpoint; ``resume`` is the command that continues it."""
+
+    def __init__(self, resume: str) -> None:
+        super().__init__(resume)
+        self.resume = resume
+
+
+USER_ERRORS = (TrainError, ClusteringFileError, UnknownClusterError, CheckpointError, ModelFileError)
+"""Errors that ``train.py`` reports as ``error: <message>`` with exit code 2 (no traceback)."""
+
+
+def log(message: str, every_rank: bool = False) -> None:
+    """Print ``train: message``; under torchrun only rank 0 prints, unless ``every_rank``."""
+    rank, world_size = os.environ.get("RANK", "0"), os.environ.get("WORLD_SIZE", "1")
+    if world_size in ("", "1"):
+        tqdm.write(f"train: {message}")
+    elif every_rank or rank == "0":
+        tqdm.write(f"train[rank {rank}]: {message}")
+
+
+# ---------------------------------------------------------------------------- arguments
+
+
+@dataclass
+class TrainArgs:
+    """What to train. ``None`` fields get their defaults in :func:`resolve_args`:
+
+    ``k``: the clustering's "medium" size (12); ``iterations``: 300 for a cluster member, 5200 for
+    the baselines; ``num_envs``: 4096 (16 on a machine without CUDA, with a 96-sample mini-batch);
+    ``mini_batch_size``: Table I's 16384; ``device``: ``cuda:0`` if present, else ``cpu``;
+    ``run_dir``: ``runs/<method>``; ``policy_out``: see the module docstring.
+    ``curriculum_threshold`` [N^2] and ``curriculum_max_iterations`` only matter in curriculum mode.
+    """
+
+    mode: str = "single"
+    cluster: int | None = None
+    all_clusters: bool = False
+    k: int | None = None
+    iterations: int | None = None
+    num_envs: int | None = None
+    mini_batch_size: int | None = None
+    device: str | None = None
+    seed: int = 1
+    run_dir: Path | None = None
+    resume: bool = False
+    overwrite: bool = False
+    clustering: Path = DEFAULT_CLUSTERING
+    curriculum_threshold: float = CURRICULUM_THRESHOLD
+    curriculum_max_iterations: int = CURRICULUM_MAX_ITERATIONS
+    save_interval: int = 50
+    policy_out: Path | None = None
+    concurrent: bool = False  # --all-clusters: all members in one simulation (warpfall.ppo.concurrent)
+    randomized_joints: int = 4  # single: the first N of the 4 pose joints drawn at random (§IV-D)
+    motivating: bool = False  # §IV-D's experiment: single_j1 and single_j4 in one simulation
+    motivating_joints: tuple[int, ...] = MOTIVATING_JOINTS  # --motivating: its settings of N
+    variant: str = DEFAULT_VARIANT  # learning settings (warpfall/variants.py)
+    variants: tuple[str, ...] | None = None  # --motivating: train each of these variants side by side
+    max_learning_rate: float = PPOConfig.max_learning_rate  # cap of the adaptive KL schedule
+
+    def __post_init__(self) -> None:
+        for name in ("run_dir", "clustering", "policy_out"):
+            value = getattr(self, name)
+            if value is not None:
+                setattr(self, name, Path(value))
+        self.motivating_joints = tuple(int(j) for j in self.motivating_joints)
+        if self.variants is not None:
+            self.variants = tuple(self.variants)
+
+    def to_json(self) -> dict[str, Any]:
+        return jsonable(dataclasses.asdict(self))
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> TrainArgs:
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{key: value for key, value in data.items() if key in known})
+
+
+def uses_clustering(mode: str) -> bool:
+    return mode in ("cluster", "single-cluster-info")
+
+
+def method_name(args: TrainArgs) -> str:
+    """``single``, ``curriculum``, ``single_cluster_info``, ``multi`` or ``multi/cluster_3``.
+
+    These are the names ``evaluate.py`` looks for under ``policies/``; with another ``k`` than the
+    paper's 12, ``_k<k>`` is appended (``multi_k4/cluster_3``), so that runs do not collide.
+    """
+    suffix = "" if args.k in (None, PAPER_K) else f"_k{args.k}"
+    if args.mode == "cluster":
+        return f"multi{suffix}{variant_suffix(args.variant)}" + ("" if args.cluster is None
+                                                                 else f"/cluster_{args.cluster}")
+    if args.mode == "single-cluster-info":
+        return f"single_cluster_info{suffix}" + variant_suffix(args.variant)
+    if args.mode == "single" and args.randomized_joints != 4:
+        return f"single_j{args.randomized_joints}" + variant_suffix(args.variant)
+    return args.mode + variant_suffix(args.variant)
+
+
+def variant_suffix(variant: str) -> str:
+    """``""`` for the default learning variant, else ``_<variant>`` (run and policy names)."""
+    return "" if variant == DEFAULT_VARIANT else f"_{variant}"
+
+
+def _check_args(args: TrainArgs) -> None:
+    """Checks that need neither the clustering nor the device."""
+    if args.mode not in MODES:
+        raise TrainError(f"unknown mode {args.mode!r}; accepted: {', '.join(MODES)}")
+    if args.mode == "cluster" and (args.cluster is None) == (not args.all_clusters):
+        raise TrainError("the multi-policy method needs exactly one of --cluster K and --all-clusters")
+    if args.mode != "cluster" and (args.cluster is not None or args.all_clusters):
+        raise TrainError(f"--cluster / --all-clusters select the multi-policy method, not --mode {args.mode}")
+    if not 1 <= args.randomized_joints <= 4:
+        raise TrainError(f"--randomized-joints must be 1..4 (of the 4 pose joints), "
+                         f"got {args.randomized_joints}")
+    if args.randomized_joints != 4 and args.mode != "single":
+        raise TrainError(f"--randomized-joints {args.randomized_joints} sets the scenario of --mode single, "
+                         f"not of --mode {args.mode}")
+    for name in (args.variant, *(args.variants or ())):
+        try:
+            check_variant(name)
+        except ValueError as exc:
+            raise TrainError(f"--variant: {exc}") from None
+    if args.variants is not None and not args.motivating:
+        raise TrainError("--variants trains several learning variants side by side in --motivating; "
+                         "for one run give --variant NAME")
+    if not args.motivating_joints or not set(args.motivating_joints) <= set(MOTIVATING_JOINTS):
+        raise TrainError(f"--motivating-joints takes some of {MOTIVATING_JOINTS}, "
+                         f"got {args.motivating_joints}")
+    if args.motivating and (args.mode != "single" or args.randomized_joints != 4 or args.resume
+                            or args.concurrent):
+        raise TrainError("--motivating trains the single policy with 1 and with 4 randomised joints, "
+                         "concurrently, and resumes by itself: drop --mode, --randomized-joints, "
+                         "--concurrent and --resume")
+    if args.concurrent and not args.all_clusters:
+        raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")
+    if args.all_clusters and args.resume:
+        raise TrainError("--all-clusters resumes unfinished members by itself; run it again without --resume")
+    initial_lr = PPOConfig().learning_rate
+    if not initial_lr <= args.max_learning_rate:
+        raise TrainError(f"--max-learning-rate must be at least the initial learning rate "
+                         f"{initial_lr:g}, got {args.max_learning_rate:g}")
+    for name in ("iterations", "num_envs", "save_interval", "curriculum_max_iterations"):
+        value = getattr(args, name)
+        if value is not None and value <= 0:
+            raise TrainError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
+
+
+def load_args_clustering(args: TrainArgs) -> Clustering:
+    """The clustering file of ``args``, checked against the current robot model and pose grid."""
+    return load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=pose_grid())
+
+
+def resolve_args(args: TrainArgs, clustering: Clustering | None = None) -> TrainArgs:
+    """A copy of ``args`` with every default filled in and checked (:class:`TrainError` if wrong).
+
+    ``clustering`` is loaded from ``args.clustering`` when the mode needs it and none is given.
+    """
+    _check_args(args)
+    out = dataclasses.replace(args, device=_device(args.device))
+    if uses_clustering(args.mode):
+        clustering = clustering or load_args_clustering(args)
+        out.k = args.k if args.k is not None else clustering.chosen_sizes.get("medium", PAPER_K)
+        clustering.result(out.k)  # UnknownClusterError names the accepted values of k
+        if args.cluster is not None:
+            clustering.poses_of(out.k, args.cluster)  # UnknownClusterError names the accepted ids
+    if out.iterations is None:
+        out.iterations = CLUSTER_ITERATIONS if args.mode == "cluster" else BASELINE_ITERATIONS
+    if out.num_envs is None:
+        cpu = out.device == "cpu"
+        out.num_envs = CPU_NUM_ENVS if cpu else 4096
+        if cpu and args.mini_batch_size is None:
+            out.mini_batch_size = CPU_MINI_BATCH
+            log(f"no CUDA device: a small CPU run with {CPU_NUM_ENVS} envs and mini-batches of "
+                f"{CPU_MINI_BATCH} (the paper: 4096 envs, 16384; pass --num-envs and --mini-batch-size)")
+    if out.mini_batch_size is None:
+        out.mini_batch_size = default_mini_batch(out.num_envs)
+    _check_mini_batch(out)
+    if out.run_dir is None:
+        out.run_dir = RUNS / method_name(out)
+    # never into policies/ unless asked: the committed policies are not replaced by a default run
+    if out.policy_out is None and not out.all_clusters:
+        out.policy_out = out.run_dir / POLICY_FILE
+    return out
+
+
+def default_mini_batch(num_envs: int) -> int:
+    """Table I's 16384 samples where it divides the rollout ``num_envs x 24``, else a quarter of it
+    (the CPU's 16 envs: 96), else the whole rollout."""
+    batch = PPOConfig().batch_size(num_envs)
+    paper = PPOConfig().mini_batch_size
+    return paper if batch % paper == 0 else (batch // 4 if batch % 4 == 0 else batch)
+
+
+def _device(device: str | None) -> str:
+    try:
+        return resolve_device(device)
+    except ValueError as exc:
+        raise TrainError(f"--device: {exc}") from None
+
+
+def _check_mini_batch(args: TrainArgs) -> None:
+    try:
+        PPOConfig(mini_batch_size=args.mini_batch_size).num_mini_batches(args.num_envs)
+    except ValueError as exc:
+        batch = PPOConfig().batch_size(args.num_envs)
+        example = batch // 4 if batch % 4 == 0 else batch
+        raise TrainError(f"{exc}. On the command line: --mini-batch-size {example} (any divisor of "
+                         f"{batch}; the paper's 16384 fits --num-envs 4096)") from None
+
+
+def _refuse_changes(stored: TrainArgs, wanted: TrainArgs, context: str) -> None:
+    """:class:`TrainError` naming every setting of ``wanted`` that a resumed run cannot change."""
+    old, new = stored.to_json(), wanted.to_json()
+    changed = [name for name in old if name not in RESUMABLE + _NOT_CONFIG and old[name] != new[name]]
+    if changed:
+        diffs = ", ".join(f"--{n.replace('_', '-')} {new[n]} (stored: {old[n]})" for n in changed)
+        allowed = ", ".join("--" + n.replace("_", "-") for n in RESUMABLE)
+        raise TrainError(f"{context}: the run's {CONFIG_FILE} has other settings: {diffs}. A resumed run "
+                         f"keeps its settings except {allowed}; drop those flags, or start a new run in "
+                         "another --run-dir")
+
+
+
+
+def jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
