@@ -36,7 +36,7 @@ from warpfall.study.evaluation import (
     Method,
     evaluate_methods,
     fault_note,
-    multi_method,
+    load_method,
     single_method,
     write_outputs,
 )
@@ -75,16 +75,13 @@ def table_iv_methods(args, device, clustering) -> list[Method]:
             if "=" not in spec:
                 raise ValueError(f"--method takes NAME=PATH, got {spec!r}")
             name, path = spec.split("=", 1)
-            p = Path(path)
-            out.append(multi_method(name, p, device, clustering) if p.is_dir()
-                       else single_method(name, p, device, clustering))
+            out.append(load_method(name, Path(path), device, clustering))
         return out
     out = []
     for name, rel in PAPER_METHODS:
         p = args.policies / rel
         if p.exists():
-            out.append(multi_method(name, p, device, clustering) if p.is_dir()
-                       else single_method(name, p, device, clustering))
+            out.append(load_method(name, p, device, clustering))
         else:
             print(f"note: no {p}, skipping '{name}'", file=sys.stderr)
     if not out:

@@ -7,6 +7,9 @@ import pytest
 import warp as wp
 
 import warpfall  # noqa: F401  (quiet Warp)
+from warpfall.media.render import use_headless_gl
+
+use_headless_gl()  # MUJOCO_GL before any test imports MuJoCo (tests/test_video.py renders)
 
 
 def cuda_devices() -> list[str]:

@@ -10,7 +10,8 @@ import pytest
 
 from warpfall import paths
 from warpfall.sim import robot
-from warpfall.sim.env import ROBOT_DOC, ModelFileError, RobotLayout, load_robot_builder, robot_doc
+from warpfall.sim.env import ModelFileError, RobotLayout, load_robot_builder
+from warpfall.sim.robot_docs import ROBOT_DOC, robot_doc
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,7 @@ def test_standing_height(builder):
 
 
 def test_documented_table_matches_model():
-    stale = "docs/ROBOT.md is stale: run python -m warpfall.sim.robot --docs"
+    stale = "docs/ROBOT.md is stale: run python -m warpfall.sim.robot_docs"
     assert ROBOT_DOC.read_text() == robot_doc(), stale
 
 

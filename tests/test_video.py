@@ -14,7 +14,7 @@ import os
 import numpy as np
 import pytest
 
-from warpfall.media import video  # first: sets MUJOCO_GL before MuJoCo is imported
+from warpfall.media import render, usd_anim, video
 from warpfall.media.recording import Recording, record_episode
 
 POSE, EPISODES = 312, 2
@@ -74,7 +74,7 @@ def test_recording_is_the_evaluated_episode():
 
 def test_render_model_is_posed_like_the_simulation(pair, gl):
     """MuJoCo's kinematics from the recorded joint coordinates reproduce the recorded body transforms."""
-    scene = video.FallScene(160, 128)
+    scene = render.FallScene(160, 128)
     rec = pair[1]
     for i in range(0, len(rec.times), 8):
         scene.pose(rec, i)
@@ -89,10 +89,10 @@ def test_video_frame_count_and_size(pair, gl, tmp_path):
     import imageio.v2 as imageio
     import imageio.v3 as iio
 
-    cfg = video.VideoConfig(panel_w=160, panel_h=128, plot_h=96, fps=25.0, slow=1.0, hold_s=0.2)
+    cfg = render.VideoConfig(panel_w=160, panel_h=128, plot_h=96, fps=25.0, slow=1.0, hold_s=0.2)
     expected = math.floor(MAX_TIME * 25.0 + 1e-6) + 1 + 5
-    assert len(video.frame_times(pair[0].duration, cfg)) == expected
-    res = video.write_video(pair, [r.label for r in pair], tmp_path / "fall.mp4", cfg,
+    assert len(render.frame_times(pair[0].duration, cfg)) == expected
+    res = render.write_video(pair, [r.label for r in pair], tmp_path / "fall.mp4", cfg,
                             gif=tmp_path / "fall.gif", frames_dir=tmp_path / "png")
     assert res["frames"] == expected and res["size"] == (320, 224)
     with imageio.get_reader(tmp_path / "fall.mp4", format="FFMPEG") as rd:
@@ -109,8 +109,8 @@ def test_usd_time_samples_match_the_recording(pair, tmp_path):
     from pxr import Usd, UsdGeom
 
     rec = pair[1]
-    path = video.export_usd(rec, tmp_path / "fall.usda")
-    codes, names, q = video.read_usd_transforms(path)
+    path = usd_anim.export_usd(rec, tmp_path / "fall.usda")
+    codes, names, q = usd_anim.read_usd_transforms(path)
     assert names == list(rec.body_names)
     np.testing.assert_array_equal(codes, np.arange(len(rec.times)))
     np.testing.assert_array_equal(q, rec.body_q)  # float32 samples, exactly
@@ -125,8 +125,9 @@ def test_usd_time_samples_match_the_recording(pair, tmp_path):
     head = rec.body_names.index("head")
     np.testing.assert_allclose(np.array(xf.ExtractTranslation()), rec.body_q[10, head, :3], atol=1e-6)
     # sub-sampled export: every 4th sample at 50 Hz, binary crate
-    codes50, _, q50 = video.read_usd_transforms(video.export_usd(rec, tmp_path / "fall.usdc", rate=50.0))
+    usdc = usd_anim.export_usd(rec, tmp_path / "fall.usdc", rate=50.0)
+    codes50, _, q50 = usd_anim.read_usd_transforms(usdc)
     np.testing.assert_array_equal(q50, rec.body_q[::4])
     np.testing.assert_array_equal(codes50, np.arange(len(rec.body_q[::4])))
     with pytest.raises(ValueError, match="divide"):
-        video.export_usd(rec, tmp_path / "bad.usda", rate=30.0)
+        usd_anim.export_usd(rec, tmp_path / "bad.usda", rate=30.0)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -125,14 +125,16 @@ class Recording:
 def load_method(method: str | os.PathLike[str] | None, device: str, clustering_path: Path | None = None):
     """The evaluation's :class:`~warpfall.study.evaluation.Method` for a policy file or multi-policy folder.
 
-    ``None`` (or ``"free"``) is free fall and returns ``None``. The clustering (``results/clusters.json``)
-    is loaded when the method needs it (routing, or a cluster one-hot in the observation).
+    ``None`` (or ``"free"``) is free fall and returns ``None``. Relative paths are also looked up
+    under ``policies/`` and the repository. The clustering (``results/clusters.json``) is loaded when
+    the file exists or the method needs it (routing, or a cluster one-hot in the observation).
     """
     if method is None or str(method) in ("free", "free_fall", FREE_FALL):
         return None
     from warpfall.sim.scenarios import pose_grid
     from warpfall.study.clustering import load_clustering
-    from warpfall.study.evaluation import PAPER_METHODS, multi_method, single_method
+    from warpfall.study.evaluation import load_method as load_evaluated
+    from warpfall.study.evaluation import paper_method_name
 
     path = Path(method)
     for base in (POLICIES, paths.ROOT):  # "multi", "policies/multi" from anywhere
@@ -140,15 +142,11 @@ def load_method(method: str | os.PathLike[str] | None, device: str, clustering_p
             path = base / path
     if not path.exists():
         raise FileNotFoundError(f"method {method}: no such policy file or multi-policy folder")
-    names = {rel: name for name, rel in PAPER_METHODS}
-    name = names.get(path.name, path.stem)
     clustering = None
     cpath = Path(clustering_path) if clustering_path is not None else RESULTS / "clusters.json"
     if path.is_dir() or cpath.is_file():
         clustering = load_clustering(cpath, expected_model_id=robot.model_id(), expected_grid=pose_grid())
-    if path.is_dir():
-        return multi_method(name, path, device, clustering)
-    return single_method(name, path, device, clustering)
+    return load_evaluated(paper_method_name(path), path, device, clustering)
 
 
 def record_episode(
@@ -172,8 +170,8 @@ def record_episode(
     import torch
 
     from warpfall.sim.env import EPISODE_STATS, EnvConfig, FallEnv
-    from warpfall.sim.scenarios import grid_pose_boxes, pose_grid
-    from warpfall.study.episodes import MEASURE_END_RULE
+    from warpfall.sim.scenarios import pose_grid
+    from warpfall.study.episodes import measure_config, start_fixed_episodes, step_limit
 
     grid = pose_grid()
     if not 0 <= int(pose_id) < grid.num_poses:
@@ -182,22 +180,17 @@ def record_episode(
     if not 0 <= int(episode) < episodes:
         raise ValueError(f"episode must be in [0, {episodes - 1}] (episodes per pose: {episodes})")
     m = load_method(method, device, clustering_path)
-    base = cfg or EnvConfig()
-    cfg = EnvConfig(**{**base.__dict__, "world_count": 1, "auto_reset": False, "seed": int(seed),
-                       "num_clusters": m.num_clusters if m is not None else 0, "end_rule": MEASURE_END_RULE})
+    cfg = replace(measure_config(cfg or EnvConfig(), 1), seed=int(seed),
+                  num_clusters=m.num_clusters if m is not None else 0)
     env = FallEnv(cfg, device=device)
     if m is not None and m.num_clusters:
         from warpfall.study.clustering import load_clustering
 
         cl = load_clustering(clustering_path or RESULTS / "clusters.json")
         env.set_cluster_lookup(grid.values, cl.result(m.num_clusters).labels)
-    lo, hi = grid_pose_boxes(grid, noise=False)
     poses = np.array([pose_id], np.int64)
-    env.set_pose_boxes(lo, hi, choice=poses.astype(np.int32))
-    env.set_rng_keys((poses * episodes + int(episode)).astype(np.int32))
-    if m is not None and m.on_batch is not None:
-        m.on_batch(poses)
-    obs = env.reset(seed=cfg.seed)
+    obs = start_fixed_episodes(env, grid, poses, np.array([int(episode)]), episodes, cfg.seed,
+                               None if m is None else m.on_batch)
     C = env.layout.coords_per_world
     times, body_q, joint_q, fz = [], [], [], []
 
@@ -211,7 +204,7 @@ def record_episode(
     capture(env)
     pose_t = torch.as_tensor(poses, device=env.device)
     zero = torch.zeros(1, env.num_actions, device=env.device)
-    max_steps = int(np.ceil(cfg.max_substeps / cfg.substeps)) + 1
+    max_steps = step_limit(cfg)
     if max_time is not None:
         max_steps = min(max_steps, max(1, int(np.ceil(max_time / cfg.control_dt))))
     stats = {k: float("nan") for k in EPISODE_STATS}
@@ -225,9 +218,7 @@ def record_episode(
             stats = {k: float(env.episode_stats[0, i]) for i, k in enumerate(EPISODE_STATS)}
             break
     if not finished:  # partial statistics of the running episode
-        stats.update(r_eb=float(env._r_eb.numpy()[0]), r_ej=float(env._r_ej.numpy()[0]),
-                     mcf=float(env._mcf.numpy()[0]), impact_body=float(env._mcf_body.numpy()[0]),
-                     impact_time=float(env._mcf_time.numpy()[0]), length=times[-1])
+        stats.update({k: float(v[0]) for k, v in env.running_stats().items()}, length=times[-1])
     stats["impact_body"] = int(stats["impact_body"])
     stats["finished"] = finished
     meta = {"pose_id": int(pose_id), "episode": int(episode), "seed": int(seed), "episodes": episodes,

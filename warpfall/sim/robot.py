@@ -4,7 +4,7 @@ Everything about the simulated robot is declared here, as data: the links (name,
 mass, collision shape) and the joints (axis, range, effort and velocity limits, drive gains,
 armature, friction, passive springs). :func:`write_usd` turns that data into
 ``models/miroki.usda``; ``python -m warpfall.sim.robot`` regenerates the file byte for byte, and
-``python -m warpfall.sim.robot --table`` prints the documentation table (body index -> name -> mass,
+``python -m warpfall.sim.robot_docs --table`` prints the documentation table (body index -> name -> mass,
 joint -> range -> limits) in the body order Newton gives the imported model.
 
 Frame convention: Z up, X forward, Y to the robot's left. Every body frame is aligned with the
@@ -436,24 +436,12 @@ def model_id(path: Path = USD_PATH) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description="Regenerate models/miroki.usda or print its table.")
+    ap = argparse.ArgumentParser(description="Regenerate models/miroki.usda (its table and docs/ROBOT.md: "
+                                 "python -m warpfall.sim.robot_docs).")
     ap.add_argument("--out", type=Path, default=USD_PATH)
-    ap.add_argument("--table", action="store_true", help="print the body/joint table (Markdown)")
-    ap.add_argument("--docs", action="store_true", help="also rewrite docs/ROBOT.md from the model")
     args = ap.parse_args(argv)
-    if args.table:
-        from warpfall.sim.env import robot_table
-
-        print(robot_table(args.out), end="")
-        return
     write_usd(args.out)
     print(f"wrote {args.out} ({len(LINKS)} bodies, total mass {sum(lk.mass for lk in LINKS):.3f} kg)")
-    if args.docs:
-        from warpfall.io import atomic_write_text
-        from warpfall.sim.env import ROBOT_DOC, robot_doc
-
-        atomic_write_text(ROBOT_DOC, robot_doc(args.out))
-        print(f"wrote {ROBOT_DOC}")
 
 
 if __name__ == "__main__":

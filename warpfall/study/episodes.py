@@ -25,6 +25,34 @@ MEASURE_END_RULE = "rest"
 Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
+def measure_config(cfg: EnvConfig, world_count: int, end_rule: str = MEASURE_END_RULE) -> EnvConfig:
+    """``cfg`` for measured episodes: ``world_count`` worlds that end once (no auto-reset) by ``end_rule``."""
+    return replace(cfg, world_count=world_count, auto_reset=False, end_rule=end_rule)
+
+
+def step_limit(cfg: EnvConfig) -> int:
+    """Control steps that bound one episode (its 5 s limit, plus the step that reports it)."""
+    return int(np.ceil(cfg.max_substeps / cfg.substeps)) + 1
+
+
+def start_fixed_episodes(env: FallEnv, grid: PoseGrid, poses: np.ndarray, episode_ids: np.ndarray,
+                         episodes: int, seed: int,
+                         on_batch: Callable[[np.ndarray], None] | None = None) -> torch.Tensor:
+    """Reset world ``w`` of ``env`` to grid pose ``poses[w]`` (exact values) with the random key
+    ``poses[w] * episodes + episode_ids[w]``; returns the first observations ``(world_count, num_obs)``.
+
+    The key fixes the episode's tilt whatever the batch and whatever acts on the arms, so free fall
+    and every method meet the same perturbations. ``on_batch(poses)`` runs before the reset (e.g. to
+    route worlds to the members of a multi-policy).
+    """
+    lo, hi = grid_pose_boxes(grid, noise=False)
+    env.set_pose_boxes(lo, hi, choice=poses.astype(np.int32))
+    env.set_rng_keys((poses * episodes + episode_ids).astype(np.int32))
+    if on_batch is not None:
+        on_batch(poses)
+    return env.reset(seed=seed)
+
+
 def run_fixed_episodes(
     grid: PoseGrid,
     pose_ids: np.ndarray,
@@ -63,11 +91,10 @@ def run_fixed_episodes(
     total = len(pairs_pose)
     batch = min(batch_worlds, total) if env is None else env.world_count
     if env is None:
-        env = FallEnv(replace(cfg, world_count=batch, auto_reset=False, end_rule=end_rule), device=device)
+        env = FallEnv(measure_config(cfg, batch, end_rule), device=device)
     env.set_block_options([{"end_rule": end_rule}])
     if cluster_lookup is not None:
         env.set_cluster_lookup(*cluster_lookup)
-    lo, hi = grid_pose_boxes(grid, noise=False)
     out = {k: np.zeros(total, np.float64) for k in EPISODE_STATS}
     bar = tqdm(total=total, desc=desc, unit="ep", disable=not progress)
     for start in range(0, total, batch):
@@ -76,17 +103,12 @@ def run_fixed_episodes(
         # the last batch is padded with copies of its first pair; their results are dropped
         idx = np.concatenate([np.arange(start, stop), np.full(batch - n, start)])
         poses_b = pairs_pose[idx]
-        env.set_pose_boxes(lo, hi, choice=poses_b.astype(np.int32))
-        env.set_rng_keys((poses_b * episodes + pairs_ep[idx]).astype(np.int32))
-        if on_batch is not None:
-            on_batch(poses_b)
-        obs = env.reset(seed=cfg.seed)
+        obs = start_fixed_episodes(env, grid, poses_b, pairs_ep[idx], episodes, cfg.seed, on_batch)
         pose_t = torch.as_tensor(poses_b, device=env.device)
         finished = torch.zeros(batch, dtype=torch.bool, device=env.device)
         stats = torch.zeros(batch, len(EPISODE_STATS), device=env.device)
         zero = torch.zeros(batch, env.num_actions, device=env.device)
-        max_steps = int(np.ceil(cfg.max_substeps / cfg.substeps)) + 1
-        for step in range(max_steps):
+        for step in range(step_limit(cfg)):
             with torch.inference_mode():
                 act = zero if policy is None else policy(obs, pose_t)
             obs, _, done, _, _ = env.step(act)

@@ -30,7 +30,7 @@ from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.sim.env import NUM_BASE_OBS, EnvConfig, FallEnv
 from warpfall.sim.poses import PoseGrid
 from warpfall.study.clustering import Clustering
-from warpfall.study.episodes import drop_faulted, run_fixed_episodes
+from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
 from warpfall.study.methods import MultiPolicy, load_actor
 from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 
@@ -82,6 +82,22 @@ def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -
                   sources=[str(f) for f in files])
 
 
+def load_method(name: str, path: Path, device: str, clustering: Clustering | None) -> Method:
+    """The method stored at ``path``: a multi-policy folder (:func:`multi_method`) or an actor file."""
+    path = Path(path)
+    if path.is_dir():
+        if clustering is None:
+            raise ValueError(f"{path}: a multi-policy folder routes by cluster and needs a clustering file")
+        return multi_method(name, path, device, clustering)
+    return single_method(name, path, device, clustering)
+
+
+def paper_method_name(path: Path) -> str:
+    """The Table IV row name of a committed policy (``policies/multi`` -> "Multi-policy ..."), else the
+    file's stem."""
+    return {rel: name for name, rel in PAPER_METHODS}.get(Path(path).name, Path(path).stem)
+
+
 def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray, episodes: int,
                      cfg: EnvConfig, device: str, clustering: Clustering | None, batch_worlds: int,
                      progress: bool = True) -> dict:
@@ -95,8 +111,8 @@ def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray
 
     def env_for(num_clusters: int) -> FallEnv:
         if num_clusters not in envs:
-            envs[num_clusters] = FallEnv(replace(cfg, world_count=batch, auto_reset=False,
-                                                 num_clusters=num_clusters), device=device)
+            envs[num_clusters] = FallEnv(measure_config(replace(cfg, num_clusters=num_clusters), batch),
+                                         device=device)
         return envs[num_clusters]
 
     free = run_fixed_episodes(grid, pose_ids, episodes, cfg, device, None, batch_worlds, progress,

@@ -33,7 +33,7 @@ from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_di
 from warpfall.provenance import provenance
 from warpfall.sim.env import EnvConfig, FallEnv, resolve_device
 from warpfall.sim.scenarios import pose_grid, scenario_pose_ids
-from warpfall.study.episodes import MEASURE_END_RULE, run_fixed_episodes
+from warpfall.study.episodes import measure_config, run_fixed_episodes
 
 RESULTS = paths.RESULTS
 
@@ -123,10 +123,7 @@ def search(pose_ids: np.ndarray, device: str, cfg: OracleConfig, log=print) -> d
     std = torch.full((P, cfg.segments, 14), cfg.init_std)
     best_plan, best_mcf = mean.clone(), np.full(P, np.inf)
     n_elite = max(1, int(round(cfg.elite * C)))
-    env = FallEnv(
-        EnvConfig(world_count=P * C * E, auto_reset=False, seed=cfg.seed, end_rule=MEASURE_END_RULE),
-        device=device,
-    )
+    env = FallEnv(measure_config(EnvConfig(seed=cfg.seed), P * C * E), device=device)
     history = []
     for g in range(cfg.generations):
         t0 = time.perf_counter()
