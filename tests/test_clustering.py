@@ -200,7 +200,8 @@ def test_cluster_of_and_poses_of(clustering, grid):
     assert clustering.cluster_of(grid.poses[17], 12) == labels[17]
     np.testing.assert_array_equal(clustering.cluster_of(grid.poses, 12), labels)
     # a continuous pose inside pose 17's intervals, as a symmetric 14-joint pose
-    q = grid.sample_in_intervals(grid.indices[[17]], np.random.default_rng(3))[0]
+    lo, hi = grid.interval_bounds[np.arange(4), grid.indices[17]].T
+    q = np.random.default_rng(3).uniform(lo, hi)
     pose14 = np.concatenate([q, [0.0, 0.1, 0.2], q, [0.0, 0.1, 0.2]])
     assert clustering.cluster_of(pose14, 12) == labels[17]
     members = clustering.poses_of(12, int(labels[17]))

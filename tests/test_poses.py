@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-import torch
 
 from warpfall.sim.poses import DEFAULT_JOINT_NAMES, PoseError, PoseGrid, from_full_pose
 
@@ -141,56 +140,3 @@ def test_full_pose_asymmetric_refused():
 def test_full_pose_wrong_length(length):
     with pytest.raises(PoseError, match=rf"shape \({length},\)"):
         from_full_pose(np.zeros(length))
-
-
-def _assert_inside(grid, samples, indices):
-    samples = np.asarray(samples, dtype=np.float64)
-    joints = np.arange(4)
-    lo = grid.interval_bounds[joints, indices, 0]
-    hi = grid.interval_bounds[joints, indices, 1]
-    assert np.all(samples >= lo) and np.all(samples <= hi)
-    assert np.all(samples >= LOWER) and np.all(samples <= UPPER)
-    np.testing.assert_array_equal(grid.discretize(samples), indices)
-
-
-def test_sample_in_intervals_numpy(grid):
-    rng = np.random.default_rng(0)
-    indices = np.tile(grid.indices, (40, 1))
-    samples = grid.sample_in_intervals(indices, rng)
-    assert samples.shape == indices.shape and samples.dtype == np.float64
-    _assert_inside(grid, samples, indices)
-    # the draws cover the intervals, not just their centres
-    spread = samples[:, 0][indices[:, 0] == 2]
-    assert spread.min() < -0.2 and spread.max() > 0.2
-
-
-def test_sample_in_intervals_torch(grid):
-    generator = torch.Generator().manual_seed(0)
-    indices = torch.from_numpy(np.tile(grid.indices, (40, 1)))
-    samples = grid.sample_in_intervals_torch(indices, generator)
-    assert samples.dtype == torch.float32 and samples.shape == indices.shape
-    assert samples.device == indices.device
-    _assert_inside(grid, samples.numpy(), indices.numpy())
-    again = grid.sample_in_intervals_torch(indices, torch.Generator().manual_seed(0))
-    assert torch.equal(samples, again)
-
-
-def test_sample_in_intervals_rejects_bad_indices(grid):
-    with pytest.raises(PoseError):
-        grid.sample_in_intervals(np.array([[0, 0, 0, 5]]), np.random.default_rng(0))
-    with pytest.raises(PoseError):
-        grid.sample_in_intervals_torch(torch.tensor([[0, 0, 0, -1]]), torch.Generator())
-    with pytest.raises(PoseError, match="integers"):
-        grid.sample_in_intervals_torch(torch.zeros(2, 4), torch.Generator())
-
-
-def test_sample_uniform(grid):
-    samples = grid.sample_uniform(20000, np.random.default_rng(1))
-    assert samples.shape == (20000, 4)
-    assert np.all(samples >= LOWER) and np.all(samples <= UPPER)
-    # every grid value gets drawn: the draws cover the full ranges
-    assert all(np.unique(grid.discretize(samples)[:, j]).size == 5 for j in range(4))
-    torch_samples = grid.sample_uniform_torch(20000, torch.Generator().manual_seed(1))
-    assert torch_samples.dtype == torch.float32 and torch_samples.shape == (20000, 4)
-    values = torch_samples.double().numpy()
-    assert np.all(values >= LOWER) and np.all(values <= UPPER)

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-import torch
 
 __all__ = [
     "ARM_DOF",
@@ -109,24 +108,6 @@ def from_full_pose(
             "covers symmetric poses only (left arm = right arm in joint space)"
         )
     return q_right
-
-
-def _round_up(x: np.ndarray, dtype: np.dtype) -> np.ndarray:
-    """Smallest value of ``dtype`` that is ``>= x`` (x is float64)."""
-    y = x.astype(dtype)
-    return np.where(y < x, np.nextafter(y, dtype.type(np.inf)), y)
-
-
-def _round_down(x: np.ndarray, dtype: np.dtype, strict: np.ndarray) -> np.ndarray:
-    """Largest value of ``dtype`` that is ``< x`` where ``strict``, else ``<= x`` (x is float64)."""
-    y = x.astype(dtype)
-    too_big = np.where(strict, y >= x, y > x)
-    return np.where(too_big, np.nextafter(y, dtype.type(-np.inf)), y)
-
-
-def _affine(lo, hi, u):
-    """``lo + u * (hi - lo)`` clipped to ``[lo, hi]``; works on numpy arrays and torch tensors."""
-    return (lo + u * (hi - lo)).clip(lo, hi)
 
 
 @dataclass(frozen=True)
@@ -337,86 +318,4 @@ class PoseGrid:
 
     # ------------------------------------------------------------------ sampling
 
-    def _sampling_bounds(self, dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
-        """``(4, num_values)`` interval bounds rounded inwards to ``dtype``.
 
-        Every ``x`` of that dtype with ``lo <= x <= hi`` lies in ``[lower, upper]`` and
-        :meth:`discretize` maps it back to the interval's grid value.
-        """
-        dtype = np.dtype(dtype)
-        bounds = self.interval_bounds
-        strict = np.ones(bounds.shape[:2], dtype=bool)
-        strict[:, -1] = False
-        return _round_up(bounds[..., 0], dtype), _round_down(bounds[..., 1], dtype, strict)
-
-    def _range_bounds(self, dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
-        """``(4,)`` joint limits rounded inwards to ``dtype``."""
-        dtype = np.dtype(dtype)
-        lower, upper = np.asarray(self.lower), np.asarray(self.upper)
-        return _round_up(lower, dtype), _round_down(upper, dtype, np.zeros(NUM_JOINTS, dtype=bool))
-
-    def sample_in_intervals(self, grid_indices: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Uniform random joint values inside the intervals of the given grid values (paper IV-A).
-
-        Args:
-            grid_indices: ``(N, 4)`` integer grid indices.
-            rng: numpy random generator.
-
-        Returns:
-            ``(N, 4)`` float64 joint values (rad); ``discretize`` maps them back to ``grid_indices``.
-        """
-        idx = self._check_indices(grid_indices).reshape(-1, NUM_JOINTS)
-        lo, hi = self._sampling_bounds(np.float64)
-        joints = np.arange(NUM_JOINTS)
-        return _affine(lo[joints, idx], hi[joints, idx], rng.random(idx.shape))
-
-    def sample_in_intervals_torch(
-        self, grid_indices: torch.Tensor, generator: torch.Generator
-    ) -> torch.Tensor:
-        """Torch version of :meth:`sample_in_intervals`, on the device of ``grid_indices``.
-
-        Args:
-            grid_indices: ``(N, 4)`` integer tensor of grid indices.
-            generator: torch generator on the same device as ``grid_indices``.
-
-        Returns:
-            ``(N, 4)`` float32 tensor of joint values (rad); every value is representable in
-            float32 and ``discretize`` maps it back to ``grid_indices``.
-        """
-        if grid_indices.ndim != 2 or grid_indices.shape[-1] != NUM_JOINTS:
-            raise PoseError(
-                f"grid indices have shape {tuple(grid_indices.shape)}; accepted shape is (N, {NUM_JOINTS})"
-            )
-        if grid_indices.dtype.is_floating_point or grid_indices.dtype.is_complex:
-            raise PoseError(f"grid indices must be integers, got dtype {grid_indices.dtype}")
-        idx = grid_indices.long()
-        if idx.numel() and bool(((idx < 0) | (idx >= self.num_values)).any()):
-            raise PoseError(
-                f"grid indices must lie in [0, {self.num_values - 1}], got values from "
-                f"{int(idx.min())} to {int(idx.max())}"
-            )
-        device = idx.device
-        lo, hi = (torch.from_numpy(b).to(device) for b in self._sampling_bounds(np.float32))
-        joints = torch.arange(NUM_JOINTS, device=device)
-        u = torch.rand(idx.shape, generator=generator, device=device, dtype=torch.float32)
-        return _affine(lo[joints, idx], hi[joints, idx], u)
-
-    def sample_uniform(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``(n, 4)`` float64 joint values (rad) drawn uniformly over the full joint ranges (paper IV-B/C)."""
-        lo, hi = self._range_bounds(np.float64)
-        return _affine(lo, hi, rng.random((n, NUM_JOINTS)))
-
-    def sample_uniform_torch(
-        self, n: int, generator: torch.Generator, device: torch.device | str | None = None
-    ) -> torch.Tensor:
-        """``(n, 4)`` float32 tensor of joint values (rad) drawn uniformly over the full joint ranges.
-
-        Args:
-            n: number of poses.
-            generator: torch generator on ``device``.
-            device: output device; defaults to the generator's device.
-        """
-        device = generator.device if device is None else torch.device(device)
-        lo, hi = (torch.from_numpy(b).to(device) for b in self._range_bounds(np.float32))
-        u = torch.rand((n, NUM_JOINTS), generator=generator, device=device, dtype=torch.float32)
-        return _affine(lo, hi, u)

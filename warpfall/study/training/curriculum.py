@@ -48,14 +48,8 @@ class Curriculum:
     most 5 s = 63 control steps, i.e. it spans at most ``ceil(63 / 24) = 3`` iterations).
 
     **Threshold.** The paper's ``r_eb <= 2200`` is in Isaac Gym's force units, which cannot be
-    converted. Ours is relative to free fall: in free fall (zero actions, CPU, 128 worlds per
-    scenario with the default EnvConfig) the mean ``r_eb`` was 9.1e6, 1.3e7, 1.2e7 and 1.1e7 N^2
-    in scenarios 1..4 (medians 7.7e6..1.3e7, mean Mcf 2.4..3.1 kN): about 1e7 N^2. The paper's
-    single-joint policy reduced the peak force by 45 % after 500 iterations (§IV-D,
-    ``TΔM = 45 %``); ``r_eb`` is quadratic in the force, so such a policy has ``r_eb`` of about
-    ``0.55^2 = 0.3`` times free fall. The default threshold is 0.3 x 1e7 = 3e6 N^2
-    (``--curriculum-threshold``): a scenario is left once the policy has learned it about as well
-    as the paper's single-joint policy had.
+    converted; ours, 3e6 N^2 (``--curriculum-threshold``), is 0.3 x free fall's ``r_eb``: about where
+    the paper's single-joint policy stood after 500 iterations (derivation: docs/LEARNING.md).
 
     ``transitions`` lists ``{"iteration": it, "scenario": s, ...}``: from iteration ``it + 1`` on,
     scenario ``s`` is trained; the first entry is ``{"iteration": -1, "scenario": 1}``.
