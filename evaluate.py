@@ -27,7 +27,8 @@ from warpfall.io import check_writable_dir
 from warpfall.ppo import CheckpointError
 from warpfall.provenance import provenance
 from warpfall.sim import robot
-from warpfall.sim.env import EnvConfig, resolve_device
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import resolve_device
 from warpfall.sim.poses import PoseError
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import ClusteringFileError, load_clustering

@@ -23,7 +23,8 @@ import numpy as np
 from warpfall import paths
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
-from warpfall.sim.env import EnvConfig, resolve_device
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.episodes import run_fixed_episodes
 

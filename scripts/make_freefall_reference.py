@@ -16,7 +16,7 @@ import numpy as np
 from warpfall import paths
 from warpfall.io import atomic_write_text
 from warpfall.sim import robot
-from warpfall.sim.env import EPISODE_STATS, EnvConfig
+from warpfall.sim.config import EPISODE_STATS, EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.episodes import run_fixed_episodes
 

@@ -17,7 +17,8 @@ import time
 import torch
 import warp as wp
 
-from warpfall.sim.env import EnvConfig, FallEnv, resolve_device
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv, resolve_device
 from warpfall.sim.scenarios import pose_grid, random_pose_box
 
 

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from warpfall.sim.env import EnvConfig
+from warpfall.sim.config import EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.episodes import run_fixed_episodes
 

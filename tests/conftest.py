@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import warp as wp
 
-import warpfall  # noqa: F401  (quiet Warp)
 from warpfall.media.render import use_headless_gl
+from warpfall.sim.env import init_warp
 
 use_headless_gl()  # MUJOCO_GL before any test imports MuJoCo (tests/test_video.py renders)
+init_warp()  # quiet, before the kernel tests launch anything
 
 
 def cuda_devices() -> list[str]:

@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from warpfall.sim import robot
-from warpfall.sim.env import EPISODE_STATS, EnvConfig, FallEnv
+from warpfall.sim.config import EPISODE_STATS, EnvConfig
+from warpfall.sim.env import FallEnv
 
 CONTROL_DT = 0.08  # [s]: 16 substeps of 5 ms
 V_MAX = np.asarray(robot.max_joint_speeds(), np.float64)

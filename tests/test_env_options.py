@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from warpfall.sim.env import EnvConfig, FallEnv
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import grid_pose_boxes, pose_grid
 
 

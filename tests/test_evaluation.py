@@ -12,7 +12,7 @@ from torch import nn
 from warpfall import paths
 from warpfall.ppo import DeterministicPolicy
 from warpfall.ppo.model import EmpiricalNormalization, mlp
-from warpfall.sim.env import EnvConfig
+from warpfall.sim.config import EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import load_clustering
 from warpfall.study.evaluation import evaluate_methods, outputs_complete, single_method, write_outputs

@@ -15,7 +15,8 @@ import torch
 
 from warpfall import paths
 from warpfall.ppo.runner import _EpisodeStats
-from warpfall.sim.env import EnvConfig, FallEnv
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv
 
 ROOT = paths.ROOT
 CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from warpfall.sim.env import EPISODE_STATS, EnvConfig, FallEnv
+from warpfall.sim.config import EPISODE_STATS, EnvConfig
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import grid_pose_boxes, pose_grid
 
 G = 9.81

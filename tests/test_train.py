@@ -19,7 +19,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from warpfall import paths
 from warpfall.ppo import OnPolicyRunner, load_policy, read_checkpoint
 from warpfall.sim import robot
-from warpfall.sim.env import EnvConfig, FallEnv
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid, random_pose_box, scenario_pose_ids
 from warpfall.study import training
 from warpfall.study.clustering import Clustering, cluster_poses, load_clustering

@@ -169,7 +169,8 @@ def record_episode(
     """
     import torch
 
-    from warpfall.sim.env import EPISODE_STATS, EnvConfig, FallEnv
+    from warpfall.sim.config import EPISODE_STATS, EnvConfig
+    from warpfall.sim.env import FallEnv
     from warpfall.sim.scenarios import pose_grid
     from warpfall.study.episodes import measure_config, start_fixed_episodes, step_limit
 

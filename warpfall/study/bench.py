@@ -25,7 +25,8 @@ import warp as wp
 
 from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
-from warpfall.sim.env import EnvConfig, FallEnv, resolve_device
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv, resolve_device
 
 
 def _sync(device: str) -> None:

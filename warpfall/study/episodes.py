@@ -14,7 +14,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from warpfall.sim.env import EPISODE_STATS, EnvConfig, FallEnv
+from warpfall.sim.config import EPISODE_STATS, EnvConfig
+from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
 from warpfall.sim.scenarios import grid_pose_boxes
 
@@ -71,7 +72,7 @@ def run_fixed_episodes(
     """Run ``episodes`` episodes of each grid pose in ``pose_ids`` and return their statistics.
 
     Returns arrays of shape ``(len(pose_ids) * episodes,)``: ``pose_id``, ``episode`` and every
-    :data:`warpfall.sim.env.EPISODE_STATS` column (SI units), ordered pose-major, and ``fault`` (bool):
+    :data:`warpfall.sim.config.EPISODE_STATS` column (SI units), ordered pose-major, and ``fault`` (bool):
     the simulation state went non-finite and the env ended the episode with NaN statistics (see
     ``kernels.episode.detect_faults``); callers decide how to count those. Poses are exact grid
     values (no interval noise); each episode's perturbation comes from ``cfg.seed`` and its key.

@@ -27,7 +27,8 @@ import numpy as np
 import torch
 
 from warpfall.io import atomic_save_figure, atomic_write_text
-from warpfall.sim.env import NUM_BASE_OBS, EnvConfig, FallEnv
+from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
+from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
 from warpfall.study.clustering import Clustering
 from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes

@@ -21,7 +21,8 @@ import numpy as np
 from warpfall import paths
 from warpfall.provenance import write_provenance
 from warpfall.sim import robot
-from warpfall.sim.env import EnvConfig, resolve_device
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import (
     DEFAULT_CHOSEN_SIZES,

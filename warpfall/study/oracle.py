@@ -31,7 +31,8 @@ import torch
 from warpfall import paths
 from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
-from warpfall.sim.env import EnvConfig, FallEnv, resolve_device
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv, resolve_device
 from warpfall.sim.scenarios import pose_grid, scenario_pose_ids
 from warpfall.study.episodes import measure_config, run_fixed_episodes
 

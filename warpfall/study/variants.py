@@ -1,20 +1,22 @@
 """Named learning variants: the settings of the learning fixes, one table for the ablation.
 
-A variant is a set of overrides of :class:`~warpfall.sim.env.EnvConfig`, :class:`~warpfall.ppo.PolicyConfig`
-and :class:`~warpfall.ppo.PPOConfig` on top of their defaults. ``default`` changes nothing: it is
-today's configuration. ``legacy`` is the configuration before the learning fixes (the paper's
-lump reward with the at-rest end rule and rsl_rl's PPO); each ``legacy+<fix>`` adds one fix to it,
-so that every fix is measured alone and together (``python train.py --motivating --variants ...``,
-docs/LEARNING.md).
+A variant is a set of overrides of :class:`~warpfall.sim.config.EnvConfig`,
+:class:`~warpfall.ppo.PolicyConfig` and :class:`~warpfall.ppo.PPOConfig` on top of their
+defaults. ``default`` changes nothing: it is today's configuration. ``legacy`` is the configuration
+before the learning fixes (the paper's lump reward with the at-rest end rule and rsl_rl's PPO);
+each ``legacy+<fix>`` adds one fix to it, so that every fix is measured alone and together
+(``python train.py --motivating --variants ...``, docs/LEARNING.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from warpfall.ppo import PolicyConfig, PPOConfig, TrainConfig
-from warpfall.sim.env import LEGACY_ENV_DEFAULTS, EnvConfig
+from warpfall.sim.config import LEGACY_ENV_DEFAULTS, EnvConfig
+
+if TYPE_CHECKING:  # plain data at import: the CLI reads the table before torch is loaded
+    from warpfall.ppo import PolicyConfig, PPOConfig, TrainConfig
 
 DEFAULT = "default"
 

@@ -1,51 +1,36 @@
 """Training of the paper's four methods: the engine of ``train.py``.
 
-``args`` (what to train and its checks), ``scenario`` (configs, pose boxes, env), ``rundir`` (run
-directories, ``config.json``, exports), ``curriculum`` (the curriculum's schedule) and ``run`` (the
-methods, from parsed flags to finished runs; its docstring describes them).
+``args`` (what to train, its cheap checks), ``resolve`` (the defaults that need the device and the
+clustering), ``scenario`` (configs, pose boxes, env), ``rundir`` (run directories, ``config.json``,
+exports), ``curriculum`` (the curriculum's schedule) and ``run`` (the methods, from parsed flags to
+finished runs; its docstring describes them).
+
+The names below are loaded on first use, so that ``train.py --help`` reads ``args`` without
+importing the simulator or torch.
 """
 
-from warpfall.study.training.args import (
-    BASELINE_ITERATIONS,
-    CLUSTER_ITERATIONS,
-    CONFIG_FILE,
-    CPU_MINI_BATCH,
-    CPU_NUM_ENVS,
-    CURRICULUM_FILE,
-    CURRICULUM_MAX_ITERATIONS,
-    CURRICULUM_THRESHOLD,
-    MODES,
-    MOTIVATING_ITERATIONS,
-    MOTIVATING_JOINTS,
-    POLICIES,
-    POLICY_FILE,
-    RUNS,
-    USER_ERRORS,
-    TrainArgs,
-    TrainError,
-    TrainingInterrupted,
-    default_mini_batch,
-    load_args_clustering,
-    method_name,
-    resolve_args,
-)
-from warpfall.study.training.curriculum import (
-    R_EB_SCALAR,
-    Curriculum,
-    curriculum_callback,
-    load_curriculum,
-    settle_iterations,
-)
-from warpfall.study.training.run import args_from_cli, train
-from warpfall.study.training.rundir import MANIFEST_FILE, prepare_run_dir, read_config
-from warpfall.study.training.scenario import make_env, run_configs, scenario_data
+import importlib
 
-__all__ = [
-    "BASELINE_ITERATIONS", "CLUSTER_ITERATIONS", "CONFIG_FILE", "CPU_MINI_BATCH", "CPU_NUM_ENVS",
-    "CURRICULUM_FILE", "CURRICULUM_MAX_ITERATIONS", "CURRICULUM_THRESHOLD", "MANIFEST_FILE", "MODES",
-    "MOTIVATING_ITERATIONS", "MOTIVATING_JOINTS", "POLICIES", "POLICY_FILE", "RUNS", "R_EB_SCALAR",
-    "USER_ERRORS", "Curriculum", "TrainArgs", "TrainError", "TrainingInterrupted", "args_from_cli",
-    "curriculum_callback", "default_mini_batch", "load_args_clustering", "load_curriculum", "make_env",
-    "method_name", "prepare_run_dir", "read_config", "resolve_args", "run_configs", "scenario_data",
-    "settle_iterations", "train",
-]
+_WHERE = {
+    "args": (
+        "BASELINE_ITERATIONS", "CLUSTER_ITERATIONS", "CONFIG_FILE", "CPU_MINI_BATCH", "CPU_NUM_ENVS",
+        "CURRICULUM_FILE", "CURRICULUM_MAX_ITERATIONS", "CURRICULUM_THRESHOLD", "MODES",
+        "MOTIVATING_ITERATIONS", "MOTIVATING_JOINTS", "POLICIES", "POLICY_FILE", "RUNS", "TrainArgs",
+        "TrainError", "TrainingInterrupted", "method_name",
+    ),
+    "resolve": ("default_mini_batch", "load_args_clustering", "resolve_args"),
+    "curriculum": (
+        "R_EB_SCALAR", "Curriculum", "curriculum_callback", "load_curriculum", "settle_iterations",
+    ),
+    "rundir": ("MANIFEST_FILE", "prepare_run_dir", "read_config"),
+    "run": ("USER_ERRORS", "args_from_cli", "train"),
+    "scenario": ("make_env", "run_configs", "scenario_data"),
+}
+_MODULE_OF = {name: module for module, names in _WHERE.items() for name in names}
+__all__ = sorted(_MODULE_OF)
+
+
+def __getattr__(name: str):
+    if name in _MODULE_OF:
+        return getattr(importlib.import_module(f"{__name__}.{_MODULE_OF[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

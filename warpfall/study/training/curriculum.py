@@ -15,10 +15,8 @@ from warpfall.io import atomic_write_text
 from warpfall.ppo import (
     OnPolicyRunner,
 )
-from warpfall.sim.env import (
-    EnvConfig,
-    FallEnv,
-)
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid, random_pose_box
 from warpfall.study.training.args import (
     CURRICULUM_FILE,

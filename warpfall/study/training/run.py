@@ -20,7 +20,7 @@ Poses are always symmetric (the left arm mirrors the right).
 Names (:func:`method_name`): ``multi/cluster_<K>``, ``single_cluster_info``, ``single``,
 ``curriculum`` (``_k<k>`` appended for another ``k`` than 12). Run directory (``runs/<name>`` by
 default): ``config.json`` (the resolved :class:`TrainArgs`, the scenario data,
-:class:`~warpfall.sim.env.EnvConfig`, :class:`~warpfall.ppo.TrainConfig`, the model id and
+:class:`~warpfall.sim.config.EnvConfig`, :class:`~warpfall.ppo.TrainConfig`, the model id and
 provenance), the runner's ``model_<it>.pt`` checkpoints (``it`` counted from 0, so a run of ``n``
 iterations ends with ``model_<n-1>.pt``) and TensorBoard events, ``curriculum.json`` (curriculum
 only), and after training ``policy.pt`` (TorchScript) and ``policy.onnx``. The policy file
@@ -55,6 +55,7 @@ from typing import Any
 
 from warpfall import distributed
 from warpfall.ppo import (
+    CheckpointError,
     OnPolicyRunner,
     TrainConfig,
     find_latest_checkpoint,
@@ -63,13 +64,10 @@ from warpfall.ppo import (
 from warpfall.ppo.concurrent import ConcurrentRunner
 from warpfall.provenance import provenance
 from warpfall.sim import robot
-from warpfall.sim.env import (
-    WORLD_OPTIONS,
-    FallEnv,
-)
-from warpfall.study.clustering import (
-    Clustering,
-)
+from warpfall.sim.config import WORLD_OPTIONS
+from warpfall.sim.env import FallEnv
+from warpfall.sim.robot import ModelFileError
+from warpfall.study.clustering import Clustering, ClusteringFileError, UnknownClusterError
 from warpfall.study.training.args import (
     CONFIG_FILE,
     MODES,
@@ -80,13 +78,10 @@ from warpfall.study.training.args import (
     TrainError,
     TrainingInterrupted,
     _check_args,
-    _device,
     _refuse_changes,
     jsonable,
-    load_args_clustering,
     log,
     method_name,
-    resolve_args,
     uses_clustering,
 )
 from warpfall.study.training.curriculum import (
@@ -96,6 +91,7 @@ from warpfall.study.training.curriculum import (
     save_curriculum,
     settle_iterations,
 )
+from warpfall.study.training.resolve import _device, load_args_clustering, resolve_args
 from warpfall.study.training.rundir import (
     config_record,
     env_config_from,
@@ -108,6 +104,10 @@ from warpfall.study.training.rundir import (
     write_manifest,
 )
 from warpfall.study.training.scenario import apply_scenario, make_env, pose_boxes, run_configs, scenario_data
+
+USER_ERRORS = (TrainError, ClusteringFileError, UnknownClusterError, CheckpointError, ModelFileError)
+"""Errors that ``train.py`` reports as ``error: <message>`` with exit code 2 (no traceback)."""
+
 
 
 def args_from_cli(given: dict[str, Any]) -> TrainArgs:

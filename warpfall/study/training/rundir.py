@@ -16,10 +16,7 @@ from warpfall.ppo import (
 from warpfall.ppo.runner import CHECKPOINT_PATTERN
 from warpfall.provenance import provenance
 from warpfall.sim import robot
-from warpfall.sim.env import (
-    LEGACY_ENV_DEFAULTS,
-    EnvConfig,
-)
+from warpfall.sim.config import LEGACY_ENV_DEFAULTS, EnvConfig
 from warpfall.study.methods import save_policy_file
 from warpfall.study.training.args import (
     CONFIG_FILE,

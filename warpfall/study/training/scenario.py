@@ -12,10 +12,8 @@ from warpfall.ppo import (
     RunnerConfig,
     TrainConfig,
 )
-from warpfall.sim.env import (
-    EnvConfig,
-    FallEnv,
-)
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import cluster_pose_boxes, pose_grid, random_pose_box
 from warpfall.study.clustering import (
     Clustering,

@@ -1,0 +1,93 @@
+"""Every default of :class:`~warpfall.study.training.args.TrainArgs` filled in: device, k, sizes, paths.
+
+This is where the clustering file and the device are first looked at, after the cheap checks of
+``args`` (which need neither).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from warpfall.ppo import PPOConfig
+from warpfall.sim import robot
+from warpfall.sim.env import resolve_device
+from warpfall.sim.scenarios import pose_grid
+from warpfall.study.clustering import Clustering, load_clustering
+from warpfall.study.training.args import (
+    BASELINE_ITERATIONS,
+    CLUSTER_ITERATIONS,
+    CPU_MINI_BATCH,
+    CPU_NUM_ENVS,
+    PAPER_K,
+    POLICY_FILE,
+    RUNS,
+    TrainArgs,
+    TrainError,
+    _check_args,
+    log,
+    method_name,
+    uses_clustering,
+)
+
+
+def load_args_clustering(args: TrainArgs) -> Clustering:
+    """The clustering file of ``args``, checked against the current robot model and pose grid."""
+    return load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=pose_grid())
+
+
+def resolve_args(args: TrainArgs, clustering: Clustering | None = None) -> TrainArgs:
+    """A copy of ``args`` with every default filled in and checked (:class:`TrainError` if wrong).
+
+    ``clustering`` is loaded from ``args.clustering`` when the mode needs it and none is given.
+    """
+    _check_args(args)
+    out = dataclasses.replace(args, device=_device(args.device))
+    if uses_clustering(args.mode):
+        clustering = clustering or load_args_clustering(args)
+        out.k = args.k if args.k is not None else clustering.chosen_sizes.get("medium", PAPER_K)
+        clustering.result(out.k)  # UnknownClusterError names the accepted values of k
+        if args.cluster is not None:
+            clustering.poses_of(out.k, args.cluster)  # UnknownClusterError names the accepted ids
+    if out.iterations is None:
+        out.iterations = CLUSTER_ITERATIONS if args.mode == "cluster" else BASELINE_ITERATIONS
+    if out.num_envs is None:
+        cpu = out.device == "cpu"
+        out.num_envs = CPU_NUM_ENVS if cpu else 4096
+        if cpu and args.mini_batch_size is None:
+            out.mini_batch_size = CPU_MINI_BATCH
+            log(f"no CUDA device: a small CPU run with {CPU_NUM_ENVS} envs and mini-batches of "
+                f"{CPU_MINI_BATCH} (the paper: 4096 envs, 16384; pass --num-envs and --mini-batch-size)")
+    if out.mini_batch_size is None:
+        out.mini_batch_size = default_mini_batch(out.num_envs)
+    _check_mini_batch(out)
+    if out.run_dir is None:
+        out.run_dir = RUNS / method_name(out)
+    # never into policies/ unless asked: the committed policies are not replaced by a default run
+    if out.policy_out is None and not out.all_clusters:
+        out.policy_out = out.run_dir / POLICY_FILE
+    return out
+
+
+def default_mini_batch(num_envs: int) -> int:
+    """Table I's 16384 samples where it divides the rollout ``num_envs x 24``, else a quarter of it
+    (the CPU's 16 envs: 96), else the whole rollout."""
+    batch = PPOConfig().batch_size(num_envs)
+    paper = PPOConfig().mini_batch_size
+    return paper if batch % paper == 0 else (batch // 4 if batch % 4 == 0 else batch)
+
+
+def _device(device: str | None) -> str:
+    try:
+        return resolve_device(device)
+    except ValueError as exc:
+        raise TrainError(f"--device: {exc}") from None
+
+
+def _check_mini_batch(args: TrainArgs) -> None:
+    try:
+        PPOConfig(mini_batch_size=args.mini_batch_size).num_mini_batches(args.num_envs)
+    except ValueError as exc:
+        batch = PPOConfig().batch_size(args.num_envs)
+        example = batch // 4 if batch % 4 == 0 else batch
+        raise TrainError(f"{exc}. On the command line: --mini-batch-size {example} (any divisor of "
+                         f"{batch}; the paper's 16384 fits --num-envs 4096)") from None
