@@ -3,13 +3,16 @@
     python evaluate.py --all-poses                  # Table IV: the policies committed under policies/
     python evaluate.py --all-poses --method mine=runs/single/model_5199.pt
     python evaluate.py --cluster-groups             # Table III: highest-force cluster, k = 4, 12, 52
+    python evaluate.py --replot-heatmap results/table_iv_per_pose.csv   # redraw its heatmap, no simulation
 
 Every method runs the 625 grid poses x 20 episodes with deterministic actions and the free-fall
 perturbations (paired seeds). On a machine without CUDA the default is small and says so: every
 5th pose, 1 episode, written to ``results/cpu/`` so that the committed GPU tables stay as they
 are. Results go to ``results/`` (``--out``): ``table_iv.{md,csv,json}``, ``table_iv_per_pose.csv``,
 ``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command, commit, device, hashes), and the
-same for ``table_iii``.
+same for ``table_iii``. ``--replot-heatmap`` redraws ``<stem>_delta_heatmap.png`` from a
+``<stem>_per_pose.csv`` (after a change to the figure) and updates the heatmap's hash in
+``<stem>.meta.json``.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import numpy as np
 from warpfall import paths
 from warpfall.io import check_writable_dir
 from warpfall.ppo import CheckpointError
-from warpfall.provenance import provenance
+from warpfall.provenance import git_commit, provenance
 from warpfall.sim import robot
 from warpfall.sim.env import EnvConfig, resolve_device
 from warpfall.sim.poses import PoseError
@@ -37,6 +40,7 @@ from warpfall.study.evaluation import (
     evaluate_methods,
     fault_note,
     multi_method,
+    replot_delta_heatmap,
     single_method,
     write_outputs,
 )
@@ -52,6 +56,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     what = ap.add_mutually_exclusive_group(required=True)
     what.add_argument("--all-poses", action="store_true", help="Table IV: every method on all 625 poses")
     what.add_argument("--cluster-groups", action="store_true", help="Table III: highest-force clusters")
+    what.add_argument("--replot-heatmap", type=Path, nargs="+", metavar="PER_POSE_CSV",
+                      help="redraw the ΔM heatmap beside each <stem>_per_pose.csv from it (no simulation)")
     ap.add_argument("--method", action="append", default=[], metavar="NAME=PATH",
                     help="evaluate this actor file / checkpoint / multi-policy folder instead of policies/")
     ap.add_argument("--policies", type=Path, default=POLICIES, help="folder of committed policies")
@@ -103,6 +109,11 @@ def warn_faults(result: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
+        if args.replot_heatmap:
+            grid, commit = pose_grid(), git_commit()  # before the first figure changes the checkout
+            for csv in args.replot_heatmap:
+                print(f"evaluate: wrote {replot_delta_heatmap(csv, grid, commit)}", file=sys.stderr)
+            return 0
         device = resolve_device(args.device)
         cpu = device == "cpu"
         episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)

@@ -90,35 +90,90 @@ def member_runs(runs: Path) -> list[Path]:
     return sorted((runs / "multi").glob("cluster_*"), key=lambda p: int(p.name.split("_")[1]))
 
 
+SWITCH_GID = "curriculum switch"  # the gid of the curriculum's scenario-switch lines in the curves figure
+CURVE_TAGS = (("Episode/mcf", "mean episode Mcf [N]"), ("Train/mean_episode_return", "mean episode return"))
+
+
+def curriculum_switches(run: Path) -> list[tuple[int, int]]:
+    """(first iteration, scenario) of each scenario after the first, from the run's curriculum.json."""
+    path = run / "curriculum.json"
+    if not path.is_file():
+        return []
+    return [(int(t["iteration"]) + 1, int(t["scenario"]))
+            for t in json.loads(path.read_text())["transitions"][1:]]
+
+
+def curve_groups(runs: Path) -> list[tuple[str, list[tuple[Path, str, dict]]]]:
+    """The runs of the curves figure by method group: (title, [(run, label, line style)]), groups
+    with no run left out. Each group gets its own panel: their budgets differ by 40x."""
+    from warpfall.study.clustering import cluster_styles
+
+    members = member_runs(runs)
+    groups = [(f"multi-policy: {len(members)} members", [
+        (run, run.name.replace("_", " "), {"color": color, "lw": 1.0, "marker": marker, "ms": 3})
+        for run, (color, marker) in zip(members, cluster_styles(len(members)), strict=True)])]
+    groups.append(("single-policy baselines", [
+        (runs / "single_cluster_info", "single, cluster information", {"color": "tab:orange", "lw": 1.3}),
+        (runs / "single", "single, no cluster information", {"color": "tab:green", "lw": 1.3})]))
+    groups.append(("curriculum (scenario switches dotted)", [
+        (runs / "curriculum", "curriculum", {"color": "tab:red", "lw": 1.3})]))
+    table_iii = []
+    for size, color in (("large", "tab:olive"), ("small", "tab:cyan")):
+        run = runs / f"t3_{size}"
+        if (run / "config.json").is_file():
+            a = json.loads((run / "config.json").read_text())["train_args"]
+            table_iii.append((run, f"{size}: k = {a['k']}, cluster {a['cluster']}",
+                              {"color": color, "lw": 1.3}))
+    groups.append(("Table III: a highest-force cluster", table_iii))
+    groups.append(("§IV-D: randomised joints", [
+        (runs / "motivating" / f"single_j{j}", f"single, {j} random joint{'s' * (j > 1)}",
+         {"color": color, "lw": 1.2}) for j, color in ((1, "tab:purple"), (4, "tab:brown"))]))
+    return [(title, present) for title, group in groups
+            if (present := [g for g in group if len(scalars(g[0], CURVE_TAGS[0][0])[0])])]
+
+
+def curves_figure(runs: Path) -> Figure:
+    """Training Mcf (top) and return (bottom) per PPO iteration, one column per :func:`curve_groups`
+    group with its own x range; the curriculum's scenario switches as labelled vertical lines."""
+    groups = curve_groups(runs)
+    fig = Figure(figsize=(3.6 * len(groups) + 0.8, 7.0), layout="constrained")
+    axes = fig.subplots(2, len(groups), sharey="row", squeeze=False)
+    for col, (title, group) in enumerate(groups):
+        for row, (tag, ylabel) in enumerate(CURVE_TAGS):
+            ax = axes[row, col]
+            end = 0
+            for run, label, style in group:
+                x, y = scalars(run, tag)
+                ax.plot(x, y, label=label, **style)
+                end = max(end, int(x.max()) if len(x) else 0)
+                if run.name == "curriculum":  # its scenario 1 is §IV-D's one-joint task: that curve beside it
+                    xr, yr = scalars(runs / "motivating" / "single_j1", tag)
+                    if len(xr):
+                        keep = xr <= x.max()
+                        ax.plot(xr[keep], yr[keep], color="tab:purple", lw=1.0, ls="--", alpha=0.8,
+                                label="single, 1 random joint (§IV-D)")
+                    for it, scenario in [(0, 1), *curriculum_switches(run)]:
+                        if it > 0:
+                            ax.axvline(it, color="k", ls=":", lw=1.1, gid=SWITCH_GID)
+                        ax.text(it, 0.98, f" scenario {scenario}", transform=ax.get_xaxis_transform(),
+                                rotation=90, ha="left", va="top", fontsize=7)
+            ax.set_xlim(-0.02 * end - 0.5, end * 1.02 + 0.5)
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(ylabel)
+            if row == 0:
+                ax.set_title(title, fontsize=10)
+                ax.legend(fontsize=6.5 if len(group) > 6 else 7.5, ncol=3 if len(group) > 6 else 1)
+            else:
+                ax.set_xlabel("PPO iteration")
+    fig.suptitle("Training curves: mean over the episodes that ended in each iteration (reward: Table II)",
+                 fontsize=11)
+    return fig
+
+
 def plot_curves(runs: Path, out: Path) -> Path:
-    fig = Figure(figsize=(11, 4), layout="constrained")
-    ax1, ax2 = fig.subplots(1, 2)
-    for i, run in enumerate(member_runs(runs)):
-        x, y = scalars(run, "Episode/mcf")
-        ax1.plot(x, y, color="tab:blue", alpha=0.5, lw=1, label="multi-policy members" if i == 0 else None)
-    for name, color in (("single_cluster_info", "tab:orange"), ("single", "tab:green"),
-                        ("curriculum", "tab:red")):
-        x, y = scalars(runs / name, "Episode/mcf")
-        if len(x):
-            ax1.plot(x, y, color=color, lw=1.5, label=name.replace("_", " "))
-        x, y = scalars(runs / name, "Train/mean_episode_return")
-        if len(x):
-            ax2.plot(x, y, color=color, lw=1.5, label=name.replace("_", " "))
-    for i, run in enumerate(member_runs(runs)):
-        x, y = scalars(run, "Train/mean_episode_return")
-        ax2.plot(x, y, color="tab:blue", alpha=0.5, lw=1, label="multi-policy members" if i == 0 else None)
-    for joints, color in ((1, "tab:purple"), (4, "tab:brown")):  # §IV-D's motivating experiment
-        run, label = runs / "motivating" / f"single_j{joints}", f"single, {joints} random joint(s) (§IV-D)"
-        for ax, tag in ((ax1, "Episode/mcf"), (ax2, "Train/mean_episode_return")):
-            x, y = scalars(run, tag)
-            if len(x):
-                ax.plot(x, y, color=color, lw=1.2, ls="--", label=label)
-    ax1.set(xlabel="PPO iteration", ylabel="mean episode Mcf [N]", title="peak contact force while training")
-    ax2.set(xlabel="PPO iteration", ylabel="mean episode return", title="return (Table II reward)")
-    for a in (ax1, ax2):
-        a.grid(alpha=0.3)
-        a.legend(fontsize=8)
-    return atomic_save_figure(fig, out, dpi=110)
+    """Save :func:`curves_figure` as PNG at ``out``."""
+    return atomic_save_figure(curves_figure(runs), out, dpi=110)
 
 
 def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:

@@ -14,6 +14,8 @@ from warpfall.study.clustering import (
     FreefallFileError,
     UnknownClusterError,
     cluster_poses,
+    cluster_styles,
+    feature_space_figure,
     freefall_pose_stats,
     load_clustering,
     plot_feature_space,
@@ -302,3 +304,37 @@ def test_figures_written(tmp_path, clustering):
     for path in (silhouette, feature_space):
         assert path.is_file() and path.stat().st_size > 1000
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_feature_space_figure_colours_clusters_apart_and_names_the_bodies():
+    """The committed k = 12 clustering: 12 qualitative colours at least 0.25 apart in RGB (the two
+    beyond tab10 also another marker), the same in every panel; the impact-body ticks are the
+    model's body names."""
+    from matplotlib.colors import to_rgb
+
+    from warpfall import paths
+    from warpfall.sim.env import RobotLayout, load_robot_builder
+    from warpfall.sim.scenarios import pose_grid
+
+    stats = read_freefall_csv(paths.RESULTS / "freefall.csv", grid=pose_grid())
+    labels = load_clustering(paths.RESULTS / "clusters.json").result(12).labels
+    names = RobotLayout.from_builder(load_robot_builder()).body_names
+    assert names[:2] == ("base", "ball") and len(names) == 28  # docs/ROBOT.md's order
+    fig = feature_space_figure(stats, labels, body_names=names)
+    styles = cluster_styles(12)
+    colors = [to_rgb(c) for c, _ in styles]
+    assert len(set(colors)) == 12
+    assert [m for _, m in styles] == ["o"] * 10 + ["^"] * 2
+    assert min(np.linalg.norm(np.subtract(a, b)) for i, a in enumerate(colors) for b in colors[i + 1:]) > 0.25
+    panels = fig.axes[:3]
+    for ax in panels:
+        assert len(ax.collections) == 12
+        drawn = [to_rgb(c.get_facecolor()[0]) for c in ax.collections]
+        np.testing.assert_allclose(drawn, colors)
+    for ax in (panels[0], panels[2]):  # impact body on the vertical axis
+        assert "impact body" in ax.get_ylabel()
+        assert [t.get_text() for t in ax.get_yticklabels()] == list(names)
+        np.testing.assert_array_equal(ax.get_yticks(), np.arange(len(names)))
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == [str(c) for c in range(12)]
+    with pytest.raises(ValueError, match="beyond the 5 body names"):
+        feature_space_figure(stats, labels, body_names=names[:5])

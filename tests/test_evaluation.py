@@ -15,8 +15,17 @@ from warpfall.ppo.model import EmpiricalNormalization, mlp
 from warpfall.sim.env import EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import load_clustering
-from warpfall.study.evaluation import evaluate_methods, outputs_complete, single_method, write_outputs
+from warpfall.study.evaluation import (
+    NOT_EVALUATED,
+    delta_heatmap_figure,
+    evaluate_methods,
+    outputs_complete,
+    replot_delta_heatmap,
+    single_method,
+    write_outputs,
+)
 from warpfall.study.methods import MultiPolicy
+from warpfall.study.metrics import compare_to_free_fall
 
 
 def constant_policy(value: float, num_obs: int = 52) -> DeterministicPolicy:
@@ -134,3 +143,59 @@ def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypa
     monkeypatch.setattr(evaluation, "run_fixed_episodes", lose(7, None))
     with pytest.raises(RuntimeError, match=r"single: every episode of pose\(s\) \[7\]"):
         evaluate_methods([method], grid, ids, 1, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
+
+
+def test_delta_heatmap_names_the_joints_and_marks_unevaluated_poses():
+    """Each panel's four axes name their joint in degrees; a pose that was not evaluated is a grey
+    hatched cell (never the white of ΔM = 0) and the legend says so."""
+    from matplotlib.colors import to_rgba
+
+    grid = pose_grid()
+    ids = np.array([0, 7, 312, 624])  # pose 7 = grid indices (0, 0, 1, 2): block (0, 0), cell (1, 2)
+    delta = np.array([0.2, -0.1, 0.0, 0.5])
+    fig = delta_heatmap_figure(grid, ids, {"a": (delta, delta > 0), "b": (-delta, delta < 0)})
+    panels = [ax for ax in fig.axes if ax.images]
+    assert len(panels) == 2
+    for ax in panels:
+        top, right = ax.child_axes  # secondary axes: the cells within a block
+        labels = [ax.get_ylabel(), ax.get_xlabel(), right.get_ylabel(), top.get_xlabel()]
+        for j, (name, label) in enumerate(zip(grid.joint_names, labels, strict=True)):
+            assert f"joint {j + 1}, {name} [deg]" in label
+        assert [t.get_text() for t in top.get_xticklabels()] == ["0", "34", "68", "101", "135"]  # elbow
+        img = np.ma.filled(ax.images[0].get_array(), np.nan)
+        assert img[1, 2] == pytest.approx(100 * delta[1] * (1 if ax is panels[0] else -1))
+        hatched = {(round(p.get_y() + 0.5), round(p.get_x() + 0.5)) for p in ax.patches
+                   if p.get_gid() == "not evaluated"}
+        assert hatched == {(r, c) for r, c in zip(*np.nonzero(np.isnan(img)), strict=True)}
+        assert len(hatched) == grid.num_poses - len(ids) and (1, 2) not in hatched and (0, 0) not in hatched
+        cell = next(p for p in ax.patches if p.get_gid() == "not evaluated")
+        assert cell.get_hatch() == NOT_EVALUATED["hatch"]
+        assert cell.get_facecolor() == to_rgba(NOT_EVALUATED["facecolor"])
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["not evaluated (621 poses)"]
+    full = delta_heatmap_figure(grid, np.arange(grid.num_poses), {"a": (np.zeros(625), np.zeros(625, bool))})
+    assert not full.axes[0].patches and not full.legends  # every pose evaluated: nothing hatched
+
+
+def test_heatmap_is_replotted_from_its_per_pose_csv(tmp_path):
+    """evaluate.py --replot-heatmap: the per-pose CSV carries everything the heatmap shows (the
+    same PNG as the evaluation drew), and the meta's hash follows the new figure."""
+    grid = pose_grid()
+    ids = np.array([3, 100, 624])
+    free = np.array([1000.0, 2000.0, 1500.0])
+    result = {"pose_ids": ids, "free_fall": free, "faults": {"free fall": [], "m": []},
+              "free_episodes": {"fault": np.zeros(3, bool)},
+              "methods": {"m": {"pose_mcf": free * [0.8, 1.3, 0.9], "sources": ["m.pt"],
+                                "comparison": compare_to_free_fall(free, free * [0.8, 1.3, 0.9])}}}
+    write_outputs(tmp_path, "table_iv", grid, result, "iv", {"seed": 0})
+    png, csv = tmp_path / "table_iv_delta_heatmap.png", tmp_path / "table_iv_per_pose.csv"
+    meta = tmp_path / "table_iv.meta.json"
+    drawn = png.read_bytes()
+    png.write_bytes(b"an older figure")
+    assert not outputs_complete(meta)
+    assert replot_delta_heatmap(csv, grid) == png
+    assert png.read_bytes() == drawn
+    assert outputs_complete(meta)
+    assert "heatmap_replotted" in json.loads(meta.read_text())
+    csv.write_bytes(csv.read_bytes().replace(b"\n", b"\r\n"))  # not the CSV the evaluation wrote: refused
+    with pytest.raises(ValueError, match="not the per-pose CSV"):
+        replot_delta_heatmap(csv, grid)

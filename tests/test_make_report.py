@@ -42,3 +42,34 @@ def test_committed_report_is_what_the_script_makes_of_the_committed_results(make
                                       "--results", str(res), "--policies", str(root / "policies")])
     make_report.main()
     assert (res / "REPORT.md").read_text() == (root / "results" / "REPORT.md").read_text()
+
+
+def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
+    """One column (Mcf above, return below) per method group of the committed runs, each with its
+    own x range, and the curriculum's scenario switches as vertical lines named by scenario."""
+    runs = SCRIPT.parents[1] / "results" / "training_runs"
+    # curriculum.json: scenario 2 after iteration 47, 3 after 95, 4 after 143 (the 48-iteration maximum)
+    assert make_report.curriculum_switches(runs / "curriculum") == [(48, 2), (96, 3), (144, 4)]
+    groups = make_report.curve_groups(runs)
+    assert [len(g) for _, g in groups] == [12, 2, 1, 2, 2]  # members, baselines, curriculum, III, §IV-D
+    fig = make_report.curves_figure(runs)
+    assert len(fig.axes) == 2 * len(groups)
+    top, bottom = fig.axes[:len(groups)], fig.axes[len(groups):]
+    assert [a.get_title() for a in top] == [t for t, _ in groups]
+    for col, (_, group) in enumerate(groups):
+        last = max(make_report.scalars(run, "Episode/mcf")[0].max() for run, *_ in group)
+        for ax in (top[col], bottom[col]):
+            lo, hi = ax.get_xlim()
+            assert lo < 0 < last < hi < 1.1 * last + 1, (col, ax.get_xlim())
+    assert top[0].get_xlim()[1] < 13 and top[4].get_xlim()[1] > 499  # 12 against 500 iterations
+    member_colors = {tuple(line.get_color()) for line in top[0].get_lines()}
+    assert len(member_colors) == 12
+    curriculum = [t for t, _ in groups].index("curriculum (scenario switches dotted)")
+    for col, ax in enumerate(fig.axes):
+        switches = [line for line in ax.get_lines() if line.get_gid() == make_report.SWITCH_GID]
+        if col % len(groups) != curriculum:
+            assert not switches
+            continue
+        assert [tuple(line.get_xdata()) for line in switches] == [(48, 48), (96, 96), (144, 144)]
+        labels = {t.get_text().strip(): t.get_position()[0] for t in ax.texts}
+        assert labels == {"scenario 1": 0, "scenario 2": 48, "scenario 3": 96, "scenario 4": 144}

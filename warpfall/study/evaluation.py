@@ -19,12 +19,14 @@ import csv
 import hashlib
 import io
 import json
-from collections.abc import Callable
+import sys
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
+from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.sim.env import NUM_BASE_OBS, EnvConfig, FallEnv
@@ -152,34 +154,115 @@ def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
     return atomic_write_text(path, buf.getvalue())
 
 
-def plot_delta_heatmaps(path: Path, grid: PoseGrid, result: dict) -> Path:
-    """ΔM over the 5^4 grid per method: 5x5 panels (joints 1, 2) of 5x5 cells (joints 3, 4)."""
-    from matplotlib.figure import Figure
+NOT_EVALUATED = {"facecolor": "0.8", "edgecolor": "0.45", "hatch": "////", "linewidth": 0.0}
+"""Style of a heatmap cell whose pose was not evaluated: grey and hatched, never read as ΔM = 0."""
 
-    names = list(result["methods"])
+
+def plot_delta_heatmaps(path: Path, grid: PoseGrid, result: dict) -> Path:
+    """Save :func:`delta_heatmap_figure` of an evaluation ``result`` as PNG at ``path``."""
+    methods = {name: (r["comparison"].delta, r["comparison"].success)
+               for name, r in result["methods"].items()}
+    return atomic_save_figure(delta_heatmap_figure(grid, result["pose_ids"], methods), path, dpi=110)
+
+
+def delta_heatmap_figure(grid: PoseGrid, pose_ids: np.ndarray,
+                         methods: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure:
+    """ΔM over the 5^4 grid, one panel per method: 5x5 blocks (joints 1, 2) of 5x5 cells (joints 3, 4).
+
+    ``methods``: name -> (ΔM, success) per pose of ``pose_ids``. Poses not in ``pose_ids`` are
+    drawn :data:`NOT_EVALUATED` (a CPU evaluation runs a subset). The block values are on the
+    bottom/left axes, the cell values of a block on the top/right ones, in degrees.
+    """
+    from matplotlib.patches import Patch, Rectangle
+
+    pose_ids = np.asarray(pose_ids, dtype=np.int64)
     n = grid.num_values
-    fig = Figure(figsize=(4.2 * len(names) + 1.0, 4.6), layout="constrained")
-    axes = fig.subplots(1, len(names), squeeze=False)[0]
+    deg = np.degrees(grid.values)
+    names = grid.joint_names
+    cells = grid.indices[pose_ids]
+    rows, cols = cells[:, 0] * n + cells[:, 2], cells[:, 1] * n + cells[:, 3]
+    missing = np.ones((n * n, n * n), dtype=bool)
+    missing[rows, cols] = False
+    fig = Figure(figsize=(5.2 * len(methods) + 1.2, 5.8), layout="constrained")
+    axes = fig.subplots(1, len(methods), squeeze=False)[0]
     im = None
-    for ax, name in zip(axes, names, strict=True):
+    for ax, (name, (delta, success)) in zip(axes, methods.items(), strict=True):
+        delta = np.asarray(delta, dtype=np.float64)
         img = np.full((n * n, n * n), np.nan)
-        comp: FallComparison = result["methods"][name]["comparison"]
-        for row, p in enumerate(result["pose_ids"]):
-            i1, i2, i3, i4 = grid.indices[p]
-            img[i1 * n + i3, i2 * n + i4] = comp.delta[row]
-        im = ax.imshow(img * 100.0, cmap="RdBu", vmin=-60, vmax=60, origin="upper")
+        img[rows, cols] = 100.0 * delta
+        im = ax.imshow(img, cmap="RdBu", vmin=-60, vmax=60, origin="upper", interpolation="nearest")
+        for r, c in zip(*np.nonzero(missing), strict=True):
+            ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1.0, 1.0, gid="not evaluated", **NOT_EVALUATED))
         for k in range(1, n):
             ax.axhline(k * n - 0.5, color="k", linewidth=1.2)
             ax.axvline(k * n - 0.5, color="k", linewidth=1.2)
-        ticks = [k * n + (n - 1) / 2 for k in range(n)]
-        deg = np.degrees(grid.values)
-        ax.set_xticks(ticks, [f"{v:.0f}" for v in deg[1]])
-        ax.set_yticks(ticks, [f"{v:.0f}" for v in deg[0]])
-        ax.set_xlabel(f"{grid.joint_names[1]} [deg] (cells: {grid.joint_names[3]})")
-        ax.set_ylabel(f"{grid.joint_names[0]} [deg] (cells: {grid.joint_names[2]})")
-        ax.set_title(f"{name}\nTΔM {100 * comp.TdM:+.1f} %, TS {100 * comp.TS:.0f} %", fontsize=9)
-    fig.colorbar(im, ax=list(axes), shrink=0.8, label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]")
-    return atomic_save_figure(fig, path, dpi=110)
+        blocks = [k * n + (n - 1) / 2 for k in range(n)]
+        ax.set_xticks(blocks, [f"{v:.0f}" for v in deg[1]])
+        ax.set_yticks(blocks, [f"{v:.0f}" for v in deg[0]])
+        ax.set_xlabel(f"joint 2, {names[1]} [deg]: block column")
+        ax.set_ylabel(f"joint 1, {names[0]} [deg]: block row")
+        top, right = ax.secondary_xaxis("top"), ax.secondary_yaxis("right")
+        top.set_xticks(range(n), [f"{v:.0f}" for v in deg[3]], fontsize=6.5, rotation=90)
+        right.set_yticks(range(n), [f"{v:.0f}" for v in deg[2]], fontsize=6.5)
+        top.set_xlabel(f"joint 4, {names[3]} [deg]: column within a block", fontsize=8)
+        right.set_ylabel(f"joint 3, {names[2]} [deg]: row within a block", fontsize=8)
+        ax.set_title(f"{name}\nTΔM {100 * delta.mean():+.1f} %, TS {100 * np.mean(success):.0f} % "
+                     f"({len(pose_ids)} of {grid.num_poses} poses)", fontsize=9)
+    fig.colorbar(im, ax=list(axes), shrink=0.8, extend="both",
+                 label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]")
+    if missing.any():
+        fig.legend(handles=[Patch(**NOT_EVALUATED, label=f"not evaluated ({int(missing.sum())} poses)")],
+                   loc="outside lower center", fontsize=8)
+    return fig
+
+
+def read_per_pose_csv(path: Path, grid: PoseGrid) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, ...]]]:
+    """Pose ids and per method (ΔM, success) of a :func:`write_per_pose_csv` file of ``grid``'s poses."""
+    with Path(path).open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{path} lists no pose")
+    head = list(rows[0])
+    expected = [f"q_{n}" for n in grid.joint_names]
+    if head[:1] != ["pose_id"] or head[5:9] != expected:
+        raise ValueError(f"{path}: joint columns {head[5:9]}, expected {expected} (another pose grid?)")
+    ids = np.array([int(r["pose_id"]) for r in rows], dtype=np.int64)
+    q = np.array([[float(r[c]) for c in expected] for r in rows])
+    if ids.min() < 0 or ids.max() >= grid.num_poses or not np.allclose(q, grid.poses[ids], atol=1e-9):
+        raise ValueError(f"{path}: its poses are not those of the pose grid ({grid.describe()})")
+    names = [c[len("delta["):-1] for c in head if c.startswith("delta[")]
+    return ids, {n: (np.array([float(r[f"delta[{n}]"]) for r in rows]),
+                     np.array([int(r[f"success[{n}]"]) for r in rows], dtype=bool)) for n in names}
+
+
+def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None = None) -> Path:
+    """Redraw ``<stem>_delta_heatmap.png`` from ``<stem>_per_pose.csv``, without simulating.
+
+    When ``<stem>.meta.json`` exists, the CSV must be the one it lists (its sha256), and the
+    heatmap's hash is updated there, so that :func:`outputs_complete` still holds; the replot's
+    command and ``commit`` (default: the checkout's) are recorded under ``heatmap_replotted``.
+    """
+    from warpfall.provenance import git_commit
+
+    per_pose_csv = Path(per_pose_csv)
+    if not per_pose_csv.name.endswith("_per_pose.csv"):
+        raise ValueError(f"{per_pose_csv} is not a <stem>_per_pose.csv file of evaluate.py")
+    stem = per_pose_csv.name[: -len("_per_pose.csv")]
+    meta_path = per_pose_csv.with_name(f"{stem}.meta.json")
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else None
+    if meta is not None and "per_pose" in meta.get("sha256", {}) \
+            and _sha256(per_pose_csv) != meta["sha256"]["per_pose"]:
+        raise ValueError(f"{per_pose_csv} is not the per-pose CSV that {meta_path} lists (sha256 differs)")
+    pose_ids, methods = read_per_pose_csv(per_pose_csv, grid)
+    out = per_pose_csv.with_name(f"{stem}_delta_heatmap.png")
+    atomic_save_figure(delta_heatmap_figure(grid, pose_ids, methods), out, dpi=110)
+    if meta is not None:
+        meta.setdefault("outputs", {}).setdefault("heatmap", str(out))
+        meta.setdefault("sha256", {})["heatmap"] = _sha256(out)
+        meta["heatmap_replotted"] = {"command": "python " + " ".join(sys.argv),
+                                     "commit": commit or git_commit()}
+        atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
+    return out
 
 
 def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: str, extra: dict) -> dict:

@@ -21,7 +21,7 @@ import numpy as np
 from warpfall import paths
 from warpfall.provenance import write_provenance
 from warpfall.sim import robot
-from warpfall.sim.env import EnvConfig, resolve_device
+from warpfall.sim.env import EnvConfig, RobotLayout, load_robot_builder, resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import (
     DEFAULT_CHOSEN_SIZES,
@@ -76,8 +76,10 @@ def run_clustering(csv: Path, out: Path, sizes: dict[str, int], seed: int, n_ini
     clustering.save(out)
     plot_silhouette(clustering, out.parent / "silhouette.png")
     k = sizes.get("medium", 12)
+    body_names = RobotLayout.from_builder(load_robot_builder()).body_names  # the study's body indices
     plot_feature_space(stats, clustering.result(k).labels, out.parent / f"clusters_k{k}.png",
-                       title=f"free-fall features of the {grid.num_poses} poses, k = {k}")
+                       title=f"free-fall features of the {grid.num_poses} poses, k = {k}",
+                       body_names=body_names)
     return clustering
 
 
