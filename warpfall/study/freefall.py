@@ -22,7 +22,7 @@ from warpfall import paths
 from warpfall.provenance import write_provenance
 from warpfall.sim import robot
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import resolve_device
+from warpfall.sim.env import RobotLayout, load_robot_builder, resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import (
     DEFAULT_CHOSEN_SIZES,
@@ -77,8 +77,10 @@ def run_clustering(csv: Path, out: Path, sizes: dict[str, int], seed: int, n_ini
     clustering.save(out)
     plot_silhouette(clustering, out.parent / "silhouette.png")
     k = sizes.get("medium", 12)
+    body_names = RobotLayout.from_builder(load_robot_builder()).body_names  # the study's body indices
     plot_feature_space(stats, clustering.result(k).labels, out.parent / f"clusters_k{k}.png",
-                       title=f"free-fall features of the {grid.num_poses} poses, k = {k}")
+                       title=f"free-fall features of the {grid.num_poses} poses, k = {k}",
+                       body_names=body_names)
     return clustering
 
 
