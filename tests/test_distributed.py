@@ -24,11 +24,11 @@ import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
+from ppo_toy import PointMassEnv
 
 from warpfall import distributed, paths
 from warpfall.distributed import DistInfo, split_members
-from warpfall.ppo import OnPolicyRunner, PointMassEnv, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
-from warpfall.ppo.runner import read_checkpoint
+from warpfall.ppo import OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig, read_checkpoint
 
 WORLD = 2
 TORCHRUN = Path(sys.executable).with_name("torchrun")

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from warpfall import paths
-from warpfall.ppo.runner import _EpisodeStats
+from warpfall.ppo.runner import EpisodeStats
 from warpfall.sim.env import EnvConfig, FallEnv
 
 ROOT = paths.ROOT
@@ -58,7 +58,7 @@ def test_nan_world_is_reset_counted_and_isolated():
 
 
 def test_runner_counts_faults_and_keeps_them_out_of_episode_means():
-    stats = _EpisodeStats(3, torch.device("cpu"))
+    stats = EpisodeStats(3, torch.device("cpu"))
     done = torch.tensor([True, True, False])
     fault = torch.tensor([False, True, False])
     stats.add(torch.ones(3), done, {"episode": {"mcf": torch.tensor([100.0, float("nan"), 7.0])},

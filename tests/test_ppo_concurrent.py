@@ -9,9 +9,10 @@ import math
 
 import pytest
 import torch
+from ppo_toy import PointMassEnv
 from torch import nn
 
-from warpfall.ppo import OnPolicyRunner, PointMassEnv, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
+from warpfall.ppo import OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
 from warpfall.ppo.batched import StackedMLP
 from warpfall.ppo.concurrent import ConcurrentRunner, MemberBlock
 from warpfall.ppo.model import mlp

@@ -4,13 +4,13 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
+from ppo_toy import PointMassEnv
 
 from warpfall.ppo import (
     ActorCritic,
     CheckpointError,
     EmpiricalNormalization,
     OnPolicyRunner,
-    PointMassEnv,
     PolicyConfig,
     PPOConfig,
     RunnerConfig,

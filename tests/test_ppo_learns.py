@@ -3,8 +3,9 @@
 import math
 
 import torch
+from ppo_toy import PointMassEnv
 
-from warpfall.ppo import OnPolicyRunner, PointMassEnv, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
+from warpfall.ppo import OnPolicyRunner, PolicyConfig, PPOConfig, RunnerConfig, TrainConfig
 
 # Measured with this seed (torch 2.13 CPU, σ bounded by 1.0), mean return of the episodes that ended
 # in the iteration (a std-1 Gaussian, i.e. nearly random, policy scores about -60; the few episodes

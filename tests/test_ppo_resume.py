@@ -5,11 +5,11 @@ import signal
 
 import pytest
 import torch
+from ppo_toy import PointMassEnv
 
 from warpfall.ppo import (
     CheckpointError,
     OnPolicyRunner,
-    PointMassEnv,
     PolicyConfig,
     PPOConfig,
     RunnerConfig,

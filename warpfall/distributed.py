@@ -15,9 +15,10 @@ Two ways of using the processes, chosen by the training mode (see :mod:`warpfall
   a gather let rank 0 write the manifest once every member is finished.
 * ``--mode single / single-cluster-info / curriculum``: data-parallel PPO (as rsl_rl does). Every
   rank simulates its own ``num_envs`` worlds with the env seed ``seed + rank * RANK_SEED_STRIDE``
-  and the same network seed; parameters are broadcast from rank 0, gradients and the KL of the
-  adaptive learning rate are averaged over ranks, the normaliser statistics summed, so every rank
-  keeps bit-identical weights and learning rates. Only rank 0 writes files.
+  and the same network seed; the runner gets the group as a :class:`warpfall.ppo.TorchDistributed`
+  collective: parameters are broadcast from rank 0, gradients and the KL of the adaptive learning
+  rate are averaged over ranks, the normaliser statistics summed, so every rank keeps bit-identical
+  weights and learning rates. Only rank 0 writes files.
 
 Device: under ``torchrun`` with more than one process, a CUDA device (``--device`` left out,
 ``cuda`` or ``cuda:N``) becomes ``cuda:LOCAL_RANK`` (one GPU per process, backend NCCL); ``cpu``
@@ -36,9 +37,8 @@ from typing import Any, TypeVar
 import torch
 import torch.distributed as dist
 
-RANK_SEED_STRIDE = 1_000_003
-"""Env seed offset between data-parallel ranks: rank ``r`` simulates with ``seed + r * RANK_SEED_STRIDE``
-(far from the ``seed + iteration`` of a resumed run and the ``seed + K`` of the members)."""
+# rank r draws its action noise (warpfall.ppo) and simulates its worlds with seed + r * RANK_SEED_STRIDE
+from warpfall.ppo.parallel import RANK_SEED_STRIDE as RANK_SEED_STRIDE
 
 MEMBERS_TIMEOUT = timedelta(days=7)
 """How long a rank of ``--all-clusters`` waits at the final barrier for the slowest rank."""
@@ -223,13 +223,3 @@ def run_on_main(fn: Any, *args: Any, **kwargs: Any) -> Any:
     if not ok:
         raise value
     return value
-
-
-def any_rank(flag: bool, device: torch.device | str | None = None) -> bool:
-    """``True`` on every rank if ``flag`` is true on one of them (an all-reduce MAX)."""
-    if not active():
-        return flag
-    device = torch.device(device) if device is not None else (_object_device() or torch.device("cpu"))
-    t = torch.tensor([1.0 if flag else 0.0], device=device)
-    dist.all_reduce(t, op=dist.ReduceOp.MAX)
-    return bool(t.item() > 0.0)

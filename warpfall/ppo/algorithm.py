@@ -3,13 +3,12 @@
 Per iteration the runner calls, in order: ``act`` + ``process_env_step`` for every env step (under
 ``torch.inference_mode``), ``compute_returns`` once, then ``update``.
 
-Data-parallel training (opt-in, ``PPO(..., data_parallel=True)``; see :mod:`warpfall.distributed`):
-when ``torch.distributed`` is initialised, parameters are broadcast from rank 0 at construction,
-gradients are averaged over ranks before clipping (:meth:`PPO.reduce_gradients`) and the KL used by
-the learning-rate schedule is averaged over ranks; every rank then computes the same learning rate
-from the same averaged KL, so all ranks keep identical weights and learning rates. Without
-``data_parallel`` (the default) or without a process group these are no-ops, so independent
-trainings may run in the processes of one group.
+Data-parallel training (opt-in, ``PPO(..., data_parallel=collective)``, see
+:mod:`warpfall.ppo.parallel`): parameters are broadcast from rank 0 at construction, gradients are
+averaged over ranks before clipping (:meth:`PPO.reduce_gradients`) and so is the KL used by the
+learning-rate schedule; every rank then computes the same learning rate from the same averaged KL,
+so all ranks keep identical weights and learning rates. The default (one process) exchanges
+nothing, so independent trainings may also run in the processes of one group.
 """
 
 from __future__ import annotations
@@ -17,11 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.distributed as dist
 from torch import nn
 
 from warpfall.ppo.config import PPOConfig
 from warpfall.ppo.model import ActorCritic
+from warpfall.ppo.parallel import Collective, as_collective
 from warpfall.ppo.storage import RolloutStorage, bootstrap_timeouts
 
 
@@ -75,10 +74,6 @@ def bounds_loss(mu: torch.Tensor, soft_limit: float) -> torch.Tensor:
             ).sum(dim=-1).mean()
 
 
-def _distributed() -> bool:
-    return dist.is_available() and dist.is_initialized()
-
-
 @dataclass
 class _Transition:
     """Policy outputs of the current step, kept until the env's reward arrives."""
@@ -99,8 +94,8 @@ class PPO:
         cfg: hyper-parameters.
         num_envs: parallel worlds; with ``cfg.num_steps_per_env`` it fixes the rollout batch.
         device: device of the policy and of the storage.
-        data_parallel: average gradients and KL over the ranks of the ``torch.distributed`` group
-            (ignored when no group is initialised).
+        data_parallel: the ranks to average gradients and KL over (a :class:`Collective`), or
+            ``True`` for the ``torch.distributed`` group (ignored when there is none).
 
     Raises:
         ValueError: if ``cfg.mini_batch_size`` does not divide ``num_envs * cfg.num_steps_per_env``.
@@ -112,7 +107,7 @@ class PPO:
         cfg: PPOConfig,
         num_envs: int,
         device: torch.device | str,
-        data_parallel: bool = False,
+        data_parallel: bool | Collective = False,
     ) -> None:
         self.cfg = cfg
         self.policy = policy
@@ -125,10 +120,10 @@ class PPO:
         )
         self._transition: _Transition | None = None
         self.explained_variance = float("nan")  # of the last rollout (compute_returns)
-        self.data_parallel = data_parallel and _distributed()
-        if self.data_parallel:
-            for tensor in [*policy.parameters(), *policy.buffers()]:
-                dist.broadcast(tensor.data, src=0)
+        self.collective = as_collective(data_parallel)
+        self.data_parallel = self.collective.world_size > 1
+        if self.data_parallel:  # every rank starts from rank 0's weights
+            self.collective.broadcast_(tensor.data for tensor in [*policy.parameters(), *policy.buffers()])
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """Sample actions ``(N, num_actions)`` for normalised ``obs`` ``(N, num_obs)``.
@@ -190,21 +185,12 @@ class PPO:
             return
         params = [p for p in self.policy.parameters() if p.requires_grad]
         grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
-        flat = torch.cat([g.reshape(-1) for g in grads])
-        dist.all_reduce(flat)
-        flat /= dist.get_world_size()
+        flat = self.collective.mean_(torch.cat([g.reshape(-1) for g in grads]))  # g ← mean_r g_r
         offset = 0
         for p in params:
             n = p.numel()
             p.grad = flat[offset : offset + n].view_as(p).clone()
             offset += n
-
-    def _mean_over_ranks(self, value: torch.Tensor) -> torch.Tensor:
-        if self.data_parallel:
-            value = value.clone()
-            dist.all_reduce(value)
-            value /= dist.get_world_size()
-        return value
 
     def update(self) -> dict[str, float]:
         """``num_learning_epochs`` passes over the rollout in mini-batches; clears the storage.
@@ -229,7 +215,8 @@ class PPO:
             entropy = self.policy.entropy(distribution).mean()
 
             with torch.no_grad():
-                kl = self._mean_over_ranks(
+                # KL averaged over the samples, then over the ranks (data-parallel)
+                kl = self.collective.mean_(
                     gaussian_kl(batch.mu, batch.sigma, distribution.mean, distribution.stddev).mean()
                 )
             if per_batch:

@@ -35,17 +35,17 @@ collection.
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
-from tqdm import tqdm
 
 from warpfall.ppo.batched import StackedMLP
+from warpfall.ppo.checkpoint import CheckpointError
 from warpfall.ppo.config import TrainConfig
-from warpfall.ppo.runner import CheckpointError, OnPolicyRunner, _DeferredInterrupt, _synchronize
+from warpfall.ppo.loop import IterationLoop
+from warpfall.ppo.runner import OnPolicyRunner
 from warpfall.ppo.vecenv import VecEnv
 
 
@@ -84,8 +84,11 @@ def _block_info(info: Mapping[str, Any], rows: slice) -> dict[str, Any]:
     return out
 
 
-class ConcurrentRunner:
+class ConcurrentRunner(IterationLoop):
     """Trains ``len(cfgs)`` PPO members on the blocks of one env (see the module docstring).
+
+    The loop is :meth:`IterationLoop.learn`; collecting is shared, everything else is each member's
+    own :class:`OnPolicyRunner` step (:meth:`~OnPolicyRunner.record_step`, ``update``, ``save``).
 
     Args:
         env: the shared env of ``K * N`` worlds; block ``k`` must already hold member ``k``'s
@@ -109,7 +112,9 @@ class ConcurrentRunner:
             for k, (cfg, d) in enumerate(zip(cfgs, run_dirs, strict=True))
         ]
         self.block = self.members[0].env.num_envs
+        self.progress_label = f"PPO x{K}"
         self._obs: list[torch.Tensor] | None = None  # each member's normalised block observation
+        self._actions: torch.Tensor | None = None  # (K*N, num_actions): all members' actions of a step
 
     @property
     def iteration(self) -> int:
@@ -118,6 +123,14 @@ class ConcurrentRunner:
         if len(its) != 1:
             raise RuntimeError(f"members are at different iterations {sorted(its)}")
         return its.pop()
+
+    @property
+    def save_interval(self) -> int:
+        return self.members[0].cfg.runner.save_interval
+
+    @property
+    def max_iterations(self) -> int:
+        return self.members[0].cfg.runner.max_iterations
 
     def resume(self) -> list[Path]:
         """Load every member's latest checkpoint; they must all be at the same iteration."""
@@ -129,78 +142,63 @@ class ConcurrentRunner:
         self._obs = None  # the shared env restarts its episodes
         return paths
 
-    def learn(self, num_iterations: int) -> list[list[dict[str, float]]]:
+    def learn(self, num_iterations: int | None = None) -> list[list[dict[str, float]]]:
         """Run ``num_iterations`` more iterations for every member; returns each member's history."""
-        members, K, N = self.members, self.num_members, self.block
-        start = self.iteration
-        num_steps = members[0].cfg.ppo.num_steps_per_env
-        histories: list[list[dict[str, float]]] = [[] for _ in members]
-        for m in members:
+        per_iteration = super().learn(num_iterations)  # [iteration][member]
+        return [[records[k] for records in per_iteration] for k in range(self.num_members)]
+
+    # ------------------------------------------------------------------ the steps of an iteration
+    def start_learning(self) -> None:
+        for m in self.members:
             m.policy.train()
-            m._get_writer()
+            m.get_writer()
         if self._obs is None:
             with torch.inference_mode():
                 raw = self.env.reset().to(self.device)
-                self._obs = [m.policy.obs_normalizer(raw[m.env.rows]) for m in members]
-        obs = self._obs
-        actions = torch.zeros(K * N, self.env.num_actions, device=self.device)
+                self._obs = [m.policy.obs_normalizer(raw[m.env.rows]) for m in self.members]
+        self._actions = torch.zeros(self.num_members * self.block, self.env.num_actions, device=self.device)
 
-        with _DeferredInterrupt() as interrupt, tqdm(range(start, start + num_iterations), desc=f"PPO x{K}",
-                                                      unit="it") as progress:
-            for it in progress:
-                t0 = time.perf_counter()
-                for m in members:
-                    m._stats.reset_iteration()
-                # this iteration's networks of all members, stacked (they change only in the update)
-                actors = StackedMLP([m.policy.actor for m in members])
-                critics = StackedMLP([m.policy.critic for m in members])
-
-                # 1. collect num_steps transitions from all K x N worlds
-                with torch.inference_mode():
-                    for _ in range(num_steps):
-                        x = torch.stack(obs)  # (K, N, num_obs)
-                        means, values = actors(x), critics(x).squeeze(-1)  # (K, N, A), (K, N)
-                        for k, m in enumerate(members):
-                            value = m.policy.denormalize_values(values[k])  # reward units
-                            actions[m.env.rows] = m.alg.act_from(obs[k], means[k], value)
-                        next_obs, rewards, dones, timeouts, info = self.env.step(actions.to(self.env.device))
-                        for k, m in enumerate(members):
-                            rows = m.env.rows
-                            r, d, t = (v[rows].to(self.device) for v in (rewards, dones, timeouts))
-                            m.alg.process_env_step(r, d, t)
-                            m._stats.add(r, d, _block_info(info, rows))
-                            obs[k] = m.policy.obs_normalizer(next_obs[rows].to(self.device))
-                    # 2. each member's GAE returns, bootstrapped with its V(obs after the last step)
-                    for k, m in enumerate(members):
-                        m.alg.compute_returns(obs[k])
-                _synchronize(self.device)
-                t1 = time.perf_counter()
-
-                # 3. each member's PPO update on its own block's samples
-                for k, m in enumerate(members):
-                    t_update = time.perf_counter()
-                    losses = m.alg.update()
-                    _synchronize(self.device)
-                    m.iteration = it + 1
-                    scalars = m._log(it, losses, collection_s=(t1 - t0) / K,
-                                     learning_s=time.perf_counter() - t_update)
-                    m._get_writer().add_scalar("Perf/concurrent_collection_s", t1 - t0, it)
-                    histories[k].append({"iteration": float(it), **scalars,
-                                         "Perf/concurrent_collection_s": t1 - t0})
-                progress.set_postfix(collect=f"{t1 - t0:.2f}s", learn=f"{time.perf_counter() - t1:.2f}s")
-                requested = interrupt.requested
-                last = it == start + num_iterations - 1
-                if it % members[0].cfg.runner.save_interval == 0 or last or requested:
-                    for m in members:
-                        m.save()
-                if requested:
-                    for m in members:
-                        m._get_writer().flush()
-                    tqdm.write(f"interrupted: saved iteration {it} of all {K} members")
-                    raise KeyboardInterrupt
+    def collect(self) -> None:
+        """``num_steps_per_env`` steps of all ``K x N`` worlds, then each member's GAE returns."""
+        members, obs, actions = self.members, self._obs, self._actions
         for m in members:
-            m._get_writer().flush()
-        return histories
+            m.episode_stats.reset_iteration()
+        # this iteration's networks of all members, stacked (they change only in the update)
+        actors = StackedMLP([m.policy.actor for m in members])
+        critics = StackedMLP([m.policy.critic for m in members])
+        with torch.inference_mode():
+            for _ in range(members[0].cfg.ppo.num_steps_per_env):
+                x = torch.stack(obs)  # (K, N, num_obs)
+                means, values = actors(x), critics(x).squeeze(-1)  # (K, N, A), (K, N)
+                for k, m in enumerate(members):
+                    value = m.policy.denormalize_values(values[k])  # reward units
+                    actions[m.env.rows] = m.alg.act_from(obs[k], means[k], value)
+                next_obs, rewards, dones, timeouts, info = self.env.step(actions.to(self.env.device))
+                for k, m in enumerate(members):
+                    rows = m.env.rows
+                    obs[k] = m.record_step(next_obs[rows], rewards[rows], dones[rows], timeouts[rows],
+                                           _block_info(info, rows))
+            # each member's returns, bootstrapped with its V(obs after the last step)
+            for k, m in enumerate(members):
+                m.alg.compute_returns(obs[k])
+
+    def update(self, it: int, collection_s: float) -> list[dict[str, float]]:
+        """Each member's PPO update on its own block's samples; a member is charged ``1/K`` of the
+        shared collection (``Perf/collection_s``) and logs the whole (``Perf/concurrent_collection_s``)."""
+        shared = {"Perf/concurrent_collection_s": collection_s}
+        return [m.update(it, collection_s / self.num_members, shared) for m in self.members]
+
+    def progress_postfix(self, record: list[dict[str, float]]) -> dict[str, str]:
+        learning_s = sum(r["Perf/learning_s"] for r in record)
+        return {"collect": f"{record[0]['Perf/concurrent_collection_s']:.2f}s", "learn": f"{learning_s:.2f}s"}
+
+    def save(self) -> list[Path]:
+        """Every member's checkpoint of the last completed iteration."""
+        return [m.save() for m in self.members]
+
+    def flush(self) -> None:
+        for m in self.members:
+            m.flush()
 
     def close(self) -> None:
         for m in self.members:

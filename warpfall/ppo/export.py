@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from warpfall.ppo.runner import load_policy
+from warpfall.ppo.checkpoint import load_policy
 
 ONNX_INPUT = "obs"
 ONNX_OUTPUT = "actions"

@@ -1,4 +1,5 @@
-"""On-policy training loop, TensorBoard logging and checkpoints.
+"""On-policy training of one policy: the steps of the loop (:mod:`warpfall.ppo.loop`), TensorBoard
+logging and checkpoints.
 
 Iterations are numbered from 0. ``model_<it>.pt`` holds the state *after* iteration ``it``; it is
 written every ``save_interval`` iterations (``it % save_interval == 0``), after the last iteration
@@ -6,25 +7,17 @@ of :meth:`OnPolicyRunner.learn`, and when training is interrupted with Ctrl-C / 
 run continues with iteration ``it + 1`` and TensorBoard curves continue from there (``purge_step``
 drops events a crashed run wrote past the checkpoint).
 
-SIGINT handling: the first Ctrl-C lets the running iteration finish, writes a checkpoint and then
-raises ``KeyboardInterrupt``; a second Ctrl-C aborts at once without a checkpoint.
-
-Data-parallel (``data_parallel=True`` under ``torch.distributed``, see :mod:`warpfall.distributed`):
-PPO averages gradients and KL over the ranks; only rank 0 writes TensorBoard events and checkpoints;
-ranks above 0 draw their action noise from ``seed + rank * RANK_SEED_STRIDE``; ``Perf/steps_per_s``
-counts the samples of all ranks; an interrupt on one rank stops every rank after the same
-iteration. A resumed data-parallel run restarts every rank's episodes (no env state is restored),
-so that all ranks make the same sequence of collective calls.
+Data-parallel (``data_parallel=`` a :class:`~warpfall.ppo.parallel.Collective`): PPO averages
+gradients and KL over the ranks; only rank 0 writes TensorBoard events and checkpoints; ranks above
+0 draw their action noise from ``seed + rank * RANK_SEED_STRIDE``; ``Perf/steps_per_s`` counts the
+samples of all ranks; an interrupt on one rank stops every rank after the same iteration. A resumed
+data-parallel run restarts every rank's episodes (no env state is restored), so that all ranks make
+the same sequence of collective calls.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
-import re
-import signal
-import tempfile
-import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -32,36 +25,25 @@ from typing import Any
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
-from warpfall import distributed  # data-parallel (issue 7)
 from warpfall.ppo.algorithm import PPO
+from warpfall.ppo.checkpoint import (
+    CheckpointError,
+    atomic_torch_save,
+    find_latest_checkpoint,
+    read_checkpoint,
+)
 from warpfall.ppo.config import TrainConfig
-from warpfall.ppo.model import ActorCritic, DeterministicPolicy
+from warpfall.ppo.loop import IterationLoop, synchronize
+from warpfall.ppo.model import ActorCritic
+from warpfall.ppo.parallel import RANK_SEED_STRIDE, Collective, as_collective
 from warpfall.ppo.seeding import get_rng_state, seed_everything, set_rng_state
 from warpfall.ppo.vecenv import VecEnv
-
-CHECKPOINT_PATTERN = re.compile(r"model_(\d+)\.pt")
-_REQUIRED_KEYS = (
-    "iteration",
-    "num_obs",
-    "num_actions",
-    "num_envs",
-    "config",
-    "model_state_dict",
-    "optimizer_state_dict",
-    "learning_rate",
-    "rng_state",
-)
 
 ExtraLog = Callable[["OnPolicyRunner", int, "Mapping[str, float]"], "Mapping[str, float] | None"]
 
 
-class CheckpointError(RuntimeError):
-    """A checkpoint cannot be used: unreadable, incomplete, or made for a different env / network."""
-
-
-class OnPolicyRunner:
+class OnPolicyRunner(IterationLoop):
     """Trains an :class:`ActorCritic` with :class:`PPO` on a :class:`VecEnv`.
 
     Args:
@@ -73,8 +55,9 @@ class OnPolicyRunner:
         extra_log: optional ``callback(runner, iteration, scalars) -> {name: value}`` called after
             each iteration with that iteration's scalars (losses, ``Episode/*``, ...); the scalars
             it returns are written to TensorBoard and the returned history too.
-        data_parallel: train as one rank of a data-parallel ``torch.distributed`` group (see the
-            module docstring); ignored without a process group.
+        data_parallel: train as one rank of a data-parallel group (see the module docstring): a
+            :class:`~warpfall.ppo.parallel.Collective`, or ``True`` for the ``torch.distributed``
+            group (ignored without one). Default: a single process.
     """
 
     def __init__(
@@ -84,7 +67,7 @@ class OnPolicyRunner:
         run_dir: str | os.PathLike[str] | None = None,
         device: str | torch.device | None = None,
         extra_log: ExtraLog | None = None,
-        data_parallel: bool = False,
+        data_parallel: bool | Collective = False,
     ) -> None:
         self.env = env
         self.cfg = cfg or TrainConfig()
@@ -97,85 +80,79 @@ class OnPolicyRunner:
         self.extra_log = extra_log
         seed_everything(self.cfg.runner.seed)
         self.policy = ActorCritic(env.num_obs, env.num_actions, self.cfg.policy).to(self.device)
-        self.alg = PPO(self.policy, self.cfg.ppo, env.num_envs, self.device, data_parallel=data_parallel)
-        # --- data-parallel (issue 7): rank, world size, per-rank action noise
-        self.rank = torch.distributed.get_rank() if self.alg.data_parallel else 0
-        self.world_size = torch.distributed.get_world_size() if self.alg.data_parallel else 1
-        self.is_main = self.rank == 0
+        self.collective = as_collective(data_parallel)
+        self.alg = PPO(self.policy, self.cfg.ppo, env.num_envs, self.device, data_parallel=self.collective)
+        self.rank, self.world_size = self.collective.rank, self.collective.world_size
+        self.is_main = self.rank == 0  # writes the events and checkpoints
         self._decorrelate_rng(self.cfg.runner.seed)
-        # --- end data-parallel
         self.iteration = 0  # index of the next iteration to run
         self._obs: torch.Tensor | None = None  # normalised observation carried across iterations
-        self._stats = _EpisodeStats(env.num_envs, self.device)
-        self._writer: SummaryWriter | None = None
+        self.episode_stats = EpisodeStats(env.num_envs, self.device)
+        self._writer: SummaryWriter | NullWriter | None = None
         self._purge_step: int | None = None
 
-    # ------------------------------------------------------------------ training loop
-    def learn(self, num_iterations: int | None = None) -> list[dict[str, float]]:
-        """Run ``num_iterations`` more iterations (default: up to ``cfg.runner.max_iterations``).
+    @property
+    def save_interval(self) -> int:
+        return self.cfg.runner.save_interval
 
-        Returns:
-            One dict of logged scalars per iteration (the TensorBoard values, plus ``iteration``).
-        """
-        start = self.iteration
-        stop = start + num_iterations if num_iterations is not None else self.cfg.runner.max_iterations
-        num_steps = self.cfg.ppo.num_steps_per_env
-        writer = self._get_writer()
-        history: list[dict[str, float]] = []
+    @property
+    def max_iterations(self) -> int:
+        return self.cfg.runner.max_iterations
+
+    # ------------------------------------------------------------------ the steps of an iteration
+    def start_learning(self) -> None:
         self.policy.train()
+        self.get_writer()
         if self._obs is None:
             with torch.inference_mode():
                 self._obs = self.policy.obs_normalizer(self.env.reset().to(self.device))
+
+    def collect(self) -> None:
+        """``num_steps_per_env`` transitions from every env with the current policy, then GAE returns."""
+        self.episode_stats.reset_iteration()
         obs = self._obs
+        with torch.inference_mode():
+            for _ in range(self.cfg.ppo.num_steps_per_env):
+                actions = self.alg.act(obs)
+                next_obs, rewards, dones, timeouts, info = self.env.step(actions.to(self.env.device))
+                obs = self.record_step(next_obs, rewards, dones, timeouts, info)
+            # returns bootstrapped with V(obs after the last step)
+            self.alg.compute_returns(obs)
+        self._obs = obs
 
-        with _DeferredInterrupt() as interrupt, tqdm(range(start, stop), desc="PPO", unit="it",
-                                                      disable=not self.is_main) as progress:
-            for it in progress:
-                t0 = time.perf_counter()
-                self._stats.reset_iteration()
+    def record_step(self, next_obs: torch.Tensor, rewards: torch.Tensor, dones: torch.Tensor,
+                    timeouts: torch.Tensor, info: Mapping[str, Any]) -> torch.Tensor:
+        """Store the env's answer to the last :meth:`PPO.act` (``(N, ...)`` tensors, ``info`` as in
+        :class:`VecEnv`) and return the normalised next observation."""
+        rewards, dones, timeouts = (x.to(self.device) for x in (rewards, dones, timeouts))
+        self.alg.process_env_step(rewards, dones, timeouts)
+        self.episode_stats.add(rewards, dones, info)
+        return self.policy.obs_normalizer(next_obs.to(self.device))
 
-                # 1. collect num_steps transitions from every env with the current policy
-                with torch.inference_mode():
-                    for _ in range(num_steps):
-                        actions = self.alg.act(obs)
-                        next_obs, rewards, dones, timeouts, info = self.env.step(actions.to(self.env.device))
-                        rewards, dones, timeouts = (x.to(self.device) for x in (rewards, dones, timeouts))
-                        self.alg.process_env_step(rewards, dones, timeouts)
-                        self._stats.add(rewards, dones, info)
-                        obs = self.policy.obs_normalizer(next_obs.to(self.device))
-                    # 2. GAE returns, bootstrapped with V(obs after the last step)
-                    self.alg.compute_returns(obs)
-                self._obs = obs
-                _synchronize(self.device)
-                t1 = time.perf_counter()
+    def update(self, it: int, collection_s: float,
+               extra_scalars: Mapping[str, float] | None = None) -> dict[str, float]:
+        """The PPO update; logs iteration ``it`` (with ``extra_scalars``) and returns the logged
+        scalars with ``iteration``."""
+        t0 = time.perf_counter()
+        losses = self.alg.update()
+        synchronize(self.device)
+        self.iteration = it + 1
+        scalars = self.log(it, losses, collection_s, time.perf_counter() - t0, extra_scalars)
+        return {"iteration": float(it), **scalars}
 
-                # 3. PPO update
-                losses = self.alg.update()
-                _synchronize(self.device)
-                t2 = time.perf_counter()
-                self.iteration = it + 1
+    def progress_postfix(self, record: Mapping[str, float]) -> dict[str, str]:
+        return {"ret": f"{record.get('Train/mean_episode_return', float('nan')):.3g}",
+                "kl": f"{record['Policy/kl']:.2g}"}
 
-                scalars = self._log(it, losses, collection_s=t1 - t0, learning_s=t2 - t1)
-                history.append({"iteration": float(it), **scalars})
-                progress.set_postfix(
-                    ret=f"{scalars.get('Train/mean_episode_return', float('nan')):.3g}",
-                    kl=f"{losses['kl']:.2g}",
-                )
-                requested = interrupt.requested
-                if self.alg.data_parallel:  # every rank stops after the same iteration
-                    requested = distributed.any_rank(requested, self.device)
-                if it % self.cfg.runner.save_interval == 0 or it == stop - 1 or requested:
-                    self.save()
-                if requested:
-                    writer.flush()
-                    tqdm.write(f"interrupted: saved {self._checkpoint_path(it)}")
-                    raise KeyboardInterrupt
-        writer.flush()
-        return history
+    def should_stop(self, interrupted: bool) -> bool:
+        return self.collective.any(interrupted, self.device)  # every rank stops after the same iteration
 
-    def _log(
-        self, it: int, losses: Mapping[str, float], collection_s: float, learning_s: float
-    ) -> dict[str, float]:
+    def flush(self) -> None:
+        self.get_writer().flush()
+
+    # ------------------------------------------------------------------ logging
+    def log(self, it: int, losses: Mapping[str, float], collection_s: float, learning_s: float,
+            extra_scalars: Mapping[str, float] | None = None) -> dict[str, float]:
         """Write this iteration's scalars to TensorBoard and return them (one sync for the stats)."""
         num_samples = self.cfg.ppo.batch_size(self.env.num_envs) * self.world_size  # all ranks' samples
         scalars = {
@@ -189,21 +166,23 @@ class OnPolicyRunner:
             "Policy/mean_std": self.policy.std.mean().item(),
             "Policy/mean_abs_mu": losses["mean_abs_mu"],
             "Critic/explained_variance": losses["explained_variance"],
-            **self._stats.summary(),
+            **self.episode_stats.summary(),
             "Perf/steps_per_s": num_samples / (collection_s + learning_s),
             "Perf/collection_s": collection_s,
             "Perf/learning_s": learning_s,
         }
         if self.extra_log is not None:
             scalars.update(self.extra_log(self, it, scalars) or {})
-        writer = self._get_writer()
+        scalars.update(extra_scalars or {})
+        writer = self.get_writer()
         for name, value in scalars.items():
             writer.add_scalar(name, value, it)
         return scalars
 
-    def _get_writer(self) -> SummaryWriter:
-        if self._writer is None and not self.is_main:  # data-parallel: only rank 0 writes events
-            self._writer = _NullWriter()
+    def get_writer(self) -> SummaryWriter | NullWriter:
+        """The TensorBoard writer of ``run_dir``, opened on first use (data-parallel: rank 0 only)."""
+        if self._writer is None and not self.is_main:
+            self._writer = NullWriter()
         if self._writer is None:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             self._writer = SummaryWriter(log_dir=str(self.run_dir), purge_step=self._purge_step)
@@ -240,11 +219,11 @@ class OnPolicyRunner:
             state["env_state"] = self.env.state_dict()
             state["runner_state"] = {
                 "obs": self._obs.clone(),
-                "episode_return": self._stats.episode_return.clone(),
-                "episode_length": self._stats.episode_length.clone(),
+                "episode_return": self.episode_stats.episode_return.clone(),
+                "episode_length": self.episode_stats.episode_length.clone(),
             }
         path = self._checkpoint_path(self.iteration - 1)
-        _atomic_torch_save(state, path)
+        atomic_torch_save(state, path)
         return path
 
     def load(self, path: str | os.PathLike[str]) -> None:
@@ -276,7 +255,7 @@ class OnPolicyRunner:
         set_rng_state(ckpt["rng_state"])
         self.iteration = int(ckpt["iteration"]) + 1
         self._decorrelate_rng(self.cfg.runner.seed + self.iteration)  # data-parallel ranks > 0
-        self._stats = _EpisodeStats(self.env.num_envs, self.device)
+        self.episode_stats = EpisodeStats(self.env.num_envs, self.device)
         self._obs = None
         if (
             "env_state" in ckpt
@@ -287,15 +266,15 @@ class OnPolicyRunner:
             self.env.load_state_dict(ckpt["env_state"])
             runner_state = ckpt["runner_state"]
             self._obs = runner_state["obs"].to(self.device)
-            self._stats.episode_return.copy_(runner_state["episode_return"])
-            self._stats.episode_length.copy_(runner_state["episode_length"])
+            self.episode_stats.episode_return.copy_(runner_state["episode_return"])
+            self.episode_stats.episode_length.copy_(runner_state["episode_length"])
         self.close()
         self._purge_step = self.iteration
 
     def _decorrelate_rng(self, seed: int) -> None:
         """Data-parallel ranks > 0: reseed the global RNGs (action noise) with a rank-specific seed."""
         if self.rank > 0:
-            seed_everything(seed + self.rank * distributed.RANK_SEED_STRIDE)
+            seed_everything(seed + self.rank * RANK_SEED_STRIDE)
 
     def resume(self, run_dir: str | os.PathLike[str] | None = None) -> Path:
         """Load the latest ``model_<it>.pt`` of ``run_dir`` (default: this runner's) and return its path."""
@@ -304,79 +283,8 @@ class OnPolicyRunner:
         return path
 
 
-# ---------------------------------------------------------------------- checkpoint files
-def find_latest_checkpoint(run_dir: str | os.PathLike[str]) -> Path:
-    """The ``model_<it>.pt`` with the largest ``it`` in ``run_dir`` (temporary files are ignored)."""
-    run_dir = Path(run_dir)
-    found = [
-        (int(m.group(1)), p)
-        for p in (run_dir.iterdir() if run_dir.is_dir() else [])
-        if (m := CHECKPOINT_PATTERN.fullmatch(p.name))
-    ]
-    if not found:
-        raise CheckpointError(
-            f"no model_<iteration>.pt in {run_dir}; start a fresh run or pass the run folder"
-        )
-    return max(found)[1]
-
-
-def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Load a checkpoint dict on the CPU and check that it has every required key."""
-    path = Path(path)
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise CheckpointError(
-            f"{path}: cannot be read as a checkpoint ({type(e).__name__}); the file is truncated or corrupt. "
-            f"Delete it to resume from the previous checkpoint."
-        ) from e
-    if not isinstance(ckpt, dict):
-        raise CheckpointError(f"{path}: expected a checkpoint dict, found {type(ckpt).__name__}")
-    missing = [key for key in _REQUIRED_KEYS if key not in ckpt]
-    if missing:
-        raise CheckpointError(
-            f"{path}: missing keys {missing} (found {sorted(ckpt)}); it was not written by "
-            f"OnPolicyRunner.save(). Delete it or pass another checkpoint."
-        )
-    return ckpt
-
-
-def load_policy(path: str | os.PathLike[str], device: str | torch.device = "cpu") -> DeterministicPolicy:
-    """Deterministic actor (normaliser + Gaussian mean) from a checkpoint, in eval mode on ``device``."""
-    ckpt = read_checkpoint(path)
-    try:
-        cfg = TrainConfig.from_dict(ckpt["config"])
-        policy = ActorCritic(ckpt["num_obs"], ckpt["num_actions"], cfg.policy)
-        policy.load_state_dict(ckpt["model_state_dict"])
-    except (RuntimeError, ValueError, TypeError) as e:
-        raise CheckpointError(f"{path}: config and weights do not fit together: {e}") from e
-    return policy.deterministic().to(device)
-
-
-def _atomic_torch_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to a temporary file in the same folder, fsync, then ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    if hasattr(os, "O_DIRECTORY"):
-        dir_fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-
-
 # ---------------------------------------------------------------------- helpers
-class _NullWriter:
+class NullWriter:
     """Stands in for the ``SummaryWriter`` on data-parallel ranks other than 0."""
 
     def add_scalar(self, *args: Any, **kwargs: Any) -> None:
@@ -389,12 +297,7 @@ class _NullWriter:
         pass
 
 
-def _synchronize(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
-class _EpisodeStats:
+class EpisodeStats:
     """Per-iteration sums kept on the device; :meth:`summary` syncs once.
 
     ``episode_return`` / ``episode_length`` ``(N,)`` run across iterations (per world).
@@ -464,27 +367,3 @@ class _EpisodeStats:
         for name, total in zip(self._term_sums, term_values, strict=True):
             out[f"Reward/{name}"] = total / num_samples
         return out
-
-
-class _DeferredInterrupt:
-    """Within the block, the first SIGINT sets ``requested``; a second one raises ``KeyboardInterrupt``.
-
-    Only active in the main thread (the only one that receives signals).
-    """
-
-    def __enter__(self) -> _DeferredInterrupt:
-        self.requested = False
-        self._previous = None
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def _handle(self, signum: int, frame: object) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        tqdm.write("SIGINT: finishing this iteration and saving a checkpoint (Ctrl-C again to abort)")
-
-    def __exit__(self, *exc_info: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)

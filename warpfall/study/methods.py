@@ -23,8 +23,8 @@ from torch import nn
 
 from warpfall.ppo import CheckpointError, DeterministicPolicy, TrainConfig
 from warpfall.ppo.batched import StackedMLP
+from warpfall.ppo.checkpoint import atomic_torch_save, load_policy, read_checkpoint
 from warpfall.ppo.model import EmpiricalNormalization, mlp
-from warpfall.ppo.runner import _atomic_torch_save, load_policy, read_checkpoint
 
 POLICY_FORMAT = "warpfall-policy"
 
@@ -35,7 +35,7 @@ def save_policy_file(checkpoint: str | os.PathLike[str], out: str | os.PathLike[
     state = ckpt["model_state_dict"]
     keep = {k: v for k, v in state.items() if k.startswith(("actor.", "obs_normalizer."))}
     out = Path(out)
-    _atomic_torch_save(
+    atomic_torch_save(
         {
             "format": POLICY_FORMAT,
             "actor_state_dict": keep,

@@ -56,6 +56,7 @@ from typing import Any
 from warpfall import distributed
 from warpfall.ppo import (
     OnPolicyRunner,
+    TorchDistributed,
     TrainConfig,
     find_latest_checkpoint,
     read_checkpoint,
@@ -379,7 +380,7 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
                             settle_iterations(env_cfg, train_cfg.ppo.num_steps_per_env))
     extra_log = curriculum_callback(env, args.run_dir, curriculum, dp) if args.mode == "curriculum" else None
     runner = OnPolicyRunner(env, train_cfg, run_dir=args.run_dir, device=env.device, extra_log=extra_log,
-                            data_parallel=dp)
+                            data_parallel=TorchDistributed() if dp else False)  # the group of train()
     if last_iteration(args.run_dir) >= 0:
         log(f"resuming from {runner.resume(args.run_dir)}")
         env.cfg.seed = args.seed + runner.iteration + seed_offset  # new episodes, not a replay

@@ -13,7 +13,7 @@ from warpfall.ppo import (
     TrainConfig,
     export_checkpoint,
 )
-from warpfall.ppo.runner import CHECKPOINT_PATTERN
+from warpfall.ppo.checkpoint import CHECKPOINT_PATTERN
 from warpfall.provenance import provenance
 from warpfall.sim import robot
 from warpfall.sim.env import (

@@ -1,4 +1,4 @@
-"""A small vectorised continuous-control task for testing the PPO trainer on a CPU.
+"""A small vectorised continuous-control task for the PPO tests (CPU, no simulator).
 
 :class:`PointMassEnv`: ``num_envs`` independent 2-D point masses, each to be driven to its own
 random target. It implements :class:`warpfall.ppo.vecenv.VecEnv` (and the optional
