@@ -38,14 +38,13 @@ class PolicyConfig:
     """Actor-critic network settings.
 
     ``max_noise_std`` bounds the action noise σ (normalised action units): after each optimiser step
-    ``log σ ← min(log σ, log σ_max)``. The env clips actions to ±1, so a σ above the action range only
-    saturates them; the reward then hardly depends on σ and an entropy bonus grows it without end.
-    ``None``: no bound, which is what a config saved before the bound existed (no such key) reads
-    as, so that its run resumes as it was.
+    ``log σ ← min(log σ, log σ_max)``, since the env clips actions to ±1 and a larger σ only
+    saturates them. ``None``: no bound.
 
     ``value_normalization``: the critic predicts value targets normalised by their running mean and
-    standard deviation (rl_games' ``normalize_value``). The returns here are O(10^2); an
-    unnormalised critic with a clipped value loss moves ~0.2 per iteration towards them.
+    standard deviation (rl_games' ``normalize_value``), so that it can follow returns of O(10²).
+
+    docs/LEARNING.md ("The fixes") tells how both came in.
     """
 
     hidden_dims: tuple[int, ...] = (512, 256, 128)
@@ -76,7 +75,7 @@ class PPOConfig:
     ``bounds_loss_coef`` weighs rl_games' bounds loss ``Σ_i relu(|μ_i| − bounds_soft_limit)²``, which
     keeps the mean action inside the range the env does not clip. ``lr_update`` is when the adaptive
     schedule acts on the KL: after every ``"mini_batch"`` (rsl_rl) or once per ``"epoch"`` on its mean
-    KL (rl_games' standard schedule), 5 instead of 30 steps of x/÷1.5 per iteration.
+    KL (rl_games' standard schedule).
     """
 
     num_steps_per_env: int = 24
