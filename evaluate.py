@@ -18,38 +18,13 @@ same for ``table_iii``. ``--replot-heatmap`` redraws ``<stem>_delta_heatmap.png`
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
 from warpfall import paths
-from warpfall.io import check_writable_dir
-from warpfall.ppo import CheckpointError
-from warpfall.provenance import git_commit, provenance
-from warpfall.sim import robot
-from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import resolve_device
-from warpfall.sim.poses import PoseError
-from warpfall.sim.scenarios import pose_grid
-from warpfall.study.clustering import ClusteringFileError, load_clustering
-from warpfall.study.evaluation import (
-    PAPER_METHODS,
-    Method,
-    evaluate_methods,
-    fault_note,
-    load_method,
-    replot_delta_heatmap,
-    single_method,
-    write_outputs,
-)
-from warpfall.study.metrics import format_table
 
 RESULTS = paths.RESULTS
 POLICIES = paths.POLICIES
-TABLE_III_SIZES = ("large", "medium", "small")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -75,121 +50,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
-def table_iv_methods(args, device, clustering) -> list[Method]:
-    if args.method:
-        out = []
-        for spec in args.method:
-            if "=" not in spec:
-                raise ValueError(f"--method takes NAME=PATH, got {spec!r}")
-            name, path = spec.split("=", 1)
-            out.append(load_method(name, Path(path), device, clustering))
-        return out
-    out = []
-    for name, rel in PAPER_METHODS:
-        p = args.policies / rel
-        if p.exists():
-            out.append(load_method(name, p, device, clustering))
-        else:
-            print(f"note: no {p}, skipping '{name}'", file=sys.stderr)
-    if not out:
-        raise FileNotFoundError(f"no policies found under {args.policies}; train them with train.py "
-                                "(see README) or name actors with --method NAME=PATH")
-    return out
-
-
-def warn_faults(result: dict) -> None:
-    """Episodes the simulator lost (non-finite state), on stderr; they are also in the meta file."""
-    note = fault_note(result)
-    if note:
-        print("warning: simulation faults\n" + note, file=sys.stderr)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    try:
-        if args.replot_heatmap:
-            grid, commit = pose_grid(), git_commit()  # before the first figure changes the checkout
-            for csv in args.replot_heatmap:
-                print(f"evaluate: wrote {replot_delta_heatmap(csv, grid, commit)}", file=sys.stderr)
-            return 0
-        device = resolve_device(args.device)
-        cpu = device == "cpu"
-        episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
-        if episodes <= 0:
-            raise ValueError(f"--episodes must be a positive integer, got {episodes}")
-        small = cpu and args.episodes is None and args.poses is None
-        if small:
-            print("no CUDA device: a small CPU evaluation, every 5th pose x 1 episode, into results/cpu/ "
-                  "(the paper: 625 poses x 20 episodes; pass --episodes and --poses to insist)",
-                  file=sys.stderr)
-        if args.out is None:
-            args.out = RESULTS / "cpu" if cpu else RESULTS
-        if args.batch_worlds is not None and args.batch_worlds <= 0:
-            raise ValueError(f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
-                             "64 on the CPU, 12500 on a GPU)")
-        batch = args.batch_worlds or (64 if cpu else 12500)
-        check_writable_dir(args.out, "--out")  # before any simulation: results are never lost at the end
-        if args.json is not None:
-            check_writable_dir(args.json.parent, "--json")
-        grid = pose_grid()
-        clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)
-        cfg = EnvConfig(seed=args.seed)
-        t0 = time.perf_counter()
-        rows = {}
-        if args.all_poses:
-            if args.poses is not None:
-                ids = np.asarray(args.poses, np.int64)
-            else:
-                ids = np.arange(0, grid.num_poses, 5 if small else 1)
-            if ids.size == 0 or ids.min() < 0 or ids.max() >= grid.num_poses:
-                raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
-            methods = table_iv_methods(args, device, clustering)
-            result = evaluate_methods(methods, grid, ids, episodes, cfg, device, clustering, batch,
-                                      progress=not args.no_progress)
-            meta = provenance(device, episodes=episodes, seed=args.seed, poses=int(ids.size),
-                              wall_s=round(time.perf_counter() - t0, 1), model_id=robot.model_id())
-            write_outputs(args.out, "table_iv", grid, result, "iv", meta)
-            warn_faults(result)
-            rows = {n: r["comparison"] for n, r in result["methods"].items()}
-            print(format_table(rows, kind="iv"))
-            print(f"evaluate: wrote {args.out / 'table_iv'}.{{md,csv,json,meta.json}}, table_iv_per_pose.csv "
-                  f"and table_iv_delta_heatmap.png in {args.out}", file=sys.stderr)
-        else:
-            for size in TABLE_III_SIZES:
-                k = clustering.chosen_sizes[size]
-                res = clustering.result(k)
-                c = res.highest_force_cluster
-                path = args.policies / "table_iii" / f"{size}.pt"
-                if not path.is_file():
-                    print(f"note: no {path} (train it with `python train.py --cluster {c} --k {k}`), "
-                          f"skipping '{size}'", file=sys.stderr)
-                    continue
-                method = single_method(size.capitalize(), path, device, clustering)
-                ids = clustering.poses_of(k, c)
-                result = evaluate_methods([method], grid, ids, episodes, cfg, device, clustering, batch,
-                                          progress=not args.no_progress)
-                rows[method.name] = result["methods"][method.name]["comparison"]
-                meta = provenance(device, episodes=episodes, seed=args.seed, k=k, cluster=int(c),
-                                  poses=int(len(ids)), model_id=robot.model_id())
-                write_outputs(args.out, f"table_iii_{size}", grid, result, "iii", meta)
-                warn_faults(result)
-            if not rows:
-                raise FileNotFoundError(f"no Table III policies under {args.policies / 'table_iii'}")
-            from warpfall.study.metrics import write_tables
+    from warpfall.study.tables import run  # after parsing: --help and flag errors answer at once
 
-            write_tables(rows, args.out / "table_iii", kind="iii")
-            print(format_table(rows, kind="iii"))
-            print(f"evaluate: wrote table_iii.{{md,csv,json}} and table_iii_<size>.* in {args.out}",
-                  file=sys.stderr)
-        if args.json is not None:
-            from warpfall.io import atomic_write_text
-
-            summary = {n: r.summary() for n, r in rows.items()}
-            atomic_write_text(args.json, json.dumps(summary, indent=2) + "\n")
-        return 0
-    except (ValueError, FileNotFoundError, ClusteringFileError, CheckpointError, PoseError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    return run(args)
 
 
 if __name__ == "__main__":

@@ -11,12 +11,8 @@ from typing import Any
 from tqdm import tqdm
 
 from warpfall import paths
-from warpfall.ppo import (
-    PPOConfig,
-)
-from warpfall.study.clustering import (
-    DEFAULT_CHOSEN_SIZES,
-)
+from warpfall.ppo.config import PPOConfig
+from warpfall.study.clustering.file import DEFAULT_CHOSEN_SIZES
 from warpfall.study.variants import DEFAULT as DEFAULT_VARIANT
 from warpfall.study.variants import check_variant
 
