@@ -37,9 +37,6 @@ from typing import Any, TypeVar
 import torch
 import torch.distributed as dist
 
-# rank r draws its action noise (warpfall.ppo) and simulates its worlds with seed + r * RANK_SEED_STRIDE
-from warpfall.ppo.parallel import RANK_SEED_STRIDE as RANK_SEED_STRIDE
-
 MEMBERS_TIMEOUT = timedelta(days=7)
 """How long a rank of ``--all-clusters`` waits at the final barrier for the slowest rank."""
 

@@ -63,6 +63,7 @@ from warpfall.ppo import (
     read_checkpoint,
 )
 from warpfall.ppo.concurrent import ConcurrentRunner
+from warpfall.ppo.parallel import RANK_SEED_STRIDE
 from warpfall.provenance import provenance
 from warpfall.sim import robot
 from warpfall.sim.config import WORLD_OPTIONS
@@ -371,7 +372,7 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
     if last_iteration(args.run_dir) == args.iterations - 1:
         log(f"{args.run_dir} has finished its {args.iterations} iterations")
         return distributed.run_on_main(finish, args, record)
-    seed_offset = info.rank * distributed.RANK_SEED_STRIDE  # 0 in a single process
+    seed_offset = info.rank * RANK_SEED_STRIDE  # 0 in a single process
     scenario, env_cfg = record["scenario"], env_config_from(record)
     env_cfg = dataclasses.replace(env_cfg, seed=env_cfg.seed + seed_offset)
     train_cfg = TrainConfig.from_dict(record["train"])
