@@ -45,7 +45,7 @@ case "$stage" in
 probe)
   mkdir -p runs/probe
   nvidia-smi -L
-  [ -f runs/probe/tests_done ] || { python -m pytest -q -x tests/test_kernels.py -k cuda 2>&1 | tail -2; touch runs/probe/tests_done; }; stamp "kernel tests"
+  [ -f runs/probe/tests_done ] || { python -m pytest -q -x tests/sim/test_kernels.py -k cuda 2>&1 | tail -2; touch runs/probe/tests_done; }; stamp "kernel tests"
   python scripts/make_freefall_reference.py --check --device cuda:0 2>&1 | tee runs/probe/freefall_check.md
   stamp "free-fall check"
   for gap in 0.1 0.0; do

@@ -4,7 +4,7 @@
     python scripts/make_freefall_reference.py --check --device cuda:0   # compare a device with it
 
 Run it only when the physics is meant to change (model, solver settings, damage kernels), and say
-so in the commit: tests/test_freefall_reference.py holds every other change to these numbers.
+so in the commit: tests/sim/test_freefall_reference.py holds every other change to these numbers.
 """
 
 import argparse

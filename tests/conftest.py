@@ -9,7 +9,7 @@ import warp as wp
 from warpfall.media.render import use_headless_gl
 from warpfall.sim.env import init_warp
 
-use_headless_gl()  # MUJOCO_GL before any test imports MuJoCo (tests/test_video.py renders)
+use_headless_gl()  # MUJOCO_GL before any test imports MuJoCo (tests/media/test_video.py renders)
 init_warp()  # quiet, before the kernel tests launch anything
 
 

@@ -2,7 +2,7 @@
 
 K learners in one env of K x N worlds must behave as K trainings of their own: one member alone
 reproduces OnPolicyRunner, each member starts from its own seed's weights, uses only its block's
-samples, and every member learns the task as a lone training does (tests/test_ppo_learns.py).
+samples, and every member learns the task as a lone training does (tests/ppo/test_ppo_learns.py).
 """
 
 import math
@@ -101,7 +101,7 @@ def test_every_member_learns_the_task(tmp_path):
     for history in histories:
         returns = [h.get("Train/mean_episode_return", math.nan) for h in history]
         final = sum(returns[-5:]) / 5
-        assert final > -15.0, returns  # tests/test_ppo_learns.py's threshold for a lone run
+        assert final > -15.0, returns  # tests/ppo/test_ppo_learns.py's threshold for a lone run
         assert history[-1]["Perf/concurrent_collection_s"] > 0
     # different seeds, different policies
     w = [m.policy.actor[0].weight for m in conc.members]

@@ -1,23 +1,18 @@
-"""scripts/make_report.py: the ten-iteration means its noise-bound tables and plot are read from."""
+"""warpfall.study.report (scripts/make_report.py): the report, its means and its figures."""
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
-import sys
-from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "make_report.py"
+from warpfall import paths
+from warpfall.study import report
 
 
 @pytest.fixture(scope="module")
 def make_report():
-    spec = importlib.util.spec_from_file_location("make_report", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return report
 
 
 def test_trailing_means_by_hand(make_report):
@@ -29,25 +24,23 @@ def test_trailing_means_by_hand(make_report):
     assert make_report.trailing_means({10: 1.0}, n=2) == {}
 
 
-def test_committed_report_is_what_the_script_makes_of_the_committed_results(make_report, tmp_path,
-                                                                          monkeypatch):
+def test_committed_report_is_what_the_script_makes_of_the_committed_results(make_report, tmp_path):
     """results/REPORT.md is regenerated, not edited: the script on the committed runs, results and
     policies (README: `python scripts/make_report.py --runs results/training_runs ...`) writes it
     again byte for byte."""
-    root = SCRIPT.parents[1]
+    root = paths.ROOT
     res = tmp_path / "results"  # the same folder name: the report names its files under it
     shutil.copytree(root / "results", res, ignore=shutil.ignore_patterns("videos"))
     (res / "REPORT.md").unlink()
-    monkeypatch.setattr(sys, "argv", ["make_report.py", "--runs", str(res / "training_runs"),
-                                      "--results", str(res), "--policies", str(root / "policies")])
-    make_report.main()
+    make_report.main(["--runs", str(res / "training_runs"), "--results", str(res),
+                      "--policies", str(root / "policies")])
     assert (res / "REPORT.md").read_text() == (root / "results" / "REPORT.md").read_text()
 
 
 def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
     """One column (Mcf above, return below) per method group of the committed runs, each with its
     own x range, and the curriculum's scenario switches as vertical lines named by scenario."""
-    runs = SCRIPT.parents[1] / "results" / "training_runs"
+    runs = paths.RESULTS / "training_runs"
     # curriculum.json: scenario 2 after iteration 47, 3 after 95, 4 after 143 (the 48-iteration maximum)
     assert make_report.curriculum_switches(runs / "curriculum") == [(48, 2), (96, 3), (144, 4)]
     groups = make_report.curve_groups(runs)

@@ -104,7 +104,7 @@ def test_interrupted_output_set_is_detected(tmp_path):
 
 
 def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypatch):
-    """The env ends a world whose state went non-finite with NaN statistics (tests/test_faults.py);
+    """The env ends a world whose state went non-finite with NaN statistics (tests/study/test_faults.py);
     the evaluation averages the pose over its other episodes and lists the faulted one."""
     import warpfall.study.evaluation as evaluation
 
