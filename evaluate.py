@@ -32,10 +32,20 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     what = ap.add_mutually_exclusive_group(required=True)
     what.add_argument("--all-poses", action="store_true", help="Table IV: every method on all 625 poses")
     what.add_argument("--cluster-groups", action="store_true", help="Table III: highest-force clusters")
-    what.add_argument("--replot-heatmap", type=Path, nargs="+", metavar="PER_POSE_CSV",
-                      help="redraw the ΔM heatmap beside each <stem>_per_pose.csv from it (no simulation)")
-    ap.add_argument("--method", action="append", default=[], metavar="NAME=PATH",
-                    help="evaluate this actor file / checkpoint / multi-policy folder instead of policies/")
+    what.add_argument(
+        "--replot-heatmap",
+        type=Path,
+        nargs="+",
+        metavar="PER_POSE_CSV",
+        help="redraw the ΔM heatmap beside each <stem>_per_pose.csv from it (no simulation)",
+    )
+    ap.add_argument(
+        "--method",
+        action="append",
+        default=[],
+        metavar="NAME=PATH",
+        help="evaluate this actor file / checkpoint / multi-policy folder instead of policies/",
+    )
     ap.add_argument("--policies", type=Path, default=POLICIES, help="folder of committed policies")
     ap.add_argument("--clustering", type=Path, default=RESULTS / "clusters.json")
     ap.add_argument("--episodes", type=int, default=None, help="episodes per pose (20; 1 on the CPU)")
@@ -43,8 +53,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
-    ap.add_argument("--out", type=Path, default=None,
-                    help="folder for the tables and figures (default results/, results/cpu/ on the CPU)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for the tables and figures (default results/, results/cpu/ on the CPU)",
+    )
     ap.add_argument("--json", type=Path, default=None, help="also write the table rows to this JSON file")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)

@@ -62,56 +62,116 @@ def main(argv: list[str] | None = None) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """Flags left out are absent from the namespace, so that --resume can tell what was given."""
     d = training.TrainArgs()
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 argument_default=argparse.SUPPRESS)
+    ap = argparse.ArgumentParser(
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        argument_default=argparse.SUPPRESS,
+    )
     method = ap.add_mutually_exclusive_group()
     method.add_argument("--cluster", type=int, metavar="K", help="train the policy of cluster K")
     method.add_argument("--all-clusters", action="store_true", help="train every cluster's policy")
     method.add_argument("--mode", choices=training.MODES[1:], help="a baseline method")
-    method.add_argument("--motivating", action="store_true", help="§IV-D's experiment: the single policy "
-                        "with 1 and with 4 randomised joints (single_j1, single_j4), "
-                        f"{training.MOTIVATING_ITERATIONS} iterations each, in one simulation of "
-                        "2 x num_envs worlds (runs/motivating, policies/motivating)")
-    ap.add_argument("--concurrent", action="store_true", help="with --all-clusters: train every member at "
-                    "once in one simulation of k x num_envs worlds (warpfall/ppo/concurrent.py)")
+    method.add_argument(
+        "--motivating",
+        action="store_true",
+        help="§IV-D's experiment: the single policy "
+        "with 1 and with 4 randomised joints (single_j1, single_j4), "
+        f"{training.MOTIVATING_ITERATIONS} iterations each, in one simulation of "
+        "2 x num_envs worlds (runs/motivating, policies/motivating)",
+    )
+    ap.add_argument(
+        "--concurrent",
+        action="store_true",
+        help="with --all-clusters: train every member at "
+        "once in one simulation of k x num_envs worlds (warpfall/ppo/concurrent.py)",
+    )
     ap.add_argument("--k", type=int, help="clustering size (default: the clustering's medium size, 12)")
-    ap.add_argument("--iterations", type=int, help="PPO iterations (default: "
-                    f"{training.CLUSTER_ITERATIONS} per cluster, {training.BASELINE_ITERATIONS} for a "
-                    "baseline); with --resume, the new total")
-    ap.add_argument("--num-envs", type=int, help=f"parallel worlds (default 4096; {training.CPU_NUM_ENVS} "
-                    "without CUDA)")
-    ap.add_argument("--mini-batch-size", type=int, help="PPO mini-batch in samples, a divisor of "
-                    "num_envs * 24 (default 16384 where it divides that, else a quarter of it: "
-                    f"{training.CPU_MINI_BATCH} for the CPU's {training.CPU_NUM_ENVS} envs)")
+    ap.add_argument(
+        "--iterations",
+        type=int,
+        help="PPO iterations (default: "
+        f"{training.CLUSTER_ITERATIONS} per cluster, {training.BASELINE_ITERATIONS} for a "
+        "baseline); with --resume, the new total",
+    )
+    ap.add_argument(
+        "--num-envs", type=int, help=f"parallel worlds (default 4096; {training.CPU_NUM_ENVS} without CUDA)"
+    )
+    ap.add_argument(
+        "--mini-batch-size",
+        type=int,
+        help="PPO mini-batch in samples, a divisor of "
+        "num_envs * 24 (default 16384 where it divides that, else a quarter of it: "
+        f"{training.CPU_MINI_BATCH} for the CPU's {training.CPU_NUM_ENVS} envs)",
+    )
     ap.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, help=f"seed (default {d.seed}; --all-clusters: seed + K)")
     ap.add_argument("--run-dir", type=Path, help="run directory (default runs/<method>)")
     ap.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue RUN_DIR with its stored config")
     ap.add_argument("--overwrite", action="store_true", help="replace the run in the run directory")
     ap.add_argument("--clustering", type=Path, help="clustering file (default results/clusters.json)")
-    ap.add_argument("--curriculum-threshold", type=float, metavar="N2", help="curriculum: next scenario "
-                    f"when the mean r_eb <= this [N^2] (default {training.CURRICULUM_THRESHOLD:.3g})")
-    ap.add_argument("--randomized-joints", type=int, metavar="N", help="--mode single: randomise only the "
-                    "first N of the 4 pose joints, the rest at 0 (default 4; §IV-D's experiment: 1)")
-    ap.add_argument("--curriculum-max-iterations", type=int, help="curriculum: iterations per scenario "
-                    f"at most (default {training.CURRICULUM_MAX_ITERATIONS})")
-    ap.add_argument("--max-learning-rate", type=float, metavar="LR", help="cap of the adaptive KL schedule's "
-                    f"Adam learning rate (default {d.max_learning_rate:g}, rsl_rl's; at least the initial "
-                    "1e-3)")
-    ap.add_argument("--variant", choices=list(VARIANTS),
-                    help="learning settings (warpfall/study/variants.py; "
-                    f"default {d.variant!r}: today's defaults; 'legacy': before the learning fixes)")
-    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), metavar="VARIANT",
-                    help="with --motivating: train these variants side by side (the learning ablation), "
-                    "in RUN_DIR/<variant>/single_j<N>")
-    ap.add_argument("--motivating-joints", nargs="+", type=int, choices=list(training.MOTIVATING_JOINTS),
-                    metavar="N", help="with --motivating: only these settings of the randomised joints "
-                    f"(default {' '.join(map(str, training.MOTIVATING_JOINTS))})")
-    ap.add_argument("--save-interval", type=int, metavar="N",
-                    help=f"checkpoint every N iterations (default {d.save_interval})")
-    ap.add_argument("--policy-out", type=Path, help="policy file (default RUN_DIR/policy_file.pt; a "
-                    "committed policies/<method>.pt is replaced only when named here); a folder with "
-                    "--all-clusters and --motivating (default RUN_DIR/policies)")
+    ap.add_argument(
+        "--curriculum-threshold",
+        type=float,
+        metavar="N2",
+        help="curriculum: next scenario "
+        f"when the mean r_eb <= this [N^2] (default {training.CURRICULUM_THRESHOLD:.3g})",
+    )
+    ap.add_argument(
+        "--randomized-joints",
+        type=int,
+        metavar="N",
+        help="--mode single: randomise only the "
+        "first N of the 4 pose joints, the rest at 0 (default 4; §IV-D's experiment: 1)",
+    )
+    ap.add_argument(
+        "--curriculum-max-iterations",
+        type=int,
+        help=f"curriculum: iterations per scenario at most (default {training.CURRICULUM_MAX_ITERATIONS})",
+    )
+    ap.add_argument(
+        "--max-learning-rate",
+        type=float,
+        metavar="LR",
+        help="cap of the adaptive KL schedule's "
+        f"Adam learning rate (default {d.max_learning_rate:g}, rsl_rl's; at least the initial "
+        "1e-3)",
+    )
+    ap.add_argument(
+        "--variant",
+        choices=list(VARIANTS),
+        help="learning settings (warpfall/study/variants.py; "
+        f"default {d.variant!r}: today's defaults; 'legacy': before the learning fixes)",
+    )
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        choices=list(VARIANTS),
+        metavar="VARIANT",
+        help="with --motivating: train these variants side by side (the learning ablation), "
+        "in RUN_DIR/<variant>/single_j<N>",
+    )
+    ap.add_argument(
+        "--motivating-joints",
+        nargs="+",
+        type=int,
+        choices=list(training.MOTIVATING_JOINTS),
+        metavar="N",
+        help="with --motivating: only these settings of the randomised joints "
+        f"(default {' '.join(map(str, training.MOTIVATING_JOINTS))})",
+    )
+    ap.add_argument(
+        "--save-interval",
+        type=int,
+        metavar="N",
+        help=f"checkpoint every N iterations (default {d.save_interval})",
+    )
+    ap.add_argument(
+        "--policy-out",
+        type=Path,
+        help="policy file (default RUN_DIR/policy_file.pt; a "
+        "committed policies/<method>.pt is replaced only when named here); a folder with "
+        "--all-clusters and --motivating (default RUN_DIR/policies)",
+    )
     return ap
 
 

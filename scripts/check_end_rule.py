@@ -64,8 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
     every = args.every if args.every is not None else (25 if cpu else 1)
     if episodes <= 0 or every <= 0:
-        print(f"error: --episodes and --every must be positive integers, got {episodes} and {every}",
-              file=sys.stderr)
+        print(
+            f"error: --episodes and --every must be positive integers, got {episodes} and {every}",
+            file=sys.stderr,
+        )
         return 2
     ids = np.arange(0, pose_grid().num_poses, every)
     cfg = EnvConfig(seed=args.seed)

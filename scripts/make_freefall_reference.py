@@ -29,8 +29,15 @@ TOLERANCES = {"impact_time": ("atol", 0.0051), "mcf": ("rtol", 0.02), "length": 
 
 
 def compute(device: str = "cpu") -> dict:
-    ep = run_fixed_episodes(pose_grid(), np.array(POSES), EPISODES, EnvConfig(seed=SEED), device,
-                            batch_worlds=len(POSES) * EPISODES, progress=False)
+    ep = run_fixed_episodes(
+        pose_grid(),
+        np.array(POSES),
+        EPISODES,
+        EnvConfig(seed=SEED),
+        device,
+        batch_worlds=len(POSES) * EPISODES,
+        progress=False,
+    )
     return {k: ep[k].tolist() for k in ("pose_id", "episode", *EPISODE_STATS)}
 
 
@@ -42,10 +49,12 @@ def check(device: str) -> bool:
     print("| pose | episode | impact body now / ref | impact time [s] now / ref | Mcf [N] now / ref |")
     print("|---:|---:|---|---|---|")
     for i in range(len(ref["pose_id"])):
-        print(f"| {ref['pose_id'][i]} | {ref['episode'][i]} | "
-              f"{now['impact_body'][i]} / {ref['impact_body'][i]} | "
-              f"{now['impact_time'][i]:.3f} / {ref['impact_time'][i]:.3f} | "
-              f"{now['mcf'][i]:.1f} / {ref['mcf'][i]:.1f} |")
+        print(
+            f"| {ref['pose_id'][i]} | {ref['episode'][i]} | "
+            f"{now['impact_body'][i]} / {ref['impact_body'][i]} | "
+            f"{now['impact_time'][i]:.3f} / {ref['impact_time'][i]:.3f} | "
+            f"{now['mcf'][i]:.1f} / {ref['mcf'][i]:.1f} |"
+        )
     for key, (kind, tol) in TOLERANCES.items():
         a, b = np.asarray(now[key]), np.asarray(ref[key])
         err = np.abs(a - b) / (np.abs(b) if kind == "rtol" else 1.0)

@@ -74,15 +74,19 @@ def main() -> None:
     wall = time.perf_counter() - t0
     kernel_s = sum(times.values())
     nacon = int(env.solver.mjw_data.nacon.numpy()[0])
-    print(f"{device} ({wp.get_device(device).name}), {W} worlds, {env.solver.mj_model.ngeom} geoms, "
-          f"contact gap {args.gap} m: {args.steps} control steps eager {wall:.3f} s, {kernel_s:.3f} s in "
-          f"kernels; {nacon / W:.1f} contact records per world")
+    print(
+        f"{device} ({wp.get_device(device).name}), {W} worlds, {env.solver.mj_model.ngeom} geoms, "
+        f"contact gap {args.gap} m: {args.steps} control steps eager {wall:.3f} s, {kernel_s:.3f} s in "
+        f"kernels; {nacon / W:.1f} contact records per world"
+    )
     print(f"{'share':>6} {'ms/substep':>10} {'launches/substep':>16}  kernel")
     for k, v in sorted(times.items(), key=lambda x: -x[1])[: args.top]:
         print(f"{100 * v / kernel_s:5.1f}% {1000 * v / substeps:10.4f} {counts[k] / substeps:16.2f}  {k}")
-    print(f"kernels per substep: {sum(counts.values()) / substeps:.0f} launches, "
-          f"{1000 * kernel_s / substeps:.3f} ms of kernel time = "
-          f"{W * substeps / kernel_s:,.0f} world-steps/s if launches cost nothing")
+    print(
+        f"kernels per substep: {sum(counts.values()) / substeps:.0f} launches, "
+        f"{1000 * kernel_s / substeps:.3f} ms of kernel time = "
+        f"{W * substeps / kernel_s:,.0f} world-steps/s if launches cost nothing"
+    )
     if cuda:
         graph_env = warm_env(use_graph=True)
         wp.synchronize_device(device)
@@ -91,8 +95,10 @@ def main() -> None:
             graph_env.step(a)
         wp.synchronize_device(device)
         g = time.perf_counter() - t0
-        print(f"as a CUDA graph: {1000 * g / substeps:.3f} ms per substep (all of step(): graph + "
-              f"episode kernels) = {W * substeps / g:,.0f} world-steps/s")
+        print(
+            f"as a CUDA graph: {1000 * g / substeps:.3f} ms per substep (all of step(): graph + "
+            f"episode kernels) = {W * substeps / g:,.0f} world-steps/s"
+        )
 
 
 if __name__ == "__main__":

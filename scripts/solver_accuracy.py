@@ -17,7 +17,10 @@ from warpfall.sim.scenarios import pose_grid
 from warpfall.study.episodes import run_fixed_episodes
 
 SETTINGS = (  # (iterations, line-search iterations, Jacobian)
-    (100, 50, None), (20, 10, None), (10, 5, None), (100, 50, "dense"),
+    (100, 50, None),
+    (20, 10, None),
+    (10, 5, None),
+    (100, 50, "dense"),
 )
 
 
@@ -35,9 +38,12 @@ def main() -> None:
         dt = time.perf_counter() - t
         ref = ep if ref is None else ref
         rel = np.abs(ep["mcf"] - ref["mcf"]) / ref["mcf"]
-        print(f"iterations {it:3d} ls {ls:2d} jacobian {jac or 'auto':6s}: {dt:6.1f} s, Mcf rel. change "
-              f"median {np.median(rel):.2e} max {rel.max():.2e}, impact body agrees "
-              f"{np.mean(ep['impact_body'] == ref['impact_body']):.2f}", flush=True)
+        print(
+            f"iterations {it:3d} ls {ls:2d} jacobian {jac or 'auto':6s}: {dt:6.1f} s, Mcf rel. change "
+            f"median {np.median(rel):.2e} max {rel.max():.2e}, impact body agrees "
+            f"{np.mean(ep['impact_body'] == ref['impact_body']):.2f}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -98,8 +98,10 @@ def dist_info(device: str | None = None) -> DistInfo:
         if wants_cuda:
             count = torch.cuda.device_count()
             if local_rank >= count:
-                raise ValueError(f"LOCAL_RANK={local_rank} but only {count} CUDA device(s): start at most "
-                                 f"{count} processes per node (torchrun --nproc-per-node {count})")
+                raise ValueError(
+                    f"LOCAL_RANK={local_rank} but only {count} CUDA device(s): start at most "
+                    f"{count} processes per node (torchrun --nproc-per-node {count})"
+                )
             device = f"cuda:{local_rank}"
         elif device is None:
             device = "cpu"
@@ -116,8 +118,9 @@ def init_distributed(device: str | None = None, timeout: timedelta | None = None
     if info.distributed and not dist.is_initialized():
         select_device(info)
         kwargs: dict[str, Any] = {} if timeout is None else {"timeout": timeout}
-        dist.init_process_group(backend=info.backend, init_method="env://", rank=info.rank,
-                                world_size=info.world_size, **kwargs)
+        dist.init_process_group(
+            backend=info.backend, init_method="env://", rank=info.rank, world_size=info.world_size, **kwargs
+        )
     return info
 
 
@@ -167,8 +170,9 @@ def split_members(k: int, world_size: int, rank: int) -> list[int]:
     assigned to exactly one rank (ranks beyond ``k - 1`` get none). Pure function.
     """
     if k < 0 or world_size < 1 or not 0 <= rank < world_size:
-        raise ValueError(f"need k >= 0, world_size >= 1 and 0 <= rank < world_size; got {k}, {world_size}, "
-                         f"{rank}")
+        raise ValueError(
+            f"need k >= 0, world_size >= 1 and 0 <= rank < world_size; got {k}, {world_size}, {rank}"
+        )
     return list(range(rank, k, world_size))
 
 

@@ -52,8 +52,9 @@ def check_writable_dir(path: str | os.PathLike[str], flag: str) -> Path:
         os.unlink(probe)
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
-        raise ValueError(f"{flag} {path}: cannot write there ({reason}); choose a folder you can write to"
-                         ) from None
+        raise ValueError(
+            f"{flag} {path}: cannot write there ({reason}); choose a folder you can write to"
+        ) from None
     return path
 
 

@@ -29,8 +29,10 @@ def gl():
     try:
         r = mujoco.Renderer(m, 32, 32)
     except Exception as exc:
-        reason = (f"no headless GL for MuJoCo (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}): {exc}; "
-                  "install libosmesa6 (CI does, see .ci/run)")
+        reason = (
+            f"no headless GL for MuJoCo (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}): {exc}; "
+            "install libosmesa6 (CI does, see .ci/run)"
+        )
         if os.environ.get("WARPFALL_REQUIRE_GL", "0") != "0":  # CI: a missing renderer is a failure
             pytest.fail(reason)
         pytest.skip(reason)
@@ -92,8 +94,14 @@ def test_video_frame_count_and_size(pair, gl, tmp_path):
     cfg = render.VideoConfig(panel_w=160, panel_h=128, plot_h=96, fps=25.0, slow=1.0, hold_s=0.2)
     expected = math.floor(MAX_TIME * 25.0 + 1e-6) + 1 + 5
     assert len(render.frame_times(pair[0].duration, cfg)) == expected
-    res = render.write_video(pair, [r.label for r in pair], tmp_path / "fall.mp4", cfg,
-                            gif=tmp_path / "fall.gif", frames_dir=tmp_path / "png")
+    res = render.write_video(
+        pair,
+        [r.label for r in pair],
+        tmp_path / "fall.mp4",
+        cfg,
+        gif=tmp_path / "fall.gif",
+        frames_dir=tmp_path / "png",
+    )
     assert res["frames"] == expected and res["size"] == (320, 224)
     with imageio.get_reader(tmp_path / "fall.mp4", format="FFMPEG") as rd:
         assert rd.count_frames() == expected

@@ -78,7 +78,7 @@ def test_members_start_from_their_own_seeds_and_use_their_own_block(tmp_path):
         m.alg.update = update
     conc.learn(1)
     for k, m in enumerate(conc.members):
-        block = obs[16 * k: 16 * (k + 1)]
+        block = obs[16 * k : 16 * (k + 1)]
         norm = m.policy.obs_normalizer
         assert m.env.rows == slice(16 * k, 16 * (k + 1))
         assert int(norm.count) == 16 * 25  # reset + 24 steps of its own 16 worlds
@@ -94,8 +94,11 @@ def test_members_start_from_their_own_seeds_and_use_their_own_block(tmp_path):
 def test_every_member_learns_the_task(tmp_path):
     """Three members, 64 worlds each, 40 iterations: each reaches what a lone run reaches."""
     torch.set_num_threads(2)
-    conc = ConcurrentRunner(PointMassEnv(num_envs=3 * 64, seed=0), [toy_cfg(s) for s in (0, 1, 2)],
-                            [tmp_path / f"m{k}" for k in range(3)])
+    conc = ConcurrentRunner(
+        PointMassEnv(num_envs=3 * 64, seed=0),
+        [toy_cfg(s) for s in (0, 1, 2)],
+        [tmp_path / f"m{k}" for k in range(3)],
+    )
     histories = conc.learn(40)
     conc.close()
     for history in histories:

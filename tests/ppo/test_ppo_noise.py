@@ -16,8 +16,14 @@ def one_update(max_noise_std: float | None) -> torch.Tensor:
     """One epoch of one mini-batch, rewards 0, an entropy bonus that dominates: σ after the step."""
     torch.manual_seed(0)
     policy = ActorCritic(NUM_OBS, NUM_ACTIONS, PolicyConfig(hidden_dims=(8,), max_noise_std=max_noise_std))
-    cfg = PPOConfig(num_steps_per_env=4, num_learning_epochs=1, mini_batch_size=NUM_ENVS * 4,
-                    entropy_coef=1e3, learning_rate=0.1, schedule="fixed")
+    cfg = PPOConfig(
+        num_steps_per_env=4,
+        num_learning_epochs=1,
+        mini_batch_size=NUM_ENVS * 4,
+        entropy_coef=1e3,
+        learning_rate=0.1,
+        schedule="fixed",
+    )
     ppo = PPO(policy, cfg, num_envs=NUM_ENVS, device="cpu")
     no = torch.zeros(NUM_ENVS, dtype=torch.bool)
     with torch.inference_mode():  # collection, as in the runner

@@ -85,10 +85,14 @@ def test_zero_action_holds_targets(upright):
     assert worst > 1e-3  # gravity really acts on the raised arms
 
 
-@pytest.mark.parametrize("case", [
-    ((3, 0, 11), (0.5, -0.7, 0.6)),  # r_elbow, r_shoulder_sagittal, l_wrist_1
-    ((1, 9, 5), (0.8, 0.4, -0.5)),   # r_shoulder_frontal, l_shoulder_transversal, r_wrist_2
-], ids=["elbow-sagittal-wrist1", "frontal-transversal-wrist2"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        ((3, 0, 11), (0.5, -0.7, 0.6)),  # r_elbow, r_shoulder_sagittal, l_wrist_1
+        ((1, 9, 5), (0.8, 0.4, -0.5)),  # r_shoulder_frontal, l_shoulder_transversal, r_wrist_2
+    ],
+    ids=["elbow-sagittal-wrist1", "frontal-transversal-wrist2"],
+)
 def test_constant_action_moves_target_by_speed_times_dt(upright, case):
     """Constant action ``a`` on one joint per world: its target moves by exactly ``a v_max 0.08 s``
     per control step, all other targets stay put; the joint follows at the commanded speed, lagging
@@ -149,7 +153,7 @@ def test_saturating_actions_stay_inside_limits(upright):
         worst_free = max(worst_free, float(over[~landed].max(initial=0.0)))
         worst_impact = max(worst_impact, float(over[landed].max(initial=0.0)))
         if step in (19, 39):
-            up = (a > 0)
+            up = a > 0
             np.testing.assert_array_equal(t, np.where(up, hi, lo))  # saturated exactly at a limit
         t_prev = t
     assert worst_free < FREE_LIMIT_MARGIN, worst_free
@@ -244,8 +248,11 @@ def test_block_pose_boxes_give_each_block_its_own_poses(upright):
     lo, hi = limits(env)
     rest = np.clip(np.zeros(14, np.float32), lo, hi)
     pose = [rest + np.float32(0.1) * (b + 1) * (hi - lo) for b in range(4)]
-    blocks = [(pose[0][None], pose[0][None]), (np.stack(pose[1:3]), np.stack(pose[1:3])),
-              (pose[3][None], pose[3][None])]
+    blocks = [
+        (pose[0][None], pose[0][None]),
+        (np.stack(pose[1:3]), np.stack(pose[1:3])),
+        (pose[3][None], pose[3][None]),
+    ]
     env.set_block_pose_boxes(blocks, symmetric=False)
     for _ in range(3):
         env.reset()

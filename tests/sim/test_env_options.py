@@ -96,9 +96,11 @@ def test_end_rule_check_refuses_bad_input_before_any_fall(tmp_path, capsys):
     spec.loader.exec_module(check)
     blocker = tmp_path / "afile"
     blocker.write_text("not a folder")
-    for argv, expected in ((["--episodes", "0"], "must be positive integers, got 0"),
-                           (["--every", "-1"], "must be positive integers"),
-                           (["--out", str(blocker / "x")], "cannot write there (Not a directory)"),
-                           (["--device", "cuda:9"], "cuda:9")):
+    for argv, expected in (
+        (["--episodes", "0"], "must be positive integers, got 0"),
+        (["--every", "-1"], "must be positive integers"),
+        (["--out", str(blocker / "x")], "cannot write there (Not a directory)"),
+        (["--device", "cuda:9"], "cuda:9"),
+    ):
         assert check.main(["--device", "cpu", *argv] if "--device" not in argv else argv) == 2
         assert expected in capsys.readouterr().err

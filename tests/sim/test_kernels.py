@@ -52,11 +52,13 @@ def random_quats(rng, n) -> np.ndarray:
 def quat_matrix(q) -> np.ndarray:
     """Rotation matrix of a unit quaternion ``(x, y, z, w)``, float64."""
     x, y, z, w = np.asarray(q, np.float64)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def test_quat_matrix_reference(device):
@@ -77,11 +79,22 @@ def random_limits(rng):
 def launch_compute_targets(device, actions, scale, clip, lower, upper, dt, substeps, q_in):
     nw = actions.shape[0]
     outs = [wp.full((nw, N_ACT), np.nan, dtype=wp.float32, device=device) for _ in range(3)]
-    wp.launch(compute_joint_targets, dim=(nw, N_ACT), device=device,
-              inputs=[wpa(actions, wp.float32, device), wpa(scale, wp.float32, device), clip,
-                      wpa(lower, wp.float32, device), wpa(upper, wp.float32, device), dt, substeps,
-                      wpa(q_in, wp.float32, device)],
-              outputs=outs)
+    wp.launch(
+        compute_joint_targets,
+        dim=(nw, N_ACT),
+        device=device,
+        inputs=[
+            wpa(actions, wp.float32, device),
+            wpa(scale, wp.float32, device),
+            clip,
+            wpa(lower, wp.float32, device),
+            wpa(upper, wp.float32, device),
+            dt,
+            substeps,
+            wpa(q_in, wp.float32, device),
+        ],
+        outputs=outs,
+    )
     return [o.numpy() for o in outs]
 
 
@@ -113,10 +126,20 @@ def test_compute_joint_targets(device):
 
 
 def advance(device, step, final, k, substeps, act_coord, coords, jtq, tq):
-    wp.launch(advance_joint_targets, dim=step.shape, device=device,
-              inputs=[wpa(step, wp.float32, device), wpa(final, wp.float32, device), k, substeps,
-                      wpa(act_coord, wp.int32, device), coords],
-              outputs=[jtq, tq])
+    wp.launch(
+        advance_joint_targets,
+        dim=step.shape,
+        device=device,
+        inputs=[
+            wpa(step, wp.float32, device),
+            wpa(final, wp.float32, device),
+            k,
+            substeps,
+            wpa(act_coord, wp.int32, device),
+            coords,
+        ],
+        outputs=[jtq, tq],
+    )
 
 
 def test_advance_joint_targets(device):
@@ -157,8 +180,9 @@ def test_targets_control_step_round_trip(device):
     tq = wp.array(q, dtype=wp.float32, device=device)
     for _ in range(6):
         actions = rng.uniform(-1.3, 1.3, (W, N_ACT)).astype(np.float32)
-        final, step, _ = launch_compute_targets(device, actions, scale, 1.0, lower, upper, 0.08, 16,
-                                                tq.numpy())
+        final, step, _ = launch_compute_targets(
+            device, actions, scale, 1.0, lower, upper, 0.08, 16, tq.numpy()
+        )
         for k in range(16):
             advance(device, step, final, k, 16, act_coord, coords, jtq, tq)
         np.testing.assert_array_equal(tq.numpy(), final)
@@ -183,7 +207,7 @@ class DamageRef:
         s = self.s
         for w in np.flatnonzero(active):
             t = (s["substep_count"][w] + 1) * dt
-            f = cf[w * NB:(w + 1) * NB, 0].astype(np.float64)
+            f = cf[w * NB : (w + 1) * NB, 0].astype(np.float64)
             fz = np.abs(f[:, 2])
             s["body_max_fz"][w] = np.maximum(s["body_max_fz"][w], fz)
             if np.any((touch != 0) & (fz > thr)):
@@ -201,9 +225,17 @@ class DamageRef:
             s["substep_count"][w] += 1
 
 
-DAMAGE_OUT = (("r_eb", wp.float32), ("r_ej", wp.float32), ("mcf", wp.float32), ("mcf_body", wp.int32),
-              ("mcf_time", wp.float32), ("body_max_fz", wp.float32), ("touched", wp.int32),
-              ("joint_force_prev", wp.float32), ("substep_count", wp.int32))
+DAMAGE_OUT = (
+    ("r_eb", wp.float32),
+    ("r_ej", wp.float32),
+    ("mcf", wp.float32),
+    ("mcf_body", wp.int32),
+    ("mcf_time", wp.float32),
+    ("body_max_fz", wp.float32),
+    ("touched", wp.int32),
+    ("joint_force_prev", wp.float32),
+    ("substep_count", wp.int32),
+)
 
 
 def test_accumulate_damage_episode(device):
@@ -238,11 +270,24 @@ def test_accumulate_damage_episode(device):
         cf = (rng.normal(0, 1, (W * NB, 1, 3)) * scale[..., None]).astype(np.float32)
         jf = rng.normal(0, 8, W * dofs).astype(np.float32)
         jf[np.setdiff1d(np.arange(W * dofs), (np.arange(W)[:, None] * dofs + act_dof).ravel())] = 1e6
-        wp.launch(accumulate_damage, dim=W, device=device,
-                  inputs=[wp.array(cf, dtype=wp.vec3, device=device), NB, wpa(damage, wp.int32, device),
-                          wpa(touch, wp.int32, device), thr, wpa(jf, wp.float32, device),
-                          wpa(act_dof, wp.int32, device), dofs, wpa(active, wp.int32, device), dt],
-                  outputs=[arrs[k] for k, _ in DAMAGE_OUT])
+        wp.launch(
+            accumulate_damage,
+            dim=W,
+            device=device,
+            inputs=[
+                wp.array(cf, dtype=wp.vec3, device=device),
+                NB,
+                wpa(damage, wp.int32, device),
+                wpa(touch, wp.int32, device),
+                thr,
+                wpa(jf, wp.float32, device),
+                wpa(act_dof, wp.int32, device),
+                dofs,
+                wpa(active, wp.int32, device),
+                dt,
+            ],
+            outputs=[arrs[k] for k, _ in DAMAGE_OUT],
+        )
         ref.step(cf, damage, touch, thr, jf, act_dof, dofs, active, dt)
         got = {k: a.numpy() for k, a in arrs.items()}
         for k in ("r_eb", "r_ej", "mcf", "mcf_time", "body_max_fz", "joint_force_prev"):
@@ -279,11 +324,24 @@ def test_accumulate_damage_touch_only_for_touch_bodies(device):
     shapes = {"body_max_fz": (W, NB), "joint_force_prev": (W, N_ACT)}
     out = {k: wp.zeros(shapes.get(k, W), dtype=d, device=device) for k, d in DAMAGE_OUT}
     ones = np.ones(max(NB, W), np.int32)
-    wp.launch(accumulate_damage, dim=W, device=device,
-              inputs=[wp.array(cf, dtype=wp.vec3, device=device), NB, wpa(ones[:NB], wp.int32, device),
-                      wpa(touch, wp.int32, device), thr, wp.zeros(W * dofs, dtype=wp.float32, device=device),
-                      wpa(np.arange(N_ACT), wp.int32, device), dofs, wpa(ones[:W], wp.int32, device), 0.005],
-              outputs=[out[k] for k, _ in DAMAGE_OUT])
+    wp.launch(
+        accumulate_damage,
+        dim=W,
+        device=device,
+        inputs=[
+            wp.array(cf, dtype=wp.vec3, device=device),
+            NB,
+            wpa(ones[:NB], wp.int32, device),
+            wpa(touch, wp.int32, device),
+            thr,
+            wp.zeros(W * dofs, dtype=wp.float32, device=device),
+            wpa(np.arange(N_ACT), wp.int32, device),
+            dofs,
+            wpa(ones[:W], wp.int32, device),
+            0.005,
+        ],
+        outputs=[out[k] for k, _ in DAMAGE_OUT],
+    )
     np.testing.assert_array_equal(out["touched"].numpy(), [0, 0, 1, 1, 0, 0, 0])
     np.testing.assert_array_equal(out["body_max_fz"].numpy(), np.abs(fz).astype(np.float32))
     np.testing.assert_array_equal(out["mcf_body"].numpy(), np.zeros(W))  # the ball, a damage body here
@@ -308,29 +366,32 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
     # per world: active, touched, lin slow, ang slow, previous rest count, substep count, end rule,
     # Mcf age [s] (substep count * dt - mcf_time), bootstrap at the time limit
     # "slow" means below the rule's thresholds (rest: 0.05 m/s, 0.3 rad/s; ground: 0.3, 1.0)
-    cases = np.array([
-        [0, 1, 1, 1, 2, 400, 0, 2.0, 1],    # 0 inactive (would terminate)
-        [1, 0, 0, 0, 0, 100, 0, 0.1, 1],    # 1 falling
-        [1, 1, 1, 1, 0, 200, 0, 0.5, 1],    # 2 first step at rest
-        [1, 1, 1, 1, 2, 300, 0, 0.2, 1],    # 3 terminated (rest: the Mcf age does not matter)
-        [1, 1, 0, 1, 2, 300, 0, 2.0, 1],    # 4 touched, base still moving
-        [1, 1, 1, 0, 2, 300, 0, 2.0, 1],    # 5 touched, base still turning
-        [1, 0, 1, 1, 2, 300, 0, 2.0, 1],    # 6 at rest, never touched
-        [1, 0, 0, 0, 0, 1000, 0, 0.1, 1],   # 7 time limit, bootstrapped
-        [1, 1, 1, 1, 2, 1016, 0, 3.0, 1],   # 8 terminated at the time limit: not a time limit
-        [0, 0, 0, 0, 1, 1200, 0, 0.1, 1],   # 9 inactive (would time out)
-        [1, 1, 1, 1, 7, 500, 1, 1.5, 0],    # 10 ground: terminated, rest count above rest_steps
-        [1, 1, 0, 0, 0, 999, 1, 0.1, 0],    # 11 one substep before the limit
-        [1, 1, 1, 1, 2, 300, 1, 1.0, 0],    # 12 ground: slow but the peak is too recent
-        [1, 1, 1, 1, 2, 300, 1, 1.3, 0],    # 13 ground: slow and quiet: terminated
-        [1, 0, 0, 0, 0, 1000, 1, 0.5, 0],   # 14 time limit, not bootstrapped
-        [1, 1, 0, 1, 2, 300, 1, 2.0, 0],    # 15 ground: quiet but the base still moving
-        [1, 1, 1, 1, 2, 300, 2, 2.0, 0],    # 16 time: slow, quiet, at rest: it goes on
-        [1, 1, 1, 1, 2, 1000, 2, 2.0, 1],   # 17 time: ends at the time limit only
-    ])
+    cases = np.array(
+        [
+            [0, 1, 1, 1, 2, 400, 0, 2.0, 1],  # 0 inactive (would terminate)
+            [1, 0, 0, 0, 0, 100, 0, 0.1, 1],  # 1 falling
+            [1, 1, 1, 1, 0, 200, 0, 0.5, 1],  # 2 first step at rest
+            [1, 1, 1, 1, 2, 300, 0, 0.2, 1],  # 3 terminated (rest: the Mcf age does not matter)
+            [1, 1, 0, 1, 2, 300, 0, 2.0, 1],  # 4 touched, base still moving
+            [1, 1, 1, 0, 2, 300, 0, 2.0, 1],  # 5 touched, base still turning
+            [1, 0, 1, 1, 2, 300, 0, 2.0, 1],  # 6 at rest, never touched
+            [1, 0, 0, 0, 0, 1000, 0, 0.1, 1],  # 7 time limit, bootstrapped
+            [1, 1, 1, 1, 2, 1016, 0, 3.0, 1],  # 8 terminated at the time limit: not a time limit
+            [0, 0, 0, 0, 1, 1200, 0, 0.1, 1],  # 9 inactive (would time out)
+            [1, 1, 1, 1, 7, 500, 1, 1.5, 0],  # 10 ground: terminated, rest count above rest_steps
+            [1, 1, 0, 0, 0, 999, 1, 0.1, 0],  # 11 one substep before the limit
+            [1, 1, 1, 1, 2, 300, 1, 1.0, 0],  # 12 ground: slow but the peak is too recent
+            [1, 1, 1, 1, 2, 300, 1, 1.3, 0],  # 13 ground: slow and quiet: terminated
+            [1, 0, 0, 0, 0, 1000, 1, 0.5, 0],  # 14 time limit, not bootstrapped
+            [1, 1, 0, 1, 2, 300, 1, 2.0, 0],  # 15 ground: quiet but the base still moving
+            [1, 1, 1, 1, 2, 300, 2, 2.0, 0],  # 16 time: slow, quiet, at rest: it goes on
+            [1, 1, 1, 1, 2, 1000, 2, 2.0, 1],  # 17 time: ends at the time limit only
+        ]
+    )
     active, touched, lin_slow, ang_slow, rc0, sc, rule, age, boot = (cases[:, i] for i in range(9))
     active, touched, lin_slow, ang_slow, rc0, sc, rule, boot = (
-        x.astype(np.int32) for x in (active, touched, lin_slow, ang_slow, rc0, sc, rule, boot))
+        x.astype(np.int32) for x in (active, touched, lin_slow, ang_slow, rc0, sc, rule, boot)
+    )
     lin_lim = np.where(rule == 1, g_lin, lin_thr)
     ang_lim = np.where(rule == 1, g_ang, ang_thr)
     qd = rng.normal(0, 2, nw * dofs).astype(np.float32)
@@ -353,8 +414,9 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
     # reference
     qa = qd.reshape(nw, dofs)[:, act_dof].astype(np.float64)
     r_m = np.linalg.norm(qa, axis=1)
-    slow = (np.linalg.norm(twist[r, :3].astype(np.float64), axis=1) < lin_lim) & \
-           (np.linalg.norm(twist[r, 3:].astype(np.float64), axis=1) < ang_lim)
+    slow = (np.linalg.norm(twist[r, :3].astype(np.float64), axis=1) < lin_lim) & (
+        np.linalg.norm(twist[r, 3:].astype(np.float64), axis=1) < ang_lim
+    )
     passes = slow & ((rule == 0) | ((rule == 1) & (sc * dt - mcf_time.astype(np.float64) >= quiet)))
     rc = np.where((touched != 0) & passes, rc0 + 1, 0)
     term = rc >= rest_steps
@@ -382,16 +444,42 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
         "time_limit": wpa(~tlim, wp.bool, device),
         "ep_stats": wpa(stats0, wp.float32, device),
     }
-    wp.launch(evaluate_episodes, dim=nw, device=device,
-              inputs=[wpa(qd, wp.float32, device), wpa(act_dof, wp.int32, device), dofs,
-                      wp.array(twist, dtype=wp.spatial_vector, device=device), nb, root,
-                      wpa(touched, wp.int32, device), wpa(sc, wp.int32, device), max_sub,
-                      wpa(rule, wp.int32, device), lin_thr, ang_thr, g_lin, g_ang, quiet, rest_steps, dt,
-                      wpa(np.full(nw, dense, np.int32), wp.int32, device), wpa(boot, wp.int32, device),
-                      w_m, w_eb, w_ej, wpa(r_eb, wp.float32, device),
-                      wpa(r_ej, wp.float32, device), wpa(mcf, wp.float32, device),
-                      wpa(mcf_body, wp.int32, device), wpa(mcf_time, wp.float32, device), auto_reset],
-              outputs=list(o.values()))
+    wp.launch(
+        evaluate_episodes,
+        dim=nw,
+        device=device,
+        inputs=[
+            wpa(qd, wp.float32, device),
+            wpa(act_dof, wp.int32, device),
+            dofs,
+            wp.array(twist, dtype=wp.spatial_vector, device=device),
+            nb,
+            root,
+            wpa(touched, wp.int32, device),
+            wpa(sc, wp.int32, device),
+            max_sub,
+            wpa(rule, wp.int32, device),
+            lin_thr,
+            ang_thr,
+            g_lin,
+            g_ang,
+            quiet,
+            rest_steps,
+            dt,
+            wpa(np.full(nw, dense, np.int32), wp.int32, device),
+            wpa(boot, wp.int32, device),
+            w_m,
+            w_eb,
+            w_ej,
+            wpa(r_eb, wp.float32, device),
+            wpa(r_ej, wp.float32, device),
+            wpa(mcf, wp.float32, device),
+            wpa(mcf_body, wp.int32, device),
+            wpa(mcf_time, wp.float32, device),
+            auto_reset,
+        ],
+        outputs=list(o.values()),
+    )
     g = {k: v.numpy() for k, v in o.items()}
     close(g["reward_terms"], terms, rtol=1e-4, atol=1e-4)
     close(g["reward"], terms.sum(1), rtol=1e-4, atol=1e-4)
@@ -420,32 +508,57 @@ def test_dense_reward_sums_to_the_lump(device):
     dofs = 14
     paid = {mode: [] for mode in (0, 1)}
     for dense in (0, 1):
-        bufs = {k: wp.zeros(1, dtype=t, device=device) for k, t in (
-            ("rest_count", wp.int32), ("r_eb_paid", wp.float32), ("r_ej_paid", wp.float32))}
+        bufs = {
+            k: wp.zeros(1, dtype=t, device=device)
+            for k, t in (("rest_count", wp.int32), ("r_eb_paid", wp.float32), ("r_ej_paid", wp.float32))
+        }
         active = wpa(np.ones(1, np.int32), wp.int32, device)
         for step, reb in enumerate((100.0, 400.0, 400.0, 900.0)):
-            out = {"reward": wp.zeros(1, dtype=wp.float32, device=device),
-                   "reward_terms": wp.zeros((1, 3), dtype=wp.float32, device=device),
-                   "done": wp.zeros(1, dtype=wp.bool, device=device),
-                   "timeout": wp.zeros(1, dtype=wp.bool, device=device),
-                   "time_limit": wp.zeros(1, dtype=wp.bool, device=device),
-                   "ep_stats": wp.zeros((1, 6), dtype=wp.float32, device=device)}
+            out = {
+                "reward": wp.zeros(1, dtype=wp.float32, device=device),
+                "reward_terms": wp.zeros((1, 3), dtype=wp.float32, device=device),
+                "done": wp.zeros(1, dtype=wp.bool, device=device),
+                "timeout": wp.zeros(1, dtype=wp.bool, device=device),
+                "time_limit": wp.zeros(1, dtype=wp.bool, device=device),
+                "ep_stats": wp.zeros((1, 6), dtype=wp.float32, device=device),
+            }
             sub = 16 * (step + 1)
-            wp.launch(evaluate_episodes, dim=1, device=device,
-                      inputs=[wp.zeros(dofs, dtype=wp.float32, device=device),
-                              wpa(np.arange(N_ACT, dtype=np.int32), wp.int32, device), dofs,
-                              wp.zeros(1, dtype=wp.spatial_vector, device=device), 1, 0,
-                              wpa(np.zeros(1, np.int32), wp.int32, device), wpa(np.array([sub], np.int32),
-                                                                               wp.int32, device),
-                              64, wpa(np.zeros(1, np.int32), wp.int32, device), 0.05, 0.3, 0.3, 1.0, 1.25, 2,
-                              0.005, wpa(np.array([dense], np.int32), wp.int32, device),
-                              wpa(np.zeros(1, np.int32), wp.int32, device), -0.005, -0.005, -0.05,
-                              wpa(np.array([reb], np.float32), wp.float32, device),
-                              *(wp.zeros(1, dtype=t, device=device)
-                                for t in (wp.float32, wp.float32, wp.int32, wp.float32)),
-                              1],
-                      outputs=[bufs["rest_count"], bufs["r_eb_paid"], bufs["r_ej_paid"], active,
-                               *out.values()])
+            wp.launch(
+                evaluate_episodes,
+                dim=1,
+                device=device,
+                inputs=[
+                    wp.zeros(dofs, dtype=wp.float32, device=device),
+                    wpa(np.arange(N_ACT, dtype=np.int32), wp.int32, device),
+                    dofs,
+                    wp.zeros(1, dtype=wp.spatial_vector, device=device),
+                    1,
+                    0,
+                    wpa(np.zeros(1, np.int32), wp.int32, device),
+                    wpa(np.array([sub], np.int32), wp.int32, device),
+                    64,
+                    wpa(np.zeros(1, np.int32), wp.int32, device),
+                    0.05,
+                    0.3,
+                    0.3,
+                    1.0,
+                    1.25,
+                    2,
+                    0.005,
+                    wpa(np.array([dense], np.int32), wp.int32, device),
+                    wpa(np.zeros(1, np.int32), wp.int32, device),
+                    -0.005,
+                    -0.005,
+                    -0.05,
+                    wpa(np.array([reb], np.float32), wp.float32, device),
+                    *(
+                        wp.zeros(1, dtype=t, device=device)
+                        for t in (wp.float32, wp.float32, wp.int32, wp.float32)
+                    ),
+                    1,
+                ],
+                outputs=[bufs["rest_count"], bufs["r_eb_paid"], bufs["r_ej_paid"], active, *out.values()],
+            )
             paid[dense].append(float(out["reward"].numpy()[0]))
             assert bool(out["done"].numpy()[0]) == (step == 3)  # the time limit (64 substeps) ends it
             assert not bool(out["timeout"].numpy()[0])  # the lump is paid: nothing to bootstrap
@@ -463,29 +576,52 @@ def test_select_resets(device):
         last = bool(rng.integers(0, 2))
         reset_mask = wpa(~expected, wp.bool, device)
         world_mask = wpa(np.append(~expected, last), wp.bool, device)
-        wp.launch(select_resets, dim=W, device=device, inputs=[wpa(done, wp.bool, device), auto_reset],
-                  outputs=[reset_mask, world_mask])
+        wp.launch(
+            select_resets,
+            dim=W,
+            device=device,
+            inputs=[wpa(done, wp.bool, device), auto_reset],
+            outputs=[reset_mask, world_mask],
+        )
         np.testing.assert_array_equal(reset_mask.numpy(), expected)
         np.testing.assert_array_equal(world_mask.numpy(), np.append(expected, last))  # global slot kept
 
 
-RESET_OUT = (("r_eb", wp.float32, ()), ("r_ej", wp.float32, ()), ("r_eb_paid", wp.float32, ()),
-             ("r_ej_paid", wp.float32, ()), ("mcf", wp.float32, ()),
-             ("mcf_body", wp.int32, ()), ("mcf_time", wp.float32, ()), ("body_max_fz", wp.float32, (NB,)),
-             ("touched", wp.int32, ()), ("joint_force_prev", wp.float32, (N_ACT,)),
-             ("substep_count", wp.int32, ()), ("rest_count", wp.int32, ()),
-             ("prev_action", wp.float32, (N_ACT,)), ("active", wp.int32, ()), ("episode_index", wp.int32, ()))
+RESET_OUT = (
+    ("r_eb", wp.float32, ()),
+    ("r_ej", wp.float32, ()),
+    ("r_eb_paid", wp.float32, ()),
+    ("r_ej_paid", wp.float32, ()),
+    ("mcf", wp.float32, ()),
+    ("mcf_body", wp.int32, ()),
+    ("mcf_time", wp.float32, ()),
+    ("body_max_fz", wp.float32, (NB,)),
+    ("touched", wp.int32, ()),
+    ("joint_force_prev", wp.float32, (N_ACT,)),
+    ("substep_count", wp.int32, ()),
+    ("rest_count", wp.int32, ()),
+    ("prev_action", wp.float32, (N_ACT,)),
+    ("active", wp.int32, ()),
+    ("episode_index", wp.int32, ()),
+)
 
 
 def test_reset_episode_buffers(device):
     rng = np.random.default_rng(303)
     mask = np.array([1, 0, 1, 1, 0, 0, 1], bool)
-    init = {k: (rng.uniform(1, 100, (W, *s)) if d == wp.float32 else rng.integers(1, 100, (W, *s)))
-            for k, d, s in RESET_OUT}
+    init = {
+        k: (rng.uniform(1, 100, (W, *s)) if d == wp.float32 else rng.integers(1, 100, (W, *s)))
+        for k, d, s in RESET_OUT
+    }
     init["active"][:] = rng.integers(0, 2, W)
     arrs = {k: wpa(init[k], d, device) for k, d, _ in RESET_OUT}
-    wp.launch(reset_episode_buffers, dim=W, device=device, inputs=[wpa(mask, wp.bool, device)],
-              outputs=[arrs[k] for k, _, _ in RESET_OUT])
+    wp.launch(
+        reset_episode_buffers,
+        dim=W,
+        device=device,
+        inputs=[wpa(mask, wp.bool, device)],
+        outputs=[arrs[k] for k, _, _ in RESET_OUT],
+    )
     expected_reset = {"mcf_body": -1, "active": 1}
     for k, d, _ in RESET_OUT:
         got = arrs[k].numpy()
@@ -502,8 +638,9 @@ def test_reset_episode_buffers(device):
 
 
 @wp.kernel
-def _nearest_kernel(grid: wp.array2d[wp.float32], joint: wp.array[wp.int32], q: wp.array[wp.float32],
-                    out: wp.array[wp.int32]):
+def _nearest_kernel(
+    grid: wp.array2d[wp.float32], joint: wp.array[wp.int32], q: wp.array[wp.float32], out: wp.array[wp.int32]
+):
     i = wp.tid()
     out[i] = nearest_grid_index(grid, joint[i], q[i])
 
@@ -529,10 +666,13 @@ def test_nearest_grid_index(device):
     joint[:9] = 2
     q[:9] = [-0.75, -0.25, 0.25, 0.75, 1.25, -1.0, 1.5, -3.0, 9.0]  # midpoints, grid values, outside
     out = wp.full(nq, -7, dtype=wp.int32, device=device)
-    wp.launch(_nearest_kernel, dim=nq, device=device,
-              inputs=[wpa(grid, wp.float32, device), wpa(joint, wp.int32, device),
-                      wpa(q, wp.float32, device)],
-              outputs=[out])
+    wp.launch(
+        _nearest_kernel,
+        dim=nq,
+        device=device,
+        inputs=[wpa(grid, wp.float32, device), wpa(joint, wp.int32, device), wpa(q, wp.float32, device)],
+        outputs=[out],
+    )
     got = out.numpy()
     np.testing.assert_array_equal(got, [nearest_ref(grid, j, v) for j, v in zip(joint, q, strict=True)])
     np.testing.assert_array_equal(got[:9], [1, 2, 3, 4, 5, 0, 5, 0, 5])  # midpoints go up
@@ -557,9 +697,15 @@ class Sampler:
         self.lo, self.hi = lo.astype(np.float32), hi.astype(np.float32)
         self.grid = random_grid(rng, n_grid)
         self.table = rng.integers(0, 50, n_grid**4).astype(np.int32)
-        self.args = dict(mask=np.ones(nw, bool), seed=12345, key=np.arange(nw),
-                         episode=rng.integers(0, 9, nw), choice=np.full(nw, -1), symmetric=0,
-                         tilt=(0.01, 0.05))
+        self.args = dict(
+            mask=np.ones(nw, bool),
+            seed=12345,
+            key=np.arange(nw),
+            episode=rng.integers(0, 9, nw),
+            choice=np.full(nw, -1),
+            symmetric=0,
+            tilt=(0.01, 0.05),
+        )
 
     def run(self, device, table=None, poison=None, box_range=None, **kw):
         """``choice`` -1 (a random box of all) or a box; ``box_range = (start, count)`` overrides it."""
@@ -578,15 +724,32 @@ class Sampler:
             "cluster_id": p.get("cluster_id", np.full(nw, -7, np.int32)),
         }
         arrs = {k: wpa(v, wp.int32 if k == "cluster_id" else wp.float32, device) for k, v in out.items()}
-        wp.launch(sample_initial_states, dim=nw, device=device,
-                  inputs=[wpa(a["mask"], wp.bool, device), a["seed"], wpa(a["key"], wp.int32, device),
-                          wpa(a["episode"], wp.int32, device), wpa(self.lo, wp.float32, device),
-                          wpa(self.hi, wp.float32, device), wpa(box_range[0], wp.int32, device),
-                          wpa(box_range[1], wp.int32, device),
-                          a["symmetric"], a["tilt"][0], a["tilt"][1], self.ball_z, self.root_z,
-                          wpa(self.act_coord, wp.int32, device), self.coords, self.dofs,
-                          wpa(self.grid, wp.float32, device), wpa(table, wp.int32, device)],
-                  outputs=list(arrs.values()))
+        wp.launch(
+            sample_initial_states,
+            dim=nw,
+            device=device,
+            inputs=[
+                wpa(a["mask"], wp.bool, device),
+                a["seed"],
+                wpa(a["key"], wp.int32, device),
+                wpa(a["episode"], wp.int32, device),
+                wpa(self.lo, wp.float32, device),
+                wpa(self.hi, wp.float32, device),
+                wpa(box_range[0], wp.int32, device),
+                wpa(box_range[1], wp.int32, device),
+                a["symmetric"],
+                a["tilt"][0],
+                a["tilt"][1],
+                self.ball_z,
+                self.root_z,
+                wpa(self.act_coord, wp.int32, device),
+                self.coords,
+                self.dofs,
+                wpa(self.grid, wp.float32, device),
+                wpa(table, wp.int32, device),
+            ],
+            outputs=list(arrs.values()),
+        )
         got = {k: v.numpy() for k, v in arrs.items()}
         got["joint_q"] = got["joint_q"].reshape(nw, self.coords)
         got["joint_qd"] = got["joint_qd"].reshape(nw, self.dofs)
@@ -643,7 +806,7 @@ def test_sample_initial_states_box_ranges(device):
     count = np.repeat([2, 2, 1], 20)
     k = s.box_of(s.run(device, box_range=(start, count), episode=np.arange(60))["target_q"][:, 0])
     for b, (lo_box, hi_box) in enumerate([(0, 1), (2, 3), (4, 4)]):
-        kb = k[20 * b: 20 * (b + 1)]
+        kb = k[20 * b : 20 * (b + 1)]
         assert set(kb) == set(range(lo_box, hi_box + 1)), (b, kb)  # all of its boxes, none other
     # a range of all P boxes is the same draw as choice -1 (the RNG stream is consumed alike)
     a = s.run(device, box_range=(np.zeros(60), np.full(60, 5)))["target_q"]
@@ -683,8 +846,11 @@ def test_sample_initial_states_random_streams(device):
     np.testing.assert_array_equal(c["target_q"], a["target_q"][perm])
     np.testing.assert_array_equal(c["joint_q"][:, 3:7], a["joint_q"][perm, 3:7])
     # different keys, episode indices or seeds: different draws in every world
-    for kw in ({"key": key + 1, "episode": episode}, {"key": key, "episode": episode + 1},
-               {"key": key, "episode": episode, "seed": 12346}):
+    for kw in (
+        {"key": key + 1, "episode": episode},
+        {"key": key, "episode": episode + 1},
+        {"key": key, "episode": episode, "seed": 12346},
+    ):
         d = s.run(device, choice=choice, **kw)
         assert np.all(np.any(d["target_q"] != a["target_q"], axis=1)), kw
         assert np.all(np.any(d["joint_q"][:, 3:7] != a["joint_q"][:, 3:7], axis=1)), kw
@@ -708,8 +874,9 @@ def test_sample_initial_states_mask(device):
         np.testing.assert_array_equal(v[~mask], before[~mask], err_msg=k)
         if k == "joint_target_q":
             np.testing.assert_array_equal(v[mask][:, s.act_coord], full[k][mask][:, s.act_coord])
-            np.testing.assert_array_equal(np.delete(v[mask], s.act_coord, 1),
-                                          np.delete(before[mask], s.act_coord, 1))
+            np.testing.assert_array_equal(
+                np.delete(v[mask], s.act_coord, 1), np.delete(before[mask], s.act_coord, 1)
+            )
         else:
             np.testing.assert_array_equal(v[mask], full[k][mask], err_msg=k)
 
@@ -766,13 +933,27 @@ def test_compute_observations(device):
     for K in (0, 4):
         cid = np.array([0, 3, 1, -1, 4, 2, 7, 3, 0])[:nw].astype(np.int32)  # -1, K, 7: no one-hot
         obs = wp.full((nw, 52 + K), np.nan, dtype=wp.float32, device=device)
-        wp.launch(compute_observations, dim=nw, device=device,
-                  inputs=[wpa(jq, wp.float32, device), wpa(jqd, wp.float32, device),
-                          wpa(act_coord, wp.int32, device), wpa(act_dof, wp.int32, device), coords, dofs,
-                          wp.array(body_q, dtype=wp.transform, device=device),
-                          wp.array(body_qd, dtype=wp.spatial_vector, device=device), nb, root,
-                          wpa(prev, wp.float32, device), wpa(cid, wp.int32, device), K],
-                  outputs=[obs])
+        wp.launch(
+            compute_observations,
+            dim=nw,
+            device=device,
+            inputs=[
+                wpa(jq, wp.float32, device),
+                wpa(jqd, wp.float32, device),
+                wpa(act_coord, wp.int32, device),
+                wpa(act_dof, wp.int32, device),
+                coords,
+                dofs,
+                wp.array(body_q, dtype=wp.transform, device=device),
+                wp.array(body_qd, dtype=wp.spatial_vector, device=device),
+                nb,
+                root,
+                wpa(prev, wp.float32, device),
+                wpa(cid, wp.int32, device),
+                K,
+            ],
+            outputs=[obs],
+        )
         o = obs.numpy()
         r = root + nb * np.arange(nw)
         ref = np.zeros((nw, 52 + K))

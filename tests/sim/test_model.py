@@ -32,10 +32,15 @@ def test_counts_mass_and_names(builder):
     for j in robot.ACTUATED_JOINTS:
         assert j in names
     # only the 14 arm joints have drives
-    driven = [names[j] for j in range(builder.joint_count)
-              if any(builder.joint_target_ke[d] > 0 for d in range(builder.joint_qd_start[j],
-                                                                    builder.joint_qd_start[j] + 1))
-              and builder.joint_type[j] == newton.JointType.REVOLUTE]
+    driven = [
+        names[j]
+        for j in range(builder.joint_count)
+        if any(
+            builder.joint_target_ke[d] > 0
+            for d in range(builder.joint_qd_start[j], builder.joint_qd_start[j] + 1)
+        )
+        and builder.joint_type[j] == newton.JointType.REVOLUTE
+    ]
     assert sorted(driven) == sorted(robot.ACTUATED_JOINTS)
     assert len(robot.ACTUATED_JOINTS) == 14
     assert robot.ACTUATED_JOINTS[:7] == tuple(f"r_{n}" for n in robot.ARM_JOINT_NAMES)
@@ -49,11 +54,13 @@ def test_every_body_can_touch_the_ground(builder):
 def _rot(q):
     """Rotation matrix of a Warp (x, y, z, w) quaternion."""
     x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def test_standing_height(builder):

@@ -73,8 +73,10 @@ def test_higher_drop_gives_larger_impact():
     """The upright robot dropped on its ball: the ball's peak force grows with the drop height."""
     peaks = []
     for h in (0.05, 0.15, 0.35):
-        env = FallEnv(EnvConfig(world_count=1, tilt_deg=(0.0, 0.0), drop_height=h, damage_ball=True,
-                                auto_reset=False), device="cpu")
+        env = FallEnv(
+            EnvConfig(world_count=1, tilt_deg=(0.0, 0.0), drop_height=h, damage_ball=True, auto_reset=False),
+            device="cpu",
+        )
         env.reset()
         for _ in range(5):  # 0.4 s: the impact happens within the first 0.27 s
             env.step(torch.zeros(1, 14))

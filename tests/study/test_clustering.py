@@ -326,7 +326,9 @@ def test_feature_space_figure_colours_clusters_apart_and_names_the_bodies():
     colors = [to_rgb(c) for c, _ in styles]
     assert len(set(colors)) == 12
     assert [m for _, m in styles] == ["o"] * 10 + ["^"] * 2
-    assert min(np.linalg.norm(np.subtract(a, b)) for i, a in enumerate(colors) for b in colors[i + 1:]) > 0.25
+    assert (
+        min(np.linalg.norm(np.subtract(a, b)) for i, a in enumerate(colors) for b in colors[i + 1 :]) > 0.25
+    )
     panels = fig.axes[:3]
     for ax in panels:
         assert len(ax.collections) == 12

@@ -43,8 +43,13 @@ def free_port() -> int:
 
 def _spawn_worker(rank: int, fn, port: int, args: tuple) -> None:
     """torchrun's environment for ``rank``, the gloo group, then ``fn(rank, *args)``."""
-    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(WORLD), MASTER_ADDR="127.0.0.1",
-                      MASTER_PORT=str(port))
+    os.environ.update(
+        RANK=str(rank),
+        LOCAL_RANK=str(rank),
+        WORLD_SIZE=str(WORLD),
+        MASTER_ADDR="127.0.0.1",
+        MASTER_PORT=str(port),
+    )
     torch.set_num_threads(1)
     info = distributed.init_distributed("cpu")
     assert info == DistInfo(rank=rank, world_size=WORLD, local_rank=rank, device="cpu")
@@ -168,8 +173,10 @@ def _curriculum_worker(rank: int, out: Path) -> None:
 # ---------------------------------------------------------------------------- pure functions
 
 
-@pytest.mark.parametrize(("k", "world_size"), [(12, 1), (12, 2), (12, 5), (12, 8), (12, 12), (12, 16),
-                                               (2, 2), (4, 3), (52, 8), (0, 4)])
+@pytest.mark.parametrize(
+    ("k", "world_size"),
+    [(12, 1), (12, 2), (12, 5), (12, 8), (12, 12), (12, 16), (2, 2), (4, 3), (52, 8), (0, 4)],
+)
 def test_split_members_covers_every_member_once(k, world_size):
     parts = [split_members(k, world_size, rank) for rank in range(world_size)]
     flat = [m for part in parts for m in part]
@@ -209,13 +216,28 @@ def test_dist_info_reads_torchrun_variables(monkeypatch):
 
 def run_train(argv, nproc: int) -> subprocess.CompletedProcess:
     """``torchrun --nproc-per-node nproc train.py argv`` on 127.0.0.1 and a free port."""
-    launcher = [str(TORCHRUN), "--nnodes", "1", "--nproc-per-node", str(nproc), "--master-addr", "127.0.0.1",
-                "--master-port", str(free_port())]
+    launcher = [
+        str(TORCHRUN),
+        "--nnodes",
+        "1",
+        "--nproc-per-node",
+        str(nproc),
+        "--master-addr",
+        "127.0.0.1",
+        "--master-port",
+        str(free_port()),
+    ]
     env = dict(os.environ, WARPFALL_COMMIT="test", OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         env.pop(name, None)
-    done = subprocess.run([*launcher, str(paths.ROOT / "train.py"), *map(str, argv)], cwd=paths.ROOT, env=env,
-                          capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [*launcher, str(paths.ROOT / "train.py"), *map(str, argv)],
+        cwd=paths.ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return done
 

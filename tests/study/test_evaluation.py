@@ -65,7 +65,7 @@ def test_multi_policy_equals_its_members_on_real_weights():
     member = np.array([2, 2, 0, 1, 0, 2, 1])
     net.route(member)
     obs = torch.randn(len(member), 52) * 2
-    ref = torch.stack([members[m](obs[i:i + 1])[0] for i, m in enumerate(member)])
+    ref = torch.stack([members[m](obs[i : i + 1])[0] for i, m in enumerate(member)])
     torch.testing.assert_close(net(obs), ref, rtol=1e-5, atol=1e-6)
 
 
@@ -77,8 +77,9 @@ def test_small_cpu_evaluation_is_identical_across_runs(tmp_path):
     ids = np.array([0, 312, 624])
     outs = []
     for run in range(2):
-        res = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=3), "cpu", clustering, 64,
-                               progress=False)
+        res = evaluate_methods(
+            [method], grid, ids, 2, EnvConfig(seed=3), "cpu", clustering, 64, progress=False
+        )
         out = tmp_path / f"run{run}"
         write_outputs(out, "table_iv", grid, res, "iv", {"seed": 3})
         assert outputs_complete(out / "table_iv.meta.json")
@@ -95,8 +96,9 @@ def test_interrupted_output_set_is_detected(tmp_path):
     grid = pose_grid()
     clustering = load_clustering(paths.RESULTS / "clusters.json")
     method = single_method("single", paths.POLICIES / "single.pt", "cpu", clustering)
-    res = evaluate_methods([method], grid, np.array([5]), 1, EnvConfig(), "cpu", clustering, 8,
-                           progress=False)
+    res = evaluate_methods(
+        [method], grid, np.array([5]), 1, EnvConfig(), "cpu", clustering, 8, progress=False
+    )
     write_outputs(tmp_path, "table_iv", grid, res, "iv", {})
     assert outputs_complete(tmp_path / "table_iv.meta.json")
     (tmp_path / "table_iv.csv").write_text("a newer, partial run\n")  # as if the next run died here
@@ -123,6 +125,7 @@ def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypa
                 ep["mcf"][hit] = np.nan  # as the fault kernel leaves it
                 ep["fault"] = ~np.isfinite(ep["mcf"])
             return ep
+
         return run
 
     monkeypatch.setattr(evaluation, "run_fixed_episodes", lose(400, 1))
@@ -164,8 +167,11 @@ def test_delta_heatmap_names_the_joints_and_marks_unevaluated_poses():
         assert [t.get_text() for t in top.get_xticklabels()] == ["0", "34", "68", "101", "135"]  # elbow
         img = np.ma.filled(ax.images[0].get_array(), np.nan)
         assert img[1, 2] == pytest.approx(100 * delta[1] * (1 if ax is panels[0] else -1))
-        hatched = {(round(p.get_y() + 0.5), round(p.get_x() + 0.5)) for p in ax.patches
-                   if p.get_gid() == "not evaluated"}
+        hatched = {
+            (round(p.get_y() + 0.5), round(p.get_x() + 0.5))
+            for p in ax.patches
+            if p.get_gid() == "not evaluated"
+        }
         assert hatched == {(r, c) for r, c in zip(*np.nonzero(np.isnan(img)), strict=True)}
         assert len(hatched) == grid.num_poses - len(ids) and (1, 2) not in hatched and (0, 0) not in hatched
         cell = next(p for p in ax.patches if p.get_gid() == "not evaluated")
@@ -182,10 +188,19 @@ def test_heatmap_is_replotted_from_its_per_pose_csv(tmp_path):
     grid = pose_grid()
     ids = np.array([3, 100, 624])
     free = np.array([1000.0, 2000.0, 1500.0])
-    result = {"pose_ids": ids, "free_fall": free, "faults": {"free fall": [], "m": []},
-              "free_episodes": {"fault": np.zeros(3, bool)},
-              "methods": {"m": {"pose_mcf": free * [0.8, 1.3, 0.9], "sources": ["m.pt"],
-                                "comparison": compare_to_free_fall(free, free * [0.8, 1.3, 0.9])}}}
+    result = {
+        "pose_ids": ids,
+        "free_fall": free,
+        "faults": {"free fall": [], "m": []},
+        "free_episodes": {"fault": np.zeros(3, bool)},
+        "methods": {
+            "m": {
+                "pose_mcf": free * [0.8, 1.3, 0.9],
+                "sources": ["m.pt"],
+                "comparison": compare_to_free_fall(free, free * [0.8, 1.3, 0.9]),
+            }
+        },
+    }
     write_outputs(tmp_path, "table_iv", grid, result, "iv", {"seed": 0})
     png, csv = tmp_path / "table_iv_delta_heatmap.png", tmp_path / "table_iv_per_pose.csv"
     meta = tmp_path / "table_iv.meta.json"

@@ -62,8 +62,9 @@ def test_runner_counts_faults_and_keeps_them_out_of_episode_means():
     stats = EpisodeStats(3, torch.device("cpu"))
     done = torch.tensor([True, True, False])
     fault = torch.tensor([False, True, False])
-    stats.add(torch.ones(3), done, {"episode": {"mcf": torch.tensor([100.0, float("nan"), 7.0])},
-                                    "fault": fault})
+    stats.add(
+        torch.ones(3), done, {"episode": {"mcf": torch.tensor([100.0, float("nan"), 7.0])}, "fault": fault}
+    )
     out = stats.summary()
     assert out["Faults/worlds_reset"] == 1.0
     assert out["Episode/mcf"] == 100.0  # the faulted world's NaN is not averaged in
@@ -71,11 +72,24 @@ def test_runner_counts_faults_and_keeps_them_out_of_episode_means():
 
 
 def _train(run, *extra, iterations=40, save_interval=1):
-    argv = [sys.executable, str(ROOT / "train.py"), "--mode", "single", "--iterations", str(iterations),
-            "--save-interval", str(save_interval), "--run-dir", str(run), *CPU, *extra]
+    argv = [
+        sys.executable,
+        str(ROOT / "train.py"),
+        "--mode",
+        "single",
+        "--iterations",
+        str(iterations),
+        "--save-interval",
+        str(save_interval),
+        "--run-dir",
+        str(run),
+        *CPU,
+        *extra,
+    ]
     env = dict(os.environ, WARPFALL_COMMIT="test", PYTHONUNBUFFERED="1")
-    return subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    return subprocess.Popen(
+        argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
 
 
 def _wait_for(path, proc, timeout=240):
@@ -96,9 +110,13 @@ def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path
     last = done[-1]
     # a half-written file from a crash mid-save must be ignored by the resume
     (run / f".model_{last + 1}.pt.crash.tmp").write_bytes(b"\x80\x02partial")
-    code = subprocess.run([sys.executable, str(ROOT / "train.py"), "--resume", str(run), "--iterations",
-                           str(last + 2)], cwd=ROOT, capture_output=True, text=True,
-                          env=dict(os.environ, WARPFALL_COMMIT="test"))
+    code = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), "--resume", str(run), "--iterations", str(last + 2)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, WARPFALL_COMMIT="test"),
+    )
     assert code.returncode == 0, code.stdout + code.stderr
     assert f"model_{last}.pt" in code.stdout + code.stderr  # resumed from the last complete checkpoint
     assert (run / f"model_{last + 1}.pt").is_file()
@@ -127,22 +145,33 @@ def test_sigint_writes_a_checkpoint_first(tmp_path):
 
 
 def _evaluate(*argv):
-    r = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), *map(str, argv)], cwd=ROOT,
-                       capture_output=True, text=True, env=dict(os.environ, WARPFALL_COMMIT="test"))
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "evaluate.py"), *map(str, argv)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, WARPFALL_COMMIT="test"),
+    )
     return r.returncode, r.stdout + r.stderr
 
 
-@pytest.mark.parametrize(("argv", "expected"), [
-    (["--all-poses", "--episodes", "0"], "--episodes must be a positive integer"),
-    (["--all-poses", "--device", "cuda:9"], "cuda:9"),
-    (["--all-poses", "--poses", "625"], "pose ids in [0, 624]"),
-    (["--all-poses", "--clustering", "missing.json"], "python -m warpfall.study.freefall"),
-    (["--all-poses", "--method", "broken"], "NAME=PATH"),
-    (["--all-poses", "--batch-worlds", "0"], "--batch-worlds must be a positive integer, got 0"),
-    (["--all-poses", "--batch-worlds", "-5"], "--batch-worlds must be a positive integer, got -5"),
-    (["--all-poses", "--out", "/proc/warpfall"], "--out /proc/warpfall: cannot write there"),
-    (["--all-poses", "--out", "README.md/sub"], "--out README.md/sub: cannot write there (Not a directory)"),
-])
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--all-poses", "--episodes", "0"], "--episodes must be a positive integer"),
+        (["--all-poses", "--device", "cuda:9"], "cuda:9"),
+        (["--all-poses", "--poses", "625"], "pose ids in [0, 624]"),
+        (["--all-poses", "--clustering", "missing.json"], "python -m warpfall.study.freefall"),
+        (["--all-poses", "--method", "broken"], "NAME=PATH"),
+        (["--all-poses", "--batch-worlds", "0"], "--batch-worlds must be a positive integer, got 0"),
+        (["--all-poses", "--batch-worlds", "-5"], "--batch-worlds must be a positive integer, got -5"),
+        (["--all-poses", "--out", "/proc/warpfall"], "--out /proc/warpfall: cannot write there"),
+        (
+            ["--all-poses", "--out", "README.md/sub"],
+            "--out README.md/sub: cannot write there (Not a directory)",
+        ),
+    ],
+)
 def test_evaluate_refuses_bad_input_clearly(argv, expected):
     if "--device" not in argv:
         argv = [*argv, "--device", "cpu"]
@@ -160,19 +189,33 @@ def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path):
 
     cfg = TrainConfig()
     ac = ActorCritic(57, 14, cfg.policy)
-    torch.save({"format": "warpfall-policy", "actor_state_dict": {
-        k: v for k, v in ac.state_dict().items() if k.startswith(("actor.", "obs_normalizer."))},
-        "num_obs": 57, "num_actions": 14, "config": cfg.to_dict(), "iteration": 0}, tmp_path / "k5.pt")
-    code, out = _evaluate("--all-poses", "--method", f"x={tmp_path / 'k5.pt'}", "--device", "cpu",
-                          "--poses", "0")
+    torch.save(
+        {
+            "format": "warpfall-policy",
+            "actor_state_dict": {
+                k: v for k, v in ac.state_dict().items() if k.startswith(("actor.", "obs_normalizer."))
+            },
+            "num_obs": 57,
+            "num_actions": 14,
+            "config": cfg.to_dict(),
+            "iteration": 0,
+        },
+        tmp_path / "k5.pt",
+    )
+    code, out = _evaluate(
+        "--all-poses", "--method", f"x={tmp_path / 'k5.pt'}", "--device", "cpu", "--poses", "0"
+    )
     assert code == 2 and "size 5" in out and "Traceback" not in out
 
 
 def test_freefall_refuses_bad_input_clearly(tmp_path):
-    for argv, expected in ((["--episodes", "0", "--device", "cpu"], "positive integer"),
-                           (["--cluster", "--csv", str(tmp_path / "none.csv")], "none.csv")):
-        r = subprocess.run([sys.executable, "-m", "warpfall.study.freefall", *argv], cwd=ROOT,
-                           capture_output=True, text=True)
+    for argv, expected in (
+        (["--episodes", "0", "--device", "cpu"], "positive integer"),
+        (["--cluster", "--csv", str(tmp_path / "none.csv")], "none.csv"),
+    ):
+        r = subprocess.run(
+            [sys.executable, "-m", "warpfall.study.freefall", *argv], cwd=ROOT, capture_output=True, text=True
+        )
         assert r.returncode == 2 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
@@ -193,8 +236,11 @@ def test_drop_faulted_keeps_the_other_episodes_and_names_a_pose_left_empty():
     from warpfall.study.episodes import drop_faulted
 
     nan = np.nan
-    ep = {"pose_id": np.array([3, 3, 8, 8]), "episode": np.array([0, 1, 0, 1]),
-          "mcf": np.array([10.0, nan, 30.0, 40.0])}
+    ep = {
+        "pose_id": np.array([3, 3, 8, 8]),
+        "episode": np.array([0, 1, 0, 1]),
+        "mcf": np.array([10.0, nan, 30.0, 40.0]),
+    }
     ep["fault"] = ~np.isfinite(ep["mcf"])
     kept, faults = drop_faulted(ep, np.array([3, 8]), "test")
     assert faults == [[3, 1]]

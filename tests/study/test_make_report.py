@@ -32,8 +32,9 @@ def test_committed_report_is_what_the_script_makes_of_the_committed_results(make
     res = tmp_path / "results"  # the same folder name: the report names its files under it
     shutil.copytree(root / "results", res, ignore=shutil.ignore_patterns("videos"))
     (res / "REPORT.md").unlink()
-    make_report.main(["--runs", str(res / "training_runs"), "--results", str(res),
-                      "--policies", str(root / "policies")])
+    make_report.main(
+        ["--runs", str(res / "training_runs"), "--results", str(res), "--policies", str(root / "policies")]
+    )
     assert (res / "REPORT.md").read_text() == (root / "results" / "REPORT.md").read_text()
 
 
@@ -47,7 +48,7 @@ def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
     assert [len(g) for _, g in groups] == [12, 2, 1, 2, 2]  # members, baselines, curriculum, III, §IV-D
     fig = make_report.curves_figure(runs)
     assert len(fig.axes) == 2 * len(groups)
-    top, bottom = fig.axes[:len(groups)], fig.axes[len(groups):]
+    top, bottom = fig.axes[: len(groups)], fig.axes[len(groups) :]
     assert [a.get_title() for a in top] == [t for t, _ in groups]
     for col, (_, group) in enumerate(groups):
         last = max(make_report.scalars(run, "Episode/mcf")[0].max() for run, *_ in group)

@@ -95,8 +95,9 @@ def test_single_run_writes_the_run_and_resumes(tmp_path, capsys):
 
 
 def test_defaults_follow_the_paper_and_the_method(clustering_file, capsys):
-    member = training.resolve_args(training.TrainArgs(mode="cluster", cluster=1, clustering=clustering_file,
-                                                      device="cpu"))
+    member = training.resolve_args(
+        training.TrainArgs(mode="cluster", cluster=1, clustering=clustering_file, device="cpu")
+    )
     assert (member.k, member.iterations, member.num_envs, member.mini_batch_size) == (4, 300, 16, 96)
     assert "no CUDA device" in capsys.readouterr().out
     assert member.run_dir == training.RUNS / "multi_k4" / "cluster_1"
@@ -105,11 +106,17 @@ def test_defaults_follow_the_paper_and_the_method(clustering_file, capsys):
     single = training.resolve_args(training.TrainArgs(mode="single", num_envs=4096, device="cpu"))
     assert (single.iterations, single.mini_batch_size) == (5200, 16384)
     assert single.policy_out == training.RUNS / "single" / training.POLICY_FILE
-    asked = training.resolve_args(training.TrainArgs(mode="single", num_envs=4096, device="cpu",
-                                                     policy_out=training.POLICIES / "single.pt"))
+    asked = training.resolve_args(
+        training.TrainArgs(
+            mode="single", num_envs=4096, device="cpu", policy_out=training.POLICIES / "single.pt"
+        )
+    )
     assert asked.policy_out == training.POLICIES / "single.pt"  # only when asked in so many words
-    info = training.resolve_args(training.TrainArgs(mode="single-cluster-info", k=4, num_envs=4096,
-                                                    clustering=clustering_file, device="cpu"))
+    info = training.resolve_args(
+        training.TrainArgs(
+            mode="single-cluster-info", k=4, num_envs=4096, clustering=clustering_file, device="cpu"
+        )
+    )
     assert info.run_dir == training.RUNS / "single_cluster_info_k4"
     assert training.method_name(dataclasses.replace(info, k=12)) == "single_cluster_info"  # evaluate.py's
 
@@ -131,14 +138,19 @@ def test_overwrite_clears_run_files_only(tmp_path):
         training.prepare_run_dir(tmp_path, overwrite=True)
 
 
-@pytest.mark.parametrize(("argv", "expected"), [
-    ([], "choose a method"),
-    (["--mode", "single", "--iterations", 0], "--iterations must be a positive integer"),
-    (["--mode", "single", "--device", "cuda:7"], "cuda:7"),
-    (["--mode", "single", "--num-envs", 8, "--mini-batch-size", 50, "--device", "cpu"],
-     "--mini-batch-size 48"),
-    (["--cluster", 1, "--clustering", "missing.json"], "python -m warpfall.study.freefall --cluster"),
-])
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        ([], "choose a method"),
+        (["--mode", "single", "--iterations", 0], "--iterations must be a positive integer"),
+        (["--mode", "single", "--device", "cuda:7"], "cuda:7"),
+        (
+            ["--mode", "single", "--num-envs", 8, "--mini-batch-size", 50, "--device", "cpu"],
+            "--mini-batch-size 48",
+        ),
+        (["--cluster", 1, "--clustering", "missing.json"], "python -m warpfall.study.freefall --cluster"),
+    ],
+)
 def test_user_errors_exit_2_with_a_message(argv, expected, tmp_path, capsys):
     code, err = run_cli([*argv, "--run-dir", tmp_path / "run"], capsys)
     assert code == 2 and expected in err and "Traceback" not in err
@@ -163,8 +175,9 @@ def test_clustering_of_another_model_is_refused(tmp_path, capsys):
 
 def test_cluster_member_run(clustering_file, tmp_path, capsys):
     run = tmp_path / "member"
-    code, _ = run_cli(["--cluster", 2, "--clustering", clustering_file, "--iterations", 1, "--run-dir", run,
-                       *CPU], capsys)
+    code, _ = run_cli(
+        ["--cluster", 2, "--clustering", clustering_file, "--iterations", 1, "--run-dir", run, *CPU], capsys
+    )
     assert code == 0 and (run / "model_0.pt").is_file() and (run / training.POLICY_FILE).is_file()
     config = json.loads((run / "config.json").read_text())
     clustering = load_clustering(clustering_file)
@@ -174,8 +187,18 @@ def test_cluster_member_run(clustering_file, tmp_path, capsys):
 
 
 def test_all_clusters_trains_every_member_then_skips(clustering_file, tmp_path, capsys):
-    argv = ["--all-clusters", "--k", 2, "--clustering", clustering_file, "--iterations", 1,
-            "--run-dir", tmp_path, *CPU]
+    argv = [
+        "--all-clusters",
+        "--k",
+        2,
+        "--clustering",
+        clustering_file,
+        "--iterations",
+        1,
+        "--run-dir",
+        tmp_path,
+        *CPU,
+    ]
     code, _ = run_cli(argv, capsys)
     assert code == 0
     for member in (0, 1):
@@ -191,8 +214,17 @@ def test_all_clusters_trains_every_member_then_skips(clustering_file, tmp_path, 
 def test_concurrent_members_train_in_one_simulation_and_resume(clustering_file, tmp_path, capsys):
     """--all-clusters --concurrent: both members in one env of 2 x 8 worlds, each with its own run
     directory, policy file and checkpoints; a larger --iterations continues both; bad flag pairs."""
-    argv = ["--all-clusters", "--concurrent", "--k", 2, "--clustering", clustering_file,
-            "--run-dir", tmp_path, *CPU]
+    argv = [
+        "--all-clusters",
+        "--concurrent",
+        "--k",
+        2,
+        "--clustering",
+        clustering_file,
+        "--run-dir",
+        tmp_path,
+        *CPU,
+    ]
     code, out = run_cli([*argv, "--iterations", 1], capsys)
     assert code == 0, out
     assert "2 members concurrently" in out and "2 x 8 worlds" in out
@@ -215,8 +247,11 @@ def test_concurrent_members_train_in_one_simulation_and_resume(clustering_file, 
 
 def test_randomized_joints_sets_the_single_policy_scenario(tmp_path, capsys):
     """§IV-D's motivating experiment: --randomized-joints 1 draws joint 1 only, the rest at 0."""
-    args = training.resolve_args(training.TrainArgs(mode="single", randomized_joints=1, num_envs=8,
-                                                    mini_batch_size=48, device="cpu", run_dir=tmp_path))
+    args = training.resolve_args(
+        training.TrainArgs(
+            mode="single", randomized_joints=1, num_envs=8, mini_batch_size=48, device="cpu", run_dir=tmp_path
+        )
+    )
     assert training.method_name(args) == "single_j1"
     env = training.make_env(args, training.run_configs(args)[0], {})
     env.reset()
@@ -225,8 +260,10 @@ def test_randomized_joints_sets_the_single_policy_scenario(tmp_path, capsys):
     grid = pose_grid()
     ids = scenario_pose_ids(grid, 1)
     assert len(ids) == 5 and np.all(grid.poses[ids, 1:] == 0.0) and len(scenario_pose_ids(grid, 4)) == 625
-    for argv, expected in (([*CPU, "--mode", "single", "--randomized-joints", 0], "must be 1..4"),
-                           ([*CPU, "--mode", "curriculum", "--randomized-joints", 2], "--mode single")):
+    for argv, expected in (
+        ([*CPU, "--mode", "single", "--randomized-joints", 0], "must be 1..4"),
+        ([*CPU, "--mode", "curriculum", "--randomized-joints", 2], "--mode single"),
+    ):
         code, err = run_cli(argv, capsys)
         assert code == 2 and expected in err
 
@@ -274,9 +311,16 @@ def test_motivating_trains_one_and_four_random_joints_together(tmp_path, capsys,
 
 
 def test_single_cluster_info_appends_the_one_hot_cluster_id(clustering_file, tmp_path):
-    args = training.resolve_args(training.TrainArgs(
-        mode="single-cluster-info", clustering=clustering_file, num_envs=6, mini_batch_size=36,
-        device="cpu", run_dir=tmp_path))
+    args = training.resolve_args(
+        training.TrainArgs(
+            mode="single-cluster-info",
+            clustering=clustering_file,
+            num_envs=6,
+            mini_batch_size=36,
+            device="cpu",
+            run_dir=tmp_path,
+        )
+    )
     assert args.k == 4  # the clustering's "medium" size
     clustering = training.load_args_clustering(args)
     env = training.make_env(args, training.run_configs(args)[0], training.scenario_data(args, clustering))
@@ -337,8 +381,16 @@ def test_curriculum_callback_switches_boxes_and_saves_state(tmp_path):
 def test_max_learning_rate_caps_the_schedule_and_is_kept_on_resume(tmp_path, capsys):
     """--max-learning-rate goes into the run's PPO config (default: rsl_rl's 1e-2); a cap below the
     initial 1e-3 is refused by name, and a resumed run may not change it."""
-    args = training.resolve_args(training.TrainArgs(mode="single", num_envs=8, mini_batch_size=48,
-                                                    device="cpu", run_dir=tmp_path, max_learning_rate=2e-3))
+    args = training.resolve_args(
+        training.TrainArgs(
+            mode="single",
+            num_envs=8,
+            mini_batch_size=48,
+            device="cpu",
+            run_dir=tmp_path,
+            max_learning_rate=2e-3,
+        )
+    )
     assert training.run_configs(args)[1].ppo.max_learning_rate == 2e-3
     assert training.TrainArgs().max_learning_rate == 1e-2
     assert training.TrainArgs.from_json({"mode": "single"}).max_learning_rate == 1e-2  # configs from before

@@ -73,8 +73,10 @@ class Recording:
         self.body_names = tuple(str(n) for n in self.body_names)
         T, B = len(self.times), len(self.body_names)
         if self.body_q.shape != (T, B, 7) or self.contact_fz.shape != (T, B) or self.joint_q.shape[0] != T:
-            raise ValueError(f"inconsistent recording: times {self.times.shape}, body_q {self.body_q.shape}, "
-                             f"joint_q {self.joint_q.shape}, contact_fz {self.contact_fz.shape}, {B} names")
+            raise ValueError(
+                f"inconsistent recording: times {self.times.shape}, body_q {self.body_q.shape}, "
+                f"joint_q {self.joint_q.shape}, contact_fz {self.contact_fz.shape}, {B} names"
+            )
 
     @property
     def dt(self) -> float:
@@ -108,18 +110,31 @@ class Recording:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.tmp.npz")
-        np.savez_compressed(tmp, times=self.times, body_q=self.body_q, joint_q=self.joint_q,
-                            contact_fz=self.contact_fz, body_names=np.array(self.body_names),
-                            stats=json.dumps(self.stats), meta=json.dumps(self.meta))
+        np.savez_compressed(
+            tmp,
+            times=self.times,
+            body_q=self.body_q,
+            joint_q=self.joint_q,
+            contact_fz=self.contact_fz,
+            body_names=np.array(self.body_names),
+            stats=json.dumps(self.stats),
+            meta=json.dumps(self.meta),
+        )
         tmp.replace(path)
         return path
 
     @staticmethod
     def load(path: str | os.PathLike[str]) -> Recording:
         with np.load(Path(path), allow_pickle=False) as z:
-            return Recording(z["times"], z["body_q"], z["joint_q"], z["contact_fz"],
-                             tuple(z["body_names"].tolist()), json.loads(str(z["stats"])),
-                             json.loads(str(z["meta"])))
+            return Recording(
+                z["times"],
+                z["body_q"],
+                z["joint_q"],
+                z["contact_fz"],
+                tuple(z["body_names"].tolist()),
+                json.loads(str(z["stats"])),
+                json.loads(str(z["meta"])),
+            )
 
 
 def load_method(method: str | os.PathLike[str] | None, device: str, clustering_path: Path | None = None):
@@ -181,8 +196,11 @@ def record_episode(
     if not 0 <= int(episode) < episodes:
         raise ValueError(f"episode must be in [0, {episodes - 1}] (episodes per pose: {episodes})")
     m = load_method(method, device, clustering_path)
-    cfg = replace(measure_config(cfg or EnvConfig(), 1), seed=int(seed),
-                  num_clusters=m.num_clusters if m is not None else 0)
+    cfg = replace(
+        measure_config(cfg or EnvConfig(), 1),
+        seed=int(seed),
+        num_clusters=m.num_clusters if m is not None else 0,
+    )
     env = FallEnv(cfg, device=device)
     if m is not None and m.num_clusters:
         from warpfall.study.clustering import load_clustering
@@ -190,8 +208,9 @@ def record_episode(
         cl = load_clustering(clustering_path or RESULTS / "clusters.json")
         env.set_cluster_lookup(grid.values, cl.result(m.num_clusters).labels)
     poses = np.array([pose_id], np.int64)
-    obs = start_fixed_episodes(env, grid, poses, np.array([int(episode)]), episodes, cfg.seed,
-                               None if m is None else m.on_batch)
+    obs = start_fixed_episodes(
+        env, grid, poses, np.array([int(episode)]), episodes, cfg.seed, None if m is None else m.on_batch
+    )
     C = env.layout.coords_per_world
     times, body_q, joint_q, fz = [], [], [], []
 
@@ -199,8 +218,11 @@ def record_episode(
         times.append(len(times) * cfg.physics_dt)
         body_q.append(e.state_0.body_q.numpy().reshape(-1, 7).copy())
         joint_q.append(e.state_0.joint_q.numpy()[:C].copy())
-        fz.append(e.contact_forces()[0, :, 2].cpu().numpy().copy() if k is not None
-                  else np.zeros(e.body_count, np.float32))
+        fz.append(
+            e.contact_forces()[0, :, 2].cpu().numpy().copy()
+            if k is not None
+            else np.zeros(e.body_count, np.float32)
+        )
 
     capture(env)
     pose_t = torch.as_tensor(poses, device=env.device)
@@ -222,11 +244,27 @@ def record_episode(
         stats.update({k: float(v[0]) for k, v in env.running_stats().items()}, length=times[-1])
     stats["impact_body"] = int(stats["impact_body"])
     stats["finished"] = finished
-    meta = {"pose_id": int(pose_id), "episode": int(episode), "seed": int(seed), "episodes": episodes,
-            "method": None if m is None else str(method), "method_name": None if m is None else m.name,
-            "device": env.wp_device, "physics_dt": cfg.physics_dt, "model_id": robot.model_id(cfg.model_path),
-            "pose": [float(v) for v in grid.poses[int(pose_id)]], "joint_names": list(grid.joint_names)}
-    rec = Recording(np.asarray(times), np.stack(body_q), np.stack(joint_q), np.stack(fz),
-                    env.layout.body_names, stats, meta)
+    meta = {
+        "pose_id": int(pose_id),
+        "episode": int(episode),
+        "seed": int(seed),
+        "episodes": episodes,
+        "method": None if m is None else str(method),
+        "method_name": None if m is None else m.name,
+        "device": env.wp_device,
+        "physics_dt": cfg.physics_dt,
+        "model_id": robot.model_id(cfg.model_path),
+        "pose": [float(v) for v in grid.poses[int(pose_id)]],
+        "joint_names": list(grid.joint_names),
+    }
+    rec = Recording(
+        np.asarray(times),
+        np.stack(body_q),
+        np.stack(joint_q),
+        np.stack(fz),
+        env.layout.body_names,
+        stats,
+        meta,
+    )
     stats["impact_body_name"] = rec.impact_body_name()
     return rec

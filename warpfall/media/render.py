@@ -72,9 +72,14 @@ def frame_times(duration: float, cfg: VideoConfig) -> np.ndarray:
 # --------------------------------------------------------------------------------------------- model
 
 _BODY_COLOURS = {
-    "base": (0.30, 0.32, 0.36), "ball": (0.12, 0.12, 0.14), "omniwheel": (0.55, 0.55, 0.58),
-    "torso": (0.92, 0.92, 0.90), "neck_link": (0.6, 0.6, 0.62), "head": (0.95, 0.95, 0.95),
-    "r_": (0.20, 0.45, 0.80), "l_": (0.95, 0.55, 0.15),
+    "base": (0.30, 0.32, 0.36),
+    "ball": (0.12, 0.12, 0.14),
+    "omniwheel": (0.55, 0.55, 0.58),
+    "torso": (0.92, 0.92, 0.90),
+    "neck_link": (0.6, 0.6, 0.62),
+    "head": (0.95, 0.95, 0.95),
+    "r_": (0.20, 0.45, 0.80),
+    "l_": (0.95, 0.55, 0.15),
 }
 CONTACT_RGBA = (0.90, 0.10, 0.10, 1.0)
 
@@ -125,24 +130,43 @@ class FallScene:
         spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
         spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
         spec.visual.headlight.specular = [0.05, 0.05, 0.05]
-        spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                         builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.7, 0.9],
-                         rgb2=[0.95, 0.97, 1.0], width=256, height=256)
-        spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                         builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.86, 0.86, 0.84],
-                         rgb2=[0.70, 0.72, 0.74], mark=mujoco.mjtMark.mjMARK_EDGE,
-                         markrgb=[0.35, 0.35, 0.35], width=256, height=256)
-        mat = spec.add_material(name="grid", texrepeat=[2.0, 2.0], texuniform=True, reflectance=0.0,
-                                specular=0.1, shininess=0.1)
+        spec.add_texture(
+            name="sky",
+            type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+            rgb1=[0.55, 0.7, 0.9],
+            rgb2=[0.95, 0.97, 1.0],
+            width=256,
+            height=256,
+        )
+        spec.add_texture(
+            name="grid",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+            rgb1=[0.86, 0.86, 0.84],
+            rgb2=[0.70, 0.72, 0.74],
+            mark=mujoco.mjtMark.mjMARK_EDGE,
+            markrgb=[0.35, 0.35, 0.35],
+            width=256,
+            height=256,
+        )
+        mat = spec.add_material(
+            name="grid", texrepeat=[2.0, 2.0], texuniform=True, reflectance=0.0, specular=0.1, shininess=0.1
+        )
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
         for g in spec.geoms:
             if g.type == mujoco.mjtGeom.mjGEOM_PLANE:
                 g.material = "grid"
                 g.rgba = [1.0, 1.0, 1.0, 1.0]
                 g.size = [30.0, 30.0, 0.1]
-        spec.worldbody.add_light(type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=[-0.3, 0.2, -1.0],
-                                 pos=[0.0, 0.0, 5.0], diffuse=[0.7, 0.7, 0.7], specular=[0.1, 0.1, 0.1],
-                                 castshadow=True)
+        spec.worldbody.add_light(
+            type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+            dir=[-0.3, 0.2, -1.0],
+            pos=[0.0, 0.0, 5.0],
+            diffuse=[0.7, 0.7, 0.7],
+            specular=[0.1, 0.1, 0.1],
+            castshadow=True,
+        )
         self.model = m = spec.compile()
         self.data = mujoco.MjData(m)
 
@@ -153,8 +177,11 @@ class FallScene:
         self.mj_body_of = np.array([mj_body["_miroki_" + n] for n in self.body_names])
         perm = np.full(m.nq, -1, np.int64)
         self.ball_joints: list[tuple[int, int, int, np.ndarray]] = []
-        free, ball, fixed = (int(newton.JointType.FREE), int(newton.JointType.BALL),
-                             int(newton.JointType.FIXED))
+        free, ball, fixed = (
+            int(newton.JointType.FREE),
+            int(newton.JointType.BALL),
+            int(newton.JointType.FIXED),
+        )
         for j, lbl in enumerate(b.joint_label):
             kind = int(b.joint_type[j])
             if kind == fixed:
@@ -165,14 +192,15 @@ class FallScene:
             s = b.joint_q_start[j]
             a = m.jnt_qposadr[jid]
             if kind == free:
-                perm[a:a + 7] = [s, s + 1, s + 2, s + 6, s + 3, s + 4, s + 5]
+                perm[a : a + 7] = [s, s + 1, s + 2, s + 6, s + 3, s + 4, s + 5]
             elif kind == ball:
-                perm[a:a + 4] = [s + 3, s, s + 1, s + 2]
+                perm[a : a + 4] = [s + 3, s, s + 1, s + 2]
                 # Newton's ball coordinates live in the joint frame (rotated by the USD joint's
                 # localRot), MuJoCo's in the body frame: pose the ball from the body transforms
                 child = b.joint_child[j]
-                self.ball_joints.append((a, b.joint_parent[j], child,
-                                         m.body_quat[mj_body["_miroki_" + self.body_names[child]]]))
+                self.ball_joints.append(
+                    (a, b.joint_parent[j], child, m.body_quat[mj_body["_miroki_" + self.body_names[child]]])
+                )
             else:
                 perm[a] = s
         if (perm < 0).any():
@@ -199,7 +227,7 @@ class FallScene:
             mj.mju_negQuat(inv, qp)
             mj.mju_mulQuat(rel, inv, qc)  # child in the parent frame
             mj.mju_negQuat(inv, q_offset)
-            mj.mju_mulQuat(self.data.qpos[a:a + 4], inv, rel)
+            mj.mju_mulQuat(self.data.qpos[a : a + 4], inv, rel)
         self.mj.mj_kinematics(self.model, self.data)
         rgba = self.base_rgba.copy()
         touching = (np.abs(rec.contact_fz[i]) > touch_threshold) & rec.damage_mask()
@@ -277,13 +305,34 @@ class FrameComposer:
             ax.set_axis_off()
             self.images.append(ax.imshow(blank, interpolation="nearest", aspect="auto"))
             st = rec.stats
-            ax.text(0.02, 0.97, title, transform=ax.transAxes, va="top", fontsize=11, fontweight="bold",
-                    bbox={"facecolor": "white", "alpha": 0.75, "edgecolor": "none", "pad": 2})
-            ax.text(0.02, 0.89, f"Mcf {st['mcf']:.0f} N on {rec.impact_body_name()} "
-                    f"at {st['impact_time']:.2f} s", transform=ax.transAxes, va="top", fontsize=9,
-                    bbox={"facecolor": "white", "alpha": 0.75, "edgecolor": "none", "pad": 2})
-        self.time_text = fig.text(0.5, 1 - ph + 0.012, "", ha="center", va="bottom", fontsize=10,
-                                  bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 2})
+            ax.text(
+                0.02,
+                0.97,
+                title,
+                transform=ax.transAxes,
+                va="top",
+                fontsize=11,
+                fontweight="bold",
+                bbox={"facecolor": "white", "alpha": 0.75, "edgecolor": "none", "pad": 2},
+            )
+            ax.text(
+                0.02,
+                0.89,
+                f"Mcf {st['mcf']:.0f} N on {rec.impact_body_name()} at {st['impact_time']:.2f} s",
+                transform=ax.transAxes,
+                va="top",
+                fontsize=9,
+                bbox={"facecolor": "white", "alpha": 0.75, "edgecolor": "none", "pad": 2},
+            )
+        self.time_text = fig.text(
+            0.5,
+            1 - ph + 0.012,
+            "",
+            ha="center",
+            va="bottom",
+            fontsize=10,
+            bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 2},
+        )
         ax = fig.add_axes((60 / W, 34 / H, 1 - 72 / W, (cfg.plot_h - 34 - 26) / H))
         colours = ["#555555", "#d95f02", "#1b9e77"]
         top = 1.0
@@ -293,14 +342,22 @@ class FrameComposer:
             st = rec.stats
             label = title
             if st["mcf"] > 0:
-                label = (f"{title}: Mcf {st['mcf']:.0f} N, {rec.impact_body_name()} "
-                         f"at {st['impact_time']:.2f} s")
+                label = (
+                    f"{title}: Mcf {st['mcf']:.0f} N, {rec.impact_body_name()} at {st['impact_time']:.2f} s"
+                )
             ax.plot(rec.times, y, color=col, linewidth=1.3, label=label)
             if st["mcf"] > 0:  # the impact: marker and body name (left of it for the first trace)
                 ax.plot([st["impact_time"]], [st["mcf"]], "v", color=col, markersize=6)
-                ax.annotate(rec.impact_body_name(), (st["impact_time"], st["mcf"]),
-                            xytext=(-6 if k == 0 else 6, 3), textcoords="offset points", fontsize=8,
-                            color=col, ha="right" if k == 0 else "left", fontweight="bold")
+                ax.annotate(
+                    rec.impact_body_name(),
+                    (st["impact_time"], st["mcf"]),
+                    xytext=(-6 if k == 0 else 6, 3),
+                    textcoords="offset points",
+                    fontsize=8,
+                    color=col,
+                    ha="right" if k == 0 else "left",
+                    fontweight="bold",
+                )
         t_end = max(r.duration for r in recs)
         ax.set_xlim(0.0, max(t_end, 1e-3))
         ax.set_ylim(0.0, top * 1.3)
@@ -324,8 +381,9 @@ class FrameComposer:
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
 
-def render_frames(recs: list[Recording], titles: list[str], cfg: VideoConfig,
-                  azimuth: float | None = None) -> Iterator[tuple[float, np.ndarray]]:
+def render_frames(
+    recs: list[Recording], titles: list[str], cfg: VideoConfig, azimuth: float | None = None
+) -> Iterator[tuple[float, np.ndarray]]:
     """``(time, frame)`` for every video frame: each recording in its panel, the plot below."""
     scene = FallScene(cfg.panel_w, cfg.panel_h)
     panel = PanelRenderer(scene, cfg)
@@ -340,8 +398,14 @@ def render_frames(recs: list[Recording], titles: list[str], cfg: VideoConfig,
         panel.close()
 
 
-def write_video(recs: list[Recording], titles: list[str], mp4: Path, cfg: VideoConfig | None = None,
-                gif: Path | None = None, frames_dir: Path | None = None) -> dict:
+def write_video(
+    recs: list[Recording],
+    titles: list[str],
+    mp4: Path,
+    cfg: VideoConfig | None = None,
+    gif: Path | None = None,
+    frames_dir: Path | None = None,
+) -> dict:
     """Render and encode the video (and GIF); ``frames_dir`` gets PNGs of the first, impact, last frames.
 
     Returns ``{"mp4": path, "gif": path | None, "frames": n, "size": (w, h)}``.
@@ -357,10 +421,18 @@ def write_video(recs: list[Recording], titles: list[str], mp4: Path, cfg: VideoC
     gif_frames: list[Image.Image] = []
     n = 0
     tmp = mp4.with_name(f".{mp4.stem}.tmp.mp4")
-    writer = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=cfg.fps, codec="libx264",
-                                pixelformat="yuv420p", quality=None, macro_block_size=16,
-                                output_params=["-crf", str(cfg.crf), "-preset", "slow"],
-                                ffmpeg_log_level="error")
+    writer = imageio.get_writer(
+        tmp,
+        format="FFMPEG",
+        mode="I",
+        fps=cfg.fps,
+        codec="libx264",
+        pixelformat="yuv420p",
+        quality=None,
+        macro_block_size=16,
+        output_params=["-crf", str(cfg.crf), "-preset", "slow"],
+        ffmpeg_log_level="error",
+    )
     last_t = None
     try:
         for t, frame in render_frames(recs, titles, cfg):

@@ -56,9 +56,13 @@ def export_usd(rec: Recording, path: str | os.PathLike[str], rate: float | None 
     stage.SetDefaultPrim(root.GetPrim())
     stats = {k: (v if isinstance(v, (bool, str)) else float(v)) for k, v in rec.stats.items()}
     stage.GetRootLayer().customLayerData = {
-        "warpfall": {**{k: v for k, v in rec.meta.items() if isinstance(v, (str, int, float))},
-                     **{f"stats_{k}": v for k, v in stats.items()},
-                     "method_path": rec.meta.get("method") or "", "method": rec.label}}
+        "warpfall": {
+            **{k: v for k, v in rec.meta.items() if isinstance(v, (str, int, float))},
+            **{f"stats_{k}": v for k, v in stats.items()},
+            "method_path": rec.meta.get("method") or "",
+            "method": rec.label,
+        }
+    }
     ground = UsdGeom.Mesh.Define(stage, "/ground")
     s = 4.0
     ground.CreatePointsAttr([(-s, -s, 0), (s, -s, 0), (s, s, 0), (-s, s, 0)])

@@ -33,18 +33,36 @@ VIDEOS = RESULTS / "videos"
 MULTI = "Multi-policy with clustering"
 
 
-def record_pair(pose: int, episode: int, seed: int, method: str, device: str,
-                episodes: int | None = None, max_time: float | None = None) -> list[Recording]:
+def record_pair(
+    pose: int,
+    episode: int,
+    seed: int,
+    method: str,
+    device: str,
+    episodes: int | None = None,
+    max_time: float | None = None,
+) -> list[Recording]:
     """Free fall and ``method`` on the same (pose, episode, seed): the paired perturbation."""
-    return [record_episode(pose, episode, seed, None, device, episodes, max_time),
-            record_episode(pose, episode, seed, method, device, episodes, max_time)]
+    return [
+        record_episode(pose, episode, seed, None, device, episodes, max_time),
+        record_episode(pose, episode, seed, method, device, episodes, max_time),
+    ]
 
 
-def make_video(recs: list[Recording], out: Path, stem: str, cfg: VideoConfig, gif: bool,
-               usd_rate: float | None = 50.0, usd_ext: str = "usdc", frames_dir: Path | None = None) -> dict:
+def make_video(
+    recs: list[Recording],
+    out: Path,
+    stem: str,
+    cfg: VideoConfig,
+    gif: bool,
+    usd_rate: float | None = 50.0,
+    usd_ext: str = "usdc",
+    frames_dir: Path | None = None,
+) -> dict:
     titles = [r.label for r in recs]
-    res = write_video(recs, titles, out / f"{stem}.mp4", cfg, out / f"{stem}.gif" if gif else None,
-                      frames_dir)
+    res = write_video(
+        recs, titles, out / f"{stem}.mp4", cfg, out / f"{stem}.gif" if gif else None, frames_dir
+    )
     res["usd"] = []
     for r in recs:
         tag = "free_fall" if r.meta.get("method") is None else "policy"
@@ -64,26 +82,38 @@ def choose_examples(csv_path: Path = RESULTS / "table_iv_per_pose.csv", method: 
     rows = [r for r in rows if np.isfinite(float(r[col]))]
     rows.sort(key=lambda r: float(r[col]))
     picks = [("success", rows[-1]), ("typical", rows[(len(rows) - 1) // 2]), ("failure", rows[0])]
-    return [{"kind": k, "pose": int(r["pose_id"]), "delta": float(r[col]),
-             "mcf_free": float(r["mcf_free_fall"]), "mcf_method": float(r[f"mcf[{method}]"])}
-            for k, r in picks]
+    return [
+        {
+            "kind": k,
+            "pose": int(r["pose_id"]),
+            "delta": float(r[col]),
+            "mcf_free": float(r["mcf_free_fall"]),
+            "mcf_method": float(r[f"mcf[{method}]"]),
+        }
+        for k, r in picks
+    ]
 
 
 def write_examples(out: Path, device: str, cfg: VideoConfig, frames_dir: Path | None) -> list[dict]:
     import json
 
     examples = choose_examples()
-    lines = ["# Fall videos: the multi-policy set against free fall", "",
-             "Made by `python -m warpfall.media.video --examples` (episode 0, seed 0, the evaluation's "
-             "random "
-             f"key with {table_episodes()} episodes per pose; recorded on the {device.upper()}). Left: free "
-             "fall, right: the multi-policy set (`policies/multi`), with the same perturbation; below: "
-             "max_b |cf_z| over the damage bodies (all but the ball), whose peak is Mcf. Bodies in ground "
-             f"contact turn red. Video slowed x{cfg.slow:g}. ΔM is the committed Table IV value "
-             "(`results/table_iv_per_pose.csv`, mean over its episodes, CUDA); the Mcf columns are this "
-             "recorded episode. The `.usdc` files are the same falls at 50 Hz for usdview.", "",
-             "| example | pose | ΔM (table) | Mcf free fall [N] (impact body) "
-             "| Mcf multi-policy [N] (impact body) | files |", "|---|---:|---:|---|---|---|"]
+    lines = [
+        "# Fall videos: the multi-policy set against free fall",
+        "",
+        "Made by `python -m warpfall.media.video --examples` (episode 0, seed 0, the evaluation's "
+        "random "
+        f"key with {table_episodes()} episodes per pose; recorded on the {device.upper()}). Left: free "
+        "fall, right: the multi-policy set (`policies/multi`), with the same perturbation; below: "
+        "max_b |cf_z| over the damage bodies (all but the ball), whose peak is Mcf. Bodies in ground "
+        f"contact turn red. Video slowed x{cfg.slow:g}. ΔM is the committed Table IV value "
+        "(`results/table_iv_per_pose.csv`, mean over its episodes, CUDA); the Mcf columns are this "
+        "recorded episode. The `.usdc` files are the same falls at 50 Hz for usdview.",
+        "",
+        "| example | pose | ΔM (table) | Mcf free fall [N] (impact body) "
+        "| Mcf multi-policy [N] (impact body) | files |",
+        "|---|---:|---:|---|---|---|",
+    ]
     done = []
     for ex in examples:
         recs = record_pair(ex["pose"], 0, 0, "policies/multi", device)
@@ -91,12 +121,22 @@ def write_examples(out: Path, device: str, cfg: VideoConfig, frames_dir: Path | 
         res = make_video(recs, out, stem, cfg, gif=True, frames_dir=frames_dir)
         f, p = recs
         files = ", ".join(f"[{Path(x).name}]({Path(x).name})" for x in [res["mp4"], res["gif"], *res["usd"]])
-        lines.append(f"| {ex['kind']} | {ex['pose']} | {100 * ex['delta']:+.1f} % | {f.stats['mcf']:.0f} "
-                     f"({f.impact_body_name()}) | {p.stats['mcf']:.0f} ({p.impact_body_name()}) | {files} |")
-        done.append({**ex, "free_fall": f.stats, "policy": p.stats,
-                     "files": [Path(x).name for x in [res["mp4"], res["gif"], *res["usd"]]]})
-        print(f"{stem}: ΔM {100 * ex['delta']:+.1f} %, free {f.stats['mcf']:.0f} N ({f.impact_body_name()}), "
-              f"multi {p.stats['mcf']:.0f} N ({p.impact_body_name()}), {res['frames']} frames")
+        lines.append(
+            f"| {ex['kind']} | {ex['pose']} | {100 * ex['delta']:+.1f} % | {f.stats['mcf']:.0f} "
+            f"({f.impact_body_name()}) | {p.stats['mcf']:.0f} ({p.impact_body_name()}) | {files} |"
+        )
+        done.append(
+            {
+                **ex,
+                "free_fall": f.stats,
+                "policy": p.stats,
+                "files": [Path(x).name for x in [res["mp4"], res["gif"], *res["usd"]]],
+            }
+        )
+        print(
+            f"{stem}: ΔM {100 * ex['delta']:+.1f} %, free {f.stats['mcf']:.0f} N ({f.impact_body_name()}), "
+            f"multi {p.stats['mcf']:.0f} N ({p.impact_body_name()}), {res['frames']} frames"
+        )
     (out / "README.md").write_text("\n".join(lines) + "\n")
     (out / "examples.json").write_text(json.dumps(done, indent=1, default=str) + "\n")
     return done
@@ -107,23 +147,34 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--pose", type=int, help="grid pose id (0..624)")
     ap.add_argument("--episode", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--method", default="policies/multi",
-                    help="policy file or multi-policy folder shown beside free fall (default policies/multi)")
-    ap.add_argument("--episodes", type=int, default=None,
-                    help="episodes per pose of the evaluation, which fixes the random key "
-                         "(default: results/table_iv.meta.json's)")
+    ap.add_argument(
+        "--method",
+        default="policies/multi",
+        help="policy file or multi-policy folder shown beside free fall (default policies/multi)",
+    )
+    ap.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="episodes per pose of the evaluation, which fixes the random key "
+        "(default: results/table_iv.meta.json's)",
+    )
     ap.add_argument("--out", type=Path, default=VIDEOS)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--gif", action="store_true", help="also write a small GIF")
     ap.add_argument("--slow", type=float, default=2.0, help="playback slow-down (1: real time)")
     ap.add_argument("--fps", type=float, default=25.0)
-    ap.add_argument("--usd-rate", type=float, default=50.0,
-                    help="USD samples per second (200: every substep)")
+    ap.add_argument(
+        "--usd-rate", type=float, default=50.0, help="USD samples per second (200: every substep)"
+    )
     ap.add_argument("--usda", action="store_true", help="write text .usda instead of binary .usdc")
     ap.add_argument("--max-time", type=float, default=None, help="stop the recording after this many seconds")
     ap.add_argument("--frames", type=Path, default=None, help="save first/impact/last frames as PNG here")
-    ap.add_argument("--examples", action="store_true",
-                    help="the committed examples: success, typical, failure of the multi-policy set")
+    ap.add_argument(
+        "--examples",
+        action="store_true",
+        help="the committed examples: success, typical, failure of the multi-policy set",
+    )
     return ap.parse_args(argv)
 
 
@@ -137,16 +188,24 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.pose is None:
             raise ValueError("give --pose (or --examples)")
-        recs = record_pair(args.pose, args.episode, args.seed, args.method, args.device, args.episodes,
-                           args.max_time)
+        recs = record_pair(
+            args.pose, args.episode, args.seed, args.method, args.device, args.episodes, args.max_time
+        )
         stem = f"pose{args.pose}_ep{args.episode}_seed{args.seed}_{Path(args.method).stem}"
-        res = make_video(recs, args.out, stem, cfg, args.gif, args.usd_rate, "usda" if args.usda else "usdc",
-                         args.frames)
+        res = make_video(
+            recs, args.out, stem, cfg, args.gif, args.usd_rate, "usda" if args.usda else "usdc", args.frames
+        )
         for r in recs:
-            print(f"{r.label}: Mcf {r.stats['mcf']:.0f} N on {r.impact_body_name()} at "
-                  f"{r.stats['impact_time']:.3f} s, episode {r.stats['length']:.2f} s")
-        print(f"wrote {res['mp4']} ({res['frames']} frames, {res['size'][0]}x{res['size'][1]})"
-              + (f", {res['gif']}" if res["gif"] else "") + ", " + ", ".join(str(u) for u in res["usd"]))
+            print(
+                f"{r.label}: Mcf {r.stats['mcf']:.0f} N on {r.impact_body_name()} at "
+                f"{r.stats['impact_time']:.3f} s, episode {r.stats['length']:.2f} s"
+            )
+        print(
+            f"wrote {res['mp4']} ({res['frames']} frames, {res['size'][0]}x{res['size'][1]})"
+            + (f", {res['gif']}" if res["gif"] else "")
+            + ", "
+            + ", ".join(str(u) for u in res["usd"])
+        )
         return 0
     except (ValueError, FileNotFoundError, GLUnavailableError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -70,8 +70,11 @@ def explained_variance(values: torch.Tensor, returns: torch.Tensor) -> float:
 
 def bounds_loss(mu: torch.Tensor, soft_limit: float) -> torch.Tensor:
     """rl_games' bounds loss ``mean_n Σ_i [relu(μ_ni − b)² + relu(−μ_ni − b)²]``, ``mu`` ``(M, A)``."""
-    return ((mu - soft_limit).clamp_min(0.0).square() + (-mu - soft_limit).clamp_min(0.0).square()
-            ).sum(dim=-1).mean()
+    return (
+        ((mu - soft_limit).clamp_min(0.0).square() + (-mu - soft_limit).clamp_min(0.0).square())
+        .sum(dim=-1)
+        .mean()
+    )
 
 
 @dataclass
@@ -207,8 +210,9 @@ class PPO:
         per_batch = cfg.schedule == "adaptive" and cfg.lr_update == "mini_batch"
         mean_abs_mu = self.storage.mu.abs().mean().item()
         epoch_kl = torch.zeros((), device=self.device)
-        for i, batch in enumerate(self.storage.mini_batch_generator(self.num_mini_batches,
-                                                                   cfg.num_learning_epochs)):
+        for i, batch in enumerate(
+            self.storage.mini_batch_generator(self.num_mini_batches, cfg.num_learning_epochs)
+        ):
             distribution = self.policy.distribution(batch.obs)
             log_probs = self.policy.get_actions_log_prob(distribution, batch.actions)
             values = self.policy.evaluate_normalized(batch.obs)  # the critic's units
@@ -234,8 +238,9 @@ class PPO:
             if cfg.use_clipped_value_loss:
                 # V_clip = V_old + clip(V − V_old, −ε, ε);  L_V = E[max((V − R)², (V_clip − R)²)]
                 values_clipped = old_values + (values - old_values).clamp(-cfg.clip_param, cfg.clip_param)
-                value_loss = torch.max((values - returns).square(),
-                                       (values_clipped - returns).square()).mean()
+                value_loss = torch.max(
+                    (values - returns).square(), (values_clipped - returns).square()
+                ).mean()
             else:
                 # L_V = E[(V − R)²]
                 value_loss = (values - returns).square().mean()
@@ -243,8 +248,12 @@ class PPO:
             # L_b = E[Σ_i relu(|μ_i| − b)²]
             b_loss = bounds_loss(distribution.mean, cfg.bounds_soft_limit)
             # L = L_clip + c_V L_V − c_H H + c_b L_b
-            loss = (surrogate_loss + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
-                    + cfg.bounds_loss_coef * b_loss)
+            loss = (
+                surrogate_loss
+                + cfg.value_loss_coef * value_loss
+                - cfg.entropy_coef * entropy
+                + cfg.bounds_loss_coef * b_loss
+            )
 
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -254,8 +263,9 @@ class PPO:
             # projected step: σ ≤ σ_max (clipped actions give the entropy bonus nothing to oppose above it)
             self.policy.project_noise_std()
 
-            sums += torch.stack([value_loss.detach(), surrogate_loss.detach(), entropy.detach(), kl,
-                                 b_loss.detach()])
+            sums += torch.stack(
+                [value_loss.detach(), surrogate_loss.detach(), entropy.detach(), kl, b_loss.detach()]
+            )
             lr_sum += self.learning_rate
             num_updates += 1
             epoch_kl = epoch_kl + kl

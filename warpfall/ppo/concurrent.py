@@ -98,11 +98,17 @@ class ConcurrentRunner(IterationLoop):
         device: device of the policies and the storage (default: the env's).
     """
 
-    def __init__(self, env: VecEnv, cfgs: Sequence[TrainConfig], run_dirs: Sequence[str | os.PathLike[str]],
-                 device: str | torch.device | None = None) -> None:
+    def __init__(
+        self,
+        env: VecEnv,
+        cfgs: Sequence[TrainConfig],
+        run_dirs: Sequence[str | os.PathLike[str]],
+        device: str | torch.device | None = None,
+    ) -> None:
         if len(cfgs) != len(run_dirs) or not cfgs:
-            raise ValueError(f"one config and one run directory per member: got {len(cfgs)} and "
-                             f"{len(run_dirs)}")
+            raise ValueError(
+                f"one config and one run directory per member: got {len(cfgs)} and {len(run_dirs)}"
+            )
         self.env = env
         self.num_members = K = len(cfgs)
         self.device = torch.device(device if device is not None else env.device)
@@ -137,8 +143,10 @@ class ConcurrentRunner(IterationLoop):
         paths = [m.resume() for m in self.members]
         its = sorted({m.iteration for m in self.members})
         if len(its) != 1:
-            raise CheckpointError(f"the members' latest checkpoints are from different iterations "
-                                  f"{[i - 1 for i in its]}; resume each member on its own, or start again")
+            raise CheckpointError(
+                f"the members' latest checkpoints are from different iterations "
+                f"{[i - 1 for i in its]}; resume each member on its own, or start again"
+            )
         self._obs = None  # the shared env restarts its episodes
         return paths
 
@@ -176,8 +184,9 @@ class ConcurrentRunner(IterationLoop):
                 next_obs, rewards, dones, timeouts, info = self.env.step(actions.to(self.env.device))
                 for k, m in enumerate(members):
                     rows = m.env.rows
-                    obs[k] = m.record_step(next_obs[rows], rewards[rows], dones[rows], timeouts[rows],
-                                           _block_info(info, rows))
+                    obs[k] = m.record_step(
+                        next_obs[rows], rewards[rows], dones[rows], timeouts[rows], _block_info(info, rows)
+                    )
             # each member's returns, bootstrapped with its V(obs after the last step)
             for k, m in enumerate(members):
                 m.alg.compute_returns(obs[k])

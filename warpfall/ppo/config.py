@@ -61,8 +61,9 @@ class PolicyConfig:
         if self.init_noise_std <= 0.0:
             raise ValueError(f"init_noise_std={self.init_noise_std} must be > 0")
         if self.max_noise_std is not None and self.max_noise_std < self.init_noise_std:
-            raise ValueError(f"max_noise_std={self.max_noise_std} must be >= "
-                             f"init_noise_std={self.init_noise_std}")
+            raise ValueError(
+                f"max_noise_std={self.max_noise_std} must be >= init_noise_std={self.init_noise_std}"
+            )
 
 
 @dataclass
@@ -103,8 +104,9 @@ class PPOConfig:
         if self.lr_update not in LR_UPDATES:
             raise ValueError(f"lr_update={self.lr_update!r} is not one of {LR_UPDATES}")
         if self.bounds_loss_coef < 0.0 or self.entropy_coef < 0.0:
-            raise ValueError(f"bounds_loss_coef={self.bounds_loss_coef} and entropy_coef={self.entropy_coef} "
-                             "must be >= 0")
+            raise ValueError(
+                f"bounds_loss_coef={self.bounds_loss_coef} and entropy_coef={self.entropy_coef} must be >= 0"
+            )
         if not 0.0 < self.min_learning_rate <= self.max_learning_rate:
             raise ValueError(
                 f"need 0 < min_learning_rate <= max_learning_rate, got "

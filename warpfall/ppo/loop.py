@@ -46,8 +46,12 @@ class IterationLoop:
         stop = start + num_iterations if num_iterations is not None else self.max_iterations
         self.start_learning()
         history: list[Any] = []
-        with DeferredInterrupt() as interrupt, tqdm(range(start, stop), desc=self.progress_label, unit="it",
-                                                     disable=not self.is_main) as progress:
+        with (
+            DeferredInterrupt() as interrupt,
+            tqdm(
+                range(start, stop), desc=self.progress_label, unit="it", disable=not self.is_main
+            ) as progress,
+        ):
             for it in progress:
                 t0 = time.perf_counter()
                 self.collect()  # 1. rollout with the current policy, 2. its GAE returns

@@ -120,8 +120,14 @@ class OnPolicyRunner(IterationLoop):
             self.alg.compute_returns(obs)
         self._obs = obs
 
-    def record_step(self, next_obs: torch.Tensor, rewards: torch.Tensor, dones: torch.Tensor,
-                    timeouts: torch.Tensor, info: Mapping[str, Any]) -> torch.Tensor:
+    def record_step(
+        self,
+        next_obs: torch.Tensor,
+        rewards: torch.Tensor,
+        dones: torch.Tensor,
+        timeouts: torch.Tensor,
+        info: Mapping[str, Any],
+    ) -> torch.Tensor:
         """Store the env's answer to the last :meth:`PPO.act` (``(N, ...)`` tensors, ``info`` as in
         :class:`VecEnv`) and return the normalised next observation."""
         rewards, dones, timeouts = (x.to(self.device) for x in (rewards, dones, timeouts))
@@ -129,8 +135,9 @@ class OnPolicyRunner(IterationLoop):
         self.episode_stats.add(rewards, dones, info)
         return self.policy.obs_normalizer(next_obs.to(self.device))
 
-    def update(self, it: int, collection_s: float,
-               extra_scalars: Mapping[str, float] | None = None) -> dict[str, float]:
+    def update(
+        self, it: int, collection_s: float, extra_scalars: Mapping[str, float] | None = None
+    ) -> dict[str, float]:
         """The PPO update; logs iteration ``it`` (with ``extra_scalars``) and returns the logged
         scalars with ``iteration``."""
         t0 = time.perf_counter()
@@ -141,8 +148,10 @@ class OnPolicyRunner(IterationLoop):
         return {"iteration": float(it), **scalars}
 
     def progress_postfix(self, record: Mapping[str, float]) -> dict[str, str]:
-        return {"ret": f"{record.get('Train/mean_episode_return', float('nan')):.3g}",
-                "kl": f"{record['Policy/kl']:.2g}"}
+        return {
+            "ret": f"{record.get('Train/mean_episode_return', float('nan')):.3g}",
+            "kl": f"{record['Policy/kl']:.2g}",
+        }
 
     def should_stop(self, interrupted: bool) -> bool:
         return self.collective.any(interrupted, self.device)  # every rank stops after the same iteration
@@ -151,8 +160,14 @@ class OnPolicyRunner(IterationLoop):
         self.get_writer().flush()
 
     # ------------------------------------------------------------------ logging
-    def log(self, it: int, losses: Mapping[str, float], collection_s: float, learning_s: float,
-            extra_scalars: Mapping[str, float] | None = None) -> dict[str, float]:
+    def log(
+        self,
+        it: int,
+        losses: Mapping[str, float],
+        collection_s: float,
+        learning_s: float,
+        extra_scalars: Mapping[str, float] | None = None,
+    ) -> dict[str, float]:
         """Write this iteration's scalars to TensorBoard and return them (one sync for the stats)."""
         num_samples = self.cfg.ppo.batch_size(self.env.num_envs) * self.world_size  # all ranks' samples
         scalars = {
@@ -331,8 +346,13 @@ class EpisodeStats:
         limit = info.get("time_limit")  # (N,) bool: the episode ran to the time limit
         limit = torch.zeros_like(done) if limit is None else limit.to(self.device, done.dtype)
         self._finished += torch.stack(
-            [valid.sum(), (self.episode_return * valid).sum(), (self.episode_length * valid).sum(),
-             fault.sum(), (limit * valid).sum()]
+            [
+                valid.sum(),
+                (self.episode_return * valid).sum(),
+                (self.episode_length * valid).sum(),
+                fault.sum(),
+                (limit * valid).sum(),
+            ]
         )
         self.episode_return *= 1.0 - done
         self.episode_length *= 1.0 - done

@@ -102,8 +102,9 @@ def resolve_device(device: str | None) -> str:
     return device
 
 
-def load_robot_builder(path: Path = paths.USD_PATH,
-                       contact_gap: float = EnvConfig.contact_gap) -> newton.ModelBuilder:
+def load_robot_builder(
+    path: Path = paths.USD_PATH, contact_gap: float = EnvConfig.contact_gap
+) -> newton.ModelBuilder:
     """One Miroki imported from USD with Newton's importer (MuJoCo attributes registered).
 
     ``contact_gap`` [m] is the detection distance of its collision shapes (see :class:`EnvConfig`).
@@ -159,8 +160,16 @@ class RobotLayout:
             dof.append(d)
             lo.append(b.joint_limit_lower[d])
             hi.append(b.joint_limit_upper[d])
-        return RobotLayout(names, tuple(b.body_mass), tuple(coord), tuple(dof), b.joint_coord_count,
-                           b.joint_dof_count, tuple(lo), tuple(hi))
+        return RobotLayout(
+            names,
+            tuple(b.body_mass),
+            tuple(coord),
+            tuple(dof),
+            b.joint_coord_count,
+            b.joint_dof_count,
+            tuple(lo),
+            tuple(hi),
+        )
 
     def body_index(self, name: str) -> int:
         return self.body_names.index(name)
@@ -377,8 +386,9 @@ class FallEnv:
 
     # ------------------------------------------------------------------ configuration
 
-    def set_pose_boxes(self, lo: np.ndarray, hi: np.ndarray, choice: np.ndarray | None = None,
-                       symmetric: bool = True) -> None:
+    def set_pose_boxes(
+        self, lo: np.ndarray, hi: np.ndarray, choice: np.ndarray | None = None, symmetric: bool = True
+    ) -> None:
         """Initial arm poses: ``P`` boxes ``lo``/``hi`` ``(P, 14)`` [rad], within the joint limits.
 
         Each reset draws box ``choice[w]`` for world ``w`` (``-1`` or ``None``: a uniform random box),
@@ -393,8 +403,9 @@ class FallEnv:
         count = np.where(ch < 0, lo.shape[0], 0)
         self._upload_pose_boxes(lo, hi, start, count, symmetric)
 
-    def set_block_pose_boxes(self, blocks: list[tuple[np.ndarray, np.ndarray]],
-                             symmetric: bool = True) -> None:
+    def set_block_pose_boxes(
+        self, blocks: list[tuple[np.ndarray, np.ndarray]], symmetric: bool = True
+    ) -> None:
         """One set of pose boxes per block of worlds: ``world_count`` splits into ``len(blocks)``
         equal, consecutive blocks, and block ``b`` draws uniformly among its own boxes
         ``blocks[b] = (lo, hi)``, each ``(P_b, 14)`` [rad] (all members of a clustering in one
@@ -405,7 +416,8 @@ class FallEnv:
             raise ValueError(f"{self.world_count} worlds do not split into {B} equal blocks")
         lo, hi = self._checked_pose_boxes(
             np.concatenate([np.atleast_2d(np.asarray(b[0], np.float32)) for b in blocks]),
-            np.concatenate([np.atleast_2d(np.asarray(b[1], np.float32)) for b in blocks]))
+            np.concatenate([np.atleast_2d(np.asarray(b[1], np.float32)) for b in blocks]),
+        )
         sizes = np.array([np.atleast_2d(b[0]).shape[0] for b in blocks])
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
         per = self.world_count // B
@@ -428,8 +440,9 @@ class FallEnv:
             )
         return lo, hi
 
-    def _upload_pose_boxes(self, lo: np.ndarray, hi: np.ndarray, start: np.ndarray, count: np.ndarray,
-                           symmetric: bool) -> None:
+    def _upload_pose_boxes(
+        self, lo: np.ndarray, hi: np.ndarray, start: np.ndarray, count: np.ndarray, symmetric: bool
+    ) -> None:
         """Checked boxes, and per world the range ``start + [0, count)`` its resets draw from."""
         d = self.wp_device
         self._pose_lo = wp.array(lo, dtype=wp.float32, device=d)
@@ -460,7 +473,8 @@ class FallEnv:
         d = self.wp_device
         self._end_rule, self._dense_reward, self._bootstrap_time_limit = (
             wp.array(np.repeat(np.asarray(codes[k], np.int32), per), dtype=wp.int32, device=d)
-            for k in WORLD_OPTIONS)
+            for k in WORLD_OPTIONS
+        )
 
     def set_rng_keys(self, keys: np.ndarray) -> None:
         """Per-world keys ``(world_count,)`` of the random streams (default: the world index).
@@ -514,8 +528,9 @@ class FallEnv:
         """
         if actions is not None:
             if tuple(actions.shape) != (self.world_count, self.num_actions):
-                raise ValueError(f"actions must be ({self.world_count}, {self.num_actions}), "
-                                 f"got {tuple(actions.shape)}")
+                raise ValueError(
+                    f"actions must be ({self.world_count}, {self.num_actions}), got {tuple(actions.shape)}"
+                )
             self.actions.copy_(actions)
         if on_substep is not None:
             self._control_step(on_substep)
@@ -551,28 +566,78 @@ class FallEnv:
         cfg, W, n = self.cfg, self.world_count, self.num_actions
         lay = self.layout
         # speed actions -> final targets q* and the per-substep increment
-        wp.launch(compute_joint_targets, dim=(W, n), device=self.wp_device,
-                  inputs=[self.actions_wp, self._action_scale, cfg.action_clip, self._lower, self._upper,
-                          cfg.control_dt, cfg.substeps, self._target_q],
-                  outputs=[self._target_final, self._target_step, self._prev_action])
+        wp.launch(
+            compute_joint_targets,
+            dim=(W, n),
+            device=self.wp_device,
+            inputs=[
+                self.actions_wp,
+                self._action_scale,
+                cfg.action_clip,
+                self._lower,
+                self._upper,
+                cfg.control_dt,
+                cfg.substeps,
+                self._target_q,
+            ],
+            outputs=[self._target_final, self._target_step, self._prev_action],
+        )
         for k in range(cfg.substeps):
             # 1. one target increment
-            wp.launch(advance_joint_targets, dim=(W, n), device=self.wp_device,
-                      inputs=[self._target_step, self._target_final, k, cfg.substeps, self._act_coord,
-                              lay.coords_per_world],
-                      outputs=[self.control.joint_target_q, self._target_q])
+            wp.launch(
+                advance_joint_targets,
+                dim=(W, n),
+                device=self.wp_device,
+                inputs=[
+                    self._target_step,
+                    self._target_final,
+                    k,
+                    cfg.substeps,
+                    self._act_coord,
+                    lay.coords_per_world,
+                ],
+                outputs=[self.control.joint_target_q, self._target_q],
+            )
             # 2. physics (MuJoCo Warp), exporting contact forces and actuator forces
-            self.solver.step(self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt,
-                             observables=self.observables)
+            self.solver.step(
+                self.state_0,
+                self.state_1,
+                self.control,
+                self.contacts,
+                cfg.physics_dt,
+                observables=self.observables,
+            )
             # 3. contact force on each body from the ground
             self.sensor.update(self.state_1, self.contacts, observables=self.observables)
             # 4. damage maxima
-            wp.launch(accumulate_damage, dim=W, device=self.wp_device,
-                      inputs=[self.sensor.force_matrix, self.body_count, self._damage_body, self._touch_body,
-                              cfg.touch_threshold, self.observables.qfrc_actuator, self._act_dof,
-                              lay.dofs_per_world, self._active, cfg.physics_dt],
-                      outputs=[self._r_eb, self._r_ej, self._mcf, self._mcf_body, self._mcf_time,
-                               self.body_max_fz_wp, self._touched, self._jf_prev, self._substeps])
+            wp.launch(
+                accumulate_damage,
+                dim=W,
+                device=self.wp_device,
+                inputs=[
+                    self.sensor.force_matrix,
+                    self.body_count,
+                    self._damage_body,
+                    self._touch_body,
+                    cfg.touch_threshold,
+                    self.observables.qfrc_actuator,
+                    self._act_dof,
+                    lay.dofs_per_world,
+                    self._active,
+                    cfg.physics_dt,
+                ],
+                outputs=[
+                    self._r_eb,
+                    self._r_ej,
+                    self._mcf,
+                    self._mcf_body,
+                    self._mcf_time,
+                    self.body_max_fz_wp,
+                    self._touched,
+                    self._jf_prev,
+                    self._substeps,
+                ],
+            )
             self.state_0, self.state_1 = self.state_1, self.state_0
             if on_substep is not None:
                 on_substep(self, k)
@@ -580,54 +645,169 @@ class FallEnv:
     def _evaluate_episodes(self) -> None:
         cfg, lay = self.cfg, self.layout
         s = cfg.force_unit
-        wp.launch(evaluate_episodes, dim=self.world_count, device=self.wp_device,
-                  inputs=[self.state_0.joint_qd, self._act_dof, lay.dofs_per_world, self.state_0.body_qd,
-                          self.body_count, self.root_body, self._touched, self._substeps, cfg.max_substeps,
-                          self._end_rule, cfg.rest_lin_speed, cfg.rest_ang_speed, cfg.ground_lin_speed,
-                          cfg.ground_ang_speed, cfg.quiet_time, cfg.rest_steps, cfg.physics_dt,
-                          self._dense_reward, self._bootstrap_time_limit,
-                          cfg.w_m, cfg.w_eb / (s * s), cfg.w_ej, self._r_eb, self._r_ej, self._mcf,
-                          self._mcf_body, self._mcf_time, int(cfg.auto_reset)],
-                  outputs=[self._rest, self._r_eb_paid, self._r_ej_paid, self._active, self.reward_wp,
-                           self.reward_terms_wp, self.done_wp, self.timeout_wp, self.time_limit_wp,
-                           self.episode_stats_wp])
-        wp.launch(detect_faults, dim=self.world_count, device=self.wp_device,
-                  inputs=[self.state_0.joint_q, self.state_0.joint_qd, lay.coords_per_world,
-                          lay.dofs_per_world, int(cfg.auto_reset)],
-                  outputs=[self.fault_wp, self._active, self.reward_wp, self.reward_terms_wp, self.done_wp,
-                           self.timeout_wp, self.episode_stats_wp])
-        wp.launch(select_resets, dim=self.world_count, device=self.wp_device,
-                  inputs=[self.done_wp, int(cfg.auto_reset)], outputs=[self._reset_mask, self._world_mask])
+        wp.launch(
+            evaluate_episodes,
+            dim=self.world_count,
+            device=self.wp_device,
+            inputs=[
+                self.state_0.joint_qd,
+                self._act_dof,
+                lay.dofs_per_world,
+                self.state_0.body_qd,
+                self.body_count,
+                self.root_body,
+                self._touched,
+                self._substeps,
+                cfg.max_substeps,
+                self._end_rule,
+                cfg.rest_lin_speed,
+                cfg.rest_ang_speed,
+                cfg.ground_lin_speed,
+                cfg.ground_ang_speed,
+                cfg.quiet_time,
+                cfg.rest_steps,
+                cfg.physics_dt,
+                self._dense_reward,
+                self._bootstrap_time_limit,
+                cfg.w_m,
+                cfg.w_eb / (s * s),
+                cfg.w_ej,
+                self._r_eb,
+                self._r_ej,
+                self._mcf,
+                self._mcf_body,
+                self._mcf_time,
+                int(cfg.auto_reset),
+            ],
+            outputs=[
+                self._rest,
+                self._r_eb_paid,
+                self._r_ej_paid,
+                self._active,
+                self.reward_wp,
+                self.reward_terms_wp,
+                self.done_wp,
+                self.timeout_wp,
+                self.time_limit_wp,
+                self.episode_stats_wp,
+            ],
+        )
+        wp.launch(
+            detect_faults,
+            dim=self.world_count,
+            device=self.wp_device,
+            inputs=[
+                self.state_0.joint_q,
+                self.state_0.joint_qd,
+                lay.coords_per_world,
+                lay.dofs_per_world,
+                int(cfg.auto_reset),
+            ],
+            outputs=[
+                self.fault_wp,
+                self._active,
+                self.reward_wp,
+                self.reward_terms_wp,
+                self.done_wp,
+                self.timeout_wp,
+                self.episode_stats_wp,
+            ],
+        )
+        wp.launch(
+            select_resets,
+            dim=self.world_count,
+            device=self.wp_device,
+            inputs=[self.done_wp, int(cfg.auto_reset)],
+            outputs=[self._reset_mask, self._world_mask],
+        )
 
     def _reset_worlds(self) -> None:
         cfg, lay = self.cfg, self.layout
         W = self.world_count
-        wp.launch(reset_episode_buffers, dim=W, device=self.wp_device, inputs=[self._reset_mask],
-                  outputs=[self._r_eb, self._r_ej, self._r_eb_paid, self._r_ej_paid, self._mcf,
-                           self._mcf_body, self._mcf_time, self.body_max_fz_wp, self._touched, self._jf_prev,
-                           self._substeps, self._rest, self._prev_action, self._active, self._episode_index])
+        wp.launch(
+            reset_episode_buffers,
+            dim=W,
+            device=self.wp_device,
+            inputs=[self._reset_mask],
+            outputs=[
+                self._r_eb,
+                self._r_ej,
+                self._r_eb_paid,
+                self._r_ej_paid,
+                self._mcf,
+                self._mcf_body,
+                self._mcf_time,
+                self.body_max_fz_wp,
+                self._touched,
+                self._jf_prev,
+                self._substeps,
+                self._rest,
+                self._prev_action,
+                self._active,
+                self._episode_index,
+            ],
+        )
         tmin, tmax = (math.radians(a) for a in cfg.tilt_deg)
-        wp.launch(sample_initial_states, dim=W, device=self.wp_device,
-                  inputs=[self._reset_mask, int(cfg.seed), self._rng_key, self._episode_index, self._pose_lo,
-                          self._pose_hi, self._pose_box_start, self._pose_box_count, self._symmetric,
-                          tmin, tmax,
-                          self._ball_z + cfg.drop_height, self._root_z + cfg.drop_height,
-                          self._act_coord, lay.coords_per_world, lay.dofs_per_world, self._grid_values,
-                          self._cluster_table],
-                  outputs=[self.state_0.joint_q, self.state_0.joint_qd, self.control.joint_target_q,
-                           self._target_q, self._cluster_id])
-        newton.eval_fk(self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0,
-                       mask=self._reset_mask)
+        wp.launch(
+            sample_initial_states,
+            dim=W,
+            device=self.wp_device,
+            inputs=[
+                self._reset_mask,
+                int(cfg.seed),
+                self._rng_key,
+                self._episode_index,
+                self._pose_lo,
+                self._pose_hi,
+                self._pose_box_start,
+                self._pose_box_count,
+                self._symmetric,
+                tmin,
+                tmax,
+                self._ball_z + cfg.drop_height,
+                self._root_z + cfg.drop_height,
+                self._act_coord,
+                lay.coords_per_world,
+                lay.dofs_per_world,
+                self._grid_values,
+                self._cluster_table,
+            ],
+            outputs=[
+                self.state_0.joint_q,
+                self.state_0.joint_qd,
+                self.control.joint_target_q,
+                self._target_q,
+                self._cluster_id,
+            ],
+        )
+        newton.eval_fk(
+            self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._reset_mask
+        )
         self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
 
     def _compute_observations(self) -> None:
         lay = self.layout
-        wp.launch(compute_observations, dim=self.world_count, device=self.wp_device,
-                  inputs=[self.state_0.joint_q, self.state_0.joint_qd, self._act_coord, self._act_dof,
-                          lay.coords_per_world, lay.dofs_per_world, self.state_0.body_q, self.state_0.body_qd,
-                          self.body_count, self.root_body, self._prev_action, self._cluster_id,
-                          self.cfg.num_clusters],
-                  outputs=[self.obs_wp])
+        wp.launch(
+            compute_observations,
+            dim=self.world_count,
+            device=self.wp_device,
+            inputs=[
+                self.state_0.joint_q,
+                self.state_0.joint_qd,
+                self._act_coord,
+                self._act_dof,
+                lay.coords_per_world,
+                lay.dofs_per_world,
+                self.state_0.body_q,
+                self.state_0.body_qd,
+                self.body_count,
+                self.root_body,
+                self._prev_action,
+                self._cluster_id,
+                self.cfg.num_clusters,
+            ],
+            outputs=[self.obs_wp],
+        )
 
     # ------------------------------------------------------------------ inspection
 
@@ -635,9 +815,13 @@ class FallEnv:
         """Statistics of the episodes still running, so far ``(world_count,)`` each: ``r_eb`` [N^2],
         ``r_ej`` [(N m)^2], ``mcf`` [N], ``impact_body`` (index, -1 before a touch-down) and
         ``impact_time`` [s]: what ``episode_stats`` will report, were the episode to end now."""
-        return {"r_eb": self._r_eb.numpy().copy(), "r_ej": self._r_ej.numpy().copy(),
-                "mcf": self._mcf.numpy().copy(), "impact_body": self._mcf_body.numpy().copy(),
-                "impact_time": self._mcf_time.numpy().copy()}
+        return {
+            "r_eb": self._r_eb.numpy().copy(),
+            "r_ej": self._r_ej.numpy().copy(),
+            "mcf": self._mcf.numpy().copy(),
+            "impact_body": self._mcf_body.numpy().copy(),
+            "impact_time": self._mcf_time.numpy().copy(),
+        }
 
     def contact_forces(self) -> torch.Tensor:
         """Ground contact force on every body at the last substep ``(world_count, body_count, 3)`` [N]."""

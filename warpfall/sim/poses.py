@@ -317,5 +317,3 @@ class PoseGrid:
         return indices.reshape(q.shape)
 
     # ------------------------------------------------------------------ sampling
-
-

@@ -152,33 +152,80 @@ def _arm(side: str) -> list[Link]:
         axis = _RIGHT_AXES[name] if side == "r" else _mirror_axis(_RIGHT_AXES[name])
         return Joint("revolute", axis, rng, True, ke, kd, effort, vel, arm, fr)
 
-    finger_joint = Joint("revolute", (0.0, -s, 0.0), (0.0, 90.0), stiffness=0.8, damping=0.02,
-                         armature=2e-4)
+    finger_joint = Joint("revolute", (0.0, -s, 0.0), (0.0, 90.0), stiffness=0.8, damping=0.02, armature=2e-4)
     links = [
-        Link(p + "shoulder_sagittal_link", "torso", (0.0, y, z_sh), 0.45,
-             (Shape("sphere", (0.055,)),), joint("shoulder_sagittal")),
-        Link(p + "shoulder_frontal_link", p + "shoulder_sagittal_link", (0.0, y, z_sh), 0.35,
-             (Shape("capsule", (0.045, 0.02), (0.0, 0.0, -0.045)),), joint("shoulder_frontal")),
-        Link(p + "upper_arm", p + "shoulder_frontal_link", (0.0, y, z_sh), 0.85,
-             (Shape("capsule", (0.045, 0.075), (0.0, 0.0, -0.135)),), joint("shoulder_transversal"),
-             filter_with=(p + "shoulder_sagittal_link",)),
-        Link(p + "forearm", p + "upper_arm", (0.0, y, z_el), 0.60,
-             (Shape("capsule", (0.038, 0.07), (0.0, 0.0, -0.10)),), joint("elbow")),
-        Link(p + "wrist_1_link", p + "forearm", (0.0, y, z_wr), 0.12,
-             (Shape("sphere", (0.032,)),), joint("wrist_1")),
-        Link(p + "wrist_2_link", p + "wrist_1_link", (0.0, y, z_wr), 0.12,
-             (Shape("sphere", (0.030,), (0.0, 0.0, -0.01)),), joint("wrist_2"),
-             filter_with=(p + "forearm",)),
-        Link(p + "hand", p + "wrist_2_link", (0.0, y, z_wr), 0.30,
-             (Shape("box", (0.035, 0.018, _HAND / 2), (0.0, 0.0, -0.055)),), joint("wrist_3"),
-             filter_with=(p + "wrist_1_link", p + "forearm")),
+        Link(
+            p + "shoulder_sagittal_link",
+            "torso",
+            (0.0, y, z_sh),
+            0.45,
+            (Shape("sphere", (0.055,)),),
+            joint("shoulder_sagittal"),
+        ),
+        Link(
+            p + "shoulder_frontal_link",
+            p + "shoulder_sagittal_link",
+            (0.0, y, z_sh),
+            0.35,
+            (Shape("capsule", (0.045, 0.02), (0.0, 0.0, -0.045)),),
+            joint("shoulder_frontal"),
+        ),
+        Link(
+            p + "upper_arm",
+            p + "shoulder_frontal_link",
+            (0.0, y, z_sh),
+            0.85,
+            (Shape("capsule", (0.045, 0.075), (0.0, 0.0, -0.135)),),
+            joint("shoulder_transversal"),
+            filter_with=(p + "shoulder_sagittal_link",),
+        ),
+        Link(
+            p + "forearm",
+            p + "upper_arm",
+            (0.0, y, z_el),
+            0.60,
+            (Shape("capsule", (0.038, 0.07), (0.0, 0.0, -0.10)),),
+            joint("elbow"),
+        ),
+        Link(
+            p + "wrist_1_link",
+            p + "forearm",
+            (0.0, y, z_wr),
+            0.12,
+            (Shape("sphere", (0.032,)),),
+            joint("wrist_1"),
+        ),
+        Link(
+            p + "wrist_2_link",
+            p + "wrist_1_link",
+            (0.0, y, z_wr),
+            0.12,
+            (Shape("sphere", (0.030,), (0.0, 0.0, -0.01)),),
+            joint("wrist_2"),
+            filter_with=(p + "forearm",),
+        ),
+        Link(
+            p + "hand",
+            p + "wrist_2_link",
+            (0.0, y, z_wr),
+            0.30,
+            (Shape("box", (0.035, 0.018, _HAND / 2), (0.0, 0.0, -0.055)),),
+            joint("wrist_3"),
+            filter_with=(p + "wrist_1_link", p + "forearm"),
+        ),
     ]
     z_f = z_wr - 0.10
     for i, x in enumerate((0.022, 0.0, -0.022)):
         links.append(
-            Link(p + f"finger_{i}", p + "hand", (x, y, z_f), 0.04,
-                 (Shape("capsule", (0.009, 0.018), (0.0, 0.0, -0.027)),), finger_joint,
-                 filter_with=(p + "wrist_2_link",) + tuple(p + f"finger_{k}" for k in range(i)))
+            Link(
+                p + f"finger_{i}",
+                p + "hand",
+                (x, y, z_f),
+                0.04,
+                (Shape("capsule", (0.009, 0.018), (0.0, 0.0, -0.027)),),
+                finger_joint,
+                filter_with=(p + "wrist_2_link",) + tuple(p + f"finger_{k}" for k in range(i)),
+            )
         )
     return links
 
@@ -186,10 +233,8 @@ def _arm(side: str) -> list[Link]:
 def _links() -> list[Link]:
     r = BALL_RADIUS
     links = [
-        Link("base", None, (0.0, 0.0, 0.32), 9.0,
-             (Shape("box", (0.13, 0.13, 0.07)),), Joint("free")),
-        Link("ball", "base", (0.0, 0.0, r), 3.0, (Shape("sphere", (r,)),),
-             Joint("spherical", damping=0.05)),
+        Link("base", None, (0.0, 0.0, 0.32), 9.0, (Shape("box", (0.13, 0.13, 0.07)),), Joint("free")),
+        Link("ball", "base", (0.0, 0.0, r), 3.0, (Shape("sphere", (r,)),), Joint("spherical", damping=0.05)),
     ]
     # three omniwheels on the ball at 45 deg elevation, 120 deg apart
     rw = 0.035
@@ -201,27 +246,49 @@ def _links() -> list[Link]:
         axle = (n[1] * t[2] - n[2] * t[1], n[2] * t[0] - n[0] * t[2], n[0] * t[1] - n[1] * t[0])
         pos = tuple(round(v, 6) for v in (n[0] * (r + rw), n[1] * (r + rw), r + n[2] * (r + rw)))
         links.append(
-            Link(f"omniwheel_{i}", "base", pos, 0.3, (Shape("sphere", (rw,)),),
-                 Joint("revolute", tuple(round(v, 9) for v in axle), damping=0.01, armature=1e-3),
-                 filter_with=("ball",))
+            Link(
+                f"omniwheel_{i}",
+                "base",
+                pos,
+                0.3,
+                (Shape("sphere", (rw,)),),
+                Joint("revolute", tuple(round(v, 9) for v in axle), damping=0.01, armature=1e-3),
+                filter_with=("ball",),
+            )
         )
     links += [
-        Link("torso", "base", (0.0, 0.0, 0.66), 0.0,  # mass: the remainder to TOTAL_MASS, below
-             (Shape("capsule", (0.15, 0.16), (0.0, 0.0, 0.0)),), Joint("fixed")),
-        Link("neck_link", "torso", (0.0, 0.0, 0.93), 0.25, (Shape("sphere", (0.04,)),),
-             Joint("revolute", (0.0, 0.0, 1.0), (-60.0, 60.0), stiffness=60.0, damping=1.5,
-                   armature=0.01)),
-        Link("head", "neck_link", (0.0, 0.0, 0.97), 2.2,
-             (Shape("sphere", (0.11,), (0.0, 0.0, STANDING_HEIGHT - 0.11 - 0.97)),),
-             Joint("revolute", (0.0, 1.0, 0.0), (-25.0, 25.0), stiffness=80.0, damping=2.0,
-                   armature=0.01),
-             filter_with=("torso",)),
+        Link(
+            "torso",
+            "base",
+            (0.0, 0.0, 0.66),
+            0.0,  # mass: the remainder to TOTAL_MASS, below
+            (Shape("capsule", (0.15, 0.16), (0.0, 0.0, 0.0)),),
+            Joint("fixed"),
+        ),
+        Link(
+            "neck_link",
+            "torso",
+            (0.0, 0.0, 0.93),
+            0.25,
+            (Shape("sphere", (0.04,)),),
+            Joint("revolute", (0.0, 0.0, 1.0), (-60.0, 60.0), stiffness=60.0, damping=1.5, armature=0.01),
+        ),
+        Link(
+            "head",
+            "neck_link",
+            (0.0, 0.0, 0.97),
+            2.2,
+            (Shape("sphere", (0.11,), (0.0, 0.0, STANDING_HEIGHT - 0.11 - 0.97)),),
+            Joint("revolute", (0.0, 1.0, 0.0), (-25.0, 25.0), stiffness=80.0, damping=2.0, armature=0.01),
+            filter_with=("torso",),
+        ),
     ]
     links += _arm("r") + _arm("l")
     rest = sum(lk.mass for lk in links)
     return [
-        Link(lk.name, lk.parent, lk.pos, round(TOTAL_MASS - rest, 6), lk.shapes, lk.joint,
-             lk.filter_with) if lk.name == "torso" else lk
+        Link(lk.name, lk.parent, lk.pos, round(TOTAL_MASS - rest, 6), lk.shapes, lk.joint, lk.filter_with)
+        if lk.name == "torso"
+        else lk
         for lk in links
     ]
 
@@ -414,8 +481,10 @@ class ModelFileError(ValueError):
     """``models/miroki.usda`` is missing or cannot be read as the warpfall robot."""
 
 
-MODEL_FIX = ("regenerate it with `python -m warpfall.sim.robot`, or restore the committed one with "
-             "`git checkout -- models/miroki.usda`")
+MODEL_FIX = (
+    "regenerate it with `python -m warpfall.sim.robot`, or restore the committed one with "
+    "`git checkout -- models/miroki.usda`"
+)
 
 
 def check_model_file(path: Path = USD_PATH) -> bytes:
@@ -436,8 +505,10 @@ def model_id(path: Path = USD_PATH) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description="Regenerate models/miroki.usda (its table and docs/ROBOT.md: "
-                                 "python -m warpfall.sim.robot_docs).")
+    ap = argparse.ArgumentParser(
+        description="Regenerate models/miroki.usda (its table and docs/ROBOT.md: "
+        "python -m warpfall.sim.robot_docs)."
+    )
     ap.add_argument("--out", type=Path, default=USD_PATH)
     args = ap.parse_args(argv)
     write_usd(args.out)

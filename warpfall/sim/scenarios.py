@@ -28,8 +28,8 @@ def _expand(lo4: np.ndarray, hi4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lo = np.zeros((lo4.shape[0], NUM_ACT), np.float32)
     hi = np.zeros_like(lo)
     for side in (0, 7):
-        lo[:, side:side + 4] = lo4
-        hi[:, side:side + 4] = hi4
+        lo[:, side : side + 4] = lo4
+        hi[:, side : side + 4] = hi4
     return lo, hi
 
 

@@ -65,8 +65,10 @@ def time_ppo(env: FallEnv, iterations: int, mini_batch: int | None) -> tuple[flo
         runner = OnPolicyRunner(env, cfg, run_dir=tmp)
         hist = runner.learn(iterations + 1)[1:]  # the first iteration warms up
         runner.close()
-    return (statistics.median(h["Perf/collection_s"] for h in hist),
-            statistics.median(h["Perf/learning_s"] for h in hist))
+    return (
+        statistics.median(h["Perf/collection_s"] for h in hist),
+        statistics.median(h["Perf/learning_s"] for h in hist),
+    )
 
 
 def gpu_memory_gb(device: str) -> float:
@@ -83,10 +85,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=20, help="timed control steps per mode")
     ap.add_argument("--ppo-iterations", type=int, default=3, help="timed PPO iterations (0: skip)")
     ap.add_argument("--no-eager", action="store_true", help="skip the eager (no graph) timing")
-    ap.add_argument("--jacobian", default=None, choices=["dense", "sparse"],
-                    help="MuJoCo constraint Jacobian (default: auto)")
-    ap.add_argument("--contact-gap", type=float, default=EnvConfig.contact_gap,
-                    help=f"EnvConfig.contact_gap [m] (default {EnvConfig.contact_gap}; Newton's own: 0.1)")
+    ap.add_argument(
+        "--jacobian",
+        default=None,
+        choices=["dense", "sparse"],
+        help="MuJoCo constraint Jacobian (default: auto)",
+    )
+    ap.add_argument(
+        "--contact-gap",
+        type=float,
+        default=EnvConfig.contact_gap,
+        help=f"EnvConfig.contact_gap [m] (default {EnvConfig.contact_gap}; Newton's own: 0.1)",
+    )
     ap.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
     ap.add_argument("--nconmax", type=int, default=None, help="contacts per world (default: MuJoCo Warp's)")
     ap.add_argument("--out", type=Path, default=None, help="folder for bench.json and bench.md")
@@ -97,17 +107,33 @@ def main(argv: list[str] | None = None) -> int:
     for w in args.worlds:
         modes = [True] if args.no_eager or not device.startswith("cuda") else [False, True]
         for graph in modes:
-            env = FallEnv(replace(EnvConfig(), world_count=w, use_graph=graph, jacobian=args.jacobian,
-                                  contact_gap=args.contact_gap, njmax=args.njmax, nconmax=args.nconmax),
-                          device=device)
+            env = FallEnv(
+                replace(
+                    EnvConfig(),
+                    world_count=w,
+                    use_graph=graph,
+                    jacobian=args.jacobian,
+                    contact_gap=args.contact_gap,
+                    njmax=args.njmax,
+                    nconmax=args.nconmax,
+                ),
+                device=device,
+            )
             t = time_control_steps(env, args.steps)
             row = {
-                "gpu": gpu, "commit": commit, "worlds": w, "mode": "graph" if graph else "eager",
-                "jacobian": args.jacobian or "auto", "contact_gap": args.contact_gap,
-                "njmax": args.njmax, "nconmax": args.nconmax,
+                "gpu": gpu,
+                "commit": commit,
+                "worlds": w,
+                "mode": "graph" if graph else "eager",
+                "jacobian": args.jacobian or "auto",
+                "contact_gap": args.contact_gap,
+                "njmax": args.njmax,
+                "nconmax": args.nconmax,
                 "physics_world_steps_per_s": w * env.cfg.substeps / t,
                 "control_steps_per_s": 1.0 / t,
-                "ppo_iteration_s": None, "collection_s": None, "learning_s": None,
+                "ppo_iteration_s": None,
+                "collection_s": None,
+                "learning_s": None,
             }
             if graph and args.ppo_iterations > 0:
                 mb = None if (w * 24) % 16384 == 0 else w * 24 // 6
@@ -115,33 +141,47 @@ def main(argv: list[str] | None = None) -> int:
                 row.update(ppo_iteration_s=col + lea, collection_s=col, learning_s=lea)
             row["gpu_memory_gb"] = gpu_memory_gb(device)
             rows.append(row)
-            print(f"{w:6d} worlds {row['mode']:5s} gap {args.contact_gap}: "
-                  f"{row['physics_world_steps_per_s'] / 1e6:7.3f} M "
-                  f"world-steps/s, {row['control_steps_per_s']:7.2f} control steps/s"
-                  + (f", PPO iteration {row['ppo_iteration_s']:.3f} s (collection {row['collection_s']:.3f}"
-                     f" + learning {row['learning_s']:.3f})" if row["ppo_iteration_s"] else "")
-                  + (f", GPU memory {row['gpu_memory_gb']:.1f} GB" if device.startswith("cuda") else ""),
-                  flush=True)
+            print(
+                f"{w:6d} worlds {row['mode']:5s} gap {args.contact_gap}: "
+                f"{row['physics_world_steps_per_s'] / 1e6:7.3f} M "
+                f"world-steps/s, {row['control_steps_per_s']:7.2f} control steps/s"
+                + (
+                    f", PPO iteration {row['ppo_iteration_s']:.3f} s (collection {row['collection_s']:.3f}"
+                    f" + learning {row['learning_s']:.3f})"
+                    if row["ppo_iteration_s"]
+                    else ""
+                )
+                + (f", GPU memory {row['gpu_memory_gb']:.1f} GB" if device.startswith("cuda") else ""),
+                flush=True,
+            )
             del env
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / "bench.json", json.dumps(rows, indent=2) + "\n")
         cli = " ".join(sys.argv[1:] if argv is None else argv)
-        lines = [f"# warpfall benchmark on {gpu}", "",
-                 f"Command: `python -m warpfall.study.bench {cli}`  ",
-                 f"Commit: `{commit}`  ", f"Device: {gpu} (`{device}`)  ",
-                 f"Contact gap: {args.contact_gap} m, njmax {args.njmax}, nconmax {args.nconmax or 'auto'}, "
-                 f"Jacobian {args.jacobian or 'auto'}", "",
-                 "| worlds | mode | physics world-steps/s | control steps/s | PPO iteration [s] | "
-                 "collection [s] | learning [s] | GPU memory [GB] |",
-                 "|---:|---|---:|---:|---:|---:|---:|---:|"]
+        lines = [
+            f"# warpfall benchmark on {gpu}",
+            "",
+            f"Command: `python -m warpfall.study.bench {cli}`  ",
+            f"Commit: `{commit}`  ",
+            f"Device: {gpu} (`{device}`)  ",
+            f"Contact gap: {args.contact_gap} m, njmax {args.njmax}, nconmax {args.nconmax or 'auto'}, "
+            f"Jacobian {args.jacobian or 'auto'}",
+            "",
+            "| worlds | mode | physics world-steps/s | control steps/s | PPO iteration [s] | "
+            "collection [s] | learning [s] | GPU memory [GB] |",
+            "|---:|---|---:|---:|---:|---:|---:|---:|",
+        ]
+
         def f(v):
             return "-" if v is None else f"{v:.3f}"
 
         for r in rows:
-            lines.append(f"| {r['worlds']} | {r['mode']} | {r['physics_world_steps_per_s']:,.0f} | "
-                         f"{r['control_steps_per_s']:.2f} | {f(r['ppo_iteration_s'])} | "
-                         f"{f(r['collection_s'])} | {f(r['learning_s'])} | {r['gpu_memory_gb']:.1f} |")
+            lines.append(
+                f"| {r['worlds']} | {r['mode']} | {r['physics_world_steps_per_s']:,.0f} | "
+                f"{r['control_steps_per_s']:.2f} | {f(r['ppo_iteration_s'])} | "
+                f"{f(r['collection_s'])} | {f(r['learning_s'])} | {r['gpu_memory_gb']:.1f} |"
+            )
         atomic_write_text(args.out / "bench.md", "\n".join(lines) + "\n")
         print(f"wrote {args.out / 'bench.json'} and {args.out / 'bench.md'}")
     return 0

@@ -36,9 +36,15 @@ def step_limit(cfg: EnvConfig) -> int:
     return int(np.ceil(cfg.max_substeps / cfg.substeps)) + 1
 
 
-def start_fixed_episodes(env: FallEnv, grid: PoseGrid, poses: np.ndarray, episode_ids: np.ndarray,
-                         episodes: int, seed: int,
-                         on_batch: Callable[[np.ndarray], None] | None = None) -> torch.Tensor:
+def start_fixed_episodes(
+    env: FallEnv,
+    grid: PoseGrid,
+    poses: np.ndarray,
+    episode_ids: np.ndarray,
+    episodes: int,
+    seed: int,
+    on_batch: Callable[[np.ndarray], None] | None = None,
+) -> torch.Tensor:
     """Reset world ``w`` of ``env`` to grid pose ``poses[w]`` (exact values) with the random key
     ``poses[w] * episodes + episode_ids[w]``; returns the first observations ``(world_count, num_obs)``.
 
@@ -131,8 +137,9 @@ def run_fixed_episodes(
     return out
 
 
-def drop_faulted(ep: dict[str, np.ndarray], pose_ids: np.ndarray, what: str
-                 ) -> tuple[dict[str, np.ndarray], list[list[int]]]:
+def drop_faulted(
+    ep: dict[str, np.ndarray], pose_ids: np.ndarray, what: str
+) -> tuple[dict[str, np.ndarray], list[list[int]]]:
     """The episodes of :func:`run_fixed_episodes` output ``ep`` that did not fault, and the faulted
     ``[pose_id, episode]`` pairs.
 
@@ -144,7 +151,9 @@ def drop_faulted(ep: dict[str, np.ndarray], pose_ids: np.ndarray, what: str
     left = np.isin(np.asarray(pose_ids), ep["pose_id"][ok])
     if not left.all():
         bad = np.asarray(pose_ids)[~left]
-        raise RuntimeError(f"{what}: every episode of pose(s) {bad.tolist()} ended in a simulation fault "
-                           "(non-finite state), so they have no Mcf; faulted [pose, episode]: "
-                           f"{faults[:20]}{' ...' if len(faults) > 20 else ''}")
+        raise RuntimeError(
+            f"{what}: every episode of pose(s) {bad.tolist()} ended in a simulation fault "
+            "(non-finite state), so they have no Mcf; faulted [pose, episode]: "
+            f"{faults[:20]}{' ...' if len(faults) > 20 else ''}"
+        )
     return {k: v[ok] for k, v in ep.items()}, faults

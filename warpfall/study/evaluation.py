@@ -64,8 +64,10 @@ def single_method(name: str, path: Path, device: str, clustering: Clustering | N
     if extra < 0:
         raise ValueError(f"{path}: observation size {meta['num_obs']} is below the base {NUM_BASE_OBS}")
     if extra and (clustering is None or extra not in clustering.ks):
-        raise ValueError(f"{path}: the actor expects a one-hot cluster id of size {extra}, "
-                         "which the clustering file does not provide")
+        raise ValueError(
+            f"{path}: the actor expects a one-hot cluster id of size {extra}, "
+            "which the clustering file does not provide"
+        )
     return Method(name, lambda obs, pose: actor(obs), num_clusters=extra, sources=[str(path)])
 
 
@@ -73,16 +75,22 @@ def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -
     """The multi-policy set in ``folder`` (``manifest.json``: k and one actor file per cluster)."""
     manifest_path = folder / "manifest.json"
     if not manifest_path.is_file():
-        raise FileNotFoundError(f"{manifest_path} not found: a multi-policy folder needs a manifest "
-                                "(written by `python train.py --all-clusters`)")
+        raise FileNotFoundError(
+            f"{manifest_path} not found: a multi-policy folder needs a manifest "
+            "(written by `python train.py --all-clusters`)"
+        )
     manifest = json.loads(manifest_path.read_text())
     k = int(manifest["k"])
     labels = clustering.result(k).labels
     files = [folder / manifest["members"][str(c)] for c in range(k)]
     actors = [load_actor(f, device, num_obs=NUM_BASE_OBS)[0] for f in files]
     net = MultiPolicy(actors).to(device)
-    return Method(name, lambda obs, pose: net(obs), on_batch=lambda poses: net.route(labels[poses]),
-                  sources=[str(f) for f in files])
+    return Method(
+        name,
+        lambda obs, pose: net(obs),
+        on_batch=lambda poses: net.route(labels[poses]),
+        sources=[str(f) for f in files],
+    )
 
 
 def load_method(name: str, path: Path, device: str, clustering: Clustering | None) -> Method:
@@ -101,9 +109,17 @@ def paper_method_name(path: Path) -> str:
     return {rel: name for name, rel in PAPER_METHODS}.get(Path(path).name, Path(path).stem)
 
 
-def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray, episodes: int,
-                     cfg: EnvConfig, device: str, clustering: Clustering | None, batch_worlds: int,
-                     progress: bool = True) -> dict:
+def evaluate_methods(
+    methods: list[Method],
+    grid: PoseGrid,
+    pose_ids: np.ndarray,
+    episodes: int,
+    cfg: EnvConfig,
+    device: str,
+    clustering: Clustering | None,
+    batch_worlds: int,
+    progress: bool = True,
+) -> dict:
     """Free fall and every method on ``pose_ids`` x ``episodes``; per-pose mean Mcf and comparisons.
 
     One environment per observation layout is built and reused (building thousands of worlds and
@@ -114,26 +130,47 @@ def evaluate_methods(methods: list[Method], grid: PoseGrid, pose_ids: np.ndarray
 
     def env_for(num_clusters: int) -> FallEnv:
         if num_clusters not in envs:
-            envs[num_clusters] = FallEnv(measure_config(replace(cfg, num_clusters=num_clusters), batch),
-                                         device=device)
+            envs[num_clusters] = FallEnv(
+                measure_config(replace(cfg, num_clusters=num_clusters), batch), device=device
+            )
         return envs[num_clusters]
 
-    free = run_fixed_episodes(grid, pose_ids, episodes, cfg, device, None, batch_worlds, progress,
-                              desc="free fall", env=env_for(0))
+    free = run_fixed_episodes(
+        grid, pose_ids, episodes, cfg, device, None, batch_worlds, progress, desc="free fall", env=env_for(0)
+    )
     free_pose, free_faults = _pose_means("free fall", free, grid, pose_ids)
-    out = {"pose_ids": pose_ids, "free_fall": free_pose, "free_episodes": free, "methods": {},
-           "faults": {"free fall": free_faults}}
+    out = {
+        "pose_ids": pose_ids,
+        "free_fall": free_pose,
+        "free_episodes": free,
+        "methods": {},
+        "faults": {"free fall": free_faults},
+    }
     for m in methods:
         lookup = None
         if m.num_clusters:
             lookup = (grid.values, clustering.result(m.num_clusters).labels)
-        ep = run_fixed_episodes(grid, pose_ids, episodes, replace(cfg, num_clusters=m.num_clusters), device,
-                                m.act, batch_worlds, progress, desc=m.name, env=env_for(m.num_clusters),
-                                cluster_lookup=lookup, on_batch=m.on_batch)
+        ep = run_fixed_episodes(
+            grid,
+            pose_ids,
+            episodes,
+            replace(cfg, num_clusters=m.num_clusters),
+            device,
+            m.act,
+            batch_worlds,
+            progress,
+            desc=m.name,
+            env=env_for(m.num_clusters),
+            cluster_lookup=lookup,
+            on_batch=m.on_batch,
+        )
         pose, out["faults"][m.name] = _pose_means(m.name, ep, grid, pose_ids)
-        out["methods"][m.name] = {"pose_mcf": pose, "episodes": ep,
-                                  "comparison": compare_to_free_fall(free_pose, pose, seed=cfg.seed),
-                                  "sources": m.sources}
+        out["methods"][m.name] = {
+            "pose_mcf": pose,
+            "episodes": ep,
+            "comparison": compare_to_free_fall(free_pose, pose, seed=cfg.seed),
+            "sources": m.sources,
+        }
     return out
 
 
@@ -147,9 +184,12 @@ def _pose_means(name: str, ep: dict, grid: PoseGrid, pose_ids: np.ndarray) -> tu
 def fault_note(result: dict) -> str:
     """One line per evaluated pass with faulted episodes (empty when there are none)."""
     total = len(result["free_episodes"]["fault"])
-    lines = [f"- {name}: {len(f)} of {total} episodes faulted (non-finite state), left out of their pose's "
-             f"mean; [pose, episode]: {f[:10]}{' ...' if len(f) > 10 else ''}"
-             for name, f in result["faults"].items() if f]
+    lines = [
+        f"- {name}: {len(f)} of {total} episodes faulted (non-finite state), left out of their pose's "
+        f"mean; [pose, episode]: {f[:10]}{' ...' if len(f) > 10 else ''}"
+        for name, f in result["faults"].items()
+        if f
+    ]
     return "\n".join(lines)
 
 
@@ -158,11 +198,25 @@ def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     names = list(result["methods"])
-    w.writerow(["pose_id", "i1", "i2", "i3", "i4", *(f"q_{n}" for n in grid.joint_names), "mcf_free_fall",
-                *(c for n in names for c in (f"mcf[{n}]", f"delta[{n}]", f"success[{n}]"))])
+    w.writerow(
+        [
+            "pose_id",
+            "i1",
+            "i2",
+            "i3",
+            "i4",
+            *(f"q_{n}" for n in grid.joint_names),
+            "mcf_free_fall",
+            *(c for n in names for c in (f"mcf[{n}]", f"delta[{n}]", f"success[{n}]")),
+        ]
+    )
     for row, p in enumerate(result["pose_ids"]):
-        cells = [int(p), *grid.indices[p].tolist(), *(repr(float(q)) for q in grid.poses[p]),
-                 repr(float(result["free_fall"][row]))]
+        cells = [
+            int(p),
+            *grid.indices[p].tolist(),
+            *(repr(float(q)) for q in grid.poses[p]),
+            repr(float(result["free_fall"][row])),
+        ]
         for n in names:
             r = result["methods"][n]
             c: FallComparison = r["comparison"]
@@ -177,13 +231,15 @@ NOT_EVALUATED = {"facecolor": "0.8", "edgecolor": "0.45", "hatch": "////", "line
 
 def plot_delta_heatmaps(path: Path, grid: PoseGrid, result: dict) -> Path:
     """Save :func:`delta_heatmap_figure` of an evaluation ``result`` as PNG at ``path``."""
-    methods = {name: (r["comparison"].delta, r["comparison"].success)
-               for name, r in result["methods"].items()}
+    methods = {
+        name: (r["comparison"].delta, r["comparison"].success) for name, r in result["methods"].items()
+    }
     return atomic_save_figure(delta_heatmap_figure(grid, result["pose_ids"], methods), path, dpi=110)
 
 
-def delta_heatmap_figure(grid: PoseGrid, pose_ids: np.ndarray,
-                         methods: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figure:
+def delta_heatmap_figure(
+    grid: PoseGrid, pose_ids: np.ndarray, methods: Mapping[str, tuple[np.ndarray, np.ndarray]]
+) -> Figure:
     """ΔM over the 5^4 grid, one panel per method: 5x5 blocks (joints 1, 2) of 5x5 cells (joints 3, 4).
 
     ``methods``: name -> (ΔM, success) per pose of ``pose_ids``. Poses not in ``pose_ids`` are
@@ -223,13 +279,20 @@ def delta_heatmap_figure(grid: PoseGrid, pose_ids: np.ndarray,
         right.set_yticks(range(n), [f"{v:.0f}" for v in deg[2]], fontsize=6.5)
         top.set_xlabel(f"joint 4, {names[3]} [deg]: column within a block", fontsize=8)
         right.set_ylabel(f"joint 3, {names[2]} [deg]: row within a block", fontsize=8)
-        ax.set_title(f"{name}\nTΔM {100 * delta.mean():+.1f} %, TS {100 * np.mean(success):.0f} % "
-                     f"({len(pose_ids)} of {grid.num_poses} poses)", fontsize=9)
-    fig.colorbar(im, ax=list(axes), shrink=0.8, extend="both",
-                 label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]")
+        ax.set_title(
+            f"{name}\nTΔM {100 * delta.mean():+.1f} %, TS {100 * np.mean(success):.0f} % "
+            f"({len(pose_ids)} of {grid.num_poses} poses)",
+            fontsize=9,
+        )
+    fig.colorbar(
+        im, ax=list(axes), shrink=0.8, extend="both", label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]"
+    )
     if missing.any():
-        fig.legend(handles=[Patch(**NOT_EVALUATED, label=f"not evaluated ({int(missing.sum())} poses)")],
-                   loc="outside lower center", fontsize=8)
+        fig.legend(
+            handles=[Patch(**NOT_EVALUATED, label=f"not evaluated ({int(missing.sum())} poses)")],
+            loc="outside lower center",
+            fontsize=8,
+        )
     return fig
 
 
@@ -247,9 +310,14 @@ def read_per_pose_csv(path: Path, grid: PoseGrid) -> tuple[np.ndarray, dict[str,
     q = np.array([[float(r[c]) for c in expected] for r in rows])
     if ids.min() < 0 or ids.max() >= grid.num_poses or not np.allclose(q, grid.poses[ids], atol=1e-9):
         raise ValueError(f"{path}: its poses are not those of the pose grid ({grid.describe()})")
-    names = [c[len("delta["):-1] for c in head if c.startswith("delta[")]
-    return ids, {n: (np.array([float(r[f"delta[{n}]"]) for r in rows]),
-                     np.array([int(r[f"success[{n}]"]) for r in rows], dtype=bool)) for n in names}
+    names = [c[len("delta[") : -1] for c in head if c.startswith("delta[")]
+    return ids, {
+        n: (
+            np.array([float(r[f"delta[{n}]"]) for r in rows]),
+            np.array([int(r[f"success[{n}]"]) for r in rows], dtype=bool),
+        )
+        for n in names
+    }
 
 
 def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None = None) -> Path:
@@ -267,8 +335,11 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
     stem = per_pose_csv.name[: -len("_per_pose.csv")]
     meta_path = per_pose_csv.with_name(f"{stem}.meta.json")
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else None
-    if meta is not None and "per_pose" in meta.get("sha256", {}) \
-            and _sha256(per_pose_csv) != meta["sha256"]["per_pose"]:
+    if (
+        meta is not None
+        and "per_pose" in meta.get("sha256", {})
+        and _sha256(per_pose_csv) != meta["sha256"]["per_pose"]
+    ):
         raise ValueError(f"{per_pose_csv} is not the per-pose CSV that {meta_path} lists (sha256 differs)")
     pose_ids, methods = read_per_pose_csv(per_pose_csv, grid)
     out = per_pose_csv.with_name(f"{stem}_delta_heatmap.png")
@@ -276,8 +347,10 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
     if meta is not None:
         meta.setdefault("outputs", {}).setdefault("heatmap", str(out))
         meta.setdefault("sha256", {})["heatmap"] = _sha256(out)
-        meta["heatmap_replotted"] = {"command": "python " + " ".join(sys.argv),
-                                     "commit": commit or git_commit()}
+        meta["heatmap_replotted"] = {
+            "command": "python " + " ".join(sys.argv),
+            "commit": commit or git_commit(),
+        }
         atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
     return out
 
@@ -292,9 +365,13 @@ def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: 
     if kind == "iv":
         paths["heatmap"] = str(plot_delta_heatmaps(out_dir / f"{stem}_delta_heatmap.png", grid, result))
     # written last, with the hash of every output: a set of tables is complete when they match
-    meta = {**extra, "outputs": paths, "sha256": {k: _sha256(Path(v)) for k, v in paths.items()},
-            "sources": {n: r["sources"] for n, r in result["methods"].items()},
-            "faults": {n: {"count": len(f), "pose_episode": f} for n, f in result["faults"].items()}}
+    meta = {
+        **extra,
+        "outputs": paths,
+        "sha256": {k: _sha256(Path(v)) for k, v in paths.items()},
+        "sources": {n: r["sources"] for n, r in result["methods"].items()},
+        "faults": {n: {"count": len(f), "pose_episode": f} for n, f in result["faults"].items()},
+    }
     atomic_write_text(out_dir / f"{stem}.meta.json", json.dumps(meta, indent=2) + "\n")
     return paths
 

@@ -40,35 +40,64 @@ from warpfall.study.episodes import drop_faulted, run_fixed_episodes
 RESULTS = paths.RESULTS
 
 
-def run_study(episodes: int, device: str, seed: int, out: Path, pose_ids: np.ndarray | None = None,
-              batch_worlds: int = 12500, progress: bool = True) -> dict[str, np.ndarray]:
+def run_study(
+    episodes: int,
+    device: str,
+    seed: int,
+    out: Path,
+    pose_ids: np.ndarray | None = None,
+    batch_worlds: int = 12500,
+    progress: bool = True,
+) -> dict[str, np.ndarray]:
     """Free-fall episodes of the grid poses; writes the per-pose CSV and returns the statistics."""
     grid = pose_grid()
     ids = np.arange(grid.num_poses) if pose_ids is None else np.asarray(pose_ids)
     t0 = time.perf_counter()
-    ep = run_fixed_episodes(grid, ids, episodes, EnvConfig(seed=seed), device, policy=None,
-                            batch_worlds=batch_worlds, progress=progress, desc="free fall")
+    ep = run_fixed_episodes(
+        grid,
+        ids,
+        episodes,
+        EnvConfig(seed=seed),
+        device,
+        policy=None,
+        batch_worlds=batch_worlds,
+        progress=progress,
+        desc="free fall",
+    )
     wall = time.perf_counter() - t0
     ep, faults = drop_faulted(ep, ids, "free-fall study")  # a lost simulation has no statistics
     if faults:
-        print(f"warning: {len(faults)} free-fall episodes faulted (non-finite state) and are left out; "
-              f"[pose, episode]: {faults[:10]}", file=sys.stderr)
+        print(
+            f"warning: {len(faults)} free-fall episodes faulted (non-finite state) and are left out; "
+            f"[pose, episode]: {faults[:10]}",
+            file=sys.stderr,
+        )
     if pose_ids is None:
-        stats = freefall_pose_stats(ep["pose_id"], ep["impact_time"], ep["impact_body"], ep["mcf"],
-                                    num_poses=grid.num_poses)
+        stats = freefall_pose_stats(
+            ep["pose_id"], ep["impact_time"], ep["impact_body"], ep["mcf"], num_poses=grid.num_poses
+        )
     else:  # a subset of poses (tests, quick looks): the CSV lists only those
         local = np.searchsorted(ids, ep["pose_id"])
-        stats = freefall_pose_stats(local, ep["impact_time"], ep["impact_body"], ep["mcf"],
-                                    num_poses=len(ids))
+        stats = freefall_pose_stats(
+            local, ep["impact_time"], ep["impact_body"], ep["mcf"], num_poses=len(ids)
+        )
     write_freefall_csv(out, grid, stats, pose_ids=None if pose_ids is None else ids)
-    write_provenance(out.with_suffix(".meta.json"), device, episodes=episodes, seed=seed,
-                     poses=int(len(ids)), wall_s=round(wall, 2), model_id=robot.model_id(),
-                     faults={"count": len(faults), "pose_episode": faults})
+    write_provenance(
+        out.with_suffix(".meta.json"),
+        device,
+        episodes=episodes,
+        seed=seed,
+        poses=int(len(ids)),
+        wall_s=round(wall, 2),
+        model_id=robot.model_id(),
+        faults={"count": len(faults), "pose_episode": faults},
+    )
     return stats
 
 
-def run_clustering(csv: Path, out: Path, sizes: dict[str, int], seed: int, n_init: int,
-                   ks=DEFAULT_KS) -> Clustering:
+def run_clustering(
+    csv: Path, out: Path, sizes: dict[str, int], seed: int, n_init: int, ks=DEFAULT_KS
+) -> Clustering:
     """K-means sweep over the study's features; writes the clustering JSON and its figures."""
     grid = pose_grid()
     stats = read_freefall_csv(csv, grid=grid)
@@ -78,9 +107,13 @@ def run_clustering(csv: Path, out: Path, sizes: dict[str, int], seed: int, n_ini
     plot_silhouette(clustering, out.parent / "silhouette.png")
     k = sizes.get("medium", 12)
     body_names = RobotLayout.from_builder(load_robot_builder()).body_names  # the study's body indices
-    plot_feature_space(stats, clustering.result(k).labels, out.parent / f"clusters_k{k}.png",
-                       title=f"free-fall features of the {grid.num_poses} poses, k = {k}",
-                       body_names=body_names)
+    plot_feature_space(
+        stats,
+        clustering.result(k).labels,
+        out.parent / f"clusters_k{k}.png",
+        title=f"free-fall features of the {grid.num_poses} poses, k = {k}",
+        body_names=body_names,
+    )
     return clustering
 
 
@@ -99,12 +132,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
-    ap.add_argument("--csv", type=Path, default=None,
-                    help="study output / clustering input (default results/freefall.csv; the study on the "
-                         "CPU writes results/cpu/freefall.csv)")
+    ap.add_argument(
+        "--csv",
+        type=Path,
+        default=None,
+        help="study output / clustering input (default results/freefall.csv; the study on the "
+        "CPU writes results/cpu/freefall.csv)",
+    )
     ap.add_argument("--out", type=Path, default=RESULTS / "clusters.json")
-    ap.add_argument("--sizes", type=_sizes, default=dict(DEFAULT_CHOSEN_SIZES),
-                    help="large,medium,small cluster counts (default 4,12,52)")
+    ap.add_argument(
+        "--sizes",
+        type=_sizes,
+        default=dict(DEFAULT_CHOSEN_SIZES),
+        help="large,medium,small cluster counts (default 4,12,52)",
+    )
     ap.add_argument("--n-init", type=int, default=10)
     args = ap.parse_args(argv)
     try:
@@ -115,25 +156,31 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {args.out}: silhouette {min(sil):.3f}..{max(sil):.3f} over k={c.ks[0]}..{c.ks[-1]}")
             for name, k in c.chosen_sizes.items():
                 r = c.result(k)
-                print(f"  {name:6s} k={k:2d} silhouette={r.silhouette:.3f} sizes={r.sizes.tolist()} "
-                      f"highest-force cluster={r.highest_force_cluster} "
-                      f"(mean p95 Mcf {r.cluster_mcf_p95[r.highest_force_cluster]:.0f} N)")
+                print(
+                    f"  {name:6s} k={k:2d} silhouette={r.silhouette:.3f} sizes={r.sizes.tolist()} "
+                    f"highest-force cluster={r.highest_force_cluster} "
+                    f"(mean p95 Mcf {r.cluster_mcf_p95[r.highest_force_cluster]:.0f} N)"
+                )
             return 0
         device = resolve_device(args.device)
         cpu = device == "cpu"
         episodes = args.episodes if args.episodes is not None else (2 if cpu else 20)
         if args.episodes is None and cpu:
-            print("no CUDA device: running 2 episodes per pose on the CPU (the paper uses 20; "
-                  "pass --episodes 20 to insist)")
+            print(
+                "no CUDA device: running 2 episodes per pose on the CPU (the paper uses 20; "
+                "pass --episodes 20 to insist)"
+            )
         if args.csv is None:
             args.csv = RESULTS / "cpu" / "freefall.csv" if cpu else RESULTS / "freefall.csv"
         if episodes <= 0:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         batch = args.batch_worlds or (64 if cpu else 12500)
         stats = run_study(episodes, device, args.seed, args.csv, args.poses, batch)
-        print(f"wrote {args.csv}: {len(stats['mcf_mean'])} poses x {episodes} episodes; "
-              f"Mcf mean {stats['mcf_mean'].mean():.0f} N, impact time median "
-              f"{np.median(stats['impact_time_median']):.2f} s")
+        print(
+            f"wrote {args.csv}: {len(stats['mcf_mean'])} poses x {episodes} episodes; "
+            f"Mcf mean {stats['mcf_mean'].mean():.0f} N, impact time median "
+            f"{np.median(stats['impact_time_median']):.2f} s"
+        )
         return 0
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)

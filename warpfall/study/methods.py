@@ -62,8 +62,9 @@ def _exported_format(path: Path) -> str | None:
     return None
 
 
-def load_actor(path: str | os.PathLike[str], device: str | torch.device = "cpu",
-               num_obs: int | None = None) -> tuple[DeterministicPolicy, dict]:
+def load_actor(
+    path: str | os.PathLike[str], device: str | torch.device = "cpu", num_obs: int | None = None
+) -> tuple[DeterministicPolicy, dict]:
     """The deterministic actor of a policy file or checkpoint, and the file's metadata.
 
     ``num_obs``, when given, must match the file's observation size (an actor trained with a
@@ -75,24 +76,33 @@ def load_actor(path: str | os.PathLike[str], device: str | torch.device = "cpu",
     exported = _exported_format(path)
     if exported is not None:
         sibling = path.parent / "policy_file.pt"
-        instead = (f"pass {sibling}, the policy file of the same run" if sibling.is_file() else
-                   "pass the run's policy file (policy_file.pt) or one of its checkpoints (model_<it>.pt)")
-        raise CheckpointError(f"{path} is an exported {exported} actor, made for deployment, without the "
-                              f"config the evaluation needs; {instead}")
+        instead = (
+            f"pass {sibling}, the policy file of the same run"
+            if sibling.is_file()
+            else "pass the run's policy file (policy_file.pt) or one of its checkpoints (model_<it>.pt)"
+        )
+        raise CheckpointError(
+            f"{path} is an exported {exported} actor, made for deployment, without the "
+            f"config the evaluation needs; {instead}"
+        )
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
-        raise CheckpointError(f"{path}: cannot be read as a policy file or checkpoint ({type(e).__name__}); "
-                              "the file is truncated or corrupt") from e
+        raise CheckpointError(
+            f"{path}: cannot be read as a policy file or checkpoint ({type(e).__name__}); "
+            "the file is truncated or corrupt"
+        ) from e
     if not isinstance(data, dict):
         raise CheckpointError(f"{path}: expected a policy dict, found {type(data).__name__}")
     if data.get("format") == POLICY_FORMAT:
         try:
             cfg = TrainConfig.from_dict(data["config"])
-            normalizer = (EmpiricalNormalization(data["num_obs"]) if cfg.policy.obs_normalization
-                          else nn.Identity())
-            actor = mlp(data["num_obs"], tuple(cfg.policy.hidden_dims), data["num_actions"],
-                        cfg.policy.activation)
+            normalizer = (
+                EmpiricalNormalization(data["num_obs"]) if cfg.policy.obs_normalization else nn.Identity()
+            )
+            actor = mlp(
+                data["num_obs"], tuple(cfg.policy.hidden_dims), data["num_actions"], cfg.policy.activation
+            )
             holder = nn.Module()
             holder.obs_normalizer, holder.actor = normalizer, actor
             holder.load_state_dict(data["actor_state_dict"])
@@ -106,8 +116,11 @@ def load_actor(path: str | os.PathLike[str], device: str | torch.device = "cpu",
             f"{path}: the actor takes {data['num_obs']} observations but this environment gives {num_obs}; "
             "a policy trained with a one-hot cluster id needs the same clustering k (and the reverse)"
         )
-    meta = {k: v for k, v in data.items() if k not in ("actor_state_dict", "model_state_dict",
-                                                         "optimizer_state_dict")}
+    meta = {
+        k: v
+        for k, v in data.items()
+        if k not in ("actor_state_dict", "model_state_dict", "optimizer_state_dict")
+    }
     return policy.to(device), meta
 
 
@@ -149,8 +162,9 @@ class MultiPolicy(nn.Module):
         """Assign member ``member[i]`` ``(N,)`` to world ``i`` (host-side, once per batch)."""
         member = np.asarray(torch.as_tensor(member).cpu(), np.int64)
         if member.min() < 0 or member.max() >= self.num_members:
-            raise ValueError(f"member ids must be in [0, {self.num_members - 1}], "
-                             f"got {member.min()}..{member.max()}")
+            raise ValueError(
+                f"member ids must be in [0, {self.num_members - 1}], got {member.min()}..{member.max()}"
+            )
         counts = np.bincount(member, minlength=self.num_members)
         n_max = max(int(counts.max()), 1)
         gather = np.zeros((self.num_members, n_max), np.int64)

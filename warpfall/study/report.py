@@ -32,11 +32,18 @@ PAPER_III = {  # Table III: TΔM %, TS (fraction, as printed), sΔM %, std, fΔM
     "Medium": (33.7, 0.92, 38.82, 0.1569, -26.0, 0.2245),
     "Small": (32.6, 0.94, 35.58, 0.1523, -15.02, float("nan")),
 }
-PAPER_DAYS = {"Multi-policy with clustering": 3.67, "Single-policy with cluster information": 5.48,
-              "Single-policy w/o clustering information": 5.4, "Curriculum learning": 5.6}
-RUN_OF = {"Multi-policy with clustering": "multi",
-          "Single-policy with cluster information": "single_cluster_info",
-          "Single-policy w/o clustering information": "single", "Curriculum learning": "curriculum"}
+PAPER_DAYS = {
+    "Multi-policy with clustering": 3.67,
+    "Single-policy with cluster information": 5.48,
+    "Single-policy w/o clustering information": 5.4,
+    "Curriculum learning": 5.6,
+}
+RUN_OF = {
+    "Multi-policy with clustering": "multi",
+    "Single-policy with cluster information": "single_cluster_info",
+    "Single-policy w/o clustering information": "single",
+    "Curriculum learning": "curriculum",
+}
 
 
 def fmt(v: float | None, spec: str = "+.2f") -> str:
@@ -82,8 +89,11 @@ def trained_iterations(policy: Path) -> int | None:
 
 PAPER_MOTIVATING = {1: 45.0, 4: 21.0}  # §IV-D: TΔM % after 500 iterations, 1 / all 4 joints randomised
 MOTIVATING_ITERATIONS = 500
-POLICY_OF = {"single_cluster_info": "single_cluster_info.pt", "single": "single.pt",
-             "curriculum": "curriculum.pt"}
+POLICY_OF = {
+    "single_cluster_info": "single_cluster_info.pt",
+    "single": "single.pt",
+    "curriculum": "curriculum.pt",
+}
 
 
 def member_runs(runs: Path) -> list[Path]:
@@ -99,8 +109,9 @@ def curriculum_switches(run: Path) -> list[tuple[int, int]]:
     path = run / "curriculum.json"
     if not path.is_file():
         return []
-    return [(int(t["iteration"]) + 1, int(t["scenario"]))
-            for t in json.loads(path.read_text())["transitions"][1:]]
+    return [
+        (int(t["iteration"]) + 1, int(t["scenario"])) for t in json.loads(path.read_text())["transitions"][1:]
+    ]
 
 
 def curve_groups(runs: Path) -> list[tuple[str, list[tuple[Path, str, dict]]]]:
@@ -109,27 +120,61 @@ def curve_groups(runs: Path) -> list[tuple[str, list[tuple[Path, str, dict]]]]:
     from warpfall.study.clustering import cluster_styles
 
     members = member_runs(runs)
-    groups = [(f"multi-policy: {len(members)} members", [
-        (run, run.name.replace("_", " "), {"color": color, "lw": 1.0, "marker": marker, "ms": 3})
-        for run, (color, marker) in zip(members, cluster_styles(len(members)), strict=True)])]
-    groups.append(("single-policy baselines", [
-        (runs / "single_cluster_info", "single, cluster information", {"color": "tab:orange", "lw": 1.3}),
-        (runs / "single", "single, no cluster information", {"color": "tab:green", "lw": 1.3})]))
-    groups.append(("curriculum (scenario switches dotted)", [
-        (runs / "curriculum", "curriculum", {"color": "tab:red", "lw": 1.3})]))
+    groups = [
+        (
+            f"multi-policy: {len(members)} members",
+            [
+                (run, run.name.replace("_", " "), {"color": color, "lw": 1.0, "marker": marker, "ms": 3})
+                for run, (color, marker) in zip(members, cluster_styles(len(members)), strict=True)
+            ],
+        )
+    ]
+    groups.append(
+        (
+            "single-policy baselines",
+            [
+                (
+                    runs / "single_cluster_info",
+                    "single, cluster information",
+                    {"color": "tab:orange", "lw": 1.3},
+                ),
+                (runs / "single", "single, no cluster information", {"color": "tab:green", "lw": 1.3}),
+            ],
+        )
+    )
+    groups.append(
+        (
+            "curriculum (scenario switches dotted)",
+            [(runs / "curriculum", "curriculum", {"color": "tab:red", "lw": 1.3})],
+        )
+    )
     table_iii = []
     for size, color in (("large", "tab:olive"), ("small", "tab:cyan")):
         run = runs / f"t3_{size}"
         if (run / "config.json").is_file():
             a = json.loads((run / "config.json").read_text())["train_args"]
-            table_iii.append((run, f"{size}: k = {a['k']}, cluster {a['cluster']}",
-                              {"color": color, "lw": 1.3}))
+            table_iii.append(
+                (run, f"{size}: k = {a['k']}, cluster {a['cluster']}", {"color": color, "lw": 1.3})
+            )
     groups.append(("Table III: a highest-force cluster", table_iii))
-    groups.append(("§IV-D: randomised joints", [
-        (runs / "motivating" / f"single_j{j}", f"single, {j} random joint{'s' * (j > 1)}",
-         {"color": color, "lw": 1.2}) for j, color in ((1, "tab:purple"), (4, "tab:brown"))]))
-    return [(title, present) for title, group in groups
-            if (present := [g for g in group if len(scalars(g[0], CURVE_TAGS[0][0])[0])])]
+    groups.append(
+        (
+            "§IV-D: randomised joints",
+            [
+                (
+                    runs / "motivating" / f"single_j{j}",
+                    f"single, {j} random joint{'s' * (j > 1)}",
+                    {"color": color, "lw": 1.2},
+                )
+                for j, color in ((1, "tab:purple"), (4, "tab:brown"))
+            ],
+        )
+    )
+    return [
+        (title, present)
+        for title, group in groups
+        if (present := [g for g in group if len(scalars(g[0], CURVE_TAGS[0][0])[0])])
+    ]
 
 
 def curves_figure(runs: Path) -> Figure:
@@ -150,13 +195,28 @@ def curves_figure(runs: Path) -> Figure:
                     xr, yr = scalars(runs / "motivating" / "single_j1", tag)
                     if len(xr):
                         keep = xr <= x.max()
-                        ax.plot(xr[keep], yr[keep], color="tab:purple", lw=1.0, ls="--", alpha=0.8,
-                                label="single, 1 random joint (§IV-D)")
+                        ax.plot(
+                            xr[keep],
+                            yr[keep],
+                            color="tab:purple",
+                            lw=1.0,
+                            ls="--",
+                            alpha=0.8,
+                            label="single, 1 random joint (§IV-D)",
+                        )
                     for it, scenario in [(0, 1), *curriculum_switches(run)]:
                         if it > 0:
                             ax.axvline(it, color="k", ls=":", lw=1.1, gid=SWITCH_GID)
-                        ax.text(it, 0.98, f" scenario {scenario}", transform=ax.get_xaxis_transform(),
-                                rotation=90, ha="left", va="top", fontsize=7)
+                        ax.text(
+                            it,
+                            0.98,
+                            f" scenario {scenario}",
+                            transform=ax.get_xaxis_transform(),
+                            rotation=90,
+                            ha="left",
+                            va="top",
+                            fontsize=7,
+                        )
             ax.set_xlim(-0.02 * end - 0.5, end * 1.02 + 0.5)
             ax.grid(alpha=0.3)
             if col == 0:
@@ -166,8 +226,9 @@ def curves_figure(runs: Path) -> Figure:
                 ax.legend(fontsize=6.5 if len(group) > 6 else 7.5, ncol=3 if len(group) > 6 else 1)
             else:
                 ax.set_xlabel("PPO iteration")
-    fig.suptitle("Training curves: mean over the episodes that ended in each iteration (reward: Table II)",
-                 fontsize=11)
+    fig.suptitle(
+        "Training curves: mean over the episodes that ended in each iteration (reward: Table II)", fontsize=11
+    )
     return fig
 
 
@@ -187,21 +248,32 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         meta = json.loads(table.with_name("table_iv.meta.json").read_text())
         run = runs / "motivating" / f"single_j{joints}"
         its = trained_iterations(policies / "motivating" / f"single_j{joints}.pt")
-        gpu = json.loads((run / "config.json").read_text()).get("provenance", {}).get("device_name", "?") \
-            if (run / "config.json").is_file() else "?"
+        gpu = (
+            json.loads((run / "config.json").read_text()).get("provenance", {}).get("device_name", "?")
+            if (run / "config.json").is_file()
+            else "?"
+        )
         tdm = f"{fmt(100 * r['TdM'])} {tdm_ci(r)}"
-        rows.append(f"| {joints} | {r['num_poses']} x {meta['episodes']} | {its} | {MOTIVATING_ITERATIONS} | "
-                    f"{tdm} | {paper:+.0f} | {fmt(100 * r['TS'], '.1f')} | "
-                    f"{wall_clock_s(run) / 60:.1f} min ({gpu}) |")
+        rows.append(
+            f"| {joints} | {r['num_poses']} x {meta['episodes']} | {its} | {MOTIVATING_ITERATIONS} | "
+            f"{tdm} | {paper:+.0f} | {fmt(100 * r['TS'], '.1f')} | "
+            f"{wall_clock_s(run) / 60:.1f} min ({gpu}) |"
+        )
     if not rows:
         return []
-    return ["", "## §IV-D: one randomised joint against four", "",
-            "The single policy trained with only the first pose joint randomised (the rest at 0) and with "
-            "all four, both trained together in one simulation (`python train.py --motivating`), each "
-            "evaluated on its own poses (the 5 grid poses of its scenario, and all 625).", "",
-            "| randomised joints | poses x episodes | iterations (ours) | iterations (paper) | TΔM (%) ours "
-            "[95% CI] | TΔM (%) paper | TS (%) ours | GPU time, ours (its share of the simulation) |",
-            "|---:|---|---:|---:|---|---:|---:|---|", *rows]
+    return [
+        "",
+        "## §IV-D: one randomised joint against four",
+        "",
+        "The single policy trained with only the first pose joint randomised (the rest at 0) and with "
+        "all four, both trained together in one simulation (`python train.py --motivating`), each "
+        "evaluated on its own poses (the 5 grid poses of its scenario, and all 625).",
+        "",
+        "| randomised joints | poses x episodes | iterations (ours) | iterations (paper) | TΔM (%) ours "
+        "[95% CI] | TΔM (%) paper | TS (%) ours | GPU time, ours (its share of the simulation) |",
+        "|---:|---|---:|---:|---|---:|---:|---|",
+        *rows,
+    ]
 
 
 NOISE_BOUND_AT = (20, 60, 100, 130, 160, 178, 207)  # iterations compared in the action-noise section
@@ -212,17 +284,22 @@ def trailing_means(curve: dict[int, float], n: int = 10) -> dict[int, float]:
     """The mean of ``curve`` over iterations i-n+1..i (those present), for each iteration i of it from
     its first + n - 1 on."""
     first = min(curve)
-    return {i: float(np.mean([curve[j] for j in range(i - n + 1, i + 1) if j in curve]))
-            for i in sorted(curve) if i >= first + n - 1}
+    return {
+        i: float(np.mean([curve[j] for j in range(i - n + 1, i + 1) if j in curve]))
+        for i in sorted(curve)
+        if i >= first + n - 1
+    }
 
 
 def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
     """The single policy with all four joints random (seed 1, 4096 worlds), without and with the σ
     bound: (label, run directory, colour, line style) of those present."""
-    cands = [("unbounded, §IV-D run", runs / "motivating" / "single_j4", "tab:brown", "-"),
-             ("unbounded, Table IV's single (policy of it. 160)", runs / "single", "tab:orange", "--"),
-             ("σ ≤ 1, 179 its", res / "noise_bound" / "capped_j4", "tab:cyan", "-"),
-             ("σ ≤ 1, Table IV budget", res / "noise_bound" / "single_208", "tab:blue", "--")]
+    cands = [
+        ("unbounded, §IV-D run", runs / "motivating" / "single_j4", "tab:brown", "-"),
+        ("unbounded, Table IV's single (policy of it. 160)", runs / "single", "tab:orange", "--"),
+        ("σ ≤ 1, 179 its", res / "noise_bound" / "capped_j4", "tab:cyan", "-"),
+        ("σ ≤ 1, Table IV budget", res / "noise_bound" / "single_208", "tab:blue", "--"),
+    ]
     return [c for c in cands if (c[1] / "config.json").is_file()]
 
 
@@ -246,16 +323,26 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
             if tag == "Policy/lr":  # it swings by decades within an iteration: the 10-iteration mean
                 x, y = zip(*curves[run, tag].items(), strict=True)
             ax.plot(x, y, color=color, ls=style, lw=1.1, label=label)
-    axes[0].set(xlabel="PPO iteration", ylabel="mean episode Mcf [N]",
-                title="peak contact force while training")
-    axes[1].set(xlabel="PPO iteration", ylabel="mean action-noise σ (normalised actions)", yscale="log",
-                title="action noise; the env clips actions to ±1")
-    axes[2].set(xlabel="PPO iteration", ylabel="Adam learning rate, mean of 10 iterations", yscale="log",
-                title="adaptive KL schedule (KL threshold 8e-3, cap 1e-2)")
+    axes[0].set(
+        xlabel="PPO iteration", ylabel="mean episode Mcf [N]", title="peak contact force while training"
+    )
+    axes[1].set(
+        xlabel="PPO iteration",
+        ylabel="mean action-noise σ (normalised actions)",
+        yscale="log",
+        title="action noise; the env clips actions to ±1",
+    )
+    axes[2].set(
+        xlabel="PPO iteration",
+        ylabel="Adam learning rate, mean of 10 iterations",
+        yscale="log",
+        title="adaptive KL schedule (KL threshold 8e-3, cap 1e-2)",
+    )
     for a in axes:
         a.grid(alpha=0.3)
-    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(present),
-               fontsize=9)
+    fig.legend(
+        *axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(present), fontsize=9
+    )
     out = atomic_save_figure(fig, res / "noise_bound.png", dpi=100)
 
     def window(run: Path, tag: str, it: int, spec: str, scale: float = 1.0) -> str:
@@ -271,22 +358,43 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
         p = configs[run].get("provenance", {})
         return f"`{p.get('command', '?')}` at `{p.get('commit', '?')}` on {p.get('device_name', '?')}"
 
-    head = ["| run | " + " | ".join(str(a) for a in NOISE_BOUND_AT) + " |",
-            "|---|" + "---:|" * len(NOISE_BOUND_AT)]
-    lines = ["", "## The action-noise bound", "",
-             "The single policy with all four joints random (seed 1, 4096 worlds), trained without the "
-             "bound σ ≤ 1 and with it:", ""]
+    head = [
+        "| run | " + " | ".join(str(a) for a in NOISE_BOUND_AT) + " |",
+        "|---|" + "---:|" * len(NOISE_BOUND_AT),
+    ]
+    lines = [
+        "",
+        "## The action-noise bound",
+        "",
+        "The single policy with all four joints random (seed 1, 4096 worlds), trained without the "
+        "bound σ ≤ 1 and with it:",
+        "",
+    ]
     lines += [f"- {label}: {prov(run)}" for label, run, *_ in present]
-    lines += ["", "Mean episode Mcf of the training episodes, kN, over the ten iterations up to the one "
-              "named (blank: the run had stopped):", "", *head]
+    lines += [
+        "",
+        "Mean episode Mcf of the training episodes, kN, over the ten iterations up to the one "
+        "named (blank: the run had stopped):",
+        "",
+        *head,
+    ]
     lines += [row(label, run, "Episode/mcf", ".2f", 1e-3) for label, run, *_ in present]
-    lines += ["", "Adam learning rate at the end of each iteration, the same windows (the adaptive schedule "
-              "multiplies it by 1.5 after every mini-batch whose KL is below 8e-3 / 2, up to 1e-2):", "",
-              *head]
+    lines += [
+        "",
+        "Adam learning rate at the end of each iteration, the same windows (the adaptive schedule "
+        "multiplies it by 1.5 after every mini-batch whose KL is below 8e-3 / 2, up to 1e-2):",
+        "",
+        *head,
+    ]
     lines += [row(label, run, "Policy/lr", ".2g") for label, run, *_ in present]
-    lines += ["", "Ten-iteration means, per run: the first iteration at which the learning rate is at 0.9 of "
-              "its cap or more, and the iteration and value of the lowest Mcf:", "",
-              "| run | lr ≥ 0.9 cap from | lowest Mcf at | lowest Mcf (kN) |", "|---|---:|---:|---:|"]
+    lines += [
+        "",
+        "Ten-iteration means, per run: the first iteration at which the learning rate is at 0.9 of "
+        "its cap or more, and the iteration and value of the lowest Mcf:",
+        "",
+        "| run | lr ≥ 0.9 cap from | lowest Mcf at | lowest Mcf (kN) |",
+        "|---|---:|---:|---:|",
+    ]
     for label, run, *_ in present:
         cap = configs[run]["train"]["ppo"]["max_learning_rate"]
         lr10, mcf10 = curves[run, "Policy/lr"], curves[run, "Episode/mcf"]
@@ -299,14 +407,21 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
         if not table.is_file():
             continue
         meta = json.loads(table.with_name("table_iv.meta.json").read_text())
-        lines += ["", f"Evaluated against free fall on {meta['poses']} poses x {meta['episodes']} episode(s) "
-                  f"({meta['device_name']}, commit `{meta['commit']}`, `{meta['command']}`; "
-                  f"`res/noise_bound/{name}/`):".replace("res/", f"{res.name}/"), "",
-                  "| policy | TΔM (%) [95% CI] | TS (%) | sΔM ± std | fΔM ± std |", "|---|---|---:|---|---|"]
+        lines += [
+            "",
+            f"Evaluated against free fall on {meta['poses']} poses x {meta['episodes']} episode(s) "
+            f"({meta['device_name']}, commit `{meta['commit']}`, `{meta['command']}`; "
+            f"`res/noise_bound/{name}/`):".replace("res/", f"{res.name}/"),
+            "",
+            "| policy | TΔM (%) [95% CI] | TS (%) | sΔM ± std | fΔM ± std |",
+            "|---|---|---:|---|---|",
+        ]
         for pname, r in json.loads(table.read_text())["rows"].items():
-            lines.append(f"| {pname} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | {fmt(100 * r['TS'], '.1f')} | "
-                         f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.3f')} | "
-                         f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.3f')} |")
+            lines.append(
+                f"| {pname} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | {fmt(100 * r['TS'], '.1f')} | "
+                f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.3f')} | "
+                f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.3f')} |"
+            )
     return lines
 
 
@@ -339,16 +454,21 @@ def ablation_section(res: Path) -> list[str]:
                 evals[name] = (r, meta)
         cfg0 = json.loads((next(iter(runs.values())) / "config.json").read_text())
         prov = cfg0.get("provenance", {})
-        lines += ["", f"### Ablation `{folder.name}`", "",
-                  f"Trained with `{prov.get('command', '?')}` at commit `{prov.get('commit', '?')}` on "
-                  f"{prov.get('device_name', '?')}, {cfg0['train_args']['num_envs']} worlds per run, seed "
-                  f"{cfg0['train_args']['seed']}. Training Mcf: mean Mcf of the episodes that ended in an "
-                  "iteration; late collapse: the last 20 iterations' mean more than 3 % above the best "
-                  "20-iteration window.", "",
-                  "| run | iterations | explained variance, its 10-19 | at it 50 | training Mcf its 0-9 "
-                  "[kN] | last 10 [kN] | best 20-window [kN] | late collapse | evaluated on | "
-                  "TΔM (%) [95% CI] | TS (%) |",
-                  "|---|---:|---:|---:|---:|---:|---:|---|---|---|---:|"]
+        lines += [
+            "",
+            f"### Ablation `{folder.name}`",
+            "",
+            f"Trained with `{prov.get('command', '?')}` at commit `{prov.get('commit', '?')}` on "
+            f"{prov.get('device_name', '?')}, {cfg0['train_args']['num_envs']} worlds per run, seed "
+            f"{cfg0['train_args']['seed']}. Training Mcf: mean Mcf of the episodes that ended in an "
+            "iteration; late collapse: the last 20 iterations' mean more than 3 % above the best "
+            "20-iteration window.",
+            "",
+            "| run | iterations | explained variance, its 10-19 | at it 50 | training Mcf its 0-9 "
+            "[kN] | last 10 [kN] | best 20-window [kN] | late collapse | evaluated on | "
+            "TΔM (%) [95% CI] | TS (%) |",
+            "|---|---:|---:|---:|---:|---:|---:|---|---|---|---:|",
+        ]
         fig = Figure(figsize=(11, 4), layout="constrained")
         ax1, ax2 = fig.subplots(1, 2)
         for name, run in runs.items():
@@ -359,19 +479,34 @@ def ablation_section(res: Path) -> list[str]:
             ev50 = fmt(float(ev[50]), ".2f") if len(ev) > 50 else "n/a"
             method = name.replace("/single_j", "_j") if "/" in name else name
             r, meta = evals.get(method, evals.get(name.split("/")[0], (None, None)))
-            ev_txt = (f"{r['num_poses']} poses x {meta['episodes']} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | "
-                      f"{fmt(100 * r['TS'], '.1f')}") if r else "not evaluated | | "
+            ev_txt = (
+                (
+                    f"{r['num_poses']} poses x {meta['episodes']} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | "
+                    f"{fmt(100 * r['TS'], '.1f')}"
+                )
+                if r
+                else "not evaluated | | "
+            )
             its = len(scalars(run, "Loss/value")[0])
-            lines.append(f"| {name} | {its} | {fmt(float(ev[10:20].mean()), '.2f')} | {ev50} | "
-                         f"{mcf[:10].mean() / 1e3:.2f} | {mcf[-10:].mean() / 1e3:.2f} | "
-                         f"{fmt(w20.min() / 1e3 if len(w20) else None, '.2f')} | {collapse} | {ev_txt} |")
+            lines.append(
+                f"| {name} | {its} | {fmt(float(ev[10:20].mean()), '.2f')} | {ev50} | "
+                f"{mcf[:10].mean() / 1e3:.2f} | {mcf[-10:].mean() / 1e3:.2f} | "
+                f"{fmt(w20.min() / 1e3 if len(w20) else None, '.2f')} | {collapse} | {ev_txt} |"
+            )
             style = {"default": "-", "legacy": "--"}.get(name.split("/")[0], ":")  # a fix alone: dotted
             ax1.plot(window_means(mcf, 5), lw=1.3, ls=style, label=name)
             ax2.plot(ev, lw=1.0, ls=style, label=name)
-        ax1.set(xlabel="PPO iteration", ylabel="training Mcf [N] (5-iteration mean)",
-                title=f"peak contact force while training ({folder.name})")
-        ax2.set(xlabel="PPO iteration", ylabel="explained variance of the returns", ylim=(-0.2, 1.0),
-                title="how much of the return the critic explains")
+        ax1.set(
+            xlabel="PPO iteration",
+            ylabel="training Mcf [N] (5-iteration mean)",
+            title=f"peak contact force while training ({folder.name})",
+        )
+        ax2.set(
+            xlabel="PPO iteration",
+            ylabel="explained variance of the returns",
+            ylim=(-0.2, 1.0),
+            title="how much of the return the critic explains",
+        )
         for a in (ax1, ax2):
             a.grid(alpha=0.3)
             a.legend(fontsize=7)
@@ -379,18 +514,26 @@ def ablation_section(res: Path) -> list[str]:
         lines += ["", f"![ablation {folder.name}]({png.name})"]
     if not lines:
         return []
-    return ["", "## The learning ablation", "",
-            "Each learning fix of docs/LEARNING.md alone on top of the settings before them (`legacy`) and "
-            "all together (`default`, today's defaults), on §IV-D's scenarios (warpfall/study/variants.py).",
-            *lines]
+    return [
+        "",
+        "## The learning ablation",
+        "",
+        "Each learning fix of docs/LEARNING.md alone on top of the settings before them (`legacy`) and "
+        "all together (`default`, today's defaults), on §IV-D's scenarios (warpfall/study/variants.py).",
+        *lines,
+    ]
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--results", type=Path, default=Path("results"))
-    ap.add_argument("--policies", type=Path, default=Path("policies"),
-                    help="the evaluated policy files: their checkpoint iteration is the budget reported")
+    ap.add_argument(
+        "--policies",
+        type=Path,
+        default=Path("policies"),
+        help="the evaluated policy files: their checkpoint iteration is the budget reported",
+    )
     args = ap.parse_args(argv)
     res = args.results
     iv = json.loads((res / "table_iv.json").read_text())["rows"]
@@ -399,60 +542,84 @@ def main(argv: list[str] | None = None) -> None:
     iii = json.loads(iii_path.read_text())["rows"] if iii_path.is_file() else {}
     curves = plot_curves(args.runs, res / "training_curves.png")
 
-    lines = ["# warpfall vs the paper: Tables III and IV", "",
-             f"Evaluation: `{iv_meta['command']}` at commit `{iv_meta['commit']}` on "
-             f"{iv_meta['device_name']}, {iv_meta['poses']} poses x {iv_meta['episodes']} episodes, "
-             f"seed {iv_meta['seed']}.", "",
-             "## Table IV: every method on the 625 poses", "",
-             "| Method | TΔM (%) ours | TΔM (%) paper | TS (%) ours | TS (%) paper | sΔM ± std ours | "
-             "sΔM ± std paper | fΔM ± std ours | fΔM ± std paper | TΔM 95% CI ours |",
-             "|---|---:|---:|---:|---:|---|---|---|---|---|"]
+    lines = [
+        "# warpfall vs the paper: Tables III and IV",
+        "",
+        f"Evaluation: `{iv_meta['command']}` at commit `{iv_meta['commit']}` on "
+        f"{iv_meta['device_name']}, {iv_meta['poses']} poses x {iv_meta['episodes']} episodes, "
+        f"seed {iv_meta['seed']}.",
+        "",
+        "## Table IV: every method on the 625 poses",
+        "",
+        "| Method | TΔM (%) ours | TΔM (%) paper | TS (%) ours | TS (%) paper | sΔM ± std ours | "
+        "sΔM ± std paper | fΔM ± std ours | fΔM ± std paper | TΔM 95% CI ours |",
+        "|---|---:|---:|---:|---:|---|---|---|---|---|",
+    ]
     for name, p in PAPER_IV.items():
         r = iv.get(name)
         if r is None:
-            lines.append(f"| {name} | not run | {p[0]:+.2f} | | {p[1]:.2f} | | {p[2]:.2f} ± {p[3]:.4f} | | "
-                         f"{p[4]:.2f} ± {p[5]:.4f} | |")
+            lines.append(
+                f"| {name} | not run | {p[0]:+.2f} | | {p[1]:.2f} | | {p[2]:.2f} ± {p[3]:.4f} | | "
+                f"{p[4]:.2f} ± {p[5]:.4f} | |"
+            )
             continue
         lines.append(
             f"| {name} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | {fmt(100 * r['TS'], '.2f')} | {p[1]:.2f} | "
             f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.4f')} | {p[2]:.2f} ± {p[3]:.4f} | "
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
-            f"{tdm_ci(r)} |")
+            f"{tdm_ci(r)} |"
+        )
     if iii:
-        lines += ["", "## Table III: the policy of the highest-force cluster, on its cluster's poses", "",
-                  "| Cluster size | poses | TΔM (%) ours | TΔM (%) paper | TS (%) ours | "
-                  "TS paper (a fraction, as printed) | "
-                  "sΔM (%) ours | sΔM (%) paper | fΔM (%) ours | fΔM (%) paper |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        lines += [
+            "",
+            "## Table III: the policy of the highest-force cluster, on its cluster's poses",
+            "",
+            "| Cluster size | poses | TΔM (%) ours | TΔM (%) paper | TS (%) ours | "
+            "TS paper (a fraction, as printed) | "
+            "sΔM (%) ours | sΔM (%) paper | fΔM (%) ours | fΔM (%) paper |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        ]
         for name, p in PAPER_III.items():
             r = iii.get(name)
             if r is None:
                 continue
-            lines.append(f"| {name} | {r['num_poses']} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | "
-                         f"{fmt(100 * r['TS'], '.1f')} | {p[1]:.2f} | {fmt(100 * r['s_mean'])} | "
-                         f"{p[2]:+.2f} | {fmt(100 * r['f_mean'])} | {p[4]:+.2f} |")
-    lines += ["", "## Training budget and wall-clock", "",
-              "| Method | iterations (ours) | iterations (paper) | worlds | GPU time, ours | paper |",
-              "|---|---:|---:|---:|---:|---:|"]
+            lines.append(
+                f"| {name} | {r['num_poses']} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | "
+                f"{fmt(100 * r['TS'], '.1f')} | {p[1]:.2f} | {fmt(100 * r['s_mean'])} | "
+                f"{p[2]:+.2f} | {fmt(100 * r['f_mean'])} | {p[4]:+.2f} |"
+            )
+    lines += [
+        "",
+        "## Training budget and wall-clock",
+        "",
+        "| Method | iterations (ours) | iterations (paper) | worlds | GPU time, ours | paper |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for name, run in RUN_OF.items():
         dirs = member_runs(args.runs) if run == "multi" else [args.runs / run]
         dirs = [d for d in dirs if (d / "config.json").is_file()]
         if not dirs:
             continue
         cfgs = [json.loads((d / "config.json").read_text()) for d in dirs]
-        files = ([args.policies / "multi" / f"{d.name}.pt" for d in dirs] if run == "multi"
-                 else [args.policies / POLICY_OF[run]])
+        files = (
+            [args.policies / "multi" / f"{d.name}.pt" for d in dirs]
+            if run == "multi"
+            else [args.policies / POLICY_OF[run]]
+        )
         trained = [trained_iterations(f) for f in files]
-        its = sum(t if t is not None else c["train_args"]["iterations"]
-                  for t, c in zip(trained, cfgs, strict=True))
+        its = sum(
+            t if t is not None else c["train_args"]["iterations"] for t, c in zip(trained, cfgs, strict=True)
+        )
         worlds = str(cfgs[0]["train_args"]["num_envs"])
         if "concurrent" in cfgs[0]:  # all members in one simulation of members x num_envs worlds
             worlds += f" each, {cfgs[0]['concurrent']['members']} members in one simulation"
         gpu = cfgs[0].get("provenance", {}).get("device_name", "?")
         wall = sum(wall_clock_s(d) for d in dirs)
         paper_its = 3600 if run == "multi" else 5200
-        lines.append(f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
-                     f"{PAPER_DAYS[name]} days |")
+        lines.append(
+            f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
+            f"{PAPER_DAYS[name]} days |"
+        )
     lines += motivating_section(args.runs, res, args.policies)
     lines += noise_bound_section(args.runs, res)
     lines += ablation_section(res)

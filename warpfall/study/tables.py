@@ -1,7 +1,6 @@
 """The work of ``evaluate.py``: Table IV (every method on the pose grid), Table III (the
 highest-force clusters) and heatmap replots, for parsed command-line arguments."""
 
-
 from __future__ import annotations
 
 import argparse
@@ -55,8 +54,10 @@ def table_iv_methods(args, device, clustering) -> list[Method]:
         else:
             print(f"note: no {p}, skipping '{name}'", file=sys.stderr)
     if not out:
-        raise FileNotFoundError(f"no policies found under {args.policies}; train them with train.py "
-                                "(see README) or name actors with --method NAME=PATH")
+        raise FileNotFoundError(
+            f"no policies found under {args.policies}; train them with train.py "
+            "(see README) or name actors with --method NAME=PATH"
+        )
     return out
 
 
@@ -82,14 +83,18 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         small = cpu and args.episodes is None and args.poses is None
         if small:
-            print("no CUDA device: a small CPU evaluation, every 5th pose x 1 episode, into results/cpu/ "
-                  "(the paper: 625 poses x 20 episodes; pass --episodes and --poses to insist)",
-                  file=sys.stderr)
+            print(
+                "no CUDA device: a small CPU evaluation, every 5th pose x 1 episode, into results/cpu/ "
+                "(the paper: 625 poses x 20 episodes; pass --episodes and --poses to insist)",
+                file=sys.stderr,
+            )
         if args.out is None:
             args.out = RESULTS / "cpu" if cpu else RESULTS
         if args.batch_worlds is not None and args.batch_worlds <= 0:
-            raise ValueError(f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
-                             "64 on the CPU, 12500 on a GPU)")
+            raise ValueError(
+                f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
+                "64 on the CPU, 12500 on a GPU)"
+            )
         batch = args.batch_worlds or (64 if cpu else 12500)
         check_writable_dir(args.out, "--out")  # before any simulation: results are never lost at the end
         if args.json is not None:
@@ -107,16 +112,26 @@ def run(args: argparse.Namespace) -> int:
             if ids.size == 0 or ids.min() < 0 or ids.max() >= grid.num_poses:
                 raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
             methods = table_iv_methods(args, device, clustering)
-            result = evaluate_methods(methods, grid, ids, episodes, cfg, device, clustering, batch,
-                                      progress=not args.no_progress)
-            meta = provenance(device, episodes=episodes, seed=args.seed, poses=int(ids.size),
-                              wall_s=round(time.perf_counter() - t0, 1), model_id=robot.model_id())
+            result = evaluate_methods(
+                methods, grid, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
+            )
+            meta = provenance(
+                device,
+                episodes=episodes,
+                seed=args.seed,
+                poses=int(ids.size),
+                wall_s=round(time.perf_counter() - t0, 1),
+                model_id=robot.model_id(),
+            )
             write_outputs(args.out, "table_iv", grid, result, "iv", meta)
             warn_faults(result)
             rows = {n: r["comparison"] for n, r in result["methods"].items()}
             print(format_table(rows, kind="iv"))
-            print(f"evaluate: wrote {args.out / 'table_iv'}.{{md,csv,json,meta.json}}, table_iv_per_pose.csv "
-                  f"and table_iv_delta_heatmap.png in {args.out}", file=sys.stderr)
+            print(
+                f"evaluate: wrote {args.out / 'table_iv'}.{{md,csv,json,meta.json}}, table_iv_per_pose.csv "
+                f"and table_iv_delta_heatmap.png in {args.out}",
+                file=sys.stderr,
+            )
         else:
             for size in TABLE_III_SIZES:
                 k = clustering.chosen_sizes[size]
@@ -124,16 +139,35 @@ def run(args: argparse.Namespace) -> int:
                 c = res.highest_force_cluster
                 path = args.policies / "table_iii" / f"{size}.pt"
                 if not path.is_file():
-                    print(f"note: no {path} (train it with `python train.py --cluster {c} --k {k}`), "
-                          f"skipping '{size}'", file=sys.stderr)
+                    print(
+                        f"note: no {path} (train it with `python train.py --cluster {c} --k {k}`), "
+                        f"skipping '{size}'",
+                        file=sys.stderr,
+                    )
                     continue
                 method = single_method(size.capitalize(), path, device, clustering)
                 ids = clustering.poses_of(k, c)
-                result = evaluate_methods([method], grid, ids, episodes, cfg, device, clustering, batch,
-                                          progress=not args.no_progress)
+                result = evaluate_methods(
+                    [method],
+                    grid,
+                    ids,
+                    episodes,
+                    cfg,
+                    device,
+                    clustering,
+                    batch,
+                    progress=not args.no_progress,
+                )
                 rows[method.name] = result["methods"][method.name]["comparison"]
-                meta = provenance(device, episodes=episodes, seed=args.seed, k=k, cluster=int(c),
-                                  poses=int(len(ids)), model_id=robot.model_id())
+                meta = provenance(
+                    device,
+                    episodes=episodes,
+                    seed=args.seed,
+                    k=k,
+                    cluster=int(c),
+                    poses=int(len(ids)),
+                    model_id=robot.model_id(),
+                )
                 write_outputs(args.out, f"table_iii_{size}", grid, result, "iii", meta)
                 warn_faults(result)
             if not rows:
@@ -142,8 +176,10 @@ def run(args: argparse.Namespace) -> int:
 
             write_tables(rows, args.out / "table_iii", kind="iii")
             print(format_table(rows, kind="iii"))
-            print(f"evaluate: wrote table_iii.{{md,csv,json}} and table_iii_<size>.* in {args.out}",
-                  file=sys.stderr)
+            print(
+                f"evaluate: wrote table_iii.{{md,csv,json}} and table_iii_<size>.* in {args.out}",
+                file=sys.stderr,
+            )
         if args.json is not None:
             from warpfall.io import atomic_write_text
 

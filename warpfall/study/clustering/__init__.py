@@ -18,10 +18,26 @@ matplotlib.
 import importlib
 
 _WHERE = {
-    "features": ("FEATURE_LABELS", "FEATURE_NAMES", "FREEFALL_COMMAND", "STAT_NAMES", "FreefallFileError",
-                 "freefall_pose_stats", "read_freefall_csv", "write_freefall_csv"),
-    "file": ("CLUSTER_COMMAND", "DEFAULT_CHOSEN_SIZES", "ClusterSweep", "Clustering", "ClusteringFileError",
-             "KMeansResult", "UnknownClusterError", "load_clustering"),
+    "features": (
+        "FEATURE_LABELS",
+        "FEATURE_NAMES",
+        "FREEFALL_COMMAND",
+        "STAT_NAMES",
+        "FreefallFileError",
+        "freefall_pose_stats",
+        "read_freefall_csv",
+        "write_freefall_csv",
+    ),
+    "file": (
+        "CLUSTER_COMMAND",
+        "DEFAULT_CHOSEN_SIZES",
+        "ClusterSweep",
+        "Clustering",
+        "ClusteringFileError",
+        "KMeansResult",
+        "UnknownClusterError",
+        "load_clustering",
+    ),
     "kmeans": ("DEFAULT_KS", "cluster_poses"),
     "plots": ("cluster_styles", "feature_space_figure", "plot_feature_space", "plot_silhouette"),
 }

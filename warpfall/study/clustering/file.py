@@ -374,8 +374,9 @@ def load_clustering(
     try:
         clustering = Clustering.from_json_dict(data)
     except ClusteringFileError as error:
-        raise ClusteringFileError(f"{path}: {error}; it is not a warpfall clustering file: "
-                                  f"{restore}") from None
+        raise ClusteringFileError(
+            f"{path}: {error}; it is not a warpfall clustering file: {restore}"
+        ) from None
     if expected_model_id is not None and clustering.model_id != expected_model_id:
         raise ClusteringFileError(
             f"{path} was made for model {clustering.model_id!r} but the current model is "

@@ -80,8 +80,9 @@ def feature_space_figure(
         raise ValueError(f"labels have shape {labels.shape}; expected ({features.shape[0]},)")
     body = FEATURE_NAMES.index("impact_body_median")
     if body_names is not None and features[:, body].max() > len(body_names) - 1:
-        raise ValueError(f"impact body {features[:, body].max():g} is beyond the {len(body_names)} "
-                         "body names given")
+        raise ValueError(
+            f"impact body {features[:, body].max():g} is beyond the {len(body_names)} body names given"
+        )
     clusters = np.unique(labels)
     styles = cluster_styles(clusters.size)
     figure = Figure(figsize=(15.0, 5.6), layout="constrained")
@@ -129,8 +130,9 @@ def cluster_styles(count: int) -> list[tuple[tuple[float, ...], str]]:
         styles = [(tab10(i), "o") for i in range(10)] + [(tab20(2 * i + 1), "^") for i in range(10)]
         return styles[:count]
     markers = ("o", "^", "s", "D", "v", "P", "X")
-    return [(colormaps["turbo"](x), markers[i % len(markers)])
-            for i, x in enumerate(np.linspace(0.0, 1.0, count))]
+    return [
+        (colormaps["turbo"](x), markers[i % len(markers)]) for i, x in enumerate(np.linspace(0.0, 1.0, count))
+    ]
 
 
 def _darker(color: tuple[float, ...], factor: float = 0.6) -> tuple[float, ...]:

@@ -35,8 +35,16 @@ POLICY_FILE = "policy_file.pt"
 
 # TrainArgs fields a resumed run may change; every other field must match the stored config.
 RESUMABLE = ("iterations", "device", "save_interval", "policy_out")
-_NOT_CONFIG = ("run_dir", "resume", "overwrite", "all_clusters", "concurrent", "motivating", "variants",
-               "motivating_joints")
+_NOT_CONFIG = (
+    "run_dir",
+    "resume",
+    "overwrite",
+    "all_clusters",
+    "concurrent",
+    "motivating",
+    "variants",
+    "motivating_joints",
+)
 
 
 class TrainError(Exception):
@@ -49,8 +57,6 @@ class TrainingInterrupted(KeyboardInterrupt):
     def __init__(self, resume: str) -> None:
         super().__init__(resume)
         self.resume = resume
-
-
 
 
 def log(message: str, every_rank: bool = False) -> None:
@@ -131,8 +137,9 @@ def method_name(args: TrainArgs) -> str:
     """
     suffix = "" if args.k in (None, PAPER_K) else f"_k{args.k}"
     if args.mode == "cluster":
-        return f"multi{suffix}{variant_suffix(args.variant)}" + ("" if args.cluster is None
-                                                                 else f"/cluster_{args.cluster}")
+        return f"multi{suffix}{variant_suffix(args.variant)}" + (
+            "" if args.cluster is None else f"/cluster_{args.cluster}"
+        )
     if args.mode == "single-cluster-info":
         return f"single_cluster_info{suffix}" + variant_suffix(args.variant)
     if args.mode == "single" and args.randomized_joints != 4:
@@ -154,35 +161,46 @@ def _check_args(args: TrainArgs) -> None:
     if args.mode != "cluster" and (args.cluster is not None or args.all_clusters):
         raise TrainError(f"--cluster / --all-clusters select the multi-policy method, not --mode {args.mode}")
     if not 1 <= args.randomized_joints <= 4:
-        raise TrainError(f"--randomized-joints must be 1..4 (of the 4 pose joints), "
-                         f"got {args.randomized_joints}")
+        raise TrainError(
+            f"--randomized-joints must be 1..4 (of the 4 pose joints), got {args.randomized_joints}"
+        )
     if args.randomized_joints != 4 and args.mode != "single":
-        raise TrainError(f"--randomized-joints {args.randomized_joints} sets the scenario of --mode single, "
-                         f"not of --mode {args.mode}")
+        raise TrainError(
+            f"--randomized-joints {args.randomized_joints} sets the scenario of --mode single, "
+            f"not of --mode {args.mode}"
+        )
     for name in (args.variant, *(args.variants or ())):
         try:
             check_variant(name)
         except ValueError as exc:
             raise TrainError(f"--variant: {exc}") from None
     if args.variants is not None and not args.motivating:
-        raise TrainError("--variants trains several learning variants side by side in --motivating; "
-                         "for one run give --variant NAME")
+        raise TrainError(
+            "--variants trains several learning variants side by side in --motivating; "
+            "for one run give --variant NAME"
+        )
     if not args.motivating_joints or not set(args.motivating_joints) <= set(MOTIVATING_JOINTS):
-        raise TrainError(f"--motivating-joints takes some of {MOTIVATING_JOINTS}, "
-                         f"got {args.motivating_joints}")
-    if args.motivating and (args.mode != "single" or args.randomized_joints != 4 or args.resume
-                            or args.concurrent):
-        raise TrainError("--motivating trains the single policy with 1 and with 4 randomised joints, "
-                         "concurrently, and resumes by itself: drop --mode, --randomized-joints, "
-                         "--concurrent and --resume")
+        raise TrainError(
+            f"--motivating-joints takes some of {MOTIVATING_JOINTS}, got {args.motivating_joints}"
+        )
+    if args.motivating and (
+        args.mode != "single" or args.randomized_joints != 4 or args.resume or args.concurrent
+    ):
+        raise TrainError(
+            "--motivating trains the single policy with 1 and with 4 randomised joints, "
+            "concurrently, and resumes by itself: drop --mode, --randomized-joints, "
+            "--concurrent and --resume"
+        )
     if args.concurrent and not args.all_clusters:
         raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")
     if args.all_clusters and args.resume:
         raise TrainError("--all-clusters resumes unfinished members by itself; run it again without --resume")
     initial_lr = PPOConfig().learning_rate
     if not initial_lr <= args.max_learning_rate:
-        raise TrainError(f"--max-learning-rate must be at least the initial learning rate "
-                         f"{initial_lr:g}, got {args.max_learning_rate:g}")
+        raise TrainError(
+            f"--max-learning-rate must be at least the initial learning rate "
+            f"{initial_lr:g}, got {args.max_learning_rate:g}"
+        )
     for name in ("iterations", "num_envs", "save_interval", "curriculum_max_iterations"):
         value = getattr(args, name)
         if value is not None and value <= 0:
@@ -196,9 +214,11 @@ def _refuse_changes(stored: TrainArgs, wanted: TrainArgs, context: str) -> None:
     if changed:
         diffs = ", ".join(f"--{n.replace('_', '-')} {new[n]} (stored: {old[n]})" for n in changed)
         allowed = ", ".join("--" + n.replace("_", "-") for n in RESUMABLE)
-        raise TrainError(f"{context}: the run's {CONFIG_FILE} has other settings: {diffs}. A resumed run "
-                         f"keeps its settings except {allowed}; drop those flags, or start a new run in "
-                         "another --run-dir")
+        raise TrainError(
+            f"{context}: the run's {CONFIG_FILE} has other settings: {diffs}. A resumed run "
+            f"keeps its settings except {allowed}; drop those flags, or start a new run in "
+            "another --run-dir"
+        )
 
 
 def jsonable(value: Any) -> Any:

@@ -78,8 +78,9 @@ class Curriculum:
             reason = f"{done} iterations in scenario {self.scenario} (the maximum)"
         else:
             return None
-        self.transitions.append({"iteration": iteration, "scenario": self.scenario + 1, "reason": reason,
-                                 "r_eb": r_eb})
+        self.transitions.append(
+            {"iteration": iteration, "scenario": self.scenario + 1, "reason": reason, "r_eb": r_eb}
+        )
         return reason
 
     def rewind(self, last_iteration: int) -> None:
@@ -112,14 +113,16 @@ def load_curriculum(run_dir: Path, last_iteration: int, fresh: Curriculum) -> Cu
     try:
         curriculum = Curriculum.from_json(json.loads(path.read_text(encoding="utf-8")))
     except (ValueError, TypeError) as exc:
-        raise TrainError(f"{path} is unreadable ({exc}); delete it to restart the curriculum at "
-                         "scenario 1") from None
+        raise TrainError(
+            f"{path} is unreadable ({exc}); delete it to restart the curriculum at scenario 1"
+        ) from None
     curriculum.rewind(last_iteration)
     return curriculum
 
 
-def curriculum_callback(env: FallEnv, run_dir: Path, curriculum: Curriculum,
-                        data_parallel: bool = False) -> Callable:
+def curriculum_callback(
+    env: FallEnv, run_dir: Path, curriculum: Curriculum, data_parallel: bool = False
+) -> Callable:
     """``extra_log`` for the runner: logs the scenario and switches the pose boxes between iterations.
 
     ``data_parallel``: every rank decides on rank 0's ``r_eb`` (broadcast), so that all ranks switch
@@ -127,8 +130,7 @@ def curriculum_callback(env: FallEnv, run_dir: Path, curriculum: Curriculum,
     """
     grid = pose_grid()
 
-    def extra_log(runner: OnPolicyRunner, iteration: int,
-                  scalars: Mapping[str, float]) -> dict[str, float]:
+    def extra_log(runner: OnPolicyRunner, iteration: int, scalars: Mapping[str, float]) -> dict[str, float]:
         trained = curriculum.scenario
         r_eb = scalars.get(R_EB_SCALAR)  # None: no episode finished in the iteration
         if data_parallel:

@@ -55,8 +55,10 @@ def resolve_args(args: TrainArgs, clustering: Clustering | None = None) -> Train
         out.num_envs = CPU_NUM_ENVS if cpu else 4096
         if cpu and args.mini_batch_size is None:
             out.mini_batch_size = CPU_MINI_BATCH
-            log(f"no CUDA device: a small CPU run with {CPU_NUM_ENVS} envs and mini-batches of "
-                f"{CPU_MINI_BATCH} (the paper: 4096 envs, 16384; pass --num-envs and --mini-batch-size)")
+            log(
+                f"no CUDA device: a small CPU run with {CPU_NUM_ENVS} envs and mini-batches of "
+                f"{CPU_MINI_BATCH} (the paper: 4096 envs, 16384; pass --num-envs and --mini-batch-size)"
+            )
     if out.mini_batch_size is None:
         out.mini_batch_size = default_mini_batch(out.num_envs)
     _check_mini_batch(out)
@@ -89,5 +91,7 @@ def _check_mini_batch(args: TrainArgs) -> None:
     except ValueError as exc:
         batch = PPOConfig().batch_size(args.num_envs)
         example = batch // 4 if batch % 4 == 0 else batch
-        raise TrainError(f"{exc}. On the command line: --mini-batch-size {example} (any divisor of "
-                         f"{batch}; the paper's 16384 fits --num-envs 4096)") from None
+        raise TrainError(
+            f"{exc}. On the command line: --mini-batch-size {example} (any divisor of "
+            f"{batch}; the paper's 16384 fits --num-envs 4096)"
+        ) from None

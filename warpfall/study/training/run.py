@@ -111,7 +111,6 @@ USER_ERRORS = (TrainError, ClusteringFileError, UnknownClusterError, CheckpointE
 """Errors that ``train.py`` reports as ``error: <message>`` with exit code 2 (no traceback)."""
 
 
-
 def args_from_cli(given: dict[str, Any]) -> TrainArgs:
     """:class:`TrainArgs` from the flags given on the command line (absent flags are not keys).
 
@@ -125,8 +124,10 @@ def args_from_cli(given: dict[str, Any]) -> TrainArgs:
     resume_dir = given.pop("resume", None)
     if resume_dir is None:
         if "mode" not in given:
-            raise TrainError("choose a method: --cluster K, --all-clusters or --mode "
-                             f"{{{','.join(MODES[1:])}}} (or --resume RUN_DIR)")
+            raise TrainError(
+                "choose a method: --cluster K, --all-clusters or --mode "
+                f"{{{','.join(MODES[1:])}}} (or --resume RUN_DIR)"
+            )
         return TrainArgs(**given)
     run_dir = given.pop("run_dir", None)
     if run_dir is not None and Path(run_dir) != Path(resume_dir):
@@ -211,8 +212,10 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
             policies.append(resolved.policy_out)
             continue
         started = state == "started"
-        log(f"cluster {member}/{root.k}: {'resuming' if started else 'training'} in {resolved.run_dir}",
-            every_rank=True)
+        log(
+            f"cluster {member}/{root.k}: {'resuming' if started else 'training'} in {resolved.run_dir}",
+            every_rank=True,
+        )
         policies.append(train_run(dataclasses.replace(resolved, resume=started), fresh=not started))
     if not info.distributed:
         log(f"multi-policy set: {write_manifest(folder, root.k)}")
@@ -231,12 +234,17 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
     return policies
 
 
-def member_run(args: TrainArgs, root: TrainArgs, clustering: Clustering, folder: Path,
-               member: int) -> tuple[TrainArgs, str]:
+def member_run(
+    args: TrainArgs, root: TrainArgs, clustering: Clustering, folder: Path, member: int
+) -> tuple[TrainArgs, str]:
     """Member ``member``'s resolved arguments (seed ``seed + member``, ``<run_dir>/cluster_<member>``,
     ``<folder>/cluster_<member>.pt``) and its state: ``"new"``, ``"started"`` or ``"finished"``."""
     member_args = dataclasses.replace(
-        root, all_clusters=False, concurrent=False, cluster=member, seed=args.seed + member,
+        root,
+        all_clusters=False,
+        concurrent=False,
+        cluster=member,
+        seed=args.seed + member,
         run_dir=None if args.run_dir is None else args.run_dir / f"cluster_{member}",
         policy_out=folder / f"cluster_{member}.pt",
     )
@@ -256,8 +264,9 @@ def run_state(resolved: TrainArgs, overwrite: bool, context: str) -> str:
     return "started"
 
 
-def train_members_concurrently(args: TrainArgs, root: TrainArgs, clustering: Clustering,
-                               folder: Path) -> list[Path]:
+def train_members_concurrently(
+    args: TrainArgs, root: TrainArgs, clustering: Clustering, folder: Path
+) -> list[Path]:
     """``--all-clusters --concurrent``: the ``k`` members in one simulation of ``k x num_envs``
     worlds (:func:`train_concurrently`), block ``K`` drawing member ``K``'s poses."""
     runs = [member_run(args, root, clustering, folder, m) for m in range(root.k)]
@@ -287,18 +296,25 @@ def train_motivating(args: TrainArgs) -> list[Path]:
     for variant in args.variants or (args.variant,):
         sub = "" if args.variants is None else f"{variant}/"
         for joints in args.motivating_joints:
-            one = dataclasses.replace(args, motivating=False, randomized_joints=joints, variant=variant,
-                                      variants=None, iterations=args.iterations or MOTIVATING_ITERATIONS,
-                                      run_dir=base / f"{sub}single_j{joints}",
-                                      policy_out=folder / f"{sub}single_j{joints}.pt")
+            one = dataclasses.replace(
+                args,
+                motivating=False,
+                randomized_joints=joints,
+                variant=variant,
+                variants=None,
+                iterations=args.iterations or MOTIVATING_ITERATIONS,
+                run_dir=base / f"{sub}single_j{joints}",
+                policy_out=folder / f"{sub}single_j{joints}.pt",
+            )
             resolved = resolve_args(one)
             runs.append((resolved, run_state(resolved, args.overwrite, "--motivating")))
             names.append(f"{sub}single_j{joints}")
     return train_concurrently(runs, names, "runs", "--motivating")
 
 
-def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what: str,
-                       flag: str) -> list[Path]:
+def train_concurrently(
+    runs: list[tuple[TrainArgs, str]], names: list[str], what: str, flag: str
+) -> list[Path]:
     """Train the resolved runs ``runs`` (with their :func:`run_state`) together in one simulation of
     ``len(runs) x num_envs`` worlds (:class:`~warpfall.ppo.concurrent.ConcurrentRunner`), block ``b``
     drawing the poses of the ``b``-th unfinished run (:func:`pose_boxes`); returns every run's policy
@@ -314,9 +330,11 @@ def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what
         return [a.policy_out for a, _ in runs]
     states = {state for _, _, state in todo}
     if len(states) > 1:
-        raise TrainError(f"{flag}: some unfinished {what} have started and others not "
-                         f"({[names[m] for m, _, s in todo if s == 'started']} started); continue them "
-                         "one by one, or pass --overwrite")
+        raise TrainError(
+            f"{flag}: some unfinished {what} have started and others not "
+            f"({[names[m] for m, _, s in todo if s == 'started']} started); continue them "
+            "one by one, or pass --overwrite"
+        )
     started = states == {"started"}
     root = todo[0][1]
     records = []
@@ -332,28 +350,41 @@ def train_concurrently(runs: list[tuple[TrainArgs, str]], names: list[str], what
     return [a.policy_out for a, _ in runs]
 
 
-def _learn_concurrently(todo: list[tuple[int, TrainArgs, str]], records: list[dict[str, Any]],
-                        names: list[str], what: str, started: bool) -> None:
+def _learn_concurrently(
+    todo: list[tuple[int, TrainArgs, str]],
+    records: list[dict[str, Any]],
+    names: list[str],
+    what: str,
+    started: bool,
+) -> None:
     """The simulation of ``len(todo)`` blocks and the runners of :func:`train_concurrently`, trained
     (or resumed, ``started``) to the runs' ``iterations``."""
     root = todo[0][1]
     cfgs = [env_config_from(r) for r in records]
     shared = [dataclasses.replace(c, seed=0, **{k: getattr(cfgs[0], k) for k in WORLD_OPTIONS}) for c in cfgs]
     if any(c != shared[0] for c in shared):
-        raise TrainError(f"the {what} differ in env settings other than {WORLD_OPTIONS} and the seed; "
-                         "they cannot share one simulation")
+        raise TrainError(
+            f"the {what} differ in env settings other than {WORLD_OPTIONS} and the seed; "
+            "they cannot share one simulation"
+        )
     env_cfg = dataclasses.replace(cfgs[0], world_count=len(todo) * root.num_envs, seed=root.seed)
     env = FallEnv(env_cfg, device=root.device)
     blocks = [pose_boxes(a, r["scenario"]) for (_, a, _), r in zip(todo, records, strict=True)]
     env.set_block_pose_boxes(blocks, symmetric=True)
     env.set_block_options([{k: getattr(c, k) for k in WORLD_OPTIONS} for c in cfgs])
-    runner = ConcurrentRunner(env, [TrainConfig.from_dict(r["train"]) for r in records],
-                              [a.run_dir for _, a, _ in todo], device=env.device)
+    runner = ConcurrentRunner(
+        env,
+        [TrainConfig.from_dict(r["train"]) for r in records],
+        [a.run_dir for _, a, _ in todo],
+        device=env.device,
+    )
     if started:
         runner.resume()
         env.cfg.seed = root.seed + runner.iteration  # new episodes, not a replay
-    log(f"{len(todo)} {what} concurrently ({', '.join(names[m] for m, _, _ in todo)}): iterations "
-        f"{runner.iteration}..{root.iterations - 1}, {len(todo)} x {root.num_envs} worlds on {root.device}")
+    log(
+        f"{len(todo)} {what} concurrently ({', '.join(names[m] for m, _, _ in todo)}): iterations "
+        f"{runner.iteration}..{root.iterations - 1}, {len(todo)} x {root.num_envs} worlds on {root.device}"
+    )
     try:
         runner.learn(root.iterations - runner.iteration)
     finally:
@@ -377,11 +408,20 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
     env_cfg = dataclasses.replace(env_cfg, seed=env_cfg.seed + seed_offset)
     train_cfg = TrainConfig.from_dict(record["train"])
     env = make_env(args, env_cfg, scenario)
-    curriculum = Curriculum(args.curriculum_threshold, args.curriculum_max_iterations,
-                            settle_iterations(env_cfg, train_cfg.ppo.num_steps_per_env))
+    curriculum = Curriculum(
+        args.curriculum_threshold,
+        args.curriculum_max_iterations,
+        settle_iterations(env_cfg, train_cfg.ppo.num_steps_per_env),
+    )
     extra_log = curriculum_callback(env, args.run_dir, curriculum, dp) if args.mode == "curriculum" else None
-    runner = OnPolicyRunner(env, train_cfg, run_dir=args.run_dir, device=env.device, extra_log=extra_log,
-                            data_parallel=TorchDistributed() if dp else False)  # the group of train()
+    runner = OnPolicyRunner(
+        env,
+        train_cfg,
+        run_dir=args.run_dir,
+        device=env.device,
+        extra_log=extra_log,
+        data_parallel=TorchDistributed() if dp else False,
+    )  # the group of train()
     if last_iteration(args.run_dir) >= 0:
         log(f"resuming from {runner.resume(args.run_dir)}")
         env.cfg.seed = args.seed + runner.iteration + seed_offset  # new episodes, not a replay
@@ -389,8 +429,10 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
         curriculum.transitions = load_curriculum(args.run_dir, runner.iteration - 1, curriculum).transitions
         apply_scenario(env, args, scenario, curriculum.scenario)
         distributed.run_on_main(save_curriculum, args.run_dir, curriculum)
-    log(f"{method_name(args)}: iterations {runner.iteration}..{args.iterations - 1} with {args.num_envs} "
-        f"envs on {args.device} -> {args.run_dir}")
+    log(
+        f"{method_name(args)}: iterations {runner.iteration}..{args.iterations - 1} with {args.num_envs} "
+        f"envs on {args.device} -> {args.run_dir}"
+    )
     try:
         runner.learn(args.iterations - runner.iteration)
     except KeyboardInterrupt as exc:
@@ -419,8 +461,9 @@ def new_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | Non
     return record
 
 
-def continue_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | None = None
-                 ) -> dict[str, Any]:
+def continue_run(
+    args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
     """The stored record of a run to resume, updated with the resumable settings of ``args`` and
     the ``extra`` entries (written only when something changed).
 
@@ -431,25 +474,38 @@ def continue_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] 
         read_checkpoint(find_latest_checkpoint(args.run_dir))
     stored_ranks = record.get("world_size", 1)
     if stored_ranks != world_size:
-        log(f"warning: {args.run_dir} was trained with {stored_ranks} process(es), now {world_size}: each "
-            f"update sees {world_size} x {args.num_envs} worlds, not {stored_ranks} x {args.num_envs}")
+        log(
+            f"warning: {args.run_dir} was trained with {stored_ranks} process(es), now {world_size}: each "
+            f"update sees {world_size} x {args.num_envs} worlds, not {stored_ranks} x {args.num_envs}"
+        )
     if record["model_id"] != robot.model_id():
-        raise TrainError(f"{args.run_dir} was trained on robot model {record['model_id']} but "
-                         f"models/miroki.usda is now {robot.model_id()}; start a new run")
+        raise TrainError(
+            f"{args.run_dir} was trained on robot model {record['model_id']} but "
+            f"models/miroki.usda is now {robot.model_id()}; start a new run"
+        )
     last = last_iteration(args.run_dir)
     if last > args.iterations - 1:
-        raise TrainError(f"{args.run_dir} has run {last + 1} iterations, more than --iterations "
-                         f"{args.iterations}; pass a larger --iterations")
+        raise TrainError(
+            f"{args.run_dir} has run {last + 1} iterations, more than --iterations "
+            f"{args.iterations}; pass a larger --iterations"
+        )
     changed = any(record.get(key) != value for key, value in (extra or {}).items())
     record.update(extra or {})
     if last < args.iterations - 1 or record["train_args"]["iterations"] != args.iterations:
         # a new total (also one that ends the run at its last checkpoint) is recorded
-        runner = dict(record["train"]["runner"], max_iterations=args.iterations,
-                      save_interval=args.save_interval, device=args.device)
+        runner = dict(
+            record["train"]["runner"],
+            max_iterations=args.iterations,
+            save_interval=args.save_interval,
+            device=args.device,
+        )
         record["train"] = dict(record["train"], runner=runner)
         record["train_args"].update({k: jsonable(getattr(args, k)) for k in RESUMABLE})
-        record["resumes"].append(provenance(args.device) if world_size == 1
-                                 else {**provenance(args.device), "world_size": world_size})
+        record["resumes"].append(
+            provenance(args.device)
+            if world_size == 1
+            else {**provenance(args.device), "world_size": world_size}
+        )
         if world_size > 1 or "world_size" in record:
             record["world_size"] = world_size
         changed = True

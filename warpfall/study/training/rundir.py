@@ -36,10 +36,12 @@ MANIFEST_FILE = "manifest.json"  # of a multi-policy folder (read by warpfall.st
 
 
 def _is_run_file(name: str) -> bool:
-    return (name in (CONFIG_FILE, CURRICULUM_FILE, POLICY_FILE, "policy.pt", "policy.onnx")
-            or CHECKPOINT_PATTERN.fullmatch(name) is not None
-            or re.fullmatch(r"\.model_\d+\.pt\..*\.tmp", name) is not None
-            or name.startswith("events.out.tfevents."))
+    return (
+        name in (CONFIG_FILE, CURRICULUM_FILE, POLICY_FILE, "policy.pt", "policy.onnx")
+        or CHECKPOINT_PATTERN.fullmatch(name) is not None
+        or re.fullmatch(r"\.model_\d+\.pt\..*\.tmp", name) is not None
+        or name.startswith("events.out.tfevents.")
+    )
 
 
 def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
@@ -54,13 +56,17 @@ def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
             raise TrainError(str(exc)) from None
         return
     if not overwrite:
-        raise TrainError(f"run directory {run_dir} already holds a run ({len(entries)} entries); pass "
-                         f"--resume {run_dir} to continue it, --overwrite to replace it, or choose another "
-                         "--run-dir")
+        raise TrainError(
+            f"run directory {run_dir} already holds a run ({len(entries)} entries); pass "
+            f"--resume {run_dir} to continue it, --overwrite to replace it, or choose another "
+            "--run-dir"
+        )
     foreign = [p.name for p in entries if not (p.is_file() and _is_run_file(p.name))]
     if foreign:
-        raise TrainError(f"--overwrite: {run_dir} holds files that no run writes ({', '.join(foreign[:5])}); "
-                         "not deleting them. Choose another --run-dir or remove them yourself")
+        raise TrainError(
+            f"--overwrite: {run_dir} holds files that no run writes ({', '.join(foreign[:5])}); "
+            "not deleting them. Choose another --run-dir or remove them yourself"
+        )
     for path in entries:
         path.unlink()
     log(f"--overwrite: cleared {run_dir}")
@@ -76,8 +82,9 @@ def final_checkpoint(args: TrainArgs) -> Path:
     return args.run_dir / f"model_{args.iterations - 1}.pt"
 
 
-def config_record(args: TrainArgs, scenario: dict[str, Any], env_cfg: EnvConfig,
-                  train_cfg: TrainConfig) -> dict[str, Any]:
+def config_record(
+    args: TrainArgs, scenario: dict[str, Any], env_cfg: EnvConfig, train_cfg: TrainConfig
+) -> dict[str, Any]:
     """The content of ``config.json``."""
     return {
         "train_args": args.to_json(),

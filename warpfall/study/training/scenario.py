@@ -41,14 +41,20 @@ def run_configs(args: TrainArgs) -> tuple[EnvConfig, TrainConfig]:
     env_cfg = EnvConfig(world_count=args.num_envs, seed=args.seed, num_clusters=num_clusters)
     train_cfg = TrainConfig(
         ppo=PPOConfig(mini_batch_size=args.mini_batch_size, max_learning_rate=args.max_learning_rate),
-        runner=RunnerConfig(max_iterations=args.iterations, save_interval=args.save_interval,
-                            log_dir=str(args.run_dir.parent), seed=args.seed, device=args.device),
+        runner=RunnerConfig(
+            max_iterations=args.iterations,
+            save_interval=args.save_interval,
+            log_dir=str(args.run_dir.parent),
+            seed=args.seed,
+            device=args.device,
+        ),
     )
     return apply_variant(args.variant, env_cfg, train_cfg)
 
 
-def pose_boxes(args: TrainArgs, scenario: dict[str, Any], curriculum_stage: int = 1
-               ) -> tuple[np.ndarray, np.ndarray]:
+def pose_boxes(
+    args: TrainArgs, scenario: dict[str, Any], curriculum_stage: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
     """The initial-pose boxes ``lo``/``hi`` ``(P, 14)`` [rad] of ``args.mode``'s scenario."""
     grid = pose_grid()
     if args.mode == "cluster":
@@ -58,8 +64,9 @@ def pose_boxes(args: TrainArgs, scenario: dict[str, Any], curriculum_stage: int 
     return random_pose_box(grid, args.randomized_joints if args.mode == "single" else 4)
 
 
-def apply_scenario(env: FallEnv, args: TrainArgs, scenario: dict[str, Any],
-                   curriculum_stage: int = 1) -> None:
+def apply_scenario(
+    env: FallEnv, args: TrainArgs, scenario: dict[str, Any], curriculum_stage: int = 1
+) -> None:
     """Set the initial-pose boxes (and the cluster lookup) of ``env`` for ``args.mode``."""
     if args.mode == "single-cluster-info":
         env.set_cluster_lookup(pose_grid().values, np.asarray(scenario["cluster_labels"], np.int64))
