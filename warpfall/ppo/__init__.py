@@ -19,6 +19,7 @@ _WHERE = {
     "storage": ("MiniBatch", "RolloutStorage", "bootstrap_timeouts"),
     "vecenv": ("VecEnv",),
 }
+# (warpfall.lazy does this for the other packages; ppo/ imports nothing else of warpfall)
 _MODULE_OF = {name: module for module, names in _WHERE.items() for name in names}
 __all__ = sorted(_MODULE_OF)
 

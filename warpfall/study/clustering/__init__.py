@@ -15,7 +15,7 @@ The names below are loaded on first use: reading a clustering file needs neither
 matplotlib.
 """
 
-import importlib
+from warpfall.lazy import lazy_names
 
 _WHERE = {
     "features": (
@@ -41,11 +41,4 @@ _WHERE = {
     "kmeans": ("DEFAULT_KS", "cluster_poses"),
     "plots": ("cluster_styles", "feature_space_figure", "plot_feature_space", "plot_silhouette"),
 }
-_MODULE_OF = {name: module for module, names in _WHERE.items() for name in names}
-__all__ = sorted(_MODULE_OF)
-
-
-def __getattr__(name: str):
-    if name in _MODULE_OF:
-        return getattr(importlib.import_module(f"{__name__}.{_MODULE_OF[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __all__ = lazy_names(__name__, _WHERE)

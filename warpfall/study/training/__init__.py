@@ -9,7 +9,7 @@ The names below are loaded on first use, so that ``train.py --help`` reads ``arg
 importing the simulator or torch.
 """
 
-import importlib
+from warpfall.lazy import lazy_names
 
 _WHERE = {
     "args": (
@@ -44,11 +44,4 @@ _WHERE = {
     "run": ("USER_ERRORS", "args_from_cli", "train"),
     "scenario": ("make_env", "run_configs", "scenario_data"),
 }
-_MODULE_OF = {name: module for module, names in _WHERE.items() for name in names}
-__all__ = sorted(_MODULE_OF)
-
-
-def __getattr__(name: str):
-    if name in _MODULE_OF:
-        return getattr(importlib.import_module(f"{__name__}.{_MODULE_OF[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __all__ = lazy_names(__name__, _WHERE)
