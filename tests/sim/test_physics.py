@@ -85,6 +85,30 @@ def test_higher_drop_gives_larger_impact():
     assert peaks[0] > 30.0 * G  # more than the robot's weight
 
 
+def test_impact_force_converges_in_the_step_size():
+    """The same drop at 5, 2.5 and 1.25 ms steps (one 80 ms control step each): the peak force
+    changes less with each halving, and by under 5 % from the default 5 ms to 1.25 ms."""
+    peaks = []
+    for hz, substeps in ((200, 16), (400, 32), (800, 64)):
+        cfg = EnvConfig(
+            world_count=1,
+            tilt_deg=(0.0, 0.0),
+            drop_height=0.15,
+            damage_ball=True,
+            auto_reset=False,
+            physics_dt=1.0 / hz,
+            substeps=substeps,
+        )
+        env = FallEnv(cfg, device="cpu")
+        env.reset()
+        for _ in range(5):  # 0.4 s: the ball lands within the first 0.27 s
+            env.step(torch.zeros(1, 14))
+        peaks.append(float(env.running_stats()["mcf"][0]))
+    coarse, mid, fine = peaks
+    assert abs(mid - fine) < abs(coarse - mid), peaks
+    assert abs(coarse - fine) / fine < 0.05, peaks
+
+
 def test_free_fall_timing():
     """Before touching down, the dropped robot falls as g t^2 / 2 (no drag, no support)."""
     h = 1.0
