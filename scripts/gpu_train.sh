@@ -28,7 +28,7 @@
 # time limit continues from its checkpoints when run again. DEADLINE=<epoch s> in the environment
 # sends every training SIGINT at that time (it ends the iteration, saves a checkpoint and exits 130),
 # so that a call ends at a checkpoint, not at the device tool's kill; SEQ=0 skips the one-by-one
-# timing of `members`.
+# timing of `members`; END_RULE=0 skips the end-rule check of `learning` (when time is short).
 set -uo pipefail
 export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1 PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 stage="$2"; n="${3:-0}"; m="${4:-0}"
@@ -114,7 +114,8 @@ motivating)
   ;;
 learning)
   mkdir -p runs/results
-  [ -f runs/end_rule/end_rule.json ] || { python scripts/check_end_rule.py --out runs/end_rule 2>&1 | grep -v "^$"; stamp "end rule"; }
+  [ "${END_RULE:-1}" = 0 ] || [ -f runs/end_rule/end_rule.json ] || {
+    python scripts/check_end_rule.py --out runs/end_rule 2>&1 | grep -v "^$"; stamp "end rule"; }
   variants=(${VARIANTS:-legacy default})
   timed python train.py --motivating --variants "${variants[@]}" --iterations "$n" --save-interval 10 \
     --run-dir runs/ablation --policy-out runs/policies/ablation 2>&1 | quiet | grep -v "^PPO" | tail -6
@@ -135,7 +136,7 @@ learning)
     files=(); for d in runs/ablation/$v/single_j*; do it=$(latest $d); [ -n "$it" ] && files+=("$d/model_$it.pt"); done
     [ ${#files[@]} -gt 0 ] && tar czf "$OUT/ckpt_${v//+/_}.tgz" "${files[@]}"
   done
-  tar czf "$OUT/ablation.tgz" runs/end_rule runs/ablation/*/*/config.json runs/ablation/*/*/events.* \
+  tar czf "$OUT/ablation.tgz" $(ls -d runs/end_rule 2>/dev/null) runs/ablation/*/*/config.json runs/ablation/*/*/events.* \
     $(ls -d runs/results/ablation_j* runs/policies/ablation 2>/dev/null)
   ls -la "$OUT"
   ;;
