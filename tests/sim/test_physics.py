@@ -9,6 +9,7 @@ import torch
 from warpfall.sim.config import EPISODE_STATS, EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import grid_pose_boxes, pose_grid
+from warpfall.study.episodes import run_fixed_episodes
 
 G = 9.81
 MCF = EPISODE_STATS.index("mcf")
@@ -107,6 +108,20 @@ def test_impact_force_converges_in_the_step_size():
     coarse, mid, fine = peaks
     assert abs(mid - fine) < abs(coarse - mid), peaks
     assert abs(coarse - fine) / fine < 0.05, peaks
+
+
+def test_a_coupled_ball_slows_the_fall():
+    """Damping the ball joint (wheels back-driven) makes ball and body fall as one, later: over five
+    grid poses the impact comes later than with the nearly free ball of the model."""
+    ids = np.array([0, 156, 312, 468, 624])
+    times = {}
+    for damping in (None, 20.0):
+        cfg = EnvConfig(ball_damping=damping)
+        ep = run_fixed_episodes(pose_grid(), ids, 1, cfg, "cpu", batch_worlds=len(ids), progress=False)
+        times[damping] = ep["impact_time"]
+    assert times[20.0].mean() > times[None].mean() + 0.2, times
+    with pytest.raises(ValueError, match="ball_damping"):
+        EnvConfig(ball_damping=-1.0)
 
 
 def test_free_fall_timing():

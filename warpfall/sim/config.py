@@ -70,9 +70,16 @@ class EnvConfig:
     # MuJoCo only solves contacts at distance < 0 here, so a gap only makes records nobody uses:
     # 0.1 m gave ~76 contact records per world and substep instead of ~3 (docs/SPEED.md).
     contact_gap: float = 0.0
+    # [N m s/rad] damping of the ball's spherical joint: how strongly the back-driven wheels couple
+    # ball and body in a fall. None keeps the model's 0.05, a nearly free ball (docs/ROBOT.md)
+    ball_damping: float | None = None
     model_path: Path = field(default_factory=lambda: paths.USD_PATH)
 
     def __post_init__(self) -> None:
+        if self.ball_damping is not None and not self.ball_damping >= 0.0:
+            raise ValueError(
+                f"ball_damping={self.ball_damping!r} must be >= 0 [N m s/rad] (None: the model's)"
+            )
         if self.end_rule not in END_RULES:
             raise ValueError(f"end_rule={self.end_rule!r} is not one of {tuple(END_RULES)}")
         if self.reward_mode not in REWARD_MODES:

@@ -112,6 +112,7 @@ def load_robot_builder(
     from newton.usd import SchemaResolverMjc, SchemaResolverNewton
 
     robot.check_model_file(path)
+    init_warp()
     b = newton.ModelBuilder(up_axis=newton.Axis.Z)
     b.rigid_gap = contact_gap
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
@@ -133,6 +134,16 @@ def load_robot_builder(
             "regenerate it with `python -m warpfall.sim.robot`"
         )
     return b
+
+
+def set_ball_damping(b: newton.ModelBuilder, damping: float) -> None:
+    """Set the damping [N m s/rad] of the ball's three spherical-joint DOFs in ``b``: the coupling of
+    ball and body through the back-driven wheels (the model's 0.05 leaves the ball nearly free)."""
+    names = [lbl.rsplit("/", 1)[-1] for lbl in b.joint_label]
+    j = names.index("ball_joint")
+    d0 = b.joint_qd_start[j]
+    for d in range(d0, d0 + 3):
+        b.joint_damping[d] = float(damping)
 
 
 @dataclass(frozen=True)
@@ -260,6 +271,8 @@ class FallEnv:
 
         # --- model: one robot imported from USD, replicated into separate worlds, one ground
         robot_builder = load_robot_builder(cfg.model_path, cfg.contact_gap)
+        if cfg.ball_damping is not None:
+            set_ball_damping(robot_builder, cfg.ball_damping)
         self.layout = lay = RobotLayout.from_builder(robot_builder)
         builder = newton.ModelBuilder(up_axis=newton.Axis.Z)
         newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
