@@ -103,7 +103,7 @@ class TrainArgs:
     randomized_joints: int = 4  # single: the first N of the 4 pose joints drawn at random (§IV-D)
     motivating: bool = False  # §IV-D's experiment: single_j1 and single_j4 in one simulation
     motivating_joints: tuple[int, ...] = MOTIVATING_JOINTS  # --motivating: its settings of N
-    variant: str = DEFAULT_VARIANT  # learning settings (warpfall/variants.py)
+    variant: str = DEFAULT_VARIANT  # learning settings (warpfall/study/variants.py)
     variants: tuple[str, ...] | None = None  # --motivating: train each of these variants side by side
     max_learning_rate: float = PPOConfig.max_learning_rate  # cap of the adaptive KL schedule
 
