@@ -398,7 +398,7 @@ def test_max_learning_rate_caps_the_schedule_and_is_kept_on_resume(tmp_path, cap
     assert code == 2
     assert "--max-learning-rate must be at least the initial learning rate 0.001, got 0.0005" in err
     with pytest.raises(training.TrainError, match=r"--max-learning-rate 0.01 \(stored: 0.002\)"):
-        training_args._refuse_changes(args, dataclasses.replace(args, max_learning_rate=1e-2), "resume")
+        training_args.refuse_changes(args, dataclasses.replace(args, max_learning_rate=1e-2), "resume")
 
 
 def test_ctrl_c_names_the_command_that_continues(tmp_path, capsys, monkeypatch):

@@ -137,19 +137,19 @@ class Recording:
             )
 
 
-def load_method(method: str | os.PathLike[str] | None, device: str, clustering_path: Path | None = None):
-    """The evaluation's :class:`~warpfall.study.evaluation.Method` for a policy file or multi-policy folder.
+def find_method(method: str | os.PathLike[str] | None, device: str, clustering_path: Path | None = None):
+    """The evaluation's :class:`~warpfall.study.evaluation.Method` for a policy file or multi-policy
+    folder, and the clustering it was built with: ``(method, clustering)``.
 
-    ``None`` (or ``"free"``) is free fall and returns ``None``. Relative paths are also looked up
+    ``None`` (or ``"free"``) is free fall: ``(None, None)``. Relative paths are also looked up
     under ``policies/`` and the repository. The clustering (``results/clusters.json``) is loaded when
     the file exists or the method needs it (routing, or a cluster one-hot in the observation).
     """
     if method is None or str(method) in ("free", "free_fall", FREE_FALL):
-        return None
+        return None, None
     from warpfall.sim.scenarios import pose_grid
     from warpfall.study.clustering import load_clustering
-    from warpfall.study.evaluation import load_method as load_evaluated
-    from warpfall.study.evaluation import paper_method_name
+    from warpfall.study.evaluation import load_method, paper_method_name
 
     path = Path(method)
     for base in (POLICIES, paths.ROOT):  # "multi", "policies/multi" from anywhere
@@ -161,7 +161,7 @@ def load_method(method: str | os.PathLike[str] | None, device: str, clustering_p
     cpath = Path(clustering_path) if clustering_path is not None else RESULTS / "clusters.json"
     if path.is_dir() or cpath.is_file():
         clustering = load_clustering(cpath, expected_model_id=robot.model_id(), expected_grid=pose_grid())
-    return load_evaluated(paper_method_name(path), path, device, clustering)
+    return load_method(paper_method_name(path), path, device, clustering), clustering
 
 
 def record_episode(
@@ -195,18 +195,15 @@ def record_episode(
     episodes = table_episodes() if episodes is None else int(episodes)
     if not 0 <= int(episode) < episodes:
         raise ValueError(f"episode must be in [0, {episodes - 1}] (episodes per pose: {episodes})")
-    m = load_method(method, device, clustering_path)
+    m, clustering = find_method(method, device, clustering_path)
     cfg = replace(
         measure_config(cfg or EnvConfig(), 1),
         seed=int(seed),
         num_clusters=m.num_clusters if m is not None else 0,
     )
     env = FallEnv(cfg, device=device)
-    if m is not None and m.num_clusters:
-        from warpfall.study.clustering import load_clustering
-
-        cl = load_clustering(clustering_path or RESULTS / "clusters.json")
-        env.set_cluster_lookup(grid.values, cl.result(m.num_clusters).labels)
+    if m is not None and m.num_clusters:  # single_method checked that the clustering has this k
+        env.set_cluster_lookup(grid.values, clustering.result(m.num_clusters).labels)
     poses = np.array([pose_id], np.int64)
     obs = start_fixed_episodes(
         env, grid, poses, np.array([int(episode)]), episodes, cfg.seed, None if m is None else m.on_batch

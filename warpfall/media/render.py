@@ -95,9 +95,8 @@ def export_mjcf(path: Path) -> Path:
     """The single-world MJCF that Newton's SolverMuJoCo builds from ``models/miroki.usda``."""
     import newton
 
-    from warpfall.sim.env import init_warp, load_robot_builder
+    from warpfall.sim.env import load_robot_builder
 
-    init_warp()
     b = newton.ModelBuilder(up_axis=newton.Axis.Z)
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
     b.add_builder(load_robot_builder())

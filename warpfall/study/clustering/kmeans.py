@@ -19,7 +19,7 @@ DEFAULT_KS = tuple(range(2, 70, 2))
 """Cluster counts of the paper's sweep: 2, 4, ..., 68."""
 
 
-def _feature_matrix(data: Mapping[str, np.ndarray] | np.ndarray) -> np.ndarray:
+def feature_matrix(data: Mapping[str, np.ndarray] | np.ndarray) -> np.ndarray:
     """``(P, 3)`` float64 features from a stats dict (:data:`FEATURE_NAMES` keys) or a matrix."""
     if isinstance(data, Mapping):
         missing = [name for name in FEATURE_NAMES if name not in data]
@@ -57,7 +57,7 @@ def cluster_poses(
     Returns:
         The :class:`ClusterSweep`.
     """
-    features = _feature_matrix(data)
+    features = feature_matrix(data)
     num_poses = features.shape[0]
     ks = sorted({int(k) for k in ks})
     if not ks:

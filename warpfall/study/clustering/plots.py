@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from warpfall.io import atomic_save_figure
 from warpfall.study.clustering.features import FEATURE_LABELS, FEATURE_NAMES
 from warpfall.study.clustering.file import Clustering
-from warpfall.study.clustering.kmeans import _feature_matrix
+from warpfall.study.clustering.kmeans import feature_matrix
 
 
 def plot_silhouette(clustering: Clustering, path: str | os.PathLike[str]) -> Path:
@@ -74,7 +74,7 @@ def feature_space_figure(
         body_names: name of every body index (Newton's order, docs/ROBOT.md), e.g.
             ``RobotLayout.body_names``; the impact-body ticks name them. ``None``: indices.
     """
-    features = _feature_matrix(stats)
+    features = feature_matrix(stats)
     labels = np.asarray(labels)
     if labels.shape != (features.shape[0],):
         raise ValueError(f"labels have shape {labels.shape}; expected ({features.shape[0]},)")

@@ -152,7 +152,7 @@ def variant_suffix(variant: str) -> str:
     return "" if variant == DEFAULT_VARIANT else f"_{variant}"
 
 
-def _check_args(args: TrainArgs) -> None:
+def check_args(args: TrainArgs) -> None:
     """Checks that need neither the clustering nor the device."""
     if args.mode not in MODES:
         raise TrainError(f"unknown mode {args.mode!r}; accepted: {', '.join(MODES)}")
@@ -207,7 +207,7 @@ def _check_args(args: TrainArgs) -> None:
             raise TrainError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
 
 
-def _refuse_changes(stored: TrainArgs, wanted: TrainArgs, context: str) -> None:
+def refuse_changes(stored: TrainArgs, wanted: TrainArgs, context: str) -> None:
     """:class:`TrainError` naming every setting of ``wanted`` that a resumed run cannot change."""
     old, new = stored.to_json(), wanted.to_json()
     changed = [name for name in old if name not in RESUMABLE + _NOT_CONFIG and old[name] != new[name]]

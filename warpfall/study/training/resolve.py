@@ -23,7 +23,7 @@ from warpfall.study.training.args import (
     RUNS,
     TrainArgs,
     TrainError,
-    _check_args,
+    check_args,
     log,
     method_name,
     uses_clustering,
@@ -40,8 +40,8 @@ def resolve_args(args: TrainArgs, clustering: Clustering | None = None) -> Train
 
     ``clustering`` is loaded from ``args.clustering`` when the mode needs it and none is given.
     """
-    _check_args(args)
-    out = dataclasses.replace(args, device=_device(args.device))
+    check_args(args)
+    out = dataclasses.replace(args, device=train_device(args.device))
     if uses_clustering(args.mode):
         clustering = clustering or load_args_clustering(args)
         out.k = args.k if args.k is not None else clustering.chosen_sizes.get("medium", PAPER_K)
@@ -78,7 +78,8 @@ def default_mini_batch(num_envs: int) -> int:
     return paper if batch % paper == 0 else (batch // 4 if batch % 4 == 0 else batch)
 
 
-def _device(device: str | None) -> str:
+def train_device(device: str | None) -> str:
+    """:func:`resolve_device` with its refusal as a :class:`TrainError` naming ``--device``."""
     try:
         return resolve_device(device)
     except ValueError as exc:

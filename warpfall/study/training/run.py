@@ -79,11 +79,11 @@ from warpfall.study.training.args import (
     TrainArgs,
     TrainError,
     TrainingInterrupted,
-    _check_args,
-    _refuse_changes,
+    check_args,
     jsonable,
     log,
     method_name,
+    refuse_changes,
     uses_clustering,
 )
 from warpfall.study.training.curriculum import (
@@ -93,7 +93,7 @@ from warpfall.study.training.curriculum import (
     save_curriculum,
     settle_iterations,
 )
-from warpfall.study.training.resolve import _device, load_args_clustering, resolve_args
+from warpfall.study.training.resolve import load_args_clustering, resolve_args, train_device
 from warpfall.study.training.rundir import (
     config_record,
     env_config_from,
@@ -139,7 +139,7 @@ def resume_args(run_dir: Path, overrides: dict[str, Any]) -> TrainArgs:
     """The stored :class:`TrainArgs` of ``run_dir`` with the allowed ``overrides`` applied."""
     stored = TrainArgs.from_json(read_config(run_dir)["train_args"])
     wanted = dataclasses.replace(stored, **overrides)
-    _refuse_changes(stored, wanted, f"--resume {run_dir}")
+    refuse_changes(stored, wanted, f"--resume {run_dir}")
     if "policy_out" not in overrides and stored.policy_out is not None and stored.run_dir is not None:
         # a policy file inside the run directory moves with it (a copied run writes into the copy)
         if stored.policy_out.is_relative_to(stored.run_dir):
@@ -169,8 +169,10 @@ def train(args: TrainArgs) -> list[Path]:
         args = dataclasses.replace(args, device=info.device)
     with distributed.owned_group(owns_group):  # on success, every rank done (rank 0 exported) first
         if args.resume:  # the stored arguments are resolved already; only the device may be new
-            _check_args(args)
-            return [train_run(dataclasses.replace(args, device=_device(args.device)), fresh=False, info=info)]
+            check_args(args)
+            return [
+                train_run(dataclasses.replace(args, device=train_device(args.device)), fresh=False, info=info)
+            ]
         return [train_run(resolve_args(args), fresh=True, info=info)]
 
 
@@ -193,7 +195,7 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
             raise TrainError("--concurrent runs every member in one process; start it without torchrun")
         args = dataclasses.replace(args, device=info.device)
         distributed.select_device(info)
-    _check_args(args)
+    check_args(args)
     clustering = load_args_clustering(args)
     root = resolve_args(args, clustering)
     folder = args.policy_out or (args.run_dir or RUNS / method_name(root)) / "policies"
@@ -258,7 +260,7 @@ def run_state(resolved: TrainArgs, overwrite: bool, context: str) -> str:
     if not (resolved.run_dir / CONFIG_FILE).is_file() or overwrite:
         return "new"
     stored = TrainArgs.from_json(read_config(resolved.run_dir)["train_args"])
-    _refuse_changes(stored, resolved, f"{context}: {resolved.run_dir}")
+    refuse_changes(stored, resolved, f"{context}: {resolved.run_dir}")
     if final_checkpoint(resolved).is_file() and resolved.policy_out.is_file():
         return "finished"
     return "started"
@@ -289,7 +291,7 @@ def train_motivating(args: TrainArgs) -> list[Path]:
     """
     if distributed.dist_info(args.device).distributed:
         raise TrainError("--motivating runs both settings in one process; start it without torchrun")
-    _check_args(args)
+    check_args(args)
     base = args.run_dir or RUNS / "motivating"
     folder = args.policy_out or base / "policies"
     runs, names = [], []
