@@ -7,6 +7,7 @@ never sees a half-written file and an interrupted run leaves the previous versio
 
 from __future__ import annotations
 
+import hashlib
 import io
 import os
 import tempfile
@@ -69,3 +70,8 @@ def atomic_save_figure(figure: Any, path: str | os.PathLike[str], dpi: int) -> P
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=dpi)
     return atomic_write_bytes(path, buffer.getvalue())
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """Hex SHA-256 of a file's bytes: how result and provenance records name the files they cover."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

@@ -10,11 +10,12 @@ import pytest
 import torch
 
 from warpfall import paths
+from warpfall.io import file_sha256
 from warpfall.sim import robot
 from warpfall.sim.poses import RANGE_TOLERANCE, PoseError
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import load_clustering
-from warpfall.study.deploy import STEM, build_deployed, file_sha256, main, read_metadata
+from warpfall.study.deploy import STEM, build_deployed, main, read_metadata
 
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
 

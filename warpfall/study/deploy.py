@@ -15,7 +15,6 @@ one actor (~2.3 M multiply-adds a row, nothing for one robot), but no data-depen
 from __future__ import annotations
 
 import argparse
-import hashlib
 import io
 import json
 import os
@@ -29,12 +28,12 @@ import torch
 from torch import nn
 
 from warpfall import paths
-from warpfall.io import atomic_write_bytes, check_writable_dir
+from warpfall.io import atomic_write_bytes, check_writable_dir, file_sha256
 from warpfall.ppo import CheckpointError, DeterministicPolicy
 from warpfall.ppo.export import ONNX_INPUT, ONNX_OUTPUT
 from warpfall.sim.config import NUM_BASE_OBS
 from warpfall.sim.poses import NUM_JOINTS, RANGE_TOLERANCE, PoseError, PoseGrid
-from warpfall.study.methods import MultiPolicy, load_actor
+from warpfall.study.methods import MultiPolicy, load_actor, read_manifest
 
 POSE_INPUT = "pose"
 """Name of the ONNX input with the initial arm pose (the observation is ``obs``, the output ``actions``)."""
@@ -136,44 +135,6 @@ class DeployedMultiPolicy(nn.Module):
 
 
 # ---------------------------------------------------------------------------------------------- building
-
-
-def read_manifest(folder: str | os.PathLike[str]) -> tuple[dict, list[Path]]:
-    """The multi-policy folder's ``manifest.json`` and its k member files (member ``c`` first for
-    ``c = 0..k-1``); ``FileNotFoundError`` / ``ValueError`` name what is missing or wrong."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise FileNotFoundError(
-            f"multi-policy folder {folder} not found (the committed one is policies/multi; "
-            "`python train.py --all-clusters` writes one)"
-        )
-    path = folder / "manifest.json"
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"{path} not found: a multi-policy folder needs a manifest "
-            "(written by `python train.py --all-clusters`)"
-        )
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-        k = manifest["k"]
-        members = manifest["members"]
-        if isinstance(k, bool) or not isinstance(k, int) or k < 1 or not isinstance(members, dict):
-            raise TypeError("k must be a positive integer and members an object")
-        files = [folder / members[str(c)] for c in range(k)]
-    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ValueError(
-            f"{path} is not a multi-policy manifest ({type(exc).__name__}: {exc}); expected "
-            '{"k": K, "members": {"0": "cluster_0.pt", ...}} with one file per cluster'
-        ) from None
-    missing = [str(f) for f in files if not f.is_file()]
-    if missing:
-        raise FileNotFoundError(f"{path} lists member files that do not exist: {missing}")
-    return manifest, files
-
-
-def file_sha256(path: Path) -> str:
-    """Hex SHA-256 of a file's bytes (the provenance's record of each source file)."""
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _shown(path: Path) -> str:

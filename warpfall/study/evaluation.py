@@ -16,7 +16,6 @@ tables' meta file and note. A pose with no episode left is an error.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import sys
@@ -28,13 +27,13 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-from warpfall.io import atomic_save_figure, atomic_write_text
+from warpfall.io import atomic_save_figure, atomic_write_text, file_sha256
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
 from warpfall.study.clustering import Clustering
 from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
-from warpfall.study.methods import MultiPolicy, load_actor
+from warpfall.study.methods import MultiPolicy, load_actor, read_manifest
 from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 
 PAPER_METHODS = (
@@ -73,16 +72,8 @@ def single_method(name: str, path: Path, device: str, clustering: Clustering | N
 
 def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -> Method:
     """The multi-policy set in ``folder`` (``manifest.json``: k and one actor file per cluster)."""
-    manifest_path = folder / "manifest.json"
-    if not manifest_path.is_file():
-        raise FileNotFoundError(
-            f"{manifest_path} not found: a multi-policy folder needs a manifest "
-            "(written by `python train.py --all-clusters`)"
-        )
-    manifest = json.loads(manifest_path.read_text())
-    k = int(manifest["k"])
-    labels = clustering.result(k).labels
-    files = [folder / manifest["members"][str(c)] for c in range(k)]
+    manifest, files = read_manifest(folder)
+    labels = clustering.result(int(manifest["k"])).labels
     actors = [load_actor(f, device, num_obs=NUM_BASE_OBS)[0] for f in files]
     net = MultiPolicy(actors).to(device)
     return Method(
@@ -338,7 +329,7 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
     if (
         meta is not None
         and "per_pose" in meta.get("sha256", {})
-        and _sha256(per_pose_csv) != meta["sha256"]["per_pose"]
+        and file_sha256(per_pose_csv) != meta["sha256"]["per_pose"]
     ):
         raise ValueError(f"{per_pose_csv} is not the per-pose CSV that {meta_path} lists (sha256 differs)")
     pose_ids, methods = read_per_pose_csv(per_pose_csv, grid)
@@ -346,7 +337,7 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
     atomic_save_figure(delta_heatmap_figure(grid, pose_ids, methods), out, dpi=110)
     if meta is not None:
         meta.setdefault("outputs", {}).setdefault("heatmap", str(out))
-        meta.setdefault("sha256", {})["heatmap"] = _sha256(out)
+        meta.setdefault("sha256", {})["heatmap"] = file_sha256(out)
         meta["heatmap_replotted"] = {
             "command": "python " + " ".join(sys.argv),
             "commit": commit or git_commit(),
@@ -368,16 +359,12 @@ def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: 
     meta = {
         **extra,
         "outputs": paths,
-        "sha256": {k: _sha256(Path(v)) for k, v in paths.items()},
+        "sha256": {k: file_sha256(Path(v)) for k, v in paths.items()},
         "sources": {n: r["sources"] for n, r in result["methods"].items()},
         "faults": {n: {"count": len(f), "pose_episode": f} for n, f in result["faults"].items()},
     }
     atomic_write_text(out_dir / f"{stem}.meta.json", json.dumps(meta, indent=2) + "\n")
     return paths
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def outputs_complete(meta_path: Path) -> bool:
@@ -390,6 +377,6 @@ def outputs_complete(meta_path: Path) -> bool:
     base = Path(meta_path).parent
     for key, digest in meta.get("sha256", {}).items():
         p = base / Path(meta["outputs"][key]).name
-        if not p.is_file() or _sha256(p) != digest:
+        if not p.is_file() or file_sha256(p) != digest:
             return False
     return bool(meta.get("sha256"))
