@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure, atomic_write_text
+from warpfall.study.report_learning import end_rule_section, oracle_section
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
     "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
@@ -623,6 +624,8 @@ def main(argv: list[str] | None = None) -> None:
     lines += motivating_section(args.runs, res, args.policies)
     lines += noise_bound_section(args.runs, res)
     lines += ablation_section(res)
+    lines += end_rule_section(res)
+    lines += oracle_section(res)
     lines += ["", f"![training curves]({curves.name})", ""]
     notes = res / "REPORT_notes.md"  # the hand-written reading of the numbers above
     if notes.is_file():

@@ -1,0 +1,68 @@
+"""warpfall.study.report_learning: the end-rule and oracle sections, on hand-made files."""
+
+from __future__ import annotations
+
+import json
+
+from warpfall.study import report_learning as rl
+
+PROV = {"command": "cmd", "commit": "0123456789abcdef", "device_name": "GPU X"}
+
+
+def write_per_pose(path, method, deltas):
+    path.parent.mkdir(parents=True)
+    rows = [f"pose_id,mcf_free_fall,mcf[{method}],delta[{method}],success[{method}]"]
+    rows += [f"{p},1000.0,{1000.0 * (1 - d)},{d},{int(d > 0)}" for p, d in deltas.items()]
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_oracle_section_puts_each_policy_beside_the_oracle_on_its_poses(tmp_path):
+    (tmp_path / "oracle").mkdir()
+    cfg = {"candidates": 128, "episodes": 4, "generations": 10, "eval_episodes": 20}
+    oracle = {
+        "pose_ids": [10, 135, 312],
+        "mcf_free": [2000.0, 3000.0, 4000.0],
+        "mcf_oracle": [1000.0, 1500.0, 3000.0],
+        "delta_m": [0.5, 0.5, 0.25],
+        "config": cfg,
+        "provenance": PROV,
+    }
+    (tmp_path / "oracle" / "oracle.json").write_text(json.dumps(oracle))
+    write_per_pose(tmp_path / "motivating/j1/table_iv_per_pose.csv", "single_j1", {10: 0.6, 135: 0.4})
+    write_per_pose(
+        tmp_path / "motivating/j4/table_iv_per_pose.csv", "single_j4", {10: 0.1, 135: 0.2, 312: 0.3}
+    )
+    text = "\n".join(rl.oracle_section(tmp_path))
+    assert "| 10 | 2.000 | 1.000 | +50.0 | +60.0 | +10.0 |" in text
+    assert "| 312 | 4.000 | 3.000 | +25.0 |  | +30.0 |" in text  # single_j1 was not evaluated on 312
+    # j1 on poses 10, 135: oracle (50 + 50) / 2, policy (60 + 40) / 2; it beats the oracle on pose 10 only
+    assert "2 poses that single_j1 was evaluated on: mean ΔM oracle +50.0 %, single_j1 +50.0 %" in text
+    assert "beats the open-loop oracle on 1 of them" in text
+    # j4 on all three: oracle (50 + 50 + 25) / 3 = 41.7, policy (10 + 20 + 30) / 3 = 20.0, beats on 312
+    assert "3 poses that single_j4 was evaluated on: mean ΔM oracle +41.7 %, single_j4 +20.0 %" in text
+    assert "128 candidates x 4 paired falls" in text and "commit `0123456789ab`" in text
+
+
+def test_sections_are_left_out_without_their_files(tmp_path):
+    assert rl.oracle_section(tmp_path) == []
+    assert rl.end_rule_section(tmp_path) == []
+
+
+def test_end_rule_section_prefers_the_gpu_run_and_gives_the_verdict(tmp_path):
+    rule = {"exact_fraction": 0.995, "episodes": 12500, "worst_shortfall": 0.004, "off_by_1pct": 0}
+    gpu = {
+        "poses": 625,
+        "episodes_per_pose": 20,
+        "faulted": 0,
+        "accepted": True,
+        "rules": {"ground": {**rule, "mean_length_s": 2.25}},
+        "provenance": PROV,
+    }
+    cpu = {**gpu, "episodes_per_pose": 1, "accepted": False}
+    for name, d in (("end_rule", gpu), ("end_rule_cpu", cpu)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "end_rule.json").write_text(json.dumps(d))
+    text = "\n".join(rl.end_rule_section(tmp_path))
+    assert "625 poses x 20 paired free falls" in text
+    assert "| ground | 99.50 % | 0.40 % | 0 of 12500 | 2.25 |" in text
+    assert "rule meets the learning issue's test" in text
