@@ -110,3 +110,78 @@ def test_every_member_learns_the_task(tmp_path):
     w = [m.policy.actor[0].weight for m in conc.members]
     assert not torch.equal(w[0], w[1]) and not torch.equal(w[1], w[2])
     assert isinstance(conc.members[0].policy.actor, nn.Sequential)
+
+
+class BlockEnv:
+    """``K`` point-mass envs side by side as one env of ``K x N`` worlds, observations padded with
+    ``pad`` zero columns (read only by a member that asks for them): lone envs glued together, as
+    the baselines' simulation glues lone FallEnvs (tiled world keys)."""
+
+    num_actions = PointMassEnv.num_actions
+
+    def __init__(self, parts: list[PointMassEnv], pad: int) -> None:
+        self.parts, self.pad = parts, pad
+        self.num_envs = sum(p.num_envs for p in parts)
+        self.num_obs = PointMassEnv.num_obs + pad
+        self.device = parts[0].device
+
+    def _cat(self, obs: list[torch.Tensor]) -> torch.Tensor:
+        x = torch.cat(obs)
+        return torch.cat([x, torch.zeros(x.shape[0], self.pad)], dim=1)
+
+    def reset(self) -> torch.Tensor:
+        return self._cat([p.reset() for p in self.parts])
+
+    def step(self, actions: torch.Tensor):
+        out, start = [], 0
+        for p in self.parts:
+            out.append(p.step(actions[start : start + p.num_envs]))
+            start += p.num_envs
+        info = {
+            key: {name: torch.cat([o[4][key][name] for o in out]) for name in out[0][4][key]}
+            for key in out[0][4]
+            if isinstance(out[0][4][key], dict)
+        }
+        return (self._cat([o[0] for o in out]), *(torch.cat([o[i] for o in out]) for i in (1, 2, 3)), info)
+
+
+def test_exact_members_equal_their_lone_trainings_bit_for_bit(tmp_path):
+    """own_rng + own networks: three members of different seeds (one reading 2 more observation
+    columns, zeros) compute exactly what each computes alone: weights, losses, RNG and optimiser
+    state in the checkpoints."""
+    seeds, n = (3, 5, 8), 16
+    cfgs = [toy_cfg(s, n) for s in seeds]
+    conc = ConcurrentRunner(
+        BlockEnv([PointMassEnv(num_envs=n, seed=10 + s) for s in seeds], pad=2),
+        cfgs,
+        [tmp_path / f"m{k}" for k in range(3)],
+        num_obs=[8, 6, 6],
+        own_rng=True,
+        stack_networks=False,
+    )
+    histories = conc.learn(2)
+    conc.close()
+    for k, (s, cfg) in enumerate(zip(seeds, cfgs, strict=True)):
+        env = PointMassEnv(num_envs=n, seed=10 + s)
+        if k == 0:  # the member with the padded observation: alone on a padded env
+            env = BlockEnv([env], pad=2)
+        lone = OnPolicyRunner(env, cfg, run_dir=tmp_path / f"lone{k}")
+        history = lone.learn(2)
+        lone.close()
+        a, b = lone.policy.state_dict(), conc.members[k].policy.state_dict()
+        for name in a:
+            assert torch.equal(a[name], b[name]), (k, name)
+        for key in ("Loss/value", "Loss/surrogate", "Policy/kl", "Policy/lr", "Train/mean_reward"):
+            assert [h[key] for h in history] == [h[key] for h in histories[k]], (k, key)
+        ca = torch.load(tmp_path / f"lone{k}" / "model_1.pt", weights_only=True)
+        cb = torch.load(tmp_path / f"m{k}" / "model_1.pt", weights_only=True)
+        assert torch.equal(ca["rng_state"]["torch"], cb["rng_state"]["torch"])
+        assert cb["num_obs"] == (8 if k == 0 else 6)
+        states = zip(
+            ca["optimizer_state_dict"]["state"].values(),
+            cb["optimizer_state_dict"]["state"].values(),
+            strict=True,
+        )
+        assert all(torch.equal(sa[x], sb[x]) for sa, sb in states for x in sa)
+    with pytest.raises(ValueError, match="num_obs=9 must be in 1..8"):
+        MemberBlock(BlockEnv([PointMassEnv(num_envs=4)], pad=2), 0, 1, num_obs=9)

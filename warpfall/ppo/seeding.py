@@ -43,3 +43,18 @@ def set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     if torch.cuda.is_available() and state["torch_cuda"]:
         torch.cuda.set_rng_state(state["torch_cuda"][0])
+
+
+def get_torch_rng(device: torch.device) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """torch's CPU generator state and, on a CUDA ``device``, that device's: what PPO draws from
+    (action noise, mini-batch permutations)."""
+    cuda = torch.cuda.get_rng_state(device) if device.type == "cuda" else None
+    return torch.get_rng_state(), cuda
+
+
+def set_torch_rng(state: tuple[torch.Tensor, torch.Tensor | None], device: torch.device) -> None:
+    """Restore a state taken by :func:`get_torch_rng` on the same ``device``."""
+    cpu, cuda = state
+    torch.set_rng_state(cpu)
+    if cuda is not None:
+        torch.cuda.set_rng_state(cuda, device)
