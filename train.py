@@ -8,6 +8,7 @@
     python train.py --mode curriculum                # scenarios 1..4, 5200 its
     python train.py --mode single --randomized-joints 1 --iterations 500   # §IV-D: one joint random
     python train.py --motivating                     # §IV-D: 1 and 4 random joints, 500 its, together
+    python train.py --baselines                      # the three baselines at once, each as alone
     python train.py --mode single --max-learning-rate 1e-3   # cap the adaptive KL schedule's lr
     python train.py --mode single --variant legacy   # the learning settings before the fixes
     python train.py --motivating --variants legacy default --run-dir runs/ablation   # side by side
@@ -78,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
         "with 1 and with 4 randomised joints (single_j1, single_j4), "
         f"{training.MOTIVATING_ITERATIONS} iterations each, in one simulation of "
         "2 x num_envs worlds (runs/motivating, policies/motivating)",
+    )
+    method.add_argument(
+        "--baselines",
+        action="store_true",
+        help="the three baselines (single-cluster-info, single, curriculum) in one simulation of "
+        "3 x num_envs worlds, each exactly as when trained alone (runs/<name>; "
+        "--policy-out FOLDER puts FOLDER/<name>.pt)",
     )
     ap.add_argument(
         "--concurrent",

@@ -27,7 +27,7 @@ from warpfall.study.clustering import Clustering, cluster_poses, load_clustering
 from warpfall.study.evaluation import multi_method, single_method
 from warpfall.study.methods import load_actor
 from warpfall.study.training import args as training_args
-from warpfall.study.training import run as training_run
+from warpfall.study.training import together as training_together
 
 _spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
 train = importlib.util.module_from_spec(_spec)
@@ -278,7 +278,7 @@ def test_motivating_trains_one_and_four_random_joints_together(tmp_path, capsys,
             super().__init__(*a, **kw)
             envs.append(self)
 
-    monkeypatch.setattr(training_run, "FallEnv", RecordedEnv)
+    monkeypatch.setattr(training_together, "FallEnv", RecordedEnv)
     argv = ["--motivating", "--run-dir", tmp_path, *CPU]
     code, out = run_cli([*argv, "--iterations", 1], capsys)
     assert code == 0, out

@@ -17,6 +17,7 @@ from warpfall.study.variants import DEFAULT as DEFAULT_VARIANT
 from warpfall.study.variants import check_variant
 
 MODES = ("cluster", "single-cluster-info", "single", "curriculum")
+BASELINE_MODES = MODES[1:]  # --baselines: the three trained together
 PAPER_K = DEFAULT_CHOSEN_SIZES["medium"]  # 12: the paper's clustering (§III-C)
 CLUSTER_ITERATIONS = 300  # §III-C / §IV-A: per cluster member
 BASELINE_ITERATIONS = 5200  # §IV-B, C, D
@@ -42,6 +43,7 @@ _NOT_CONFIG = (
     "all_clusters",
     "concurrent",
     "motivating",
+    "baselines",
     "variants",
     "motivating_joints",
 )
@@ -102,6 +104,7 @@ class TrainArgs:
     concurrent: bool = False  # --all-clusters: all members in one simulation (warpfall.ppo.concurrent)
     randomized_joints: int = 4  # single: the first N of the 4 pose joints drawn at random (§IV-D)
     motivating: bool = False  # §IV-D's experiment: single_j1 and single_j4 in one simulation
+    baselines: bool = False  # the three baselines in one simulation, each as alone (training.together)
     motivating_joints: tuple[int, ...] = MOTIVATING_JOINTS  # --motivating: its settings of N
     variant: str = DEFAULT_VARIANT  # learning settings (warpfall/study/variants.py)
     variants: tuple[str, ...] | None = None  # --motivating: train each of these variants side by side
@@ -190,6 +193,17 @@ def check_args(args: TrainArgs) -> None:
             "--motivating trains the single policy with 1 and with 4 randomised joints, "
             "concurrently, and resumes by itself: drop --mode, --randomized-joints, "
             "--concurrent and --resume"
+        )
+    if args.baselines and (
+        args.mode != "single"
+        or args.randomized_joints != 4
+        or args.resume
+        or args.concurrent
+        or args.motivating
+    ):
+        raise TrainError(
+            "--baselines trains single-cluster-info, single and curriculum together and resumes by "
+            "itself: drop --mode, --randomized-joints, --concurrent, --motivating and --resume"
         )
     if args.concurrent and not args.all_clusters:
         raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")

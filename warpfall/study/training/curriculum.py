@@ -121,14 +121,24 @@ def load_curriculum(run_dir: Path, last_iteration: int, fresh: Curriculum) -> Cu
 
 
 def curriculum_callback(
-    env: FallEnv, run_dir: Path, curriculum: Curriculum, data_parallel: bool = False
+    env: FallEnv,
+    run_dir: Path,
+    curriculum: Curriculum,
+    data_parallel: bool = False,
+    apply: Callable[[int], None] | None = None,
 ) -> Callable:
     """``extra_log`` for the runner: logs the scenario and switches the pose boxes between iterations.
 
     ``data_parallel``: every rank decides on rank 0's ``r_eb`` (broadcast), so that all ranks switch
-    at the same iteration; only rank 0 writes ``curriculum.json``.
+    at the same iteration; only rank 0 writes ``curriculum.json``. ``apply(scenario)`` sets the new
+    scenario's boxes (default: on every world of ``env``; a curriculum trained beside other runs sets
+    its block's only, :mod:`warpfall.study.training.together`).
     """
     grid = pose_grid()
+    if apply is None:
+
+        def apply(scenario: int) -> None:
+            env.set_pose_boxes(*random_pose_box(grid, scenario), symmetric=True)
 
     def extra_log(runner: OnPolicyRunner, iteration: int, scalars: Mapping[str, float]) -> dict[str, float]:
         trained = curriculum.scenario
@@ -137,7 +147,7 @@ def curriculum_callback(
             r_eb = distributed.broadcast_from_main(r_eb)
         reason = curriculum.update(iteration, r_eb)
         if reason is not None:
-            env.set_pose_boxes(*random_pose_box(grid, curriculum.scenario), symmetric=True)
+            apply(curriculum.scenario)
             if not data_parallel or runner.is_main:
                 save_curriculum(run_dir, curriculum)
             log(f"curriculum: scenario {curriculum.scenario} from iteration {iteration + 1} ({reason})")

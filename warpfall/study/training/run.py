@@ -49,7 +49,6 @@ policy file. A data-parallel ``config.json`` records ``world_size``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -59,32 +58,20 @@ from warpfall.ppo import (
     OnPolicyRunner,
     TorchDistributed,
     TrainConfig,
-    find_latest_checkpoint,
-    read_checkpoint,
 )
-from warpfall.ppo.concurrent import ConcurrentRunner
 from warpfall.ppo.parallel import RANK_SEED_STRIDE
-from warpfall.provenance import provenance
-from warpfall.sim import robot
-from warpfall.sim.config import WORLD_OPTIONS
-from warpfall.sim.env import FallEnv
 from warpfall.sim.robot import ModelFileError
 from warpfall.study.clustering import Clustering, ClusteringFileError, UnknownClusterError
 from warpfall.study.training.args import (
-    CONFIG_FILE,
     MODES,
-    MOTIVATING_ITERATIONS,
-    RESUMABLE,
     RUNS,
     TrainArgs,
     TrainError,
     TrainingInterrupted,
     check_args,
-    jsonable,
     log,
     method_name,
     refuse_changes,
-    uses_clustering,
 )
 from warpfall.study.training.curriculum import (
     Curriculum,
@@ -95,17 +82,16 @@ from warpfall.study.training.curriculum import (
 )
 from warpfall.study.training.resolve import load_args_clustering, resolve_args, train_device
 from warpfall.study.training.rundir import (
-    config_record,
+    continue_run,
     env_config_from,
-    final_checkpoint,
     finish,
     last_iteration,
-    prepare_run_dir,
+    new_run,
     read_config,
-    write_config,
     write_manifest,
 )
-from warpfall.study.training.scenario import apply_scenario, make_env, pose_boxes, run_configs, scenario_data
+from warpfall.study.training.scenario import apply_scenario, make_env
+from warpfall.study.training.together import run_state, train_baselines, train_concurrently, train_motivating
 
 USER_ERRORS = (TrainError, ClusteringFileError, UnknownClusterError, CheckpointError, ModelFileError)
 """Errors that ``train.py`` reports as ``error: <message>`` with exit code 2 (no traceback)."""
@@ -119,7 +105,7 @@ def args_from_cli(given: dict[str, Any]) -> TrainArgs:
     given = dict(given)
     if given.get("cluster") is not None or given.get("all_clusters"):
         given.setdefault("mode", "cluster")
-    if given.get("motivating"):
+    if given.get("motivating") or given.get("baselines"):
         given.setdefault("mode", "single")
     resume_dir = given.pop("resume", None)
     if resume_dir is None:
@@ -156,8 +142,10 @@ def train(args: TrainArgs) -> list[Path]:
     Under ``torchrun`` with several processes, ``--all-clusters`` splits the members over the ranks
     and every other method trains data-parallel (see the module docstring).
     """
-    if args.all_clusters or args.motivating:
+    if args.all_clusters or args.motivating or args.baselines:
         try:
+            if args.baselines:
+                return train_baselines(args)
             return train_all_clusters(args) if args.all_clusters else train_motivating(args)
         except TrainingInterrupted:
             raise
@@ -254,18 +242,6 @@ def member_run(
     return resolved, run_state(resolved, args.overwrite, "--all-clusters")
 
 
-def run_state(resolved: TrainArgs, overwrite: bool, context: str) -> str:
-    """``"new"``, ``"started"`` or ``"finished"``: the state of one run of a set in its run directory
-    (a started one must have the settings asked for now, else :class:`TrainError`)."""
-    if not (resolved.run_dir / CONFIG_FILE).is_file() or overwrite:
-        return "new"
-    stored = TrainArgs.from_json(read_config(resolved.run_dir)["train_args"])
-    refuse_changes(stored, resolved, f"{context}: {resolved.run_dir}")
-    if final_checkpoint(resolved).is_file() and resolved.policy_out.is_file():
-        return "finished"
-    return "started"
-
-
 def train_members_concurrently(
     args: TrainArgs, root: TrainArgs, clustering: Clustering, folder: Path
 ) -> list[Path]:
@@ -273,124 +249,6 @@ def train_members_concurrently(
     worlds (:func:`train_concurrently`), block ``K`` drawing member ``K``'s poses."""
     runs = [member_run(args, root, clustering, folder, m) for m in range(root.k)]
     return train_concurrently(runs, [f"member {m}" for m in range(root.k)], "members", "--concurrent")
-
-
-def train_motivating(args: TrainArgs) -> list[Path]:
-    """§IV-D's motivating experiment: the single policy with only the first pose joint randomised
-    (``single_j1``) and with all four (``single_j4``), 500 iterations each by default, trained
-    together in one simulation of ``2 x num_envs`` worlds (:func:`train_concurrently`), both with
-    ``seed``, so that they start from the same weights and differ only in their poses.
-
-    Run directories ``<run_dir>/single_j<N>`` (default ``runs/motivating``); policy files
-    ``<policy_out>/single_j<N>.pt`` (default ``<run_dir>/policies``; ``--policy-out
-    policies/motivating`` replaces the committed ones). Running it again continues both runs from
-    their checkpoints.
-    ``motivating_joints`` picks some of the two settings. ``variants`` (the learning ablation,
-    :mod:`warpfall.study.variants`) trains every setting in each of these variants, all side by side, in
-    ``<run_dir>/<variant>/single_j<N>`` with policy files ``<policy_out>/<variant>/single_j<N>.pt``.
-    """
-    if distributed.dist_info(args.device).distributed:
-        raise TrainError("--motivating runs both settings in one process; start it without torchrun")
-    check_args(args)
-    base = args.run_dir or RUNS / "motivating"
-    folder = args.policy_out or base / "policies"
-    runs, names = [], []
-    for variant in args.variants or (args.variant,):
-        sub = "" if args.variants is None else f"{variant}/"
-        for joints in args.motivating_joints:
-            one = dataclasses.replace(
-                args,
-                motivating=False,
-                randomized_joints=joints,
-                variant=variant,
-                variants=None,
-                iterations=args.iterations or MOTIVATING_ITERATIONS,
-                run_dir=base / f"{sub}single_j{joints}",
-                policy_out=folder / f"{sub}single_j{joints}.pt",
-            )
-            resolved = resolve_args(one)
-            runs.append((resolved, run_state(resolved, args.overwrite, "--motivating")))
-            names.append(f"{sub}single_j{joints}")
-    return train_concurrently(runs, names, "runs", "--motivating")
-
-
-def train_concurrently(
-    runs: list[tuple[TrainArgs, str]], names: list[str], what: str, flag: str
-) -> list[Path]:
-    """Train the resolved runs ``runs`` (with their :func:`run_state`) together in one simulation of
-    ``len(runs) x num_envs`` worlds (:class:`~warpfall.ppo.concurrent.ConcurrentRunner`), block ``b``
-    drawing the poses of the ``b``-th unfinished run (:func:`pose_boxes`); returns every run's policy
-    file. The runs must share their env settings but the seed (cluster members, or single policies
-    of different pose scenarios). Each keeps its own run directory, checkpoints and policy file, as
-    when trained alone; its ``config.json`` records ``"concurrent": {"members": n, "block": b,
-    "member": m}`` (``m``: its index in ``runs``). Finished runs are skipped; the unfinished ones
-    resume together when all have started (they then stand at the same checkpoint).
-    """
-    todo = [(m, a, state) for m, (a, state) in enumerate(runs) if state != "finished"]
-    if not todo:
-        log(f"all {len(runs)} {what} have finished")
-        return [a.policy_out for a, _ in runs]
-    states = {state for _, _, state in todo}
-    if len(states) > 1:
-        raise TrainError(
-            f"{flag}: some unfinished {what} have started and others not "
-            f"({[names[m] for m, _, s in todo if s == 'started']} started); continue them "
-            "one by one, or pass --overwrite"
-        )
-    started = states == {"started"}
-    root = todo[0][1]
-    records = []
-    for m, a, _ in todo:
-        extra = {"concurrent": {"members": len(todo), "block": len(records), "member": m}}
-        records.append(continue_run(a, extra=extra) if started else new_run(a, extra=extra))
-    if started and all(last_iteration(a.run_dir) == a.iterations - 1 for _, a, _ in todo):
-        log(f"{len(todo)} {what} have run their {root.iterations} iterations")  # e.g. a new, smaller total
-    else:
-        _learn_concurrently(todo, records, names, what, started)
-    for (_, a, _), record in zip(todo, records, strict=True):
-        finish(a, record)
-    return [a.policy_out for a, _ in runs]
-
-
-def _learn_concurrently(
-    todo: list[tuple[int, TrainArgs, str]],
-    records: list[dict[str, Any]],
-    names: list[str],
-    what: str,
-    started: bool,
-) -> None:
-    """The simulation of ``len(todo)`` blocks and the runners of :func:`train_concurrently`, trained
-    (or resumed, ``started``) to the runs' ``iterations``."""
-    root = todo[0][1]
-    cfgs = [env_config_from(r) for r in records]
-    shared = [dataclasses.replace(c, seed=0, **{k: getattr(cfgs[0], k) for k in WORLD_OPTIONS}) for c in cfgs]
-    if any(c != shared[0] for c in shared):
-        raise TrainError(
-            f"the {what} differ in env settings other than {WORLD_OPTIONS} and the seed; "
-            "they cannot share one simulation"
-        )
-    env_cfg = dataclasses.replace(cfgs[0], world_count=len(todo) * root.num_envs, seed=root.seed)
-    env = FallEnv(env_cfg, device=root.device)
-    blocks = [pose_boxes(a, r["scenario"]) for (_, a, _), r in zip(todo, records, strict=True)]
-    env.set_block_pose_boxes(blocks, symmetric=True)
-    env.set_block_options([{k: getattr(c, k) for k in WORLD_OPTIONS} for c in cfgs])
-    runner = ConcurrentRunner(
-        env,
-        [TrainConfig.from_dict(r["train"]) for r in records],
-        [a.run_dir for _, a, _ in todo],
-        device=env.device,
-    )
-    if started:
-        runner.resume()
-        env.cfg.seed = root.seed + runner.iteration  # new episodes, not a replay
-    log(
-        f"{len(todo)} {what} concurrently ({', '.join(names[m] for m, _, _ in todo)}): iterations "
-        f"{runner.iteration}..{root.iterations - 1}, {len(todo)} x {root.num_envs} worlds on {root.device}"
-    )
-    try:
-        runner.learn(root.iterations - runner.iteration)
-    finally:
-        runner.close()
 
 
 def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = None) -> Path:
@@ -444,73 +302,3 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
     finally:
         runner.close()
     return distributed.run_on_main(finish, args, record)
-
-
-def new_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Everything checked, then a fresh run directory with its ``config.json``; returns the record.
-
-    ``world_size`` > 1 (data-parallel ranks) is recorded as ``world_size``; ``extra`` entries are
-    added to the record (a concurrent run's ``concurrent``).
-    """
-    clustering = load_args_clustering(args) if uses_clustering(args.mode) else None
-    scenario = scenario_data(args, clustering)
-    record = config_record(args, scenario, *run_configs(args))
-    if world_size > 1:
-        record["world_size"] = world_size
-    record.update(extra or {})
-    prepare_run_dir(args.run_dir, args.overwrite)
-    write_config(args.run_dir, record)
-    return record
-
-
-def continue_run(
-    args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | None = None
-) -> dict[str, Any]:
-    """The stored record of a run to resume, updated with the resumable settings of ``args`` and
-    the ``extra`` entries (written only when something changed).
-
-    A data-parallel run may be resumed with another number of ranks (``world_size``): a warning only.
-    """
-    record = read_config(args.run_dir)
-    if last_iteration(args.run_dir) >= 0:  # a bad checkpoint is refused before config.json changes
-        read_checkpoint(find_latest_checkpoint(args.run_dir))
-    stored_ranks = record.get("world_size", 1)
-    if stored_ranks != world_size:
-        log(
-            f"warning: {args.run_dir} was trained with {stored_ranks} process(es), now {world_size}: each "
-            f"update sees {world_size} x {args.num_envs} worlds, not {stored_ranks} x {args.num_envs}"
-        )
-    if record["model_id"] != robot.model_id():
-        raise TrainError(
-            f"{args.run_dir} was trained on robot model {record['model_id']} but "
-            f"models/miroki.usda is now {robot.model_id()}; start a new run"
-        )
-    last = last_iteration(args.run_dir)
-    if last > args.iterations - 1:
-        raise TrainError(
-            f"{args.run_dir} has run {last + 1} iterations, more than --iterations "
-            f"{args.iterations}; pass a larger --iterations"
-        )
-    changed = any(record.get(key) != value for key, value in (extra or {}).items())
-    record.update(extra or {})
-    if last < args.iterations - 1 or record["train_args"]["iterations"] != args.iterations:
-        # a new total (also one that ends the run at its last checkpoint) is recorded
-        runner = dict(
-            record["train"]["runner"],
-            max_iterations=args.iterations,
-            save_interval=args.save_interval,
-            device=args.device,
-        )
-        record["train"] = dict(record["train"], runner=runner)
-        record["train_args"].update({k: jsonable(getattr(args, k)) for k in RESUMABLE})
-        record["resumes"].append(
-            provenance(args.device)
-            if world_size == 1
-            else {**provenance(args.device), "world_size": world_size}
-        )
-        if world_size > 1 or "world_size" in record:
-            record["world_size"] = world_size
-        changed = True
-    if changed:
-        write_config(args.run_dir, record)
-    return record

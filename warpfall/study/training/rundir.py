@@ -1,10 +1,12 @@
-"""Run directories: creating and clearing them, ``config.json``, and what a finished run exports."""
+"""Run directories: creating and clearing them, ``config.json`` (a new run's, a resumed run's), and what a
+finished run exports."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import re
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +14,8 @@ from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.ppo import (
     TrainConfig,
     export_checkpoint,
+    find_latest_checkpoint,
+    read_checkpoint,
 )
 from warpfall.ppo.checkpoint import CHECKPOINT_PATTERN
 from warpfall.provenance import provenance
@@ -22,12 +26,16 @@ from warpfall.study.training.args import (
     CONFIG_FILE,
     CURRICULUM_FILE,
     POLICY_FILE,
+    RESUMABLE,
     TrainArgs,
     TrainError,
     jsonable,
     log,
     method_name,
+    uses_clustering,
 )
+from warpfall.study.training.resolve import load_args_clustering
+from warpfall.study.training.scenario import run_configs, scenario_data
 
 MANIFEST_FILE = "manifest.json"  # of a multi-policy folder (read by warpfall.study.evaluation.multi_method)
 
@@ -145,3 +153,76 @@ def finish(args: TrainArgs, record: dict[str, Any]) -> Path:
     policy = write_policy_file(checkpoint, args.policy_out, record)
     log(f"exported {scripted} and {onnx}; policy file {policy}")
     return policy
+
+
+# ---------------------------------------------------------------------------- run records
+
+
+def new_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Everything checked, then a fresh run directory with its ``config.json``; returns the record.
+
+    ``world_size`` > 1 (data-parallel ranks) is recorded as ``world_size``; ``extra`` entries are
+    added to the record (a concurrent run's ``concurrent``).
+    """
+    clustering = load_args_clustering(args) if uses_clustering(args.mode) else None
+    scenario = scenario_data(args, clustering)
+    record = config_record(args, scenario, *run_configs(args))
+    if world_size > 1:
+        record["world_size"] = world_size
+    record.update(extra or {})
+    prepare_run_dir(args.run_dir, args.overwrite)
+    write_config(args.run_dir, record)
+    return record
+
+
+def continue_run(
+    args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """The stored record of a run to resume, updated with the resumable settings of ``args`` and
+    the ``extra`` entries (written only when something changed).
+
+    A data-parallel run may be resumed with another number of ranks (``world_size``): a warning only.
+    """
+    record = read_config(args.run_dir)
+    if last_iteration(args.run_dir) >= 0:  # a bad checkpoint is refused before config.json changes
+        read_checkpoint(find_latest_checkpoint(args.run_dir))
+    stored_ranks = record.get("world_size", 1)
+    if stored_ranks != world_size:
+        log(
+            f"warning: {args.run_dir} was trained with {stored_ranks} process(es), now {world_size}: each "
+            f"update sees {world_size} x {args.num_envs} worlds, not {stored_ranks} x {args.num_envs}"
+        )
+    if record["model_id"] != robot.model_id():
+        raise TrainError(
+            f"{args.run_dir} was trained on robot model {record['model_id']} but "
+            f"models/miroki.usda is now {robot.model_id()}; start a new run"
+        )
+    last = last_iteration(args.run_dir)
+    if last > args.iterations - 1:
+        raise TrainError(
+            f"{args.run_dir} has run {last + 1} iterations, more than --iterations "
+            f"{args.iterations}; pass a larger --iterations"
+        )
+    changed = any(record.get(key) != value for key, value in (extra or {}).items())
+    record.update(extra or {})
+    if last < args.iterations - 1 or record["train_args"]["iterations"] != args.iterations:
+        # a new total (also one that ends the run at its last checkpoint) is recorded
+        runner = dict(
+            record["train"]["runner"],
+            max_iterations=args.iterations,
+            save_interval=args.save_interval,
+            device=args.device,
+        )
+        record["train"] = dict(record["train"], runner=runner)
+        record["train_args"].update({k: jsonable(getattr(args, k)) for k in RESUMABLE})
+        record["resumes"].append(
+            provenance(args.device)
+            if world_size == 1
+            else {**provenance(args.device), "world_size": world_size}
+        )
+        if world_size > 1 or "world_size" in record:
+            record["world_size"] = world_size
+        changed = True
+    if changed:
+        write_config(args.run_dir, record)
+    return record
