@@ -1,13 +1,36 @@
-"""Benchmark: physics world-steps/s, control steps/s, one PPO iteration, GPU memory.
+"""Benchmark: physics world-steps/s (arms still and moving), PPO iterations alone and in sets, GPU
+memory, and the GPU time of the paper's whole study.
 
     python -m warpfall.study.bench --worlds 1024 4096 8192            # on the GPU
+    python -m warpfall.study.bench --worlds 4096 --members --baselines  # + the concurrent sets
     python -m warpfall.study.bench --worlds 16 --device cpu --steps 4  # a look on the CPU
 
 For each world count it times ``--steps`` control steps (16 physics substeps each, ground contact,
-damage kernels, reset and observation kernels included) eagerly and as a CUDA graph, then
-``--ppo-iterations`` PPO iterations (24 steps x worlds, paper Table I) split into collection and
-learning. It prints a table and, with ``--out``, writes ``bench.json`` (one row per world count and
-mode) and ``bench.md`` with the GPU, commit and command. Figures are measured, never stored.
+damage kernels, reset and observation kernels included) eagerly and as a CUDA graph with zero
+actions (``physics_world_steps_per_s``) and, graph only, with a seeded stream of uniform random
+actions in ``[-1, 1]`` drawn before the timing, so that the arms move as in training
+(``moving_physics_world_steps_per_s``). Then ``--ppo-iterations`` PPO iterations (24 steps x worlds,
+paper Table I; the policy's actions) split into collection and learning (``ppo_iteration_s``);
+with ``--members [K]`` the K = 12 members of a clustering in one simulation of K x worlds
+(``members_iteration_s``, collection + every member's update, ``train.py --all-clusters
+--concurrent``), with ``--baselines`` the three baselines in one simulation of 3 x worlds
+(``baselines_iteration_s``, ``train.py --baselines``, built by the same code). Each timing is the
+median after one warm-up iteration.
+
+``study_gpu_hours`` (:func:`study_gpu_hours`) is the paper's budget at the measured rates::
+
+    hours = (300 x T_members + 5200 x T_baselines) / 3600
+
+300 iterations per member (§IV-A), all 12 per iteration ``T_members``; 5200 iterations of the
+three baselines, all three per iteration ``T_baselines``. The curriculum counts its 5200 like the
+others: scenarios 1-3 take at most 1200 iterations each (``CURRICULUM_MAX_ITERATIONS``), scenario 4
+the rest, so its total is 5200 whatever its switching. Without ``--members`` (``--baselines``),
+``T_members = 12 x ppo_iteration_s`` (``T_baselines = 3 x ppo_iteration_s``): one run after the
+other; a set of K != 12 members counts ``12 / K x members_iteration_s``. Start-up, evaluation and
+exports are not counted.
+
+It prints a table and, with ``--out``, writes ``bench.json`` (one row per world count and mode) and
+``bench.md`` with the GPU, commit and command. Figures are measured, never stored.
 """
 
 from __future__ import annotations
@@ -16,6 +39,7 @@ import argparse
 import json
 import statistics
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -27,6 +51,12 @@ from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import FallEnv, resolve_device
+from warpfall.study.training.args import (
+    BASELINE_ITERATIONS,
+    CLUSTER_ITERATIONS,
+    DEFAULT_CLUSTERING,
+    PAPER_K,
+)
 
 
 def _sync(device: str) -> None:
@@ -50,14 +80,121 @@ def time_control_steps(env: FallEnv, steps: int) -> float:
     return statistics.median(times)
 
 
-def time_ppo(env: FallEnv, iterations: int, mini_batch: int | None) -> tuple[float, float]:
-    """Median (collection, learning) seconds of PPO iterations at the paper's settings."""
-    import tempfile
+def time_moving_steps(env: FallEnv, steps: int, seed: int = 0) -> float:
+    """Seconds per control step (median, after one warm-up step) with the arms moving: a recorded
+    stream of ``steps + 1`` uniform random actions in ``[-1, 1]`` from a ``seed``-ed generator."""
+    gen = torch.Generator().manual_seed(seed)
+    stream = [
+        (2.0 * torch.rand(env.world_count, env.num_actions, generator=gen) - 1.0).to(env.device)
+        for _ in range(steps + 1)
+    ]
+    env.reset()
+    env.step(stream[0])  # compiles / captures the graph
+    times = []
+    for actions in stream[1:]:
+        _sync(env.wp_device)
+        t0 = time.perf_counter()
+        env.step(actions)
+        _sync(env.wp_device)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
 
+
+def study_gpu_hours(
+    ppo_iteration_s: float,
+    members_iteration_s: float | None = None,
+    baselines_iteration_s: float | None = None,
+    members: int = PAPER_K,
+) -> float:
+    """GPU-hours of the paper's study at these rates (the module docstring's formula):
+    ``(300 T_members + 5200 T_baselines) / 3600``, ``T_members`` = ``12 / members x
+    members_iteration_s`` (default ``12 x ppo_iteration_s``), ``T_baselines`` = ``baselines_iteration_s``
+    (default ``3 x ppo_iteration_s``)."""
+    t_members = (
+        PAPER_K * ppo_iteration_s if members_iteration_s is None else PAPER_K / members * members_iteration_s
+    )
+    t_baselines = 3 * ppo_iteration_s if baselines_iteration_s is None else baselines_iteration_s
+    return (CLUSTER_ITERATIONS * t_members + BASELINE_ITERATIONS * t_baselines) / 3600.0
+
+
+def _mini_batch(batch: int) -> int:
+    """Table I's 16384 where it divides the rollout, else a sixth of it (1024 worlds: 4096), else all."""
+    return 16384 if batch % 16384 == 0 else (batch // 6 if batch % 6 == 0 else batch)
+
+
+def _concurrent_iteration_s(runner, iterations: int) -> float:
+    """Median seconds of a whole concurrent iteration (shared collection + every member's update)."""
+    history = runner.learn(iterations + 1)  # [member][iteration]; the first iteration warms up
+    runner.close()
+    per_it = [
+        records[0]["Perf/concurrent_collection_s"] + sum(r["Perf/learning_s"] for r in records)
+        for records in zip(*history, strict=True)
+    ]
+    return statistics.median(per_it[1:])
+
+
+def time_members(
+    env_cfg: EnvConfig, device: str, iterations: int, members: int, steps_per_env: int, clustering: Path
+) -> float:
+    """Seconds per iteration of ``members`` cluster members in one simulation of ``members x
+    env_cfg.world_count`` worlds (``--all-clusters --concurrent``: stacked networks), block ``K``
+    drawing member ``K``'s poses of the clustering's k = ``members`` (uniform 4-joint boxes if it has
+    no such k)."""
+    from warpfall.ppo import TrainConfig
+    from warpfall.ppo.concurrent import ConcurrentRunner
+    from warpfall.sim.scenarios import cluster_pose_boxes, pose_grid, random_pose_box
+    from warpfall.study.clustering import load_clustering
+
+    w, grid = env_cfg.world_count, pose_grid()
+    env = FallEnv(replace(env_cfg, world_count=members * w), device=device)
+    try:
+        c = load_clustering(clustering)
+        boxes = [cluster_pose_boxes(grid, c.poses_of(members, m)) for m in range(members)]
+    except Exception:  # noqa: BLE001 - timing only: any boxes of the 4 joints will do
+        boxes = [random_pose_box(grid, 4)] * members
+    env.set_block_pose_boxes(boxes, symmetric=True)
+    cfgs = []
+    for m in range(members):
+        cfg = TrainConfig()
+        cfg.runner.seed, cfg.runner.device, cfg.runner.save_interval = 1 + m, device, 10**9
+        cfg.ppo.num_steps_per_env = steps_per_env
+        cfg.ppo.mini_batch_size = _mini_batch(w * steps_per_env)
+        cfgs.append(cfg)
+    with tempfile.TemporaryDirectory() as tmp:
+        runner = ConcurrentRunner(env, cfgs, [Path(tmp) / f"cluster_{m}" for m in range(members)])
+        return _concurrent_iteration_s(runner, iterations)
+
+
+def time_baselines(worlds: int, device: str, iterations: int, steps_per_env: int, clustering: Path) -> float:
+    """Seconds per iteration of the three baselines in one simulation of ``3 x worlds`` worlds,
+    built as ``train.py --baselines`` builds it (:func:`~warpfall.study.training.together.baselines_runner`,
+    the training's env settings)."""
+    from warpfall.study.training import TrainArgs
+    from warpfall.study.training.together import baselines_runner
+
+    with tempfile.TemporaryDirectory() as tmp:
+        args = TrainArgs(
+            baselines=True,
+            num_envs=worlds,
+            mini_batch_size=_mini_batch(worlds * steps_per_env),
+            device=device,
+            run_dir=Path(tmp),
+            clustering=clustering,
+            save_interval=10**9,
+        )
+        runner = baselines_runner(args, num_steps_per_env=steps_per_env)
+        return _concurrent_iteration_s(runner, iterations)
+
+
+def time_ppo(
+    env: FallEnv, iterations: int, mini_batch: int | None, steps_per_env: int = 24
+) -> tuple[float, float]:
+    """Median (collection, learning) seconds of PPO iterations at the paper's settings."""
     from warpfall.ppo import OnPolicyRunner, TrainConfig
 
     cfg = TrainConfig()
     cfg.runner.device = str(env.device)
+    cfg.ppo.num_steps_per_env = steps_per_env
     if mini_batch is not None:
         cfg.ppo.mini_batch_size = mini_batch
     with tempfile.TemporaryDirectory() as tmp:
@@ -68,6 +205,30 @@ def time_ppo(env: FallEnv, iterations: int, mini_batch: int | None) -> tuple[flo
     return (
         statistics.median(h["Perf/collection_s"] for h in hist),
         statistics.median(h["Perf/learning_s"] for h in hist),
+    )
+
+
+def _summary(row: dict, gap: float, device: str) -> str:
+    """One printed line per row."""
+
+    def part(key: str, text: str) -> str:
+        return text.format(row[key]) if row.get(key) is not None else ""
+
+    return (
+        f"{row['worlds']:6d} worlds {row['mode']:5s} gap {gap}: "
+        f"{row['physics_world_steps_per_s'] / 1e6:7.3f} M world-steps/s"
+        + part("moving_physics_world_steps_per_s", " ({:,.0f} arms moving)")
+        + f", {row['control_steps_per_s']:7.2f} control steps/s"
+        + (
+            f", PPO iteration {row['ppo_iteration_s']:.3f} s (collection {row['collection_s']:.3f}"
+            f" + learning {row['learning_s']:.3f})"
+            if row["ppo_iteration_s"]
+            else ""
+        )
+        + part("members_iteration_s", f", {row['members']} members {{:.3f}} s")
+        + part("baselines_iteration_s", ", 3 baselines {:.3f} s")
+        + part("study_gpu_hours", ", study {:.2f} GPU-hours")
+        + (f", GPU memory {row['gpu_memory_gb']:.1f} GB" if device.startswith("cuda") else "")
     )
 
 
@@ -86,6 +247,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ppo-iterations", type=int, default=3, help="timed PPO iterations (0: skip)")
     ap.add_argument("--no-eager", action="store_true", help="skip the eager (no graph) timing")
     ap.add_argument(
+        "--members",
+        type=int,
+        nargs="?",
+        const=PAPER_K,
+        default=None,
+        metavar="K",
+        help=f"also time K (default {PAPER_K}) members in one simulation of K x worlds (big)",
+    )
+    ap.add_argument(
+        "--baselines", action="store_true", help="also time the three baselines in one simulation"
+    )
+    ap.add_argument("--clustering", type=Path, default=DEFAULT_CLUSTERING, help="for --members/--baselines")
+    ap.add_argument(
+        "--rollout-steps",
+        type=int,
+        default=24,
+        help="PPO steps per env per iteration (Table I: 24; fewer only for a quick look on the CPU)",
+    )
+    ap.add_argument(
         "--jacobian",
         default=None,
         choices=["dense", "sparse"],
@@ -101,24 +281,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nconmax", type=int, default=None, help="contacts per world (default: MuJoCo Warp's)")
     ap.add_argument("--out", type=Path, default=None, help="folder for bench.json and bench.md")
     args = ap.parse_args(argv)
+    for name in ("steps", "rollout_steps"):
+        if getattr(args, name) <= 0:
+            ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}")
+    if args.members is not None and args.members <= 0:
+        ap.error(f"--members must be a positive number of members, got {args.members}")
+    if (args.members or args.baselines) and args.ppo_iterations <= 0:
+        ap.error("--members and --baselines time PPO iterations: give --ppo-iterations 1 or more")
+    if args.baselines and not args.clustering.is_file():
+        ap.error(f"--baselines needs a clustering file (the cluster id): {args.clustering} is missing")
     device = resolve_device(args.device)
     gpu, commit = device_name(device), git_commit()
     rows = []
     for w in args.worlds:
         modes = [True] if args.no_eager or not device.startswith("cuda") else [False, True]
         for graph in modes:
-            env = FallEnv(
-                replace(
-                    EnvConfig(),
-                    world_count=w,
-                    use_graph=graph,
-                    jacobian=args.jacobian,
-                    contact_gap=args.contact_gap,
-                    njmax=args.njmax,
-                    nconmax=args.nconmax,
-                ),
-                device=device,
+            env_cfg = replace(
+                EnvConfig(),
+                world_count=w,
+                use_graph=graph,
+                jacobian=args.jacobian,
+                contact_gap=args.contact_gap,
+                njmax=args.njmax,
+                nconmax=args.nconmax,
             )
+            env = FallEnv(env_cfg, device=device)
             t = time_control_steps(env, args.steps)
             row = {
                 "gpu": gpu,
@@ -134,27 +321,40 @@ def main(argv: list[str] | None = None) -> int:
                 "ppo_iteration_s": None,
                 "collection_s": None,
                 "learning_s": None,
+                "moving_physics_world_steps_per_s": None,
+                "rollout_steps": args.rollout_steps,
+                "members": args.members,
+                "members_iteration_s": None,
+                "baselines_iteration_s": None,
+                "study_gpu_hours": None,
             }
+            if graph:
+                row["moving_physics_world_steps_per_s"] = (
+                    w * env.cfg.substeps / time_moving_steps(env, args.steps)
+                )
             if graph and args.ppo_iterations > 0:
-                mb = None if (w * 24) % 16384 == 0 else w * 24 // 6
-                col, lea = time_ppo(env, args.ppo_iterations, mb)
+                mb = _mini_batch(w * args.rollout_steps)
+                col, lea = time_ppo(env, args.ppo_iterations, mb, args.rollout_steps)
                 row.update(ppo_iteration_s=col + lea, collection_s=col, learning_s=lea)
             row["gpu_memory_gb"] = gpu_memory_gb(device)
-            rows.append(row)
-            print(
-                f"{w:6d} worlds {row['mode']:5s} gap {args.contact_gap}: "
-                f"{row['physics_world_steps_per_s'] / 1e6:7.3f} M "
-                f"world-steps/s, {row['control_steps_per_s']:7.2f} control steps/s"
-                + (
-                    f", PPO iteration {row['ppo_iteration_s']:.3f} s (collection {row['collection_s']:.3f}"
-                    f" + learning {row['learning_s']:.3f})"
-                    if row["ppo_iteration_s"]
-                    else ""
-                )
-                + (f", GPU memory {row['gpu_memory_gb']:.1f} GB" if device.startswith("cuda") else ""),
-                flush=True,
-            )
             del env
+            if graph and args.members:
+                row["members_iteration_s"] = time_members(
+                    env_cfg, device, args.ppo_iterations, args.members, args.rollout_steps, args.clustering
+                )
+            if graph and args.baselines:
+                row["baselines_iteration_s"] = time_baselines(
+                    w, device, args.ppo_iterations, args.rollout_steps, args.clustering
+                )
+            if row["ppo_iteration_s"] is not None:
+                row["study_gpu_hours"] = study_gpu_hours(
+                    row["ppo_iteration_s"],
+                    row["members_iteration_s"],
+                    row["baselines_iteration_s"],
+                    args.members or PAPER_K,
+                )
+            rows.append(row)
+            print(_summary(row, args.contact_gap, device), flush=True)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / "bench.json", json.dumps(rows, indent=2) + "\n")
@@ -168,20 +368,33 @@ def main(argv: list[str] | None = None) -> int:
             f"Contact gap: {args.contact_gap} m, njmax {args.njmax}, nconmax {args.nconmax or 'auto'}, "
             f"Jacobian {args.jacobian or 'auto'}",
             "",
-            "| worlds | mode | physics world-steps/s | control steps/s | PPO iteration [s] | "
-            "collection [s] | learning [s] | GPU memory [GB] |",
-            "|---:|---|---:|---:|---:|---:|---:|---:|",
+            "| worlds | mode | physics world-steps/s | moving arms | control steps/s | PPO iteration [s] | "
+            "collection [s] | learning [s] | members iteration [s] | baselines iteration [s] | "
+            "study [GPU-h] | GPU memory [GB] |",
+            "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
 
         def f(v):
             return "-" if v is None else f"{v:.3f}"
 
         for r in rows:
+            moving = r["moving_physics_world_steps_per_s"]
             lines.append(
                 f"| {r['worlds']} | {r['mode']} | {r['physics_world_steps_per_s']:,.0f} | "
+                f"{'-' if moving is None else f'{moving:,.0f}'} | "
                 f"{r['control_steps_per_s']:.2f} | {f(r['ppo_iteration_s'])} | "
-                f"{f(r['collection_s'])} | {f(r['learning_s'])} | {r['gpu_memory_gb']:.1f} |"
+                f"{f(r['collection_s'])} | {f(r['learning_s'])} | {f(r['members_iteration_s'])} | "
+                f"{f(r['baselines_iteration_s'])} | {f(r['study_gpu_hours'])} | {r['gpu_memory_gb']:.1f} |"
             )
+        lines += [
+            "",
+            "Members: "
+            + (f"{args.members} in one simulation" if args.members else "not timed (12 x PPO iteration)")
+            + "; baselines: "
+            + ("3 in one simulation" if args.baselines else "not timed (3 x PPO iteration)")
+            + f"; {args.rollout_steps} steps per env per iteration. "
+            "Study = (300 x members + 5200 x baselines iteration) / 3600 (warpfall/study/bench.py).",
+        ]
         atomic_write_text(args.out / "bench.md", "\n".join(lines) + "\n")
         print(f"wrote {args.out / 'bench.json'} and {args.out / 'bench.md'}")
     return 0
