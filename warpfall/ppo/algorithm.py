@@ -99,6 +99,8 @@ class PPO:
         device: device of the policy and of the storage.
         data_parallel: the ranks to average gradients and KL over (a :class:`Collective`), or
             ``True`` for the ``torch.distributed`` group (ignored when there is none).
+        fused_adam: Adam as torch's fused kernel (``fused=True``) instead of torch's default
+            implementation: the same update up to float rounding, and the same optimiser state.
 
     Raises:
         ValueError: if ``cfg.mini_batch_size`` does not divide ``num_envs * cfg.num_steps_per_env``.
@@ -111,13 +113,16 @@ class PPO:
         num_envs: int,
         device: torch.device | str,
         data_parallel: bool | Collective = False,
+        fused_adam: bool = False,
     ) -> None:
         self.cfg = cfg
         self.policy = policy
         self.device = torch.device(device)
         self.num_mini_batches = cfg.num_mini_batches(num_envs)
         self.learning_rate = cfg.learning_rate
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.learning_rate)
+        self.optimizer = torch.optim.Adam(
+            policy.parameters(), lr=cfg.learning_rate, **({"fused": True} if fused_adam else {})
+        )
         self.storage = RolloutStorage(
             cfg.num_steps_per_env, num_envs, policy.num_obs, policy.num_actions, self.device
         )

@@ -138,7 +138,8 @@ class RunnerConfig:
     """Training-loop settings.
 
     ``log_dir`` is the parent folder of runs; the runner writes TensorBoard events and checkpoints
-    into its ``run_dir`` (``log_dir/<timestamp>`` unless given explicitly).
+    into its ``run_dir`` (``log_dir/<timestamp>`` unless given explicitly). ``fused_adam`` only
+    changes how the optimiser step is computed (its state and checkpoints are the same).
     """
 
     max_iterations: int = 1500
@@ -146,6 +147,9 @@ class RunnerConfig:
     log_dir: str = "runs"
     seed: int = 1
     device: str = "cpu"
+    # Adam as one fused kernel per step (torch's fused=True) instead of torch's default (foreach on
+    # CUDA): the same update up to float rounding, fewer launches (docs/SPEED.md); off by default
+    fused_adam: bool = False
 
 
 @dataclass

@@ -81,7 +81,14 @@ class OnPolicyRunner(IterationLoop):
         seed_everything(self.cfg.runner.seed)
         self.policy = ActorCritic(env.num_obs, env.num_actions, self.cfg.policy).to(self.device)
         self.collective = as_collective(data_parallel)
-        self.alg = PPO(self.policy, self.cfg.ppo, env.num_envs, self.device, data_parallel=self.collective)
+        self.alg = PPO(
+            self.policy,
+            self.cfg.ppo,
+            env.num_envs,
+            self.device,
+            data_parallel=self.collective,
+            fused_adam=self.cfg.runner.fused_adam,
+        )
         self.rank, self.world_size = self.collective.rank, self.collective.world_size
         self.is_main = self.rank == 0  # writes the events and checkpoints
         self._decorrelate_rng(self.cfg.runner.seed)

@@ -134,7 +134,13 @@ def _concurrent_iteration_s(runner, iterations: int) -> float:
 
 
 def time_members(
-    env_cfg: EnvConfig, device: str, iterations: int, members: int, steps_per_env: int, clustering: Path
+    env_cfg: EnvConfig,
+    device: str,
+    iterations: int,
+    members: int,
+    steps_per_env: int,
+    clustering: Path,
+    fused_adam: bool = False,
 ) -> float:
     """Seconds per iteration of ``members`` cluster members in one simulation of ``members x
     env_cfg.world_count`` worlds (``--all-clusters --concurrent``: stacked networks), block ``K``
@@ -157,6 +163,7 @@ def time_members(
     for m in range(members):
         cfg = TrainConfig()
         cfg.runner.seed, cfg.runner.device, cfg.runner.save_interval = 1 + m, device, 10**9
+        cfg.runner.fused_adam = fused_adam
         cfg.ppo.num_steps_per_env = steps_per_env
         cfg.ppo.mini_batch_size = _mini_batch(w * steps_per_env)
         cfgs.append(cfg)
@@ -165,7 +172,9 @@ def time_members(
         return _concurrent_iteration_s(runner, iterations)
 
 
-def time_baselines(worlds: int, device: str, iterations: int, steps_per_env: int, clustering: Path) -> float:
+def time_baselines(
+    worlds: int, device: str, iterations: int, steps_per_env: int, clustering: Path, fused_adam: bool = False
+) -> float:
     """Seconds per iteration of the three baselines in one simulation of ``3 x worlds`` worlds,
     built as ``train.py --baselines`` builds it (:func:`~warpfall.study.training.together.baselines_runner`,
     the training's env settings)."""
@@ -182,18 +191,19 @@ def time_baselines(worlds: int, device: str, iterations: int, steps_per_env: int
             clustering=clustering,
             save_interval=10**9,
         )
-        runner = baselines_runner(args, num_steps_per_env=steps_per_env)
+        runner = baselines_runner(args, num_steps_per_env=steps_per_env, fused_adam=fused_adam)
         return _concurrent_iteration_s(runner, iterations)
 
 
 def time_ppo(
-    env: FallEnv, iterations: int, mini_batch: int | None, steps_per_env: int = 24
+    env: FallEnv, iterations: int, mini_batch: int | None, steps_per_env: int = 24, fused_adam: bool = False
 ) -> tuple[float, float]:
     """Median (collection, learning) seconds of PPO iterations at the paper's settings."""
     from warpfall.ppo import OnPolicyRunner, TrainConfig
 
     cfg = TrainConfig()
     cfg.runner.device = str(env.device)
+    cfg.runner.fused_adam = fused_adam
     cfg.ppo.num_steps_per_env = steps_per_env
     if mini_batch is not None:
         cfg.ppo.mini_batch_size = mini_batch
@@ -260,6 +270,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--clustering", type=Path, default=DEFAULT_CLUSTERING, help="for --members/--baselines")
     ap.add_argument(
+        "--fused-adam", action="store_true", help="RunnerConfig.fused_adam: Adam as one fused kernel"
+    )
+    ap.add_argument(
+        "--tf32", action="store_true", help="TF32 matmuls in the networks (changes rounding: measure only)"
+    )
+    ap.add_argument(
         "--rollout-steps",
         type=int,
         default=24,
@@ -291,6 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.baselines and not args.clustering.is_file():
         ap.error(f"--baselines needs a clustering file (the cluster id): {args.clustering} is missing")
     device = resolve_device(args.device)
+    if args.tf32:
+        torch.backends.cuda.matmul.allow_tf32 = True
     gpu, commit = device_name(device), git_commit()
     rows = []
     for w in args.worlds:
@@ -323,6 +341,8 @@ def main(argv: list[str] | None = None) -> int:
                 "learning_s": None,
                 "moving_physics_world_steps_per_s": None,
                 "rollout_steps": args.rollout_steps,
+                "fused_adam": args.fused_adam,
+                "tf32": args.tf32,
                 "members": args.members,
                 "members_iteration_s": None,
                 "baselines_iteration_s": None,
@@ -334,17 +354,23 @@ def main(argv: list[str] | None = None) -> int:
                 )
             if graph and args.ppo_iterations > 0:
                 mb = _mini_batch(w * args.rollout_steps)
-                col, lea = time_ppo(env, args.ppo_iterations, mb, args.rollout_steps)
+                col, lea = time_ppo(env, args.ppo_iterations, mb, args.rollout_steps, args.fused_adam)
                 row.update(ppo_iteration_s=col + lea, collection_s=col, learning_s=lea)
             row["gpu_memory_gb"] = gpu_memory_gb(device)
             del env
             if graph and args.members:
                 row["members_iteration_s"] = time_members(
-                    env_cfg, device, args.ppo_iterations, args.members, args.rollout_steps, args.clustering
+                    env_cfg,
+                    device,
+                    args.ppo_iterations,
+                    args.members,
+                    args.rollout_steps,
+                    args.clustering,
+                    args.fused_adam,
                 )
             if graph and args.baselines:
                 row["baselines_iteration_s"] = time_baselines(
-                    w, device, args.ppo_iterations, args.rollout_steps, args.clustering
+                    w, device, args.ppo_iterations, args.rollout_steps, args.clustering, args.fused_adam
                 )
             if row["ppo_iteration_s"] is not None:
                 row["study_gpu_hours"] = study_gpu_hours(
@@ -392,7 +418,8 @@ def main(argv: list[str] | None = None) -> int:
             + (f"{args.members} in one simulation" if args.members else "not timed (12 x PPO iteration)")
             + "; baselines: "
             + ("3 in one simulation" if args.baselines else "not timed (3 x PPO iteration)")
-            + f"; {args.rollout_steps} steps per env per iteration. "
+            + f"; {args.rollout_steps} steps per env per iteration; fused Adam {args.fused_adam}, "
+            f"TF32 {args.tf32}. "
             "Study = (300 x members + 5200 x baselines iteration) / 3600 (warpfall/study/bench.py).",
         ]
         atomic_write_text(args.out / "bench.md", "\n".join(lines) + "\n")

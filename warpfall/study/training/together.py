@@ -146,10 +146,12 @@ def baseline_runs(args: TrainArgs) -> tuple[list[tuple[TrainArgs, str]], list[st
     return runs, names
 
 
-def baselines_runner(args: TrainArgs, num_steps_per_env: int | None = None) -> ConcurrentRunner:
+def baselines_runner(
+    args: TrainArgs, num_steps_per_env: int | None = None, fused_adam: bool = False
+) -> ConcurrentRunner:
     """The fresh runner of ``--baselines`` in ``args.run_dir`` (overwritten), as training builds it:
     what the benchmark times (:mod:`warpfall.study.bench`). ``num_steps_per_env``: another rollout
-    length than Table I's 24 (a quick look on the CPU)."""
+    length than Table I's 24 (a quick look on the CPU); ``fused_adam``: ``RunnerConfig.fused_adam``."""
     runs, _ = baseline_runs(dataclasses.replace(args, overwrite=True))
     todo = [(m, a, "new") for m, (a, _) in enumerate(runs)]
     records = []
@@ -157,6 +159,7 @@ def baselines_runner(args: TrainArgs, num_steps_per_env: int | None = None) -> C
         record = new_run(a, extra={"concurrent": {"members": len(todo), "block": m, "member": m}})
         if num_steps_per_env is not None:
             record["train"]["ppo"]["num_steps_per_env"] = num_steps_per_env
+        record["train"]["runner"]["fused_adam"] = fused_adam
         records.append(record)
     return build_concurrently(todo, records, exact=True, started=False)
 
