@@ -24,12 +24,25 @@
 #   oracle       : the open-loop oracle (python -m warpfall.study.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
+#   study        : the study at the paper's budget, resumable across leases (docs/BUDGET.md): restores
+#                  the committed store checkpoints/ into runs/, trains what is next until DEADLINE
+#                  (the members together, then the baselines and the Table III members one after
+#                  another; FRACTION=<s> for s >= 0.25 of every budget), then writes $OUT/study.json,
+#                  $OUT/store_<i>.tar (the latest checkpoint of each unfinished run) and
+#                  $OUT/done.tgz (finished runs): `python -m warpfall.study.budget unpack DIR` here
+#   restore, save: the first and last steps of `study` alone (save: to $OUT)
+#   status       : `bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU): per run done /
+#                  iterations reached / next, the next call's command and the GPU time left
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
 # time limit continues from its checkpoints when run again. DEADLINE=<epoch s> in the environment
 # sends every training SIGINT at that time (it ends the iteration, saves a checkpoint and exits 130),
 # so that a call ends at a checkpoint, not at the device tool's kill; SEQ=0 skips the one-by-one
 # timing of `members`; END_RULE=0 skips the end-rule check of `learning` (when time is short).
 set -uo pipefail
+if [ "${1:-}" = status ]; then  # where the study stands: JSON and policy headers only, no GPU, no Warp
+  exec python -m warpfall.study.budget status --fraction "${FRACTION:-1}" \
+    --commit "$(git rev-parse --short HEAD 2>/dev/null || echo COMMIT)"
+fi
 export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1 PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 stage="$2"; n="${3:-0}"; m="${4:-0}"
 P=runs/policies
@@ -157,5 +170,27 @@ evaluate)
   python evaluate.py --cluster-groups --episodes "$n" --policies $P --out runs/results --no-progress 2>&1 | quiet | tail -8
   stamp "table iii"
   tar czf "$OUT/results.tgz" runs/results
+  ;;
+restore)
+  python -m warpfall.study.budget restore
+  ;;
+save)
+  python -m warpfall.study.budget save --fraction "${FRACTION:-1}" --out "$OUT"
+  ;;
+study)
+  f=${FRACTION:-1}
+  mkdir -p runs/logs
+  python -m warpfall.study.budget restore || exit 1
+  stamp "restored"
+  python -m warpfall.study.budget commands --fraction "$f" > runs/study_units.txt || exit 1
+  while read -r unit cmd; do
+    [ "$(left)" -ge 120 ] || { echo "deadline: $unit and the rest wait for the next call"; break; }
+    eval "timed $cmd" < /dev/null 2>&1 | quiet >> "runs/logs/$unit.log"; rc=$?
+    echo "$unit: rc $rc at $(( $(date +%s) - t0 )) s"; grep -v "^PPO" "runs/logs/$unit.log" | tail -2
+    [ "$rc" = 0 ] || break  # stopped at DEADLINE (130) or failed: the next call continues it
+  done < runs/study_units.txt
+  python -m warpfall.study.budget save --fraction "$f" --out "$OUT"
+  stamp "saved"
+  ls -la "$OUT"
   ;;
 esac

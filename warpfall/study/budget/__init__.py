@@ -1,0 +1,11 @@
+"""The study at the paper's budget across GPU leases (issue 19): the plan of runs (:mod:`.plan`), the
+committed checkpoint store (:mod:`.store`), and where the study stands (:mod:`.status`).
+
+    python -m warpfall.study.budget status [--fraction S]   # here: done / reached / next, GPU time left
+    python -m warpfall.study.budget restore                 # device: checkpoints/ -> runs/
+    python -m warpfall.study.budget commands [--fraction S] # device: the train.py command of each unit
+    python -m warpfall.study.budget save --out DIR          # device: runs/ -> DIR (the store, done runs)
+    python -m warpfall.study.budget unpack DIR              # here: DIR -> checkpoints/, policies/, results/
+
+docs/BUDGET.md tells how a lease is spent.
+"""

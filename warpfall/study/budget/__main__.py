@@ -1,0 +1,90 @@
+"""``python -m warpfall.study.budget``: see the package docstring and docs/BUDGET.md."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from warpfall.study.budget.plan import BudgetError, check_fraction, clustering_sizes, study_plan, units
+from warpfall.study.budget.store import STORE, restore, run_state, save, unpack
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m warpfall.study.budget",
+        description=__import__("warpfall.study.budget", fromlist=["_"]).__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--fraction", type=float, default=1.0, help="of every budget alike, 0.25..1 (default 1)"
+        )
+        p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+
+    p = sub.add_parser("status", help="done / iterations reached / next per run, and the GPU time left")
+    common(p)
+    p.add_argument("--store", type=Path, default=Path(STORE))
+    p.add_argument("--policies", type=Path, default=Path("policies"))
+    p.add_argument("--bench", type=Path, default=Path("results/bench.json"))
+    p.add_argument("--commit", default="COMMIT", help="the commit to name in the next call's command")
+    p = sub.add_parser("restore", help="the store's runs into runs/ (device, start of a call)")
+    p.add_argument("--store", type=Path, default=Path(STORE))
+    p.add_argument("--runs", type=Path, default=Path("runs"))
+    p = sub.add_parser("commands", help="one line per unfinished unit: NAME then its train.py command")
+    common(p)
+    p.add_argument("--runs", type=Path, default=Path("runs"))
+    p = sub.add_parser("save", help="the store of the unfinished runs and the finished runs into --out")
+    common(p)
+    p.add_argument("--runs", type=Path, default=Path("runs"))
+    p.add_argument("--out", type=Path, required=True)
+    p = sub.add_parser(
+        "unpack", help="what `save` wrote into this repository (checkpoints/, policies/, results/)"
+    )
+    p.add_argument("files", type=Path, help="the folder with study.json, store_<i>.tar and done.tgz")
+    p.add_argument("--repo", type=Path, default=Path("."))
+    p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "restore":
+            print("\n".join(restore(args.store, args.runs)) or f"restore: {args.store} holds no run")
+            return 0
+        if args.command == "unpack":
+            _, _, highest = clustering_sizes(args.clustering)
+            print("\n".join(unpack(args.files, args.repo, medium_cluster=highest["medium"])))
+            return 0
+        fraction = check_fraction(args.fraction)
+        plan = study_plan(fraction, args.clustering)
+        if args.command == "status":
+            from warpfall.study.budget.status import format_status
+
+            print(format_status(plan, args.store, args.policies, args.bench, fraction, args.commit), end="")
+        elif args.command == "commands":
+            from warpfall.study.budget.plan import train_command
+
+            for unit, runs in units(plan):
+                states = [run_state(r, args.runs) for r in runs]
+                if all(s == "finished" for s, _ in states):
+                    continue
+                started = any(s == "unfinished" for s, _ in states)
+                print(unit.replace("/", "_"), shlex.join(train_command(runs, started)))
+        elif args.command == "save":
+            manifest = save(plan, args.runs, args.out, fraction)
+            for name, info in manifest["runs"].items():
+                print(f"{name}: {info['state']}, iteration {info['iteration']} of {info['iterations']}")
+            print(f"save: {manifest['bytes'] / 2**20:.1f} MiB in {args.out}")
+    except BudgetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

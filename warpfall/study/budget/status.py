@@ -1,0 +1,212 @@
+"""Where the study stands: per run done / iterations reached / not started, what the next device call
+trains, and the GPU time left, from the store, the committed policies and the measured rates.
+
+Reads JSON and the pickled header of the policy files only (no torch, no Warp), so that it answers
+in a fraction of a second on any machine.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from warpfall.study.budget.plan import (
+    MEMBERS,
+    NUM_ENVS,
+    BudgetError,
+    PlannedRun,
+    train_command,
+    units,
+)
+from warpfall.study.budget.store import PACKED_SUFFIX, checkpoint_iterations, read_progress
+
+CONCURRENT_SPEEDUP = 1.47  # 12 members in one simulation against one by one, H100 (docs/SPEED.md)
+BENCH_WORLDS = 4096
+CALL_TRAINING_S = 540  # the training of one 10-minute device call (DEADLINE = start + 540 s)
+
+
+class _Stub:
+    """Stands for a torch object in a policy file's pickle: it is never built."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def __setstate__(self, state: Any) -> None:
+        pass
+
+
+class _HeaderUnpickler(pickle.Unpickler):
+    """Reads the plain-Python part of a ``torch.save`` file; tensors become :class:`_Stub` and no
+    class outside a short list is ever looked up (a file cannot run code)."""
+
+    ALLOWED = {("collections", "OrderedDict")}
+    STUBBED = {("torch._utils", "_rebuild_tensor_v2"), ("torch._utils", "_rebuild_parameter")}
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) in self.ALLOWED:
+            import collections
+
+            return collections.OrderedDict
+        if (module, name) in self.STUBBED or (module == "torch" and name.endswith("Storage")):
+            return _Stub
+        raise pickle.UnpicklingError(f"unexpected global {module}.{name}")
+
+    def persistent_load(self, pid: Any) -> None:
+        return None
+
+
+def policy_header(path: Path) -> dict[str, Any] | None:
+    """The non-tensor entries of a policy file (``iteration``, ``run_config``...), None without it."""
+    if not path.is_file():
+        return None
+    try:
+        with zipfile.ZipFile(path) as archive:
+            name = next(n for n in archive.namelist() if n.endswith("/data.pkl"))
+            data = _HeaderUnpickler(archive.open(name)).load()
+    except (zipfile.BadZipFile, StopIteration, pickle.UnpicklingError, EOFError) as exc:
+        raise BudgetError(f"{path}: not a readable policy file ({type(exc).__name__}: {exc})") from None
+    return data if isinstance(data, dict) else None
+
+
+@dataclass
+class RunStatus:
+    """One planned run: ``state`` is ``done``, ``stored`` (unfinished, in the store) or ``new``."""
+
+    run: PlannedRun
+    state: str
+    reached: int  # iterations trained (0 for a new run)
+    seconds_per_iteration: float | None  # measured on the device, from the store's progress.json
+    note: str = ""
+
+
+def run_status(run: PlannedRun, store: Path, policies: Path) -> RunStatus:
+    """The state of ``run`` from the store (first) and its committed policy file."""
+    folder = store / run.name
+    its = checkpoint_iterations(folder, PACKED_SUFFIX)
+    if its:
+        progress = read_progress(folder)
+        stored = json.loads((folder / "config.json").read_text())["train_args"]
+        note = ""
+        if stored.get("iterations") != run.iterations:
+            note = f"stored total {stored.get('iterations')}: continues to {run.iterations}"
+        if run.name == "curriculum":
+            cmax = int(run.flags[run.flags.index("--curriculum-max-iterations") + 1])
+            if stored.get("curriculum_max_iterations") != cmax:
+                note = f"its per-scenario cap is {stored.get('curriculum_max_iterations')}, the plan's {cmax}"
+        return RunStatus(run, "stored", its[-1] + 1, progress.get("seconds_per_iteration"), note)
+    header = policy_header(policies / run.policy)
+    if header is not None:
+        reached = int(header.get("iteration", -1)) + 1
+        args = header.get("run_config", {}).get("train_args", {})
+        if reached >= run.iterations and args.get("num_envs") == NUM_ENVS:
+            return RunStatus(run, "done", reached, None)
+        return RunStatus(
+            run, "new", 0, None, f"policies/{run.policy} is from a run of {reached} iterations: trained anew"
+        )
+    return RunStatus(run, "new", 0, None)
+
+
+def bench_rate(bench_json: Path, worlds: int = BENCH_WORLDS) -> float:
+    """Seconds per PPO iteration of one ``worlds``-world run in ``results/bench.json``."""
+    try:
+        rows = json.loads(Path(bench_json).read_text())
+        return float(
+            next(r["ppo_iteration_s"] for r in rows if r["worlds"] == worlds and r["ppo_iteration_s"])
+        )
+    except (OSError, ValueError, KeyError, TypeError, StopIteration):
+        raise BudgetError(
+            f"{bench_json}: no PPO iteration time at {worlds} worlds; run "
+            f"`python -m warpfall.study.bench --worlds {worlds} --out results` on the GPU"
+        ) from None
+
+
+def unit_estimate(statuses: list[RunStatus], bench_s: float) -> tuple[int, float, str]:
+    """``(iterations left, seconds per iteration, source)`` of one unit: the rate measured on the
+    device (the members: the sum of their shares) where the store has it, else from the bench."""
+    left = max(s.run.iterations - s.reached for s in statuses)
+    measured = [s.seconds_per_iteration for s in statuses]
+    if all(m is not None for m in measured) and statuses[0].state == "stored":
+        return left, float(sum(measured)), "measured"
+    if statuses[0].run.unit == MEMBERS:
+        return left, len(statuses) * bench_s / CONCURRENT_SPEEDUP, "bench"
+    return left, bench_s, "bench"
+
+
+def format_status(
+    plan: list[PlannedRun], store: Path, policies: Path, bench_json: Path, fraction: float, commit: str
+) -> str:
+    """The status report: a table per run, then the next call and the GPU time left."""
+    statuses = {r.name: run_status(r, store, policies) for r in plan}
+    bench_s = bench_rate(bench_json)
+    lines = [
+        f"study at {fraction:g} of the paper's budget (store {store}, policies {policies})",
+        "",
+        "| run | what | state | iterations | s/iteration | GPU time left |",
+        "|---|---|---|---:|---:|---:|",
+    ]
+    total_s, todo = 0.0, []
+    for unit, runs in units(plan):
+        st = [statuses[r.name] for r in runs]
+        left, rate, source = unit_estimate(st, bench_s)
+        total_s += left * rate
+        if left > 0:
+            todo.append((unit, st, left, rate))
+        for s in st:
+            state = {"done": "done", "stored": "stored, unfinished", "new": "not started"}[s.state]
+            if unit == MEMBERS:  # a member's share of the unit's time; the unit's row follows
+                rate_txt = f"{s.seconds_per_iteration:.2f}" if s.seconds_per_iteration else ""
+                left_txt = ""
+            else:
+                rate_txt, left_txt = f"{rate:.2f} ({source})", _hm(left * rate)
+            lines.append(
+                f"| {s.run.name} | {s.run.label} | {state} | {s.reached} / {s.run.iterations} | "
+                f"{rate_txt} | {left_txt} |"
+            )
+        if unit == MEMBERS:
+            lines.append(
+                f"| members together | {len(st)} x {NUM_ENVS} worlds, one simulation | | | "
+                f"{rate:.2f} ({source}) | {_hm(left * rate)} |"
+            )
+    lines.append("")
+    notes = []  # the members' notes once, with <K> for the member
+    for s in statuses.values():
+        name, note = s.run.name, s.note
+        if s.run.unit == MEMBERS:
+            member = name.rsplit("_", 1)[1]
+            name, note = name.replace(member, "<K>"), note.replace(f"cluster_{member}.", "cluster_<K>.")
+        if note and f"- {name}: {note}" not in notes:
+            notes.append(f"- {name}: {note}")
+    if notes:
+        lines += ["Notes:", *notes, ""]
+    size = sum(p.stat().st_size for p in store.glob("**/*") if p.is_file()) if store.is_dir() else 0
+    lines.append(
+        f"store: {size / 1e6:.1f} MB in {store}/ (a device call carries 64 MiB of working tree in all)"
+    )
+    if not todo:
+        lines.append("every run is done: evaluate (`bash scripts/gpu_train.sh COMMIT evaluate 20`)")
+        return "\n".join(lines) + "\n"
+    unit, st, left, rate = todo[0]
+    first = "; ".join(f"{u}: iterations {s[0].reached}..{s[0].run.iterations - 1}" for u, s, *_ in todo[:3])
+    started = st[0].state == "stored"
+    lines += [
+        f"next: {first}{' ...' if len(todo) > 3 else ''}",
+        f"  its train.py command: {' '.join(train_command([s.run for s in st], started))}",
+        "next call (trains in this order until DEADLINE, then saves the store to $OUT):",
+        f"  S=$(date +%s); DEADLINE=$((S + {CALL_TRAINING_S})) FRACTION={fraction:g} "
+        f"bash scripts/gpu_train.sh {commit} study",
+        f"GPU time left: {_hm(total_s)} ({total_s / CALL_TRAINING_S:.1f} calls of {CALL_TRAINING_S} s "
+        "of training; "
+        f"rates: measured on the device where stored, else results/bench.json's {bench_s:.3f} s per "
+        f"{BENCH_WORLDS}-world iteration, members together {CONCURRENT_SPEEDUP}x faster than one by one; "
+        "the starts of the processes not counted)",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _hm(seconds: float) -> str:
+    minutes = round(seconds / 60)
+    return f"{minutes // 60} h {minutes % 60:02d} min" if minutes >= 60 else f"{minutes} min"
