@@ -32,6 +32,27 @@ def test_hand_worked_example():
     assert (result.count_success, result.count_fail, result.num_poses) == (1, 2, 3)
 
 
+def test_ratio_of_means_and_median_are_not_dominated_by_a_soft_fall():
+    """Three hard falls of 3 kN the policy brings to 2 kN, and one soft free fall of 0.5 kN it
+    turns into 1.5 kN: ΔM = 1/3, 1/3, 1/3 and -2, so TΔM = (1 - 2) / 4 = -25 %, but the mean Mcf
+    falls from 9500 / 4 to 7500 / 4 N (ratio 15/19) and the median ΔM is +1/3."""
+    r = compare_to_free_fall(
+        [3000.0, 3000.0, 3000.0, 500.0], [2000.0, 2000.0, 2000.0, 1500.0], bootstrap=4000
+    )
+    assert r.TdM == pytest.approx(-0.25)
+    assert r.mcf_ratio == pytest.approx(15 / 19)
+    assert r.median_dM == pytest.approx(1 / 3)
+    # resamples of 4 poses: a median stays 1/3 unless the soft pose is drawn twice or more
+    assert r.median_dM_ci[1] == pytest.approx(1 / 3)
+    assert r.mcf_ratio_ci[0] == pytest.approx(2 / 3)  # only hard poses drawn
+    assert r.mcf_ratio_ci[1] <= 3.0  # at most the soft pose alone
+    summary = r.summary()
+    assert summary["mcf_ratio"] == r.mcf_ratio and summary["median_dM_ci_high"] == r.median_dM_ci[1]
+    even = compare_to_free_fall([100.0, 100.0], [90.0, 70.0], bootstrap=0)  # median of 0.1 and 0.3
+    assert even.median_dM == pytest.approx(0.2) and even.mcf_ratio == pytest.approx(0.8)
+    assert all(math.isnan(v) for v in (*even.mcf_ratio_ci, *even.median_dM_ci))
+
+
 def test_all_success_and_all_failure():
     good = compare_to_free_fall([100.0, 200.0], [50.0, 150.0])
     assert good.TS == 1.0 and good.count_fail == 0
@@ -86,9 +107,14 @@ def test_format_table(rows):
     assert lines[2].startswith("| Method | TΔM (%) | TS (%) | Success (sΔM ± Std) | Failure (fΔM ± Std) |")
     first = lines[4]
     assert "| Multi-policy with clustering | +8.33 | 33.33 | 0.50 ± 0.0000 | -0.12 ± 0.1250 |" in first
-    assert first.endswith("| 1 / 2 |")
-    second = lines[5]
-    assert "| All better | +37.50 | 100.00 | 0.38 ± 0.1250 | n/a | n/a | n/a | 2 / 0 |" == second
+    # mean Mcf 700 / 700; the extreme resamples (pose 0 or 1 drawn three times, 1/27 > 2.5 % each)
+    # give the interval's ends 50 / 100 and 250 / 200, and the median's -0.25 and 0.5
+    assert first.endswith("| 1 / 2 | 1.00 [0.50, 1.25] | +0.00 [-25.00, +50.00] |")
+    second = lines[5]  # mean Mcf 200 / 300; median of 0.5 and 0.25
+    assert (
+        "| All better | +37.50 | 100.00 | 0.38 ± 0.1250 | n/a | n/a | n/a | 2 / 0 | 0.67 n/a | +37.50 n/a |"
+        == second
+    )
     assert format_table(rows, kind="iii").splitlines()[2].startswith("| Cluster size |")
     with pytest.raises(ValueError, match="unknown table kind"):
         format_table(rows, kind="v")
@@ -102,6 +128,8 @@ def test_write_tables(tmp_path, rows):
         records = list(csv.DictReader(handle))
     assert [r["method"] for r in records] == list(rows)
     assert float(records[0]["TdM"]) == pytest.approx(0.25 / 3)
+    assert float(records[1]["mcf_ratio"]) == pytest.approx(200 / 300)
+    assert float(records[1]["median_dM"]) == pytest.approx(0.375)
     assert math.isnan(float(records[1]["f_mean"]))
     document = json.loads(paths["json"].read_text())
     row = document["rows"]["Multi-policy with clustering"]

@@ -11,8 +11,14 @@ episodes of the maximum contact force (N). Then
   successes / failures. Standard deviations are population ones (``np.std`` default ``ddof=0``);
   statistics of an empty set are NaN.
 
-Beyond the paper, 95% percentile-bootstrap confidence intervals of ``TdM`` and ``TS`` are computed
-by resampling poses with replacement.
+Beyond the paper, two measures that a few poses cannot dominate: ``mcf_ratio``, the mean Mcf of the
+policy over the mean Mcf of free fall (over poses: with the same episodes per pose, the ratio of the
+episode means), and ``median_dM``, the median of ``delta`` over poses. ``TdM`` averages ratios, so
+a soft free fall (hands first, under 2 kN) that the policy turns into 3 kN weighs as much as a
+5 kN fall it halves; the ratio of means weighs every newton alike and the median ignores the tails.
+
+95% percentile-bootstrap confidence intervals of ``TdM``, ``TS``, ``mcf_ratio`` and ``median_dM``
+are computed by resampling poses with replacement (the same resamples for all four).
 """
 
 from __future__ import annotations
@@ -50,6 +56,12 @@ _CSV_FIELDS = (
     "f_std",
     "count_success",
     "count_fail",
+    "mcf_ratio",
+    "mcf_ratio_ci_low",
+    "mcf_ratio_ci_high",
+    "median_dM",
+    "median_dM_ci_low",
+    "median_dM_ci_high",
     "bootstrap",
     "confidence",
     "seed",
@@ -110,6 +122,9 @@ class FallComparison:
         count_success, count_fail: number of successful / failed poses.
         TdM_ci, TS_ci: ``(low, high)`` percentile-bootstrap confidence intervals (NaN if
             ``bootstrap == 0``).
+        mcf_ratio, mcf_ratio_ci: mean policy Mcf over mean free-fall Mcf (over poses; < 1 = less
+            force) and its interval.
+        median_dM, median_dM_ci: median of ``delta`` over poses and its interval.
         bootstrap: number of bootstrap resamples.
         confidence: confidence level of the intervals.
         seed: seed of the bootstrap's ``np.random.default_rng``.
@@ -127,6 +142,10 @@ class FallComparison:
     count_fail: int
     TdM_ci: tuple[float, float]
     TS_ci: tuple[float, float]
+    mcf_ratio: float
+    mcf_ratio_ci: tuple[float, float]
+    median_dM: float
+    median_dM_ci: tuple[float, float]
     bootstrap: int
     confidence: float
     seed: int
@@ -152,6 +171,12 @@ class FallComparison:
             "f_std": self.f_std,
             "count_success": self.count_success,
             "count_fail": self.count_fail,
+            "mcf_ratio": self.mcf_ratio,
+            "mcf_ratio_ci_low": self.mcf_ratio_ci[0],
+            "mcf_ratio_ci_high": self.mcf_ratio_ci[1],
+            "median_dM": self.median_dM,
+            "median_dM_ci_low": self.median_dM_ci[0],
+            "median_dM_ci_high": self.median_dM_ci[1],
             "bootstrap": self.bootstrap,
             "confidence": self.confidence,
             "seed": self.seed,
@@ -219,8 +244,10 @@ def compare_to_free_fall(
         percentiles = [tail, 100.0 - tail]
         tdm_ci = np.percentile(delta[resample].mean(axis=1), percentiles)
         ts_ci = np.percentile(success[resample].mean(axis=1), percentiles)
+        ratio_ci = np.percentile(policy[resample].mean(axis=1) / free[resample].mean(axis=1), percentiles)
+        median_ci = np.percentile(np.median(delta[resample], axis=1), percentiles)
     else:
-        tdm_ci = ts_ci = np.array([math.nan, math.nan])
+        tdm_ci = ts_ci = ratio_ci = median_ci = np.array([math.nan, math.nan])
     return FallComparison(
         delta=delta,
         success=success,
@@ -234,6 +261,10 @@ def compare_to_free_fall(
         count_fail=int((~success).sum()),
         TdM_ci=(float(tdm_ci[0]), float(tdm_ci[1])),
         TS_ci=(float(ts_ci[0]), float(ts_ci[1])),
+        mcf_ratio=float(policy.mean() / free.mean()),
+        mcf_ratio_ci=(float(ratio_ci[0]), float(ratio_ci[1])),
+        median_dM=float(np.median(delta)),
+        median_dM_ci=(float(median_ci[0]), float(median_ci[1])),
         bootstrap=int(bootstrap),
         confidence=float(confidence),
         seed=int(seed),
@@ -265,8 +296,9 @@ def format_table(rows: Mapping[str, FallComparison], kind: str = "iv") -> str:
     """Markdown table in the layout of the paper's Table IV (``kind="iv"``) or III (``kind="iii"``).
 
     Columns: name (method or cluster size) | TΔM (%) | TS (%) | Success (sΔM ± Std) |
-    Failure (fΔM ± Std), then ours: the 95% bootstrap intervals of TΔM and TS (%) and the
-    success/failure pose counts. TΔM and TS are in percent; sΔM and fΔM are fractions of the
+    Failure (fΔM ± Std), then ours: the 95% bootstrap intervals of TΔM and TS (%), the
+    success/failure pose counts, the ratio of mean Mcf with its interval and the median ΔM (%)
+    with its interval. TΔM and TS are in percent; sΔM and fΔM are fractions of the
     free-fall Mcf with the population standard deviation, as in Table IV. A caption line above
     the table states these units.
     """
@@ -280,7 +312,8 @@ def format_table(rows: Mapping[str, FallComparison], kind: str = "iv") -> str:
         "TΔM and TS in percent; sΔM and fΔM as fractions of the free-fall Mcf (mean ± population std, "
         "ddof=0, over successful / failed poses; n/a = no such pose). "
         f"{level}% CIs: percentile bootstrap over poses ({'/'.join(map(str, resamples))} resamples); "
-        "the CI and count columns are not in the paper."
+        "the CI, count, Mcf-ratio (mean policy Mcf / mean free-fall Mcf) and median-ΔM columns are "
+        "not in the paper."
     )
     header = [
         first,
@@ -291,6 +324,8 @@ def format_table(rows: Mapping[str, FallComparison], kind: str = "iv") -> str:
         f"TΔM {level}% CI (%)",
         f"TS {level}% CI (%)",
         "Successes / Failures",
+        f"Mcf ratio [{level}% CI]",
+        f"median ΔM (%) [{level}% CI]",
     ]
     lines = [caption, "", "| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     for name, r in rows.items():
@@ -303,9 +338,17 @@ def format_table(rows: Mapping[str, FallComparison], kind: str = "iv") -> str:
             _percent_interval(r.TdM_ci, signed=True),
             _percent_interval(r.TS_ci, signed=False),
             f"{r.count_success} / {r.count_fail}",
+            _ratio_interval(r.mcf_ratio, r.mcf_ratio_ci),
+            f"{100.0 * r.median_dM:+.2f} {_percent_interval(r.median_dM_ci, signed=True)}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _ratio_interval(value: float, interval: tuple[float, float]) -> str:
+    """``0.79 [0.70, 0.85]``; without an interval ``0.79 n/a``."""
+    ci = "n/a" if math.isnan(interval[0]) else f"[{interval[0]:.2f}, {interval[1]:.2f}]"
+    return f"{value:.2f} {ci}"
 
 
 def _json_number(value: float | int) -> float | int | None:
@@ -320,7 +363,8 @@ def write_tables(
     * ``.md``: :func:`format_table`, then ``note`` (if any) as a paragraph below it.
     * ``.csv``: one row per entry, first column ``method`` (``cluster_size`` for kind ``"iii"``),
       then ``num_poses, TdM, TdM_ci_low, TdM_ci_high, TS, TS_ci_low, TS_ci_high, s_mean, s_std,
-      f_mean, f_std, count_success, count_fail, bootstrap, confidence, seed``; all metrics as
+      f_mean, f_std, count_success, count_fail, mcf_ratio, mcf_ratio_ci_low, mcf_ratio_ci_high,
+      median_dM, median_dM_ci_low, median_dM_ci_high, bootstrap, confidence, seed``; all metrics as
       fractions with full precision, ``nan`` for empty sets.
     * ``.json``: ``{"kind", "units", "rows": {name: {the CSV fields, "delta": [P floats],
       "success": [P bools]}}}``, NaN written as ``null``.
