@@ -56,8 +56,10 @@ def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
             lo, hi = ax.get_xlim()
             assert lo < 0 < last < hi < 1.1 * last + 1, (col, ax.get_xlim())
     assert top[0].get_xlim()[1] < 13 and top[4].get_xlim()[1] > 499  # 12 against 500 iterations
-    member_colors = {tuple(line.get_color()) for line in top[0].get_lines()}
-    assert len(member_colors) == 12
+    member_lines = [line for line in top[0].get_lines() if line.get_gid() != "trend"]
+    assert len({tuple(line.get_color()) for line in member_lines}) == 12
+    trends = [len([line for line in ax.get_lines() if line.get_gid() == "trend"]) for ax in fig.axes]
+    assert trends == [len(g) for _, g in groups] + [0] * len(groups)  # the Mcf row: one per run
     curriculum = [t for t, _ in groups].index("curriculum (scenario switches dotted)")
     for col, ax in enumerate(fig.axes):
         switches = [line for line in ax.get_lines() if line.get_gid() == make_report.SWITCH_GID]

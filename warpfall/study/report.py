@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure, atomic_write_text
+from warpfall.study.convergence import convergence_section, draw_trend, robust_columns
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
     "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
@@ -190,6 +191,8 @@ def curves_figure(runs: Path) -> Figure:
             for run, label, style in group:
                 x, y = scalars(run, tag)
                 ax.plot(x, y, label=label, **style)
+                if row == 0:
+                    draw_trend(ax, x, y)
                 end = max(end, int(x.max()) if len(x) else 0)
                 if run.name == "curriculum":  # its scenario 1 is §IV-D's one-joint task: that curve beside it
                     xr, yr = scalars(runs / "motivating" / "single_j1", tag)
@@ -227,7 +230,9 @@ def curves_figure(runs: Path) -> Figure:
             else:
                 ax.set_xlabel("PPO iteration")
     fig.suptitle(
-        "Training curves: mean over the episodes that ended in each iteration (reward: Table II)", fontsize=11
+        "Training curves: mean over the episodes that ended in each iteration (reward: Table II); "
+        "dashed black: the Mcf trend of the last 50 iterations",
+        fontsize=11,
     )
     return fig
 
@@ -254,10 +259,11 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
             else "?"
         )
         tdm = f"{fmt(100 * r['TdM'])} {tdm_ci(r)}"
+        ratio, median = robust_columns(table, f"single_j{joints}", table.with_name("table_iv_per_pose.csv"))
         rows.append(
             f"| {joints} | {r['num_poses']} x {meta['episodes']} | {its} | {MOTIVATING_ITERATIONS} | "
             f"{tdm} | {paper:+.0f} | {fmt(100 * r['TS'], '.1f')} | "
-            f"{wall_clock_s(run) / 60:.1f} min ({gpu}) |"
+            f"{wall_clock_s(run) / 60:.1f} min ({gpu}) | {ratio} | {median} |"
         )
     if not rows:
         return []
@@ -270,8 +276,9 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         "evaluated on its own poses (the 5 grid poses of its scenario, and all 625).",
         "",
         "| randomised joints | poses x episodes | iterations (ours) | iterations (paper) | TΔM (%) ours "
-        "[95% CI] | TΔM (%) paper | TS (%) ours | GPU time, ours (its share of the simulation) |",
-        "|---:|---|---:|---:|---|---:|---:|---|",
+        "[95% CI] | TΔM (%) paper | TS (%) ours | GPU time, ours (its share of the simulation) | "
+        "Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
+        "|---:|---|---:|---:|---|---:|---:|---|---|---|",
         *rows,
     ]
 
@@ -552,22 +559,24 @@ def main(argv: list[str] | None = None) -> None:
         "## Table IV: every method on the 625 poses",
         "",
         "| Method | TΔM (%) ours | TΔM (%) paper | TS (%) ours | TS (%) paper | sΔM ± std ours | "
-        "sΔM ± std paper | fΔM ± std ours | fΔM ± std paper | TΔM 95% CI ours |",
-        "|---|---:|---:|---:|---:|---|---|---|---|---|",
+        "sΔM ± std paper | fΔM ± std ours | fΔM ± std paper | TΔM 95% CI ours | "
+        "Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
+        "|---|---:|---:|---:|---:|---|---|---|---|---|---|---|",
     ]
     for name, p in PAPER_IV.items():
         r = iv.get(name)
         if r is None:
             lines.append(
                 f"| {name} | not run | {p[0]:+.2f} | | {p[1]:.2f} | | {p[2]:.2f} ± {p[3]:.4f} | | "
-                f"{p[4]:.2f} ± {p[5]:.4f} | |"
+                f"{p[4]:.2f} ± {p[5]:.4f} | | | |"
             )
             continue
+        ratio, median = robust_columns(res / "table_iv.json", name, res / "table_iv_per_pose.csv")
         lines.append(
             f"| {name} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | {fmt(100 * r['TS'], '.2f')} | {p[1]:.2f} | "
             f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.4f')} | {p[2]:.2f} ± {p[3]:.4f} | "
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
-            f"{tdm_ci(r)} |"
+            f"{tdm_ci(r)} | {ratio} | {median} |"
         )
     if iii:
         lines += [
@@ -576,17 +585,19 @@ def main(argv: list[str] | None = None) -> None:
             "",
             "| Cluster size | poses | TΔM (%) ours | TΔM (%) paper | TS (%) ours | "
             "TS paper (a fraction, as printed) | "
-            "sΔM (%) ours | sΔM (%) paper | fΔM (%) ours | fΔM (%) paper |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "sΔM (%) ours | sΔM (%) paper | fΔM (%) ours | fΔM (%) paper | "
+            "Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|",
         ]
         for name, p in PAPER_III.items():
             r = iii.get(name)
             if r is None:
                 continue
+            ratio, median = robust_columns(iii_path, name, res / f"table_iii_{name.lower()}_per_pose.csv")
             lines.append(
                 f"| {name} | {r['num_poses']} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | "
                 f"{fmt(100 * r['TS'], '.1f')} | {p[1]:.2f} | {fmt(100 * r['s_mean'])} | "
-                f"{p[2]:+.2f} | {fmt(100 * r['f_mean'])} | {p[4]:+.2f} |"
+                f"{p[2]:+.2f} | {fmt(100 * r['f_mean'])} | {p[4]:+.2f} | {ratio} | {median} |"
             )
     lines += [
         "",
@@ -620,6 +631,10 @@ def main(argv: list[str] | None = None) -> None:
             f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
             f"{PAPER_DAYS[name]} days |"
         )
+    lines += convergence_section(
+        [(f"{title}: {label}", run) for title, group in curve_groups(args.runs) for run, label, _ in group],
+        scalars,
+    )
     lines += motivating_section(args.runs, res, args.policies)
     lines += noise_bound_section(args.runs, res)
     lines += ablation_section(res)
