@@ -275,3 +275,25 @@ def _flatten(d, prefix=""):
         elif isinstance(v, (torch.Tensor, int, float)):
             out[f"{prefix}{k}"] = v
     return out
+
+
+def test_commands_skip_finished_units_and_resume_started_ones(clusters, tmp_path, capsys):
+    runs = tmp_path / "runs"
+    fake_run(runs, "single", 1300, [9], [1.0])  # started: resumed with the plan's total
+    fake_run(runs, "t3_large", 75, [74], [1.0])  # finished at s = 0.25: skipped
+    fake_policy(runs / "policies" / "table_iii" / "large.pt", 75)
+    argv = ["commands", "--fraction", "0.25", "--clustering", str(clusters), "--runs", str(runs)]
+    assert budget_main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == [
+        "members",
+        "single_cluster_info",
+        "single",
+        "curriculum",
+        "t3_small",
+    ]
+    assert lines[2] == (
+        "single python train.py --resume runs/single --iterations 1300 --save-interval 10 "
+        "--policy-out runs/policies/single.pt"
+    )
+    assert "--mode curriculum --curriculum-max-iterations 300 --iterations 1300" in lines[3]

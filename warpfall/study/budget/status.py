@@ -91,7 +91,11 @@ def run_status(run: PlannedRun, store: Path, policies: Path) -> RunStatus:
         progress = read_progress(folder)
         stored = json.loads((folder / "config.json").read_text())["train_args"]
         note = ""
-        if stored.get("iterations") != run.iterations:
+        if its[-1] + 1 > run.iterations:
+            note = (
+                f"has run {its[-1] + 1} iterations, more than the plan's {run.iterations}: raise --fraction"
+            )
+        elif stored.get("iterations") != run.iterations:
             note = f"stored total {stored.get('iterations')}: continues to {run.iterations}"
         if run.name == "curriculum":
             cmax = int(run.flags[run.flags.index("--curriculum-max-iterations") + 1])
@@ -127,7 +131,7 @@ def bench_rate(bench_json: Path, worlds: int = BENCH_WORLDS) -> float:
 def unit_estimate(statuses: list[RunStatus], bench_s: float) -> tuple[int, float, str]:
     """``(iterations left, seconds per iteration, source)`` of one unit: the rate measured on the
     device (the members: the sum of their shares) where the store has it, else from the bench."""
-    left = max(s.run.iterations - s.reached for s in statuses)
+    left = max(0, *(s.run.iterations - s.reached for s in statuses))
     measured = [s.seconds_per_iteration for s in statuses]
     if all(m is not None for m in measured) and statuses[0].state == "stored":
         return left, float(sum(measured)), "measured"
