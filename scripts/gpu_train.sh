@@ -31,8 +31,8 @@
 #                  $OUT/store_<i>.tar (the latest checkpoint of each unfinished run) and
 #                  $OUT/done.tgz (finished runs): `python -m warpfall.study.budget unpack DIR` here
 #   restore, save: the first and last steps of `study` alone (save: to $OUT)
-#   status       : `bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU): per run done /
-#                  iterations reached / next, the next call's command and the GPU time left
+#   status       : `[FRACTION=<s>] bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU):
+#                  per run done / iterations reached / next, the next call's command, GPU time left
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
 # time limit continues from its checkpoints when run again. DEADLINE=<epoch s> in the environment
 # sends every training SIGINT at that time (it ends the iteration, saves a checkpoint and exits 130),
