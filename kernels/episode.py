@@ -232,9 +232,12 @@ def sample_initial_states(
     ``[tilt_min, tilt_max]`` [rad] towards a uniform azimuth, at rest. The random stream is a
     function of ``(seed, rng_key[world], episode_index[world])`` only (the key defaults to the
     world index): other worlds never change it, and an episode can be replayed in any batch.
-    ``cluster_id`` gets ``cluster_table[pose id]`` of the grid pose nearest to the drawn 4 joints
-    (``grid_values`` ``(4, n)``: equally spaced values, so nearest = inside its midpoint interval),
-    or -1 when the table is empty.
+    Draw order: box, right arm, tilt, then (``symmetric == 0``) the left arm, so that a box whose
+    left arm equals its right gives the same pose and tilt on both paths.
+    ``cluster_id`` gets ``cluster_table[pose id]`` of the grid pose nearest to the drawn right-arm
+    4 joints (``grid_values`` ``(4, n)``: equally spaced values, so nearest = inside its midpoint
+    interval), or -1 when the table is empty. A table of ``n^8`` entries is indexed by the pair
+    ``right id * n^4 + left id`` of the two arms' nearest grid poses (asymmetric poses).
     """
     env_id = wp.tid()
     if not reset_mask[env_id]:
@@ -247,17 +250,18 @@ def sample_initial_states(
     n_act = act_coord.shape[0]
     half = n_act // 2
     base_q = env_id * coords_per_world
-    for i in range(n_act):
-        src = i
-        if symmetric != 0 and i >= half:
-            src = i - half
-        q = float(0.0)
-        if src == i:
-            q = wp.randf(rng, pose_lo[k, i], pose_hi[k, i])
-            target_q[env_id, i] = q
-        else:
-            q = target_q[env_id, src]
-            target_q[env_id, i] = q
+    # the right arm, and its mirror (a copy) when symmetric
+    for i in range(half):
+        q = wp.randf(rng, pose_lo[k, i], pose_hi[k, i])
+        target_q[env_id, i] = q
+        if symmetric != 0:
+            target_q[env_id, half + i] = q
+    # the tilt next, so that it does not depend on ``symmetric``
+    angle = wp.randf(rng, tilt_min, tilt_max)
+    azimuth = wp.randf(rng, 0.0, 2.0 * wp.pi)
+    if symmetric == 0:
+        for i in range(half, n_act):
+            target_q[env_id, i] = wp.randf(rng, pose_lo[k, i], pose_hi[k, i])
     # all coordinates to rest, then the arm pose
     for c in range(coords_per_world):
         joint_q[base_q + c] = 0.0
@@ -269,8 +273,6 @@ def sample_initial_states(
         joint_target_q[base_q + act_coord[i]] = q
 
     # tilt about the ball centre c: p = c + R (p0 - c), orientation R
-    angle = wp.randf(rng, tilt_min, tilt_max)
-    azimuth = wp.randf(rng, 0.0, 2.0 * wp.pi)
     axis = wp.vec3(-wp.sin(azimuth), wp.cos(azimuth), 0.0)
     rot = wp.quat_from_axis_angle(axis, angle)
     centre = wp.vec3(0.0, 0.0, ball_center_z)
@@ -286,11 +288,21 @@ def sample_initial_states(
     joint_q[base_q + 10] = 1.0
 
     cid = int(-1)
-    if cluster_table.shape[0] > 0:
+    n_table = cluster_table.shape[0]
+    if n_table > 0:
         n_val = grid_values.shape[1]
+        n_joint = grid_values.shape[0]
         pose_id = int(0)
-        for j in range(grid_values.shape[0]):
+        for j in range(n_joint):
             pose_id = pose_id * n_val + nearest_grid_index(grid_values, j, target_q[env_id, j])
+        n_pose = int(1)
+        for _j in range(n_joint):
+            n_pose = n_pose * n_val
+        if n_table > n_pose:  # a table of (right, left) grid-pose pairs
+            left_id = int(0)
+            for j in range(n_joint):
+                left_id = left_id * n_val + nearest_grid_index(grid_values, j, target_q[env_id, half + j])
+            pose_id = pose_id * n_pose + left_id
         cid = cluster_table[pose_id]
     cluster_id[env_id] = cid
 

@@ -971,3 +971,41 @@ def test_compute_observations(device):
         close(o, ref, atol=2e-6)
         np.testing.assert_array_equal(o[:, :28], ref[:, :28].astype(np.float32))  # copies are exact
         np.testing.assert_array_equal(o[:, 52:].sum(1), [(0 <= c < K) for c in cid])
+
+
+def test_sample_initial_states_left_arm_is_drawn_after_the_tilt(device):
+    """symmetric=0 draws the right arm, the tilt, then the left arm: with left boxes equal to the
+    right ones, the right arm and the tilt are those of symmetric=1, and exact boxes give the same
+    state bit for bit (an asymmetric pose whose left arm mirrors its right is the grid pose)."""
+    rng = np.random.default_rng(410)
+    s = Sampler(rng)
+    s.lo[:, 7:], s.hi[:, 7:] = s.lo[:, :7], s.hi[:, :7]
+    choice = np.array([0, 1, 2, 0, 1, 2, -1])
+    sym, asym = (s.run(device, symmetric=v, choice=choice) for v in (1, 0))
+    np.testing.assert_array_equal(asym["target_q"][:, :7], sym["target_q"][:, :7])
+    np.testing.assert_array_equal(asym["joint_q"][:, :7], sym["joint_q"][:, :7])  # base pose: the tilt
+    assert np.all(asym["target_q"][:, 7:] != asym["target_q"][:, :7])  # a fresh draw for the left arm
+    k = s.box_of(asym["target_q"][:, 0])
+    assert np.all((asym["target_q"][:, 7:] >= s.lo[k, 7:]) & (asym["target_q"][:, 7:] <= s.hi[k, 7:]))
+    s.hi = s.lo.copy()  # exact boxes
+    sym, asym = (s.run(device, symmetric=v, choice=choice) for v in (1, 0))
+    for name in sym:
+        np.testing.assert_array_equal(asym[name], sym[name], err_msg=name)
+
+
+def test_sample_initial_states_cluster_id_of_arm_pairs(device):
+    """A table of n^8 entries is read at (right arm's grid pose) * n^4 + (left arm's grid pose)."""
+    rng = np.random.default_rng(411)
+    n_grid = 4
+    s = Sampler(rng, nw=40, n_grid=n_grid)
+    s.grid = np.sort(rng.uniform(s.lo[:, :4].min(0), s.hi[:, :4].max(0), (n_grid, 4)).T, axis=1)
+    s.grid = s.grid.astype(np.float32)
+    table = rng.integers(0, 50, n_grid**8).astype(np.int32)
+    g = s.run(device, table=table, choice=rng.integers(0, 3, 40))
+    tq = g["target_q"]
+    right, left = np.zeros(40, np.int64), np.zeros(40, np.int64)
+    for j in range(4):
+        right = right * n_grid + [nearest_ref(s.grid, j, v) for v in tq[:, j]]
+        left = left * n_grid + [nearest_ref(s.grid, j, v) for v in tq[:, 7 + j]]
+    assert np.any(right != left)
+    np.testing.assert_array_equal(g["cluster_id"], table[right * n_grid**4 + left])

@@ -503,12 +503,16 @@ class FallEnv:
     def set_cluster_lookup(self, grid_values: np.ndarray, table: np.ndarray) -> None:
         """Cluster id of each reset pose: ``table[pose id]`` of the nearest grid pose.
 
-        ``grid_values`` ``(4, n)`` [rad] (equally spaced per joint), ``table`` ``(n^4,)`` cluster ids.
+        ``grid_values`` ``(4, n)`` [rad] (equally spaced per joint), ``table`` ``(n^4,)`` cluster ids
+        of the right arm's grid pose, or ``(n^8,)`` ids of the pair ``right id * n^4 + left id`` of
+        the two arms' grid poses (asymmetric poses, :mod:`warpfall.study.clustering.gate`).
         """
         gv = np.asarray(grid_values, np.float32)
         tb = np.asarray(table, np.int32)
-        if gv.ndim != 2 or gv.shape[0] != 4 or tb.shape != (gv.shape[1] ** 4,):
-            raise ValueError(f"grid values (4, n) and table (n^4,) expected; got {gv.shape}, {tb.shape}")
+        if gv.ndim != 2 or gv.shape[0] != 4 or tb.shape not in ((gv.shape[1] ** 4,), (gv.shape[1] ** 8,)):
+            raise ValueError(
+                f"grid values (4, n) and table (n^4,) or (n^8,) expected; got {gv.shape}, {tb.shape}"
+            )
         self._grid_values = wp.array(gv, dtype=wp.float32, device=self.wp_device)
         self._cluster_table = wp.array(tb, dtype=wp.int32, device=self.wp_device)
 
