@@ -3,10 +3,13 @@
 A pose box is a pair ``lo, hi`` of 14-joint poses [rad] in :data:`warpfall.sim.robot.ACTUATED_JOINTS`
 order. The paper's poses are symmetric 4-joint poses (shoulder sagittal, frontal, transversal,
 elbow; the left arm mirrors the right, the wrists at 0): the boxes hold the right arm's values,
-and the environment mirrors them.
+and the environment mirrors them. Beyond the paper, :func:`asymmetric_poses` sets each arm
+on its own (simulated with ``symmetric=False``).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -74,3 +77,70 @@ def cluster_pose_boxes(grid: PoseGrid, pose_ids: np.ndarray) -> tuple[np.ndarray
     """Boxes of one cluster's grid poses, each its midpoint interval (paper §IV-A)."""
     lo, hi = grid_pose_boxes(grid, noise=True)
     return lo[pose_ids], hi[pose_ids]
+
+
+ASYMMETRIC_SEED = 22
+"""Seed of the asymmetric pose set (``np.random.default_rng``), fixed so that the set is one set."""
+
+ASYMMETRIC_SAMPLES = 625
+"""Default size of the asymmetric pose set: as many samples as the symmetric grid has poses."""
+
+
+@dataclass(frozen=True, eq=False)
+class AsymmetricPoses:
+    """Asymmetric arm poses (the paper's future work): each arm at a grid pose of its own.
+
+    Sample ``i`` puts the right arm at grid pose ``right[i]`` and the left arm at grid pose
+    ``left[i]``, both as joint values of the same four joints (the model mirrors the left arm's
+    axes, so equal values on both arms are the symmetric pose, :mod:`warpfall.sim.robot`); wrists
+    at 0. Its stable id is ``i`` (the set is a prefix of one fixed permutation, so sample ``i``
+    is the same for every set size), and ``pair_ids[i] = right[i] * P + left[i]`` names its pose.
+    """
+
+    seed: int
+    right: np.ndarray
+    left: np.ndarray
+    num_grid_poses: int
+
+    @property
+    def num_samples(self) -> int:
+        return int(self.right.size)
+
+    @property
+    def pair_ids(self) -> np.ndarray:
+        """``(N,)`` int64 ``right * P + left`` (P grid poses): the pose of each sample."""
+        return self.right * self.num_grid_poses + self.left
+
+    def arms(self, grid: PoseGrid) -> np.ndarray:
+        """``(N, 8)`` float64 [rad]: the right arm's 4 pose joints, then the left arm's."""
+        return np.concatenate([grid.poses[self.right], grid.poses[self.left]], axis=1)
+
+
+def asymmetric_poses(
+    grid: PoseGrid, n: int = ASYMMETRIC_SAMPLES, seed: int = ASYMMETRIC_SEED
+) -> AsymmetricPoses:
+    """``n`` asymmetric poses: distinct (right, left) pairs of grid poses, drawn uniformly.
+
+    The pairs are the first ``n`` of a permutation of all ``P^2`` pairs by
+    ``np.random.default_rng(seed)``: reproducible, without repeats, and prefix-stable. Each arm
+    takes independent grid levels (not continuous values) so that the set differs from Table IV's
+    poses only in the asymmetry: every arm is a pose of the free-fall study with a measured
+    cluster, and a pair with ``left == right`` is exactly a grid pose (docs/ASYMMETRIC.md).
+    """
+    total = grid.num_poses**2
+    if isinstance(n, bool) or int(n) != n or not 1 <= n <= total:
+        raise ValueError(
+            f"the asymmetric pose set takes 1..{total} samples (distinct pairs of the {grid.num_poses} "
+            f"grid poses), got {n!r}; the default is {ASYMMETRIC_SAMPLES}"
+        )
+    pairs = np.random.default_rng(seed).permutation(total)[: int(n)].astype(np.int64)
+    right, left = np.divmod(pairs, grid.num_poses)
+    return AsymmetricPoses(int(seed), right, left, grid.num_poses)
+
+
+def asymmetric_pose_boxes(grid: PoseGrid, poses: AsymmetricPoses) -> tuple[np.ndarray, np.ndarray]:
+    """One exact box per sample ``(N, 14)``: the right arm's grid pose, the left arm's, wrists at 0."""
+    lo = np.zeros((poses.num_samples, NUM_ACT), np.float32)
+    lo[:, 0:4] = grid.poses[poses.right]
+    lo[:, 7:11] = grid.poses[poses.left]
+    return lo, lo.copy()

@@ -9,7 +9,8 @@
 3. ``file``: :class:`Clustering` binds a sweep to the robot model and pose grid it was computed for,
    maps poses to cluster ids and is stored as JSON (``results/clusters.json``) with
    :meth:`Clustering.save` / :func:`load_clustering`.
-4. ``plots``: :func:`plot_silhouette` and :func:`plot_feature_space` draw the figures.
+4. ``gate``: :func:`cluster_of_arms`, the multi-policy's gate extended to asymmetric poses.
+5. ``plots``: :func:`plot_silhouette` and :func:`plot_feature_space` draw the figures.
 
 The names below are loaded on first use: reading a clustering file needs neither scikit-learn nor
 matplotlib.
@@ -38,6 +39,7 @@ _WHERE = {
         "UnknownClusterError",
         "load_clustering",
     ),
+    "gate": ("cluster_of_arms", "pair_cluster_table", "split_arms"),
     "kmeans": ("DEFAULT_KS", "cluster_poses"),
     "plots": ("cluster_styles", "feature_space_figure", "plot_feature_space", "plot_silhouette"),
 }
