@@ -3,6 +3,7 @@
     python evaluate.py --all-poses                  # Table IV: the policies committed under policies/
     python evaluate.py --all-poses --method mine=runs/single/model_5199.pt
     python evaluate.py --cluster-groups             # Table III: highest-force cluster, k = 4, 12, 52
+    python evaluate.py --asymmetric [N]             # beyond the paper: N asymmetric poses (625)
     python evaluate.py --replot-heatmap results/table_iv_per_pose.csv   # redraw its heatmap, no simulation
 
 Every method runs the 625 grid poses x 20 episodes with deterministic actions and the free-fall
@@ -10,7 +11,9 @@ perturbations (paired seeds). On a machine without CUDA the default is small and
 5th pose, 1 episode, written to ``results/cpu/`` so that the committed GPU tables stay as they
 are. Results go to ``results/`` (``--out``): ``table_iv.{md,csv,json}``, ``table_iv_per_pose.csv``,
 ``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command, commit, device, hashes), and the
-same for ``table_iii``. ``--replot-heatmap`` redraws ``<stem>_delta_heatmap.png`` from a
+same for ``table_iii``. ``--asymmetric`` writes ``table_asym.{md,csv,json}``,
+``table_asym_per_sample.csv`` and ``table_asym.meta.json`` (on the CPU: every 25th sample x 1
+episode, into ``results/cpu/``). ``--replot-heatmap`` redraws ``<stem>_delta_heatmap.png`` from a
 ``<stem>_per_pose.csv`` (after a change to the figure) and updates the heatmap's hash in
 ``<stem>.meta.json``.
 """
@@ -27,11 +30,34 @@ RESULTS = paths.RESULTS
 POLICIES = paths.POLICIES
 
 
+def sample_count(text: str) -> int:
+    """``--asymmetric N``: a positive integer, checked before anything is loaded."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(
+            f"N must be a positive integer (the number of asymmetric samples, default 625), got {text!r}"
+        )
+    return n
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     what = ap.add_mutually_exclusive_group(required=True)
     what.add_argument("--all-poses", action="store_true", help="Table IV: every method on all 625 poses")
     what.add_argument("--cluster-groups", action="store_true", help="Table III: highest-force clusters")
+    what.add_argument(
+        "--asymmetric",
+        type=sample_count,
+        nargs="?",
+        const=625,
+        default=None,
+        metavar="N",
+        help="every method on N asymmetric poses (default 625; each arm at its own grid pose, "
+        "docs/ASYMMETRIC.md); --poses then names sample ids",
+    )
     what.add_argument(
         "--replot-heatmap",
         type=Path,
@@ -49,7 +75,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--policies", type=Path, default=POLICIES, help="folder of committed policies")
     ap.add_argument("--clustering", type=Path, default=RESULTS / "clusters.json")
     ap.add_argument("--episodes", type=int, default=None, help="episodes per pose (20; 1 on the CPU)")
-    ap.add_argument("--poses", type=int, nargs="*", default=None, help="only these pose ids (Table IV)")
+    ap.add_argument(
+        "--poses",
+        type=int,
+        nargs="*",
+        default=None,
+        help="only these pose ids (Table IV; sample ids with --asymmetric)",
+    )
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")

@@ -44,16 +44,19 @@ def start_fixed_episodes(
     episodes: int,
     seed: int,
     on_batch: Callable[[np.ndarray], None] | None = None,
+    boxes: tuple[np.ndarray, np.ndarray] | None = None,
+    symmetric: bool = True,
 ) -> torch.Tensor:
     """Reset world ``w`` of ``env`` to grid pose ``poses[w]`` (exact values) with the random key
     ``poses[w] * episodes + episode_ids[w]``; returns the first observations ``(world_count, num_obs)``.
 
     The key fixes the episode's tilt whatever the batch and whatever acts on the arms, so free fall
     and every method meet the same perturbations. ``on_batch(poses)`` runs before the reset (e.g. to
-    route worlds to the members of a multi-policy).
+    route worlds to the members of a multi-policy). ``boxes`` ``(P, 14)`` replace the grid's
+    (``poses`` then index them, e.g. asymmetric samples with ``symmetric=False``).
     """
-    lo, hi = grid_pose_boxes(grid, noise=False)
-    env.set_pose_boxes(lo, hi, choice=poses.astype(np.int32))
+    lo, hi = grid_pose_boxes(grid, noise=False) if boxes is None else boxes
+    env.set_pose_boxes(lo, hi, choice=poses.astype(np.int32), symmetric=symmetric)
     env.set_rng_keys((poses * episodes + episode_ids).astype(np.int32))
     if on_batch is not None:
         on_batch(poses)
@@ -74,6 +77,8 @@ def run_fixed_episodes(
     cluster_lookup: tuple[np.ndarray, np.ndarray] | None = None,
     on_batch: Callable[[np.ndarray], None] | None = None,
     end_rule: str = MEASURE_END_RULE,
+    boxes: tuple[np.ndarray, np.ndarray] | None = None,
+    symmetric: bool = True,
 ) -> dict[str, np.ndarray]:
     """Run ``episodes`` episodes of each grid pose in ``pose_ids`` and return their statistics.
 
@@ -88,7 +93,8 @@ def run_fixed_episodes(
     An ``env`` of ``batch_worlds`` worlds may be passed to reuse its compiled kernels and graph.
     ``cluster_lookup`` ``(grid values, labels)`` fills the one-hot cluster id of the observation
     (``cfg.num_clusters`` > 0); ``on_batch(pose_ids)`` is called before each batch with the pose of
-    every world (e.g. to route worlds to the members of a multi-policy).
+    every world (e.g. to route worlds to the members of a multi-policy). ``boxes`` and
+    ``symmetric``: see :func:`start_fixed_episodes` (``pose_ids`` then index the boxes).
     """
     pose_ids = np.asarray(pose_ids, np.int64)
     if episodes <= 0:
@@ -110,7 +116,9 @@ def run_fixed_episodes(
         # the last batch is padded with copies of its first pair; their results are dropped
         idx = np.concatenate([np.arange(start, stop), np.full(batch - n, start)])
         poses_b = pairs_pose[idx]
-        obs = start_fixed_episodes(env, grid, poses_b, pairs_ep[idx], episodes, cfg.seed, on_batch)
+        obs = start_fixed_episodes(
+            env, grid, poses_b, pairs_ep[idx], episodes, cfg.seed, on_batch, boxes, symmetric
+        )
         pose_t = torch.as_tensor(poses_b, device=env.device)
         finished = torch.zeros(batch, dtype=torch.bool, device=env.device)
         stats = torch.zeros(batch, len(EPISODE_STATS), device=env.device)

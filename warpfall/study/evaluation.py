@@ -54,6 +54,8 @@ class Method:
     num_clusters: int = 0  # one-hot size the actor expects (0: none)
     on_batch: Callable[[np.ndarray], None] | None = None
     sources: list[str] = field(default_factory=list)
+    route: Callable[[np.ndarray], None] | None = None  # a multi-policy: cluster id per world -> members
+    route_k: int = 0  # the clustering k that ``route`` takes
 
 
 def single_method(name: str, path: Path, device: str, clustering: Clustering | None) -> Method:
@@ -73,7 +75,8 @@ def single_method(name: str, path: Path, device: str, clustering: Clustering | N
 def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -> Method:
     """The multi-policy set in ``folder`` (``manifest.json``: k and one actor file per cluster)."""
     manifest, files = read_manifest(folder)
-    labels = clustering.result(int(manifest["k"])).labels
+    k = int(manifest["k"])
+    labels = clustering.result(k).labels
     actors = [load_actor(f, device, num_obs=NUM_BASE_OBS)[0] for f in files]
     net = MultiPolicy(actors).to(device)
     return Method(
@@ -81,6 +84,8 @@ def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -
         lambda obs, pose: net(obs),
         on_batch=lambda poses: net.route(labels[poses]),
         sources=[str(f) for f in files],
+        route=net.route,
+        route_k=k,
     )
 
 

@@ -1,5 +1,6 @@
 """The work of ``evaluate.py``: Table IV (every method on the pose grid), Table III (the
-highest-force clusters) and heatmap replots, for parsed command-line arguments."""
+highest-force clusters), the asymmetric-pose table and heatmap replots, for parsed command-line
+arguments."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ from warpfall.sim import robot
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import resolve_device
 from warpfall.sim.poses import PoseError
-from warpfall.sim.scenarios import pose_grid
+from warpfall.sim.scenarios import asymmetric_poses, pose_grid
+from warpfall.study.asymmetric import CPU_EVERY, STEM, evaluate_asymmetric, write_asymmetric_outputs
 from warpfall.study.clustering import ClusteringFileError, load_clustering
 from warpfall.study.evaluation import (
     PAPER_METHODS,
@@ -61,6 +63,42 @@ def table_iv_methods(args, device, clustering) -> list[Method]:
     return out
 
 
+def run_asymmetric(args, asym, small, episodes, cfg, device, grid, clustering, batch, t0) -> dict:
+    """``--asymmetric``: every method on the asymmetric pose set; returns the table rows."""
+    n = asym.num_samples
+    if args.poses is not None:
+        ids = np.asarray(args.poses, np.int64)
+    else:
+        ids = np.arange(0, n, CPU_EVERY if small else 1)
+    if ids.size == 0 or ids.min() < 0 or ids.max() >= n:
+        raise PoseError(f"--poses with --asymmetric {n} must be sample ids in [0, {n - 1}]")
+    methods = table_iv_methods(args, device, clustering)
+    result = evaluate_asymmetric(
+        methods, grid, asym, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
+    )
+    k = next((m.route_k for m in methods if m.route is not None), clustering.chosen_sizes["medium"])
+    meta = provenance(
+        device,
+        episodes=episodes,
+        seed=args.seed,
+        poses=int(ids.size),
+        asymmetric={"samples": n, "seed": asym.seed, "evaluated": int(ids.size), "gate_k": k},
+        cpu_default=f"every {CPU_EVERY}th sample x 1 episode" if small else None,
+        wall_s=round(time.perf_counter() - t0, 1),
+        model_id=robot.model_id(),
+    )
+    write_asymmetric_outputs(args.out, grid, clustering, k, result, meta)
+    warn_faults(result)
+    rows = {name: r["comparison"] for name, r in result["methods"].items()}
+    print(format_table(rows, kind="iv"))
+    print(
+        f"evaluate: wrote {args.out / STEM}.{{md,csv,json,meta.json}} and {STEM}_per_sample.csv "
+        f"in {args.out} ({ids.size} of {n} asymmetric samples x {episodes} episodes)",
+        file=sys.stderr,
+    )
+    return rows
+
+
 def warn_faults(result: dict) -> None:
     """Episodes the simulator lost (non-finite state), on stderr; they are also in the meta file."""
     note = fault_note(result)
@@ -69,13 +107,17 @@ def warn_faults(result: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """``evaluate.py``'s work for parsed ``args``: Table IV, Table III or a heatmap replot; 2 on bad input."""
+    """``evaluate.py``'s work for parsed ``args``: Table IV, Table III, the asymmetric table or a heatmap
+    replot; 2 on bad input."""
     try:
         if args.replot_heatmap:
             grid, commit = pose_grid(), git_commit()  # before the first figure changes the checkout
             for csv in args.replot_heatmap:
                 print(f"evaluate: wrote {replot_delta_heatmap(csv, grid, commit)}", file=sys.stderr)
             return 0
+        asym = None
+        if args.asymmetric is not None:  # the set first: a bad N is refused before any work
+            asym = asymmetric_poses(pose_grid(), args.asymmetric)
         device = resolve_device(args.device)
         cpu = device == "cpu"
         episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
@@ -83,9 +125,14 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         small = cpu and args.episodes is None and args.poses is None
         if small:
+            what, full = (
+                (f"every {CPU_EVERY}th sample", f"{asym.num_samples} samples")
+                if asym is not None
+                else ("every 5th pose", "625 poses")
+            )
             print(
-                "no CUDA device: a small CPU evaluation, every 5th pose x 1 episode, into results/cpu/ "
-                "(the paper: 625 poses x 20 episodes; pass --episodes and --poses to insist)",
+                f"no CUDA device: a small CPU evaluation, {what} x 1 episode, into results/cpu/ "
+                f"(the full table: {full} x 20 episodes; pass --episodes and --poses to insist)",
                 file=sys.stderr,
             )
         if args.out is None:
@@ -104,7 +151,9 @@ def run(args: argparse.Namespace) -> int:
         cfg = EnvConfig(seed=args.seed)
         t0 = time.perf_counter()
         rows = {}
-        if args.all_poses:
+        if asym is not None:
+            rows = run_asymmetric(args, asym, small, episodes, cfg, device, grid, clustering, batch, t0)
+        elif args.all_poses:
             if args.poses is not None:
                 ids = np.asarray(args.poses, np.int64)
             else:

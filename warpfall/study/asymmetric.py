@@ -1,0 +1,193 @@
+"""Asymmetric poses (the paper's future work): every method against free fall on poses whose two
+arms are set independently, with Table IV's paired protocol (docs/ASYMMETRIC.md).
+
+Sample ``i`` of :func:`warpfall.sim.scenarios.asymmetric_poses` is simulated with
+``symmetric=False`` (each arm at its own grid pose), ``episodes`` episodes keyed
+``i * episodes + e`` as the grid poses are, so that free fall and every method meet the same
+tilts. The multi-policy routes each sample by :func:`warpfall.study.clustering.gate.cluster_of_arms`
+and the single policy with cluster information observes the same gate's cluster.
+``evaluate.py --asymmetric [N]`` writes ``table_asym.{md,csv,json}``, ``table_asym_per_sample.csv``
+and ``table_asym.meta.json`` (last, with the outputs' hashes).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from warpfall.io import atomic_write_text, file_sha256
+from warpfall.sim.config import EnvConfig
+from warpfall.sim.env import FallEnv
+from warpfall.sim.poses import PoseGrid
+from warpfall.sim.scenarios import AsymmetricPoses, asymmetric_pose_boxes
+from warpfall.study.clustering import Clustering
+from warpfall.study.clustering.gate import cluster_of_arms, pair_cluster_table
+from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
+from warpfall.study.evaluation import Method, fault_note
+from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
+
+STEM = "table_asym"
+"""File stem of the asymmetric table and its companions."""
+
+CPU_EVERY = 25
+"""The CPU default evaluates every 25th sample (25 of the 625), one episode each."""
+
+
+def evaluate_asymmetric(
+    methods: list[Method],
+    grid: PoseGrid,
+    poses: AsymmetricPoses,
+    sample_ids: np.ndarray,
+    episodes: int,
+    cfg: EnvConfig,
+    device: str,
+    clustering: Clustering,
+    batch_worlds: int,
+    progress: bool = True,
+) -> dict:
+    """Free fall and every method on samples ``sample_ids`` x ``episodes``: per-sample mean Mcf [N]
+    and the comparisons (:func:`compare_to_free_fall`), in the layout of ``evaluate_methods``."""
+    sample_ids = np.asarray(sample_ids, np.int64)
+    boxes = asymmetric_pose_boxes(grid, poses)
+    batch = min(batch_worlds, len(sample_ids) * episodes)
+    envs: dict[int, FallEnv] = {}
+
+    def run(method_cfg: EnvConfig, act, desc: str, **kw) -> dict:
+        n = method_cfg.num_clusters
+        if n not in envs:
+            envs[n] = FallEnv(measure_config(method_cfg, batch), device=device)
+        env = envs[n]
+        return run_fixed_episodes(
+            grid,
+            sample_ids,
+            episodes,
+            method_cfg,
+            device,
+            act,
+            batch_worlds,
+            progress,
+            desc,
+            env,
+            **kw,
+            boxes=boxes,
+            symmetric=False,
+        )
+
+    def means(name: str, ep: dict) -> tuple[np.ndarray, list]:
+        kept, faults = drop_faulted(ep, sample_ids, name)
+        mean = pose_mean_mcf(kept["pose_id"], kept["mcf"], poses.num_samples, allow_missing=True)
+        return mean[sample_ids], faults
+
+    arms = poses.arms(grid)
+    free = run(cfg, None, "free fall")
+    free_mean, free_faults = means("free fall", free)
+    out = {
+        "pose_ids": sample_ids,
+        "poses": poses,
+        "free_fall": free_mean,
+        "free_episodes": free,
+        "methods": {},
+        "faults": {"free fall": free_faults},
+    }
+    for m in methods:
+        lookup, on_batch = None, m.on_batch
+        if m.num_clusters:  # the one-hot cluster id of the observation: the gate's, by grid-pose pair
+            lookup = (grid.values, pair_cluster_table(clustering, m.num_clusters))
+        if m.route is not None:
+            gated = cluster_of_arms(clustering, arms, m.route_k)
+            on_batch = lambda ids, route=m.route, gated=gated: route(gated[ids])  # noqa: E731
+        elif m.on_batch is not None:
+            raise ValueError(f"method {m.name!r} routes by grid pose id and cannot take asymmetric poses")
+        ep = run(
+            replace(cfg, num_clusters=m.num_clusters), m.act, m.name, cluster_lookup=lookup, on_batch=on_batch
+        )
+        mean, out["faults"][m.name] = means(m.name, ep)
+        out["methods"][m.name] = {
+            "pose_mcf": mean,
+            "episodes": ep,
+            "comparison": compare_to_free_fall(free_mean, mean, seed=cfg.seed),
+            "sources": m.sources,
+        }
+    return out
+
+
+def write_per_sample_csv(path: Path, grid: PoseGrid, clustering: Clustering, k: int, result: dict) -> Path:
+    """One row per sample: its ids, both arms' grid poses and joint values [rad], each arm's cluster
+    and the gate's (``k`` clusters), free-fall and per-method mean Mcf [N], ΔM and success."""
+    poses: AsymmetricPoses = result["poses"]
+    ids = result["pose_ids"]
+    arms = poses.arms(grid)[ids]
+    c_right = clustering.cluster_of(arms[:, :4], k)
+    c_left = clustering.cluster_of(arms[:, 4:], k)
+    c_gate = cluster_of_arms(clustering, arms, k)
+    names = list(result["methods"])
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(
+        [
+            "sample_id",
+            "pair_id",
+            "right_pose_id",
+            "left_pose_id",
+            *(f"q_right_{n}" for n in grid.joint_names),
+            *(f"q_left_{n}" for n in grid.joint_names),
+            f"cluster_right_k{k}",
+            f"cluster_left_k{k}",
+            f"cluster_gate_k{k}",
+            "mcf_free_fall",
+            *(c for n in names for c in (f"mcf[{n}]", f"delta[{n}]", f"success[{n}]")),
+        ]
+    )
+    for row, s in enumerate(ids):
+        cells = [
+            int(s),
+            int(poses.pair_ids[s]),
+            int(poses.right[s]),
+            int(poses.left[s]),
+            *(repr(float(q)) for q in arms[row]),
+            int(c_right[row]),
+            int(c_left[row]),
+            int(c_gate[row]),
+            repr(float(result["free_fall"][row])),
+        ]
+        for n in names:
+            r = result["methods"][n]
+            c: FallComparison = r["comparison"]
+            cells += [repr(float(r["pose_mcf"][row])), repr(float(c.delta[row])), int(c.success[row])]
+        w.writerow(cells)
+    return atomic_write_text(path, buf.getvalue())
+
+
+def write_asymmetric_outputs(
+    out_dir: Path, grid: PoseGrid, clustering: Clustering, k: int, result: dict, extra: dict
+) -> dict:
+    """``table_asym.{md,csv,json}``, the per-sample CSV, then the meta file with their hashes."""
+    rows = {name: r["comparison"] for name, r in result["methods"].items()}
+    poses: AsymmetricPoses = result["poses"]
+    n = len(result["pose_ids"])
+    note = (
+        f"Asymmetric poses: {n} of the {poses.num_samples} samples of the set (seed {poses.seed}), each "
+        "arm at its own grid pose; the multi-policy's gate takes the harder of the two arms' clusters "
+        "(docs/ASYMMETRIC.md). Rows are samples, not grid poses."
+    )
+    faults = fault_note(result)
+    if faults:
+        note += f"\n\nSimulation faults:\n{faults}"
+    paths = {key: str(v) for key, v in write_tables(rows, out_dir / STEM, kind="iv", note=note).items()}
+    paths["per_sample"] = str(
+        write_per_sample_csv(out_dir / f"{STEM}_per_sample.csv", grid, clustering, k, result)
+    )
+    meta = {
+        **extra,
+        "outputs": paths,
+        "sha256": {key: file_sha256(Path(v)) for key, v in paths.items()},
+        "sources": {name: r["sources"] for name, r in result["methods"].items()},
+        "faults": {name: {"count": len(f), "pose_episode": f} for name, f in result["faults"].items()},
+    }
+    atomic_write_text(out_dir / f"{STEM}.meta.json", json.dumps(meta, indent=2) + "\n")
+    return paths
