@@ -22,9 +22,11 @@ from warpfall.sim.scenarios import (
 )
 from warpfall.study.clustering import Clustering, load_clustering
 from warpfall.study.clustering.file import ClusterSweep, KMeansResult
-from warpfall.study.clustering.gate import cluster_of_arms, pair_cluster_table
+from warpfall.study.clustering.gate import cluster_of_arms, gate_arm, pair_cluster_table
 from warpfall.study.episodes import measure_config, run_fixed_episodes
 from warpfall.study.evaluation import outputs_complete
+from warpfall.study.metrics import compare_to_free_fall, write_tables
+from warpfall.study.report_asym import asymmetric_section
 
 GRID = pose_grid()
 _spec = importlib.util.spec_from_file_location("evaluate", paths.ROOT / "evaluate.py")
@@ -130,6 +132,11 @@ def test_gate_takes_the_harder_arm_hand_worked():
     off = poses + 1e-3 * np.sign(centre - poses)
     assert np.count_nonzero(off != poses) > 20
     np.testing.assert_array_equal(cluster_of_arms(c, off, 3), want)
+    # the gated arm's 4 joints give the gated cluster on the symmetric path (the deployable file's gate)
+    arm = gate_arm(c, poses, 3)
+    np.testing.assert_array_equal(arm[[0, 3]], poses[[0, 3], 4:])  # the left arm's cluster won
+    np.testing.assert_array_equal(arm[[1, 2, 4]], poses[[1, 2, 4], :4])
+    np.testing.assert_array_equal(c.cluster_of(arm, 3), want)
     # a tie of forces (k = 2: 1500 N each) keeps the right arm's cluster
     np.testing.assert_array_equal(cluster_of_arms(c, poses[[0, 2]], 2), [0, 1])
     with pytest.raises(PoseError, match=r"\(8,\)"):
@@ -195,3 +202,19 @@ def test_cli_refuses_a_non_positive_count_at_once(capsys):
     with pytest.raises(SystemExit) as exc:
         evaluate.parse_args(["--asymmetric", "0"])
     assert exc.value.code == 2 and "N must be a positive integer" in capsys.readouterr().err
+
+
+def test_report_puts_the_asymmetric_table_beside_table_iv(tmp_path):
+    assert asymmetric_section(tmp_path, {}) == []  # no table_asym.json: no section
+    # two samples: ΔM = (1000 - 900) / 1000 = +10 % and (2000 - 2200) / 2000 = -10 %: TΔM 0, TS 50 %
+    rows = {"Multi-policy with clustering": compare_to_free_fall([1000.0, 2000.0], [900.0, 2200.0])}
+    write_tables(rows, tmp_path / "table_asym")
+    meta = {"command": "python evaluate.py --asymmetric", "commit": "abc", "device_name": "CPU (x)"}
+    meta |= {"poses": 2, "episodes": 1, "cpu_default": "every 25th sample x 1 episode"}
+    meta["asymmetric"] = {"samples": 26, "seed": 22, "evaluated": 2, "gate_k": 12}
+    (tmp_path / "table_asym.meta.json").write_text(json.dumps(meta))
+    iv = {"Multi-policy with clustering": {"TdM": -0.027, "TS": 0.5}}
+    text = "\n".join(asymmetric_section(tmp_path, iv))
+    assert "2 of the 26 samples" in text and "(the CPU default: every 25th sample x 1 episode)" in text
+    assert "| Multi-policy with clustering | +0.00 | [" in text and "| 50.00 | [" in text
+    assert text.rstrip().endswith("| -2.70 | 50.00 |")

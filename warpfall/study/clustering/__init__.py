@@ -39,7 +39,7 @@ _WHERE = {
         "UnknownClusterError",
         "load_clustering",
     ),
-    "gate": ("cluster_of_arms", "pair_cluster_table", "split_arms"),
+    "gate": ("cluster_of_arms", "gate_arm", "pair_cluster_table", "split_arms"),
     "kmeans": ("DEFAULT_KS", "cluster_poses"),
     "plots": ("cluster_styles", "feature_space_figure", "plot_feature_space", "plot_silhouette"),
 }

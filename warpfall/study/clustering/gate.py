@@ -62,6 +62,16 @@ def cluster_of_arms(clustering: Clustering, pose: np.ndarray, k: int) -> int | n
     return int(c) if c.ndim == 0 else c
 
 
+def gate_arm(clustering: Clustering, pose: np.ndarray, k: int) -> np.ndarray:
+    """The 4 joints [rad] of the arm whose cluster :func:`cluster_of_arms` keeps, ``(4,)`` or
+    ``(N, 4)``: a 4-joint pose for the symmetric path's gate (e.g. ``policies/multi_deployed.onnx``)
+    that routes to the gated cluster."""
+    right, left = split_arms(pose)
+    c_right, c_left = clustering.cluster_of(right, k), clustering.cluster_of(left, k)
+    keep_left = harder_cluster(clustering, k, c_right, c_left) != np.asarray(c_right)
+    return np.where(np.asarray(keep_left)[..., None], left, right)
+
+
 def pair_cluster_table(clustering: Clustering, k: int) -> np.ndarray:
     """``(P^2,)`` int32 gate cluster of every (right, left) pair of grid poses, at index
     ``right id * P + left id``: the table of :meth:`FallEnv.set_cluster_lookup` for asymmetric poses."""
