@@ -2,9 +2,10 @@
 
     python scripts/make_report.py [--runs runs] [--results results] [--policies policies]
 
-Reads the evaluation tables written by ``evaluate.py`` (``table_iv.json``, ``table_iii.json`` and
-their ``.meta.json``), the training runs' ``config.json`` and TensorBoard events under ``--runs``,
-and puts our numbers beside the paper's (Tables III and IV of Buzzetti et al., quoted below).
+Reads the evaluation tables written by ``evaluate.py`` (``table_iv.json``, ``table_iii.json``,
+``table_asym.json`` where present, and their ``.meta.json``), the training runs' ``config.json``
+and TensorBoard events under ``--runs``, and puts our numbers beside the paper's (Tables III and
+IV of Buzzetti et al., quoted below).
 ``results/REPORT_notes.md``, the hand-written discussion, is appended when it exists.
 """
 
@@ -20,6 +21,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure, atomic_write_text
+from warpfall.study.report_asym import asymmetric_section
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
     "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
@@ -569,6 +571,7 @@ def main(argv: list[str] | None = None) -> None:
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
             f"{tdm_ci(r)} |"
         )
+    lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
     if iii:
         lines += [
             "",
