@@ -2,9 +2,10 @@
 
     python scripts/make_report.py [--runs runs] [--results results] [--policies policies]
 
-Reads the evaluation tables written by ``evaluate.py`` (``table_iv.json``, ``table_iii.json`` and
-their ``.meta.json``), the training runs' ``config.json`` and TensorBoard events under ``--runs``,
-and puts our numbers beside the paper's (Tables III and IV of Buzzetti et al., quoted below).
+Reads the evaluation tables written by ``evaluate.py`` (``table_iv.json``, ``table_iii.json``,
+``table_asym.json`` where present, and their ``.meta.json``), the training runs' ``config.json``
+and TensorBoard events under ``--runs``, and puts our numbers beside the paper's (Tables III and
+IV of Buzzetti et al., quoted below).
 ``results/REPORT_notes.md``, the hand-written discussion, is appended when it exists.
 """
 
@@ -21,6 +22,7 @@ from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.study.convergence import convergence_section, draw_trend, robust_columns
+from warpfall.study.report_asym import asymmetric_section
 from warpfall.study.report_learning import end_rule_section, oracle_section
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
@@ -579,6 +581,7 @@ def main(argv: list[str] | None = None) -> None:
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
             f"{tdm_ci(r)} | {ratio} | {median} |"
         )
+    lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
     if iii:
         lines += [
             "",
