@@ -21,6 +21,24 @@ LEGACY_ENV_DEFAULTS = {"end_rule": "rest", "reward_mode": "end", "bootstrap_time
 """EnvConfig keys added after runs were first saved, with the values that reproduce such runs."""
 WORLD_OPTIONS = ("end_rule", "reward_mode", "bootstrap_time_limit")
 """EnvConfig settings that may differ between the worlds of one simulation (FallEnv.set_block_options)."""
+MAX_TILT_DEG = 45.0
+NOISY_OBS = 38
+"""Observation entries that :attr:`EnvConfig.obs_noise_std` perturbs: joints, base orientation and twist
+(not the previous action, which the policy knows, nor the cluster one-hot)."""
+
+# knob -> (lowest accepted value, highest accepted value, unit, what the default stands for)
+PERTURBATIONS = {
+    "mass_scale": (0.1, 10.0, "1", "1.0: the model's masses"),
+    "contact_timeconst": (None, 1.0, "s", "None: the model's 0.02 s"),
+    "contact_dampratio": (0.05, 10.0, "1", "None: the model's 1.0"),
+    "friction": (0.0, 10.0, "1", "None: the model's 1.0"),
+    "ball_damping": (0.0, 1e4, "N m s/rad", "None: the model's 0.05"),
+    "action_latency": (0, 1, "control steps", "0: none"),
+    "push_speed": (0.0, 5.0, "m/s", "0.0: at rest"),
+}
+"""Per-episode perturbations of :class:`EnvConfig`: a number is fixed, a ``(low, high)`` pair is drawn
+uniformly per episode (``action_latency``: an integer in ``[low, high]``). The lowest contact time
+constant is ``2 * physics_dt`` (MuJoCo's safe minimum, below which it would clamp silently)."""
 
 
 @dataclass
@@ -71,19 +89,90 @@ class EnvConfig:
     # 0.1 m gave ~76 contact records per world and substep instead of ~3 (docs/SPEED.md).
     contact_gap: float = 0.0
     # [N m s/rad] damping of the ball's spherical joint: how strongly the back-driven wheels couple
-    # ball and body in a fall. None keeps the model's 0.05, a nearly free ball (docs/ROBOT.md)
-    ball_damping: float | None = None
+    # ball and body in a fall. None keeps the model's 0.05, a nearly free ball (docs/ROBOT.md).
+    # A (low, high) pair draws it per episode and world (see PERTURBATIONS below)
+    ball_damping: float | tuple[float, float] | None = None
+    # --- perturbations of the model and of the episode (issue #22; PERTURBATIONS). Each takes a
+    # number (fixed) or a (low, high) pair drawn uniformly per episode, from the episode's own seeded
+    # stream (seed, rng key, episode index), apart from the pose and tilt stream. Unset, the physics
+    # is the model's, bit for bit.
+    # [1] factor on each body's mass and inertia (a density change); a pair: each body its own draw
+    mass_scale: float | tuple[float, float] = 1.0
+    # [s] MuJoCo solref time constant of every contact (ground and self-collisions); None: 0.02 s
+    contact_timeconst: float | tuple[float, float] | None = None
+    # [1] MuJoCo solref damping ratio of every contact; None: the model's 1.0 (critical)
+    contact_dampratio: float | tuple[float, float] | None = None
+    # [1] sliding friction coefficient of every shape, the ground included; None: the model's 1.0
+    friction: float | tuple[float, float] | None = None
+    # [control steps] 1: the action applied in step t is the policy's action of step t-1 (an
+    # episode's first step holds the targets); the observed previous action is the applied one
+    action_latency: int | tuple[int, int] = 0
+    # std of zero-mean Gaussian noise added to observation entries 0..37 each control step, in each
+    # entry's unit (rad, rad/s, quaternion, m/s, rad/s); fixed, drawn per world, episode and step
+    obs_noise_std: float = 0.0
+    # [m/s] initial horizontal speed of the whole robot (a push), towards a uniform random azimuth
+    push_speed: float | tuple[float, float] = 0.0
     model_path: Path = field(default_factory=lambda: paths.USD_PATH)
 
     def __post_init__(self) -> None:
-        if self.ball_damping is not None and not self.ball_damping >= 0.0:
+        if self.ball_damping is not None and not isinstance(self.ball_damping, (list, tuple)):
+            if not self.ball_damping >= 0.0:
+                raise ValueError(
+                    f"ball_damping={self.ball_damping!r} must be >= 0 [N m s/rad] (None: the model's)"
+                )
+        for name in (*PERTURBATIONS, "tilt_deg"):
+            value = getattr(self, name)
+            if isinstance(value, list):  # a config read back from JSON
+                setattr(self, name, tuple(value))
+        for name in PERTURBATIONS:
+            self.perturbation_range(name)  # validates
+        if not (isinstance(self.obs_noise_std, (int, float)) and 0.0 <= self.obs_noise_std < 10.0):
+            raise ValueError(f"obs_noise_std={self.obs_noise_std!r} must be a number in [0, 10) (0: none)")
+        t = self.tilt_deg
+        if not (len(t) == 2 and 0.0 <= t[0] <= t[1] <= MAX_TILT_DEG):
             raise ValueError(
-                f"ball_damping={self.ball_damping!r} must be >= 0 [N m s/rad] (None: the model's)"
+                f"tilt_deg={t!r} must be (low, high) degrees with 0 <= low <= high <= {MAX_TILT_DEG}"
             )
         if self.end_rule not in END_RULES:
             raise ValueError(f"end_rule={self.end_rule!r} is not one of {tuple(END_RULES)}")
         if self.reward_mode not in REWARD_MODES:
             raise ValueError(f"reward_mode={self.reward_mode!r} is not one of {REWARD_MODES}")
+
+    def perturbation_range(self, name: str) -> tuple[float, float] | None:
+        """``(low, high)`` of perturbation ``name`` (:data:`PERTURBATIONS`; equal for a fixed value), or
+        ``None`` where it keeps the model's value; a ValueError names a value out of range."""
+        lowest, highest, unit, default = PERTURBATIONS[name]
+        if name == "contact_timeconst":
+            lowest = 2.0 * self.physics_dt
+        value = getattr(self, name)
+        if value is None:
+            if name not in ("contact_timeconst", "contact_dampratio", "friction", "ball_damping"):
+                raise ValueError(f"{name}=None is not accepted; give a number ({default})")
+            return None
+        pair = tuple(value) if isinstance(value, (list, tuple)) else (value, value)
+        ok = len(pair) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair)
+        if ok and name == "action_latency":
+            ok = all(float(v).is_integer() for v in pair)
+        if not ok or not lowest <= pair[0] <= pair[1] <= highest:
+            raise ValueError(
+                f"{name}={value!r} must be a number or a (low, high) pair with {lowest:g} <= low <= high "
+                f"<= {highest:g} [{unit}] ({default})"
+            )
+        return float(pair[0]), float(pair[1])
+
+    def perturbed(self) -> list[str]:
+        """Names of the perturbations that differ from the model (empty: the default physics)."""
+        out = [n for n in PERTURBATIONS if n != "ball_damping" and self._is_set(n)]
+        if isinstance(self.ball_damping, tuple):
+            out.append("ball_damping")
+        if self.obs_noise_std > 0.0:
+            out.append("obs_noise_std")
+        return out
+
+    def _is_set(self, name: str) -> bool:
+        r = self.perturbation_range(name)
+        neutral = {"mass_scale": 1.0, "action_latency": 0.0, "push_speed": 0.0}
+        return r is not None and (name not in neutral or r != (neutral[name], neutral[name]))
 
     @property
     def control_dt(self) -> float:
