@@ -11,6 +11,7 @@
     python train.py --mode single --max-learning-rate 1e-3   # cap the adaptive KL schedule's lr
     python train.py --mode single --variant legacy   # the learning settings before the fixes
     python train.py --motivating --variants legacy default --run-dir runs/ablation   # side by side
+    python train.py --mode single --randomize robust # perturbations drawn per episode (issue #22)
     python train.py --resume runs/single             # continue a run with its stored config
 
 Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
@@ -35,6 +36,7 @@ import sys
 from pathlib import Path
 
 from warpfall.study import training
+from warpfall.study.randomize import PRESETS
 from warpfall.study.variants import VARIANTS
 
 
@@ -135,6 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="cap of the adaptive KL schedule's "
         f"Adam learning rate (default {d.max_learning_rate:g}, rsl_rl's; at least the initial "
         "1e-3)",
+    )
+    ap.add_argument(
+        "--randomize",
+        metavar="SPEC",
+        help="draw perturbations per episode (warpfall/study/randomize.py): a preset "
+        f"({', '.join(PRESETS)}) or name=value / name=low:high, comma-separated, e.g. "
+        "mass_scale=0.9:1.1,friction=0.5:1.5,action_latency=0:1 (stored in the run's config)",
     )
     ap.add_argument(
         "--variant",

@@ -13,6 +13,7 @@ from tqdm import tqdm
 from warpfall import paths
 from warpfall.ppo.config import PPOConfig
 from warpfall.study.clustering.file import DEFAULT_CHOSEN_SIZES
+from warpfall.study.randomize import parse_randomize, randomize_suffix
 from warpfall.study.variants import DEFAULT as DEFAULT_VARIANT
 from warpfall.study.variants import check_variant
 
@@ -106,6 +107,8 @@ class TrainArgs:
     variant: str = DEFAULT_VARIANT  # learning settings (warpfall/study/variants.py)
     variants: tuple[str, ...] | None = None  # --motivating: train each of these variants side by side
     max_learning_rate: float = PPOConfig.max_learning_rate  # cap of the adaptive KL schedule
+    # perturbations drawn per episode (warpfall/study/randomize.py): a preset name or a knob list
+    randomize: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("run_dir", "clustering", "policy_out"):
@@ -136,6 +139,7 @@ def method_name(args: TrainArgs) -> str:
     paper's 12, ``_k<k>`` is appended (``multi_k4/cluster_3``), so that runs do not collide.
     """
     suffix = "" if args.k in (None, PAPER_K) else f"_k{args.k}"
+    suffix += randomize_suffix(args.randomize)
     if args.mode == "cluster":
         return f"multi{suffix}{variant_suffix(args.variant)}" + (
             "" if args.cluster is None else f"/cluster_{args.cluster}"
@@ -143,8 +147,10 @@ def method_name(args: TrainArgs) -> str:
     if args.mode == "single-cluster-info":
         return f"single_cluster_info{suffix}" + variant_suffix(args.variant)
     if args.mode == "single" and args.randomized_joints != 4:
-        return f"single_j{args.randomized_joints}" + variant_suffix(args.variant)
-    return args.mode + variant_suffix(args.variant)
+        return f"single_j{args.randomized_joints}{randomize_suffix(args.randomize)}" + variant_suffix(
+            args.variant
+        )
+    return args.mode + randomize_suffix(args.randomize) + variant_suffix(args.variant)
 
 
 def variant_suffix(variant: str) -> str:
@@ -174,6 +180,10 @@ def check_args(args: TrainArgs) -> None:
             check_variant(name)
         except ValueError as exc:
             raise TrainError(f"--variant: {exc}") from None
+    try:
+        parse_randomize(args.randomize)
+    except ValueError as exc:
+        raise TrainError(str(exc)) from None
     if args.variants is not None and not args.motivating:
         raise TrainError(
             "--variants trains several learning variants side by side in --motivating; "

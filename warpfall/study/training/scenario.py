@@ -18,6 +18,7 @@ from warpfall.sim.scenarios import cluster_pose_boxes, pose_grid, random_pose_bo
 from warpfall.study.clustering import (
     Clustering,
 )
+from warpfall.study.randomize import parse_randomize
 from warpfall.study.training.args import TrainArgs
 from warpfall.study.variants import apply_variant
 
@@ -36,7 +37,7 @@ def scenario_data(args: TrainArgs, clustering: Clustering | None) -> dict[str, A
 def run_configs(args: TrainArgs) -> tuple[EnvConfig, TrainConfig]:
     """The paper's env and Table I's PPO (the config defaults) with the learning variant's settings:
     ``num_envs`` worlds, one-hot cluster ids if needed, this run's mini-batch, learning-rate cap,
-    seed, device and length."""
+    seed, device and length, and the perturbations of ``--randomize`` (drawn per episode)."""
     num_clusters = args.k if args.mode == "single-cluster-info" else 0
     env_cfg = EnvConfig(world_count=args.num_envs, seed=args.seed, num_clusters=num_clusters)
     train_cfg = TrainConfig(
@@ -49,7 +50,8 @@ def run_configs(args: TrainArgs) -> tuple[EnvConfig, TrainConfig]:
             device=args.device,
         ),
     )
-    return apply_variant(args.variant, env_cfg, train_cfg)
+    env_cfg, train_cfg = apply_variant(args.variant, env_cfg, train_cfg)
+    return dataclasses.replace(env_cfg, **parse_randomize(args.randomize)), train_cfg
 
 
 def pose_boxes(
