@@ -65,4 +65,7 @@ def test_end_rule_section_prefers_the_gpu_run_and_gives_the_verdict(tmp_path):
     text = "\n".join(rl.end_rule_section(tmp_path))
     assert "625 poses x 20 paired free falls" in text
     assert "| ground | 99.50 % | 0.40 % | 0 of 12500 | 2.25 |" in text
-    assert "rule meets the learning issue's test" in text
+    assert "the `ground` rule meets the learning issue's criterion" in text and "asks for" not in text
+    (tmp_path / "end_rule" / "end_rule.json").unlink()  # the CPU run stands in, and says what it lacks
+    text = "\n".join(rl.end_rule_section(tmp_path))
+    assert "625 poses x 1 paired" in text and "misses" in text and "asks for 625 poses x 20" in text

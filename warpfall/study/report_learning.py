@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 END_RULE_DIRS = ("end_rule", "end_rule_cpu")  # the GPU run first; the CPU one stands in without it
+ISSUE_EPISODES = 625 * 20  # the learning issue's free-fall study for the end rule
 POLICY_COLUMNS = (("single_j1", "motivating/j1"), ("single_j4", "motivating/j4"))  # method, evaluation
 
 
@@ -44,10 +45,13 @@ def end_rule_section(res: Path) -> list[str]:
             f"{r['off_by_1pct']} of {r['episodes']} | {r['mean_length_s']:.2f} |"
         )
     verdict = "meets" if d["accepted"] else "misses"
+    short = d["poses"] * d["episodes_per_pose"] < ISSUE_EPISODES
     lines += [
         "",
-        f"The `ground` rule {verdict} the learning issue's test (its Mcf equals the full one on at least "
-        f"99 % of the episodes, the others within 1 %); {d['faulted']} faulted episodes left out.",
+        f"On these episodes the `ground` rule {verdict} the learning issue's criterion (its Mcf equals "
+        f"the full one on at least 99 % of the episodes, the others within 1 %)"
+        + (", which asks for 625 poses x 20 episodes (GPU)" if short else "")
+        + f"; {d['faulted']} faulted episodes left out.",
     ]
     return lines
 
