@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from warpfall.io import atomic_write_text, file_sha256
+from warpfall.io import atomic_write_text
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
@@ -28,7 +27,7 @@ from warpfall.sim.scenarios import AsymmetricPoses, asymmetric_pose_boxes
 from warpfall.study.clustering import Clustering
 from warpfall.study.clustering.gate import cluster_of_arms, pair_cluster_table
 from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
-from warpfall.study.evaluation import Method, fault_note
+from warpfall.study.evaluation import Method, fault_note, write_meta
 from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 
 STEM = "table_asym"
@@ -182,12 +181,5 @@ def write_asymmetric_outputs(
     paths["per_sample"] = str(
         write_per_sample_csv(out_dir / f"{STEM}_per_sample.csv", grid, clustering, k, result)
     )
-    meta = {
-        **extra,
-        "outputs": paths,
-        "sha256": {key: file_sha256(Path(v)) for key, v in paths.items()},
-        "sources": {name: r["sources"] for name, r in result["methods"].items()},
-        "faults": {name: {"count": len(f), "pose_episode": f} for name, f in result["faults"].items()},
-    }
-    atomic_write_text(out_dir / f"{STEM}.meta.json", json.dumps(meta, indent=2) + "\n")
+    write_meta(out_dir / f"{STEM}.meta.json", paths, result, extra)
     return paths

@@ -65,31 +65,11 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize(device)
 
 
-def time_control_steps(env: FallEnv, steps: int) -> float:
-    """Seconds per control step (median over ``steps`` single-step timings after one warm-up step)."""
-    actions = torch.zeros(env.world_count, env.num_actions, device=env.device)
+def time_action_stream(env: FallEnv, stream: list[torch.Tensor]) -> float:
+    """Seconds per control step: the median of single-step timings over ``stream[1:]``, after a
+    warm-up step with ``stream[0]`` that compiles the kernels and captures the graph."""
     env.reset()
-    env.step(actions)  # compiles / captures the graph
-    times = []
-    for _ in range(steps):
-        _sync(env.wp_device)
-        t0 = time.perf_counter()
-        env.step(actions)
-        _sync(env.wp_device)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
-def time_moving_steps(env: FallEnv, steps: int, seed: int = 0) -> float:
-    """Seconds per control step (median, after one warm-up step) with the arms moving: a recorded
-    stream of ``steps + 1`` uniform random actions in ``[-1, 1]`` from a ``seed``-ed generator."""
-    gen = torch.Generator().manual_seed(seed)
-    stream = [
-        (2.0 * torch.rand(env.world_count, env.num_actions, generator=gen) - 1.0).to(env.device)
-        for _ in range(steps + 1)
-    ]
-    env.reset()
-    env.step(stream[0])  # compiles / captures the graph
+    env.step(stream[0])
     times = []
     for actions in stream[1:]:
         _sync(env.wp_device)
@@ -98,6 +78,23 @@ def time_moving_steps(env: FallEnv, steps: int, seed: int = 0) -> float:
         _sync(env.wp_device)
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def time_control_steps(env: FallEnv, steps: int) -> float:
+    """Seconds per control step with zero actions (the arms hold their targets), over ``steps`` steps."""
+    zero = torch.zeros(env.world_count, env.num_actions, device=env.device)
+    return time_action_stream(env, [zero] * (steps + 1))
+
+
+def time_moving_steps(env: FallEnv, steps: int, seed: int = 0) -> float:
+    """Seconds per control step with the arms moving: a recorded stream of ``steps + 1`` uniform random
+    actions in ``[-1, 1]`` from a ``seed``-ed generator, drawn before the timing."""
+    gen = torch.Generator().manual_seed(seed)
+    stream = [
+        (2.0 * torch.rand(env.world_count, env.num_actions, generator=gen) - 1.0).to(env.device)
+        for _ in range(steps + 1)
+    ]
+    return time_action_stream(env, stream)
 
 
 def study_gpu_hours(

@@ -360,7 +360,13 @@ def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: 
     paths["per_pose"] = str(write_per_pose_csv(out_dir / f"{stem}_per_pose.csv", grid, result))
     if kind == "iv":
         paths["heatmap"] = str(plot_delta_heatmaps(out_dir / f"{stem}_delta_heatmap.png", grid, result))
-    # written last, with the hash of every output: a set of tables is complete when they match
+    write_meta(out_dir / f"{stem}.meta.json", paths, result, extra)
+    return paths
+
+
+def write_meta(path: Path, paths: dict, result: dict, extra: dict) -> Path:
+    """The meta file of a set of tables, written last, with the hash of every output (``paths``): a
+    set is complete when they match. ``extra`` holds the provenance and the evaluation's settings."""
     meta = {
         **extra,
         "outputs": paths,
@@ -368,8 +374,7 @@ def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: 
         "sources": {n: r["sources"] for n, r in result["methods"].items()},
         "faults": {n: {"count": len(f), "pose_episode": f} for n, f in result["faults"].items()},
     }
-    atomic_write_text(out_dir / f"{stem}.meta.json", json.dumps(meta, indent=2) + "\n")
-    return paths
+    return atomic_write_text(path, json.dumps(meta, indent=2) + "\n")
 
 
 def outputs_complete(meta_path: Path) -> bool:
