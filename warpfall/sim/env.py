@@ -27,16 +27,7 @@ from kernels.episode import (
     sample_initial_states,
     select_resets,
 )
-from kernels.perturb import (
-    add_observation_noise,
-    apply_initial_push,
-    clear_held_actions,
-    delay_actions,
-    sample_perturbations,
-    scale_body_inertia,
-    set_contact_parameters,
-)
-from kernels.perturb import set_ball_damping as set_world_ball_damping
+from kernels.perturb import add_observation_noise
 from warpfall import paths
 from warpfall.sim import robot
 from warpfall.sim.config import (
@@ -47,6 +38,7 @@ from warpfall.sim.config import (
     WORLD_OPTIONS,
     EnvConfig,
 )
+from warpfall.sim.perturbations import WorldPerturbations
 from warpfall.sim.robot import ModelFileError
 
 NO_DRIVER_WARNING = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
@@ -415,146 +407,21 @@ class FallEnv:
         self._ball_z = robot.BALL_RADIUS
         self._root_z = next(lk.pos[2] for lk in robot.LINKS if lk.name == "base")
         self._graph = None
-        self._init_perturbations()
-
-    # ------------------------------------------------------------------ perturbations
-
-    def _init_perturbations(self) -> None:
-        """Buffers and ranges of the :data:`~warpfall.sim.config.PERTURBATIONS` (issue #22).
-
-        Model parameters live in per-world arrays: masses and inertias in Newton's model (published
-        to MuJoCo Warp by ``notify_model_changed``), contact solref and friction in MuJoCo Warp's
-        batched geom arrays (written directly: Newton's shape arrays hold one ground plane for all
-        worlds; ``notify_model_changed(SHAPE_PROPERTIES)`` would restore the model's values, and
-        FallEnv never calls it), the ball damping in Newton's joint damping. Each is drawn when a
-        world resets; nothing of this runs when no perturbation is set.
-        """
-        cfg, W, d = self.cfg, self.world_count, self.wp_device
-        nb, n = self.body_count, self.num_actions
-        on = set(cfg.perturbed())
-        mjw = self.solver.mjw_model
-        g0 = mjw.geom_solref.numpy()[0, 0]
-        mu0 = float(mjw.geom_friction.numpy()[0, 0][0])
-        bd0 = float(self.model.joint_damping.numpy()[self._ball_dof])
-
-        def rng(name, default):
-            r = cfg.perturbation_range(name)
-            return wp.vec2(*(r if r is not None else (default, default)))
-
-        self._ranges = {
-            "mass": rng("mass_scale", 1.0),
-            "timeconst": rng("contact_timeconst", float(g0[0])),
-            "dampratio": rng("contact_dampratio", float(g0[1])),
-            "friction": rng("friction", mu0),
-            "ball_damping": rng("ball_damping", bd0) if "ball_damping" in on else wp.vec2(bd0, bd0),
-            "latency": wp.vec2i(*(int(v) for v in cfg.perturbation_range("action_latency"))),
-            "push": rng("push_speed", 0.0),
-        }
-        self._perturb_mass = "mass_scale" in on
-        self._perturb_contact = bool(on & {"contact_timeconst", "contact_dampratio", "friction"})
-        self._perturb_ball = "ball_damping" in on
-        self._perturb_latency = "action_latency" in on
-        self._perturb_push = "push_speed" in on
-        self._perturb_any = bool(on - {"obs_noise_std"})
-        mass = self._ranges["mass"]
-        self._mass_random = self._perturb_mass and float(mass[0]) < float(mass[1])
-        self._mass_published = False
-        self.body_scale_wp = wp.ones((W, nb), dtype=wp.float32, device=d)
-        self.solref_wp = wp.zeros(W, dtype=wp.vec2, device=d)
-        self.friction_wp = wp.zeros(W, dtype=wp.float32, device=d)
-        self.ball_damping_wp = wp.zeros(W, dtype=wp.float32, device=d)
-        self.latency_wp = wp.zeros(W, dtype=wp.int32, device=d)
-        self.push_wp = wp.zeros(W, dtype=wp.vec3, device=d)
-        self._held_actions = wp.zeros((W, n), dtype=wp.float32, device=d)
-        self._applied_actions = wp.zeros((W, n), dtype=wp.float32, device=d)
-        self._base_mass = wp.array(self.model.body_mass.numpy()[:nb], dtype=wp.float32, device=d)
-        self._base_inertia = wp.array(self.model.body_inertia.numpy()[:nb], dtype=wp.mat33, device=d)
-
-    def _apply_perturbations(self) -> None:
-        """Draw and apply the perturbations of the worlds in ``_reset_mask`` (before forward kinematics)."""
-        cfg, W, d, r = self.cfg, self.world_count, self.wp_device, self._ranges
-        wp.launch(
-            sample_perturbations,
-            dim=W,
-            device=d,
-            inputs=[self._reset_mask, int(cfg.seed), self._rng_key, self._episode_index]
-            + [
-                r[k]
-                for k in ("mass", "timeconst", "dampratio", "friction", "ball_damping", "latency", "push")
-            ],
-            outputs=[
-                self.body_scale_wp,
-                self.solref_wp,
-                self.friction_wp,
-                self.ball_damping_wp,
-                self.latency_wp,
-                self.push_wp,
-            ],
+        self._perturbations = WorldPerturbations(
+            self.cfg,
+            self.model,
+            self.solver,
+            self.layout,
+            self.world_count,
+            self.body_count,
+            self.num_actions,
+            self._ball_dof,
+            self.wp_device,
         )
-        flags = 0
-        if self._perturb_mass and (self._mass_random or not self._mass_published):
-            m = self.model
-            wp.launch(
-                scale_body_inertia,
-                dim=(W, self.body_count),
-                device=d,
-                inputs=[self._reset_mask, self.body_scale_wp, self._base_mass, self._base_inertia],
-                outputs=[m.body_mass, m.body_inv_mass, m.body_inertia, m.body_inv_inertia],
-            )
-            flags |= newton.ModelFlags.BODY_INERTIAL_PROPERTIES
-            self._mass_published = True
-        if self._perturb_ball:
-            wp.launch(
-                set_world_ball_damping,
-                dim=W,
-                device=d,
-                inputs=[self._reset_mask, self.ball_damping_wp, self._ball_dof, self.layout.dofs_per_world],
-                outputs=[self.model.joint_damping],
-            )
-            flags |= newton.ModelFlags.JOINT_DOF_FORCE_PROPERTIES
-        if flags:
-            self.solver.notify_model_changed(flags)
-        if self._perturb_contact:
-            mjw = self.solver.mjw_model
-            wp.launch(
-                set_contact_parameters,
-                dim=(W, mjw.geom_solref.shape[1]),
-                device=d,
-                inputs=[self._reset_mask, self.solref_wp, self.friction_wp],
-                outputs=[mjw.geom_solref, mjw.geom_friction],
-            )
-        if self._perturb_latency:
-            wp.launch(
-                clear_held_actions,
-                dim=(W, self.num_actions),
-                device=d,
-                inputs=[self._reset_mask],
-                outputs=[self._held_actions],
-            )
-        if self._perturb_push:
-            wp.launch(
-                apply_initial_push,
-                dim=W,
-                device=d,
-                inputs=[self._reset_mask, self.push_wp, self.layout.dofs_per_world],
-                outputs=[self.state_0.joint_qd],
-            )
 
     def perturbations(self) -> dict[str, np.ndarray]:
-        """The perturbations drawn for each world's current episode (SI units): ``body_scale``
-        ``(world_count, body_count)``, ``contact_timeconst`` [s], ``contact_dampratio``, ``friction``,
-        ``ball_damping`` [N m s/rad], ``action_latency`` [steps], ``push_velocity`` ``(world_count, 3)``
-        [m/s]. Meaningful only for the knobs that are set (the others hold the model's values)."""
-        solref = self.solref_wp.numpy()
-        return {
-            "body_scale": self.body_scale_wp.numpy().copy(),
-            "contact_timeconst": solref[:, 0].copy(),
-            "contact_dampratio": solref[:, 1].copy(),
-            "friction": self.friction_wp.numpy().copy(),
-            "ball_damping": self.ball_damping_wp.numpy().copy(),
-            "action_latency": self.latency_wp.numpy().copy(),
-            "push_velocity": self.push_wp.numpy().copy(),
-        }
+        """The perturbations drawn for each world's current episode: :meth:`WorldPerturbations.values`."""
+        return self._perturbations.values()
 
     # ------------------------------------------------------------------ configuration
 
@@ -741,16 +608,7 @@ class FallEnv:
     def _control_step(self, on_substep=None) -> None:
         cfg, W, n = self.cfg, self.world_count, self.num_actions
         lay = self.layout
-        actions = self.actions_wp
-        if self._perturb_latency:
-            wp.launch(
-                delay_actions,
-                dim=(W, n),
-                device=self.wp_device,
-                inputs=[self.actions_wp, self.latency_wp],
-                outputs=[self._held_actions, self._applied_actions],
-            )
-            actions = self._applied_actions
+        actions = self._perturbations.delay(self.actions_wp)  # one step late, where drawn so
         # speed actions -> final targets q* and the per-substep increment
         wp.launch(
             compute_joint_targets,
@@ -966,8 +824,9 @@ class FallEnv:
                 self._cluster_id,
             ],
         )
-        if self._perturb_any:
-            self._apply_perturbations()
+        if self._perturbations.any:
+            qd = self.state_0.joint_qd
+            self._perturbations.apply(self._reset_mask, self._rng_key, self._episode_index, qd)
         newton.eval_fk(
             self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._reset_mask
         )
