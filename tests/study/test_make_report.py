@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from warpfall import paths
-from warpfall.study import report
+from warpfall.study import report, report_learning
 
 
 @pytest.fixture(scope="module")
@@ -15,13 +15,13 @@ def make_report():
     return report
 
 
-def test_trailing_means_by_hand(make_report):
+def test_trailing_means_by_hand():
     # n = 3: from iteration 0 + 2 on, the mean of the present values among i-2..i (4 is missing)
     curve = {0: 1.0, 1: 2.0, 2: 3.0, 3: 4.0, 5: 6.0}
-    assert make_report.trailing_means(curve, n=3) == {2: 2.0, 3: 3.0, 5: 5.0}
+    assert report_learning.trailing_means(curve, n=3) == {2: 2.0, 3: 3.0, 5: 5.0}
     # a run that starts later (a resumed one) counts its window from its own first iteration
-    assert make_report.trailing_means({10: 1.0, 11: 3.0}, n=2) == {11: 2.0}
-    assert make_report.trailing_means({10: 1.0}, n=2) == {}
+    assert report_learning.trailing_means({10: 1.0, 11: 3.0}, n=2) == {11: 2.0}
+    assert report_learning.trailing_means({10: 1.0}, n=2) == {}
 
 
 def test_committed_report_is_what_the_script_makes_of_the_committed_results(make_report, tmp_path):

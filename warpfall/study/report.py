@@ -12,18 +12,21 @@ IV of Buzzetti et al., quoted below).
 from __future__ import annotations
 
 import argparse
-import functools
 import json
-import math
 from pathlib import Path
 
-import numpy as np
 from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.study.convergence import convergence_section, draw_trend, robust_columns
 from warpfall.study.report_asym import asymmetric_section
-from warpfall.study.report_learning import end_rule_section, oracle_section
+from warpfall.study.report_learning import (
+    ablation_section,
+    end_rule_section,
+    noise_bound_section,
+    oracle_section,
+)
+from warpfall.study.report_runs import fmt, scalars, tdm_ci, trained_iterations, wall_clock_s
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
     "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
@@ -48,47 +51,6 @@ RUN_OF = {
     "Single-policy w/o clustering information": "single",
     "Curriculum learning": "curriculum",
 }
-
-
-def fmt(v: float | None, spec: str = "+.2f") -> str:
-    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
-
-
-def tdm_ci(r: dict) -> str:
-    """A table row's 95 % bootstrap interval of TΔM, in %: ``[lo, hi]``."""
-    return f"[{fmt(100 * r['TdM_ci_low'])}, {fmt(100 * r['TdM_ci_high'])}]"
-
-
-@functools.cache
-def _events(run: Path):
-    """The TensorBoard events of a run directory, read once (every tag comes from the same files)."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    acc = EventAccumulator(str(run), size_guidance={"scalars": 0})
-    acc.Reload()
-    return acc
-
-
-def scalars(run: Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
-    acc = _events(run)
-    if tag not in acc.Tags()["scalars"]:
-        return np.zeros(0), np.zeros(0)
-    ev = acc.Scalars(tag)
-    return np.array([e.step for e in ev]), np.array([e.value for e in ev])
-
-
-def wall_clock_s(run: Path) -> float:
-    """Sum of the logged collection and learning time of every iteration of a run [s]."""
-    return float(sum(scalars(run, t)[1].sum() for t in ("Perf/collection_s", "Perf/learning_s")))
-
-
-def trained_iterations(policy: Path) -> int | None:
-    """Iterations behind a policy file: its checkpoint's iteration + 1 (None without the file)."""
-    import torch
-
-    if not policy.is_file():
-        return None
-    return int(torch.load(policy, map_location="cpu", weights_only=False)["iteration"]) + 1
 
 
 PAPER_MOTIVATING = {1: 45.0, 4: 21.0}  # §IV-D: TΔM % after 500 iterations, 1 / all 4 joints randomised
@@ -283,254 +245,6 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         "Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
         "|---:|---|---:|---:|---|---:|---:|---|---|---|",
         *rows,
-    ]
-
-
-NOISE_BOUND_AT = (20, 60, 100, 130, 160, 178, 207)  # iterations compared in the action-noise section
-NOISE_BOUND_EVALS = ("eval", "eval_h100_e10")  # res/noise_bound/<name>/table_iv.json, if present
-
-
-def trailing_means(curve: dict[int, float], n: int = 10) -> dict[int, float]:
-    """The mean of ``curve`` over iterations i-n+1..i (those present), for each iteration i of it from
-    its first + n - 1 on."""
-    first = min(curve)
-    return {
-        i: float(np.mean([curve[j] for j in range(i - n + 1, i + 1) if j in curve]))
-        for i in sorted(curve)
-        if i >= first + n - 1
-    }
-
-
-def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
-    """The single policy with all four joints random (seed 1, 4096 worlds), without and with the σ
-    bound: (label, run directory, colour, line style) of those present."""
-    cands = [
-        ("unbounded, §IV-D run", runs / "motivating" / "single_j4", "tab:brown", "-"),
-        ("unbounded, Table IV's single (policy of it. 160)", runs / "single", "tab:orange", "--"),
-        ("σ ≤ 1, 179 its", res / "noise_bound" / "capped_j4", "tab:cyan", "-"),
-        ("σ ≤ 1, Table IV budget", res / "noise_bound" / "single_208", "tab:blue", "--"),
-    ]
-    return [c for c in cands if (c[1] / "config.json").is_file()]
-
-
-def noise_bound_section(runs: Path, res: Path) -> list[str]:
-    """The single policy with all four joints random, without (the §IV-D run and Table IV's single
-    baseline, under ``runs``) and with the σ bound (``res/noise_bound/capped_j4`` and
-    ``res/noise_bound/single_208``), and the evaluations ``res/noise_bound/<NOISE_BOUND_EVALS>``;
-    writes ``res/noise_bound.png`` (Mcf, σ and learning rate against the iteration).
-    """
-    present = noise_bound_runs(runs, res)
-    if not any("σ ≤ 1" in label for label, *_ in present):
-        return []
-    tags = ("Episode/mcf", "Policy/mean_std", "Policy/lr")
-    fig = Figure(figsize=(15, 4.4), layout="constrained")
-    axes = fig.subplots(1, 3)
-    curves = {}
-    for label, run, color, style in present:
-        for ax, tag in zip(axes, tags, strict=True):
-            x, y = scalars(run, tag)
-            curves[run, tag] = trailing_means(dict(zip(x.tolist(), y.tolist(), strict=True)))
-            if tag == "Policy/lr":  # it swings by decades within an iteration: the 10-iteration mean
-                x, y = zip(*curves[run, tag].items(), strict=True)
-            ax.plot(x, y, color=color, ls=style, lw=1.1, label=label)
-    axes[0].set(
-        xlabel="PPO iteration", ylabel="mean episode Mcf [N]", title="peak contact force while training"
-    )
-    axes[1].set(
-        xlabel="PPO iteration",
-        ylabel="mean action-noise σ (normalised actions)",
-        yscale="log",
-        title="action noise; the env clips actions to ±1",
-    )
-    axes[2].set(
-        xlabel="PPO iteration",
-        ylabel="Adam learning rate, mean of 10 iterations",
-        yscale="log",
-        title="adaptive KL schedule (KL threshold 8e-3, cap 1e-2)",
-    )
-    for a in axes:
-        a.grid(alpha=0.3)
-    fig.legend(
-        *axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(present), fontsize=9
-    )
-    out = atomic_save_figure(fig, res / "noise_bound.png", dpi=100)
-
-    def window(run: Path, tag: str, it: int, spec: str, scale: float = 1.0) -> str:
-        """The mean of ``tag`` over iterations it-9..it ("" where the run stops before ``it``)."""
-        return format(curves[run, tag][it] * scale, spec) if it in curves[run, tag] else ""
-
-    def row(label: str, run: Path, tag: str, spec: str, scale: float = 1.0) -> str:
-        return f"| {label} | " + " | ".join(window(run, tag, a, spec, scale) for a in NOISE_BOUND_AT) + " |"
-
-    configs = {run: json.loads((run / "config.json").read_text()) for _, run, *_ in present}
-
-    def prov(run: Path) -> str:
-        p = configs[run].get("provenance", {})
-        return f"`{p.get('command', '?')}` at `{p.get('commit', '?')}` on {p.get('device_name', '?')}"
-
-    head = [
-        "| run | " + " | ".join(str(a) for a in NOISE_BOUND_AT) + " |",
-        "|---|" + "---:|" * len(NOISE_BOUND_AT),
-    ]
-    lines = [
-        "",
-        "## The action-noise bound",
-        "",
-        "The single policy with all four joints random (seed 1, 4096 worlds), trained without the "
-        "bound σ ≤ 1 and with it:",
-        "",
-    ]
-    lines += [f"- {label}: {prov(run)}" for label, run, *_ in present]
-    lines += [
-        "",
-        "Mean episode Mcf of the training episodes, kN, over the ten iterations up to the one "
-        "named (blank: the run had stopped):",
-        "",
-        *head,
-    ]
-    lines += [row(label, run, "Episode/mcf", ".2f", 1e-3) for label, run, *_ in present]
-    lines += [
-        "",
-        "Adam learning rate at the end of each iteration, the same windows (the adaptive schedule "
-        "multiplies it by 1.5 after every mini-batch whose KL is below 8e-3 / 2, up to 1e-2):",
-        "",
-        *head,
-    ]
-    lines += [row(label, run, "Policy/lr", ".2g") for label, run, *_ in present]
-    lines += [
-        "",
-        "Ten-iteration means, per run: the first iteration at which the learning rate is at 0.9 of "
-        "its cap or more, and the iteration and value of the lowest Mcf:",
-        "",
-        "| run | lr ≥ 0.9 cap from | lowest Mcf at | lowest Mcf (kN) |",
-        "|---|---:|---:|---:|",
-    ]
-    for label, run, *_ in present:
-        cap = configs[run]["train"]["ppo"]["max_learning_rate"]
-        lr10, mcf10 = curves[run, "Policy/lr"], curves[run, "Episode/mcf"]
-        at_cap = next((i for i, v in lr10.items() if v >= 0.9 * cap), "never")
-        lowest = min(mcf10, key=mcf10.get)
-        lines.append(f"| {label} | {at_cap} | {lowest} | {mcf10[lowest] / 1e3:.2f} |")
-    lines += ["", f"![noise bound]({out.name})"]
-    for name in NOISE_BOUND_EVALS:
-        table = res / "noise_bound" / name / "table_iv.json"
-        if not table.is_file():
-            continue
-        meta = json.loads(table.with_name("table_iv.meta.json").read_text())
-        lines += [
-            "",
-            f"Evaluated against free fall on {meta['poses']} poses x {meta['episodes']} episode(s) "
-            f"({meta['device_name']}, commit `{meta['commit']}`, `{meta['command']}`; "
-            f"`res/noise_bound/{name}/`):".replace("res/", f"{res.name}/"),
-            "",
-            "| policy | TΔM (%) [95% CI] | TS (%) | sΔM ± std | fΔM ± std |",
-            "|---|---|---:|---|---|",
-        ]
-        for pname, r in json.loads(table.read_text())["rows"].items():
-            lines.append(
-                f"| {pname} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | {fmt(100 * r['TS'], '.1f')} | "
-                f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.3f')} | "
-                f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.3f')} |"
-            )
-    return lines
-
-
-def ablation_runs(folder: Path) -> dict[str, Path]:
-    """``folder/runs/<variant>[/single_j<N>]``: each run directory of an ablation, by its name."""
-    out = {}
-    for cfg in sorted(folder.glob("runs/**/config.json")):
-        out[str(cfg.parent.relative_to(folder / "runs"))] = cfg.parent
-    return out
-
-
-def window_means(y: np.ndarray, n: int) -> np.ndarray:
-    """Means of every ``n`` consecutive values of ``y`` (empty when ``y`` is shorter)."""
-    return np.convolve(y, np.ones(n) / n, mode="valid") if len(y) >= n else np.zeros(0)
-
-
-def ablation_section(res: Path) -> list[str]:
-    """The learning ablation (docs/LEARNING.md): per folder ``res/ablation/<name>`` its runs' curves
-    (critic explained variance, training Mcf, the late-collapse test) and their evaluation
-    (``eval_j<N>/table_iv.json``); a figure of the curves per folder."""
-    lines = []
-    for folder in sorted(p for p in (res / "ablation").glob("*") if p.is_dir()):
-        runs = ablation_runs(folder)
-        if not runs:
-            continue
-        evals = {}
-        for table in sorted(folder.glob("eval_j*/table_iv.json")):
-            meta = json.loads(table.with_name("table_iv.meta.json").read_text())
-            for name, r in json.loads(table.read_text())["rows"].items():
-                evals[name] = (r, meta)
-        cfg0 = json.loads((next(iter(runs.values())) / "config.json").read_text())
-        prov = cfg0.get("provenance", {})
-        lines += [
-            "",
-            f"### Ablation `{folder.name}`",
-            "",
-            f"Trained with `{prov.get('command', '?')}` at commit `{prov.get('commit', '?')}` on "
-            f"{prov.get('device_name', '?')}, {cfg0['train_args']['num_envs']} worlds per run, seed "
-            f"{cfg0['train_args']['seed']}. Training Mcf: mean Mcf of the episodes that ended in an "
-            "iteration; late collapse: the last 20 iterations' mean more than 3 % above the best "
-            "20-iteration window.",
-            "",
-            "| run | iterations | explained variance, its 10-19 | at it 50 | training Mcf its 0-9 "
-            "[kN] | last 10 [kN] | best 20-window [kN] | late collapse | evaluated on | "
-            "TΔM (%) [95% CI] | TS (%) |",
-            "|---|---:|---:|---:|---:|---:|---:|---|---|---|---:|",
-        ]
-        fig = Figure(figsize=(11, 4), layout="constrained")
-        ax1, ax2 = fig.subplots(1, 2)
-        for name, run in runs.items():
-            _, mcf = scalars(run, "Episode/mcf")
-            _, ev = scalars(run, "Critic/explained_variance")
-            w20 = window_means(mcf, 20)
-            collapse = "n/a" if len(w20) == 0 else ("yes" if w20[-1] > 1.03 * w20.min() else "no")
-            ev50 = fmt(float(ev[50]), ".2f") if len(ev) > 50 else "n/a"
-            method = name.replace("/single_j", "_j") if "/" in name else name
-            r, meta = evals.get(method, evals.get(name.split("/")[0], (None, None)))
-            ev_txt = (
-                (
-                    f"{r['num_poses']} poses x {meta['episodes']} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | "
-                    f"{fmt(100 * r['TS'], '.1f')}"
-                )
-                if r
-                else "not evaluated | | "
-            )
-            its = len(scalars(run, "Loss/value")[0])
-            lines.append(
-                f"| {name} | {its} | {fmt(float(ev[10:20].mean()), '.2f')} | {ev50} | "
-                f"{mcf[:10].mean() / 1e3:.2f} | {mcf[-10:].mean() / 1e3:.2f} | "
-                f"{fmt(w20.min() / 1e3 if len(w20) else None, '.2f')} | {collapse} | {ev_txt} |"
-            )
-            style = {"default": "-", "legacy": "--"}.get(name.split("/")[0], ":")  # a fix alone: dotted
-            ax1.plot(window_means(mcf, 5), lw=1.3, ls=style, label=name)
-            ax2.plot(ev, lw=1.0, ls=style, label=name)
-        ax1.set(
-            xlabel="PPO iteration",
-            ylabel="training Mcf [N] (5-iteration mean)",
-            title=f"peak contact force while training ({folder.name})",
-        )
-        ax2.set(
-            xlabel="PPO iteration",
-            ylabel="explained variance of the returns",
-            ylim=(-0.2, 1.0),
-            title="how much of the return the critic explains",
-        )
-        for a in (ax1, ax2):
-            a.grid(alpha=0.3)
-            a.legend(fontsize=7)
-        png = atomic_save_figure(fig, res / f"ablation_{folder.name}.png", dpi=110)
-        lines += ["", f"![ablation {folder.name}]({png.name})"]
-    if not lines:
-        return []
-    return [
-        "",
-        "## The learning ablation",
-        "",
-        "Each learning fix of docs/LEARNING.md alone on top of the settings before them (`legacy`) and "
-        "all together (`default`, today's defaults), on §IV-D's scenarios (warpfall/study/variants.py).",
-        *lines,
     ]
 
 
