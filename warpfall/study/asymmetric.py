@@ -27,8 +27,8 @@ from warpfall.sim.scenarios import AsymmetricPoses, asymmetric_pose_boxes
 from warpfall.study.clustering import Clustering
 from warpfall.study.clustering.gate import cluster_of_arms, pair_cluster_table
 from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
-from warpfall.study.evaluation import Method, fault_note, write_meta
-from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
+from warpfall.study.evaluation import Method, fault_note, method_cells, method_columns, write_meta
+from warpfall.study.metrics import compare_to_free_fall, pose_mean_mcf, write_tables
 
 STEM = "table_asym"
 """File stem of the asymmetric table and its companions."""
@@ -139,7 +139,7 @@ def write_per_sample_csv(path: Path, grid: PoseGrid, clustering: Clustering, k: 
             f"cluster_left_k{k}",
             f"cluster_gate_k{k}",
             "mcf_free_fall",
-            *(c for n in names for c in (f"mcf[{n}]", f"delta[{n}]", f"success[{n}]")),
+            *method_columns(names),
         ]
     )
     for row, s in enumerate(ids):
@@ -153,11 +153,8 @@ def write_per_sample_csv(path: Path, grid: PoseGrid, clustering: Clustering, k: 
             int(c_left[row]),
             int(c_gate[row]),
             repr(float(result["free_fall"][row])),
+            *method_cells(result, row),
         ]
-        for n in names:
-            r = result["methods"][n]
-            c: FallComparison = r["comparison"]
-            cells += [repr(float(r["pose_mcf"][row])), repr(float(c.delta[row])), int(c.success[row])]
         w.writerow(cells)
     return atomic_write_text(path, buf.getvalue())
 

@@ -203,7 +203,7 @@ def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
             "i4",
             *(f"q_{n}" for n in grid.joint_names),
             "mcf_free_fall",
-            *(c for n in names for c in (f"mcf[{n}]", f"delta[{n}]", f"success[{n}]")),
+            *method_columns(names),
         ]
     )
     for row, p in enumerate(result["pose_ids"]):
@@ -212,13 +212,24 @@ def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
             *grid.indices[p].tolist(),
             *(repr(float(q)) for q in grid.poses[p]),
             repr(float(result["free_fall"][row])),
+            *method_cells(result, row),
         ]
-        for n in names:
-            r = result["methods"][n]
-            c: FallComparison = r["comparison"]
-            cells += [repr(float(r["pose_mcf"][row])), repr(float(c.delta[row])), int(c.success[row])]
         w.writerow(cells)
     return atomic_write_text(path, buf.getvalue())
+
+
+def method_columns(names: list[str]) -> list[str]:
+    """The per-method columns of a per-pose (or per-sample) CSV: Mcf [N], ΔM and success of each."""
+    return [c for n in names for c in (f"mcf[{n}]", f"delta[{n}]", f"success[{n}]")]
+
+
+def method_cells(result: dict, row: int) -> list:
+    """Row ``row``'s cells of :func:`method_columns`, in the order of ``result["methods"]``."""
+    cells = []
+    for r in result["methods"].values():
+        c: FallComparison = r["comparison"]
+        cells += [repr(float(r["pose_mcf"][row])), repr(float(c.delta[row])), int(c.success[row])]
+    return cells
 
 
 NOT_EVALUATED = {"facecolor": "0.8", "edgecolor": "0.45", "hatch": "////", "linewidth": 0.0}
