@@ -46,10 +46,21 @@ def device_name(device: str) -> str:
     return f"CPU ({platform.processor() or platform.machine()})"
 
 
+def command_line() -> str:
+    """This process's command as typed: ``python -m <module> ARGS`` for a module run with ``-m``
+    (whose ``sys.argv[0]`` is its file's absolute path), else ``python ARGS``."""
+    if not sys.argv:
+        return ""
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    if spec is not None and spec.name:
+        return " ".join(["python", "-m", spec.name.removesuffix(".__main__"), *sys.argv[1:]])
+    return "python " + " ".join(sys.argv)
+
+
 def provenance(device: str, **extra) -> dict:
     """A record of the command line, commit, device and UTC time, plus ``extra`` fields."""
     return {
-        "command": "python " + " ".join(sys.argv) if sys.argv else "",
+        "command": command_line(),
         "commit": git_commit(),
         "device": device,
         "device_name": device_name(device),

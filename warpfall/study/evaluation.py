@@ -18,7 +18,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -334,7 +333,7 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
     heatmap's hash is updated there, so that :func:`outputs_complete` still holds; the replot's
     command and ``commit`` (default: the checkout's) are recorded under ``heatmap_replotted``.
     """
-    from warpfall.provenance import git_commit
+    from warpfall.provenance import command_line, git_commit
 
     per_pose_csv = Path(per_pose_csv)
     if not per_pose_csv.name.endswith("_per_pose.csv"):
@@ -355,7 +354,7 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
         meta.setdefault("outputs", {}).setdefault("heatmap", str(out))
         meta.setdefault("sha256", {})["heatmap"] = file_sha256(out)
         meta["heatmap_replotted"] = {
-            "command": "python " + " ".join(sys.argv),
+            "command": command_line(),
             "commit": commit or git_commit(),
         }
         atomic_write_text(meta_path, json.dumps(meta, indent=2) + "\n")
