@@ -14,21 +14,25 @@ from __future__ import annotations
 
 import csv
 import io
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from warpfall.io import atomic_write_text
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
 from warpfall.sim.scenarios import AsymmetricPoses, asymmetric_pose_boxes
 from warpfall.study.clustering import Clustering
 from warpfall.study.clustering.gate import cluster_of_arms, pair_cluster_table
-from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
-from warpfall.study.evaluation import Method, fault_note, method_cells, method_columns, write_meta
-from warpfall.study.metrics import compare_to_free_fall, pose_mean_mcf, write_tables
+from warpfall.study.evaluation import (
+    Method,
+    evaluate_methods,
+    fault_note,
+    method_cells,
+    method_columns,
+    write_meta,
+)
+from warpfall.study.metrics import write_tables
 
 STEM = "table_asym"
 """File stem of the asymmetric table and its companions."""
@@ -52,48 +56,9 @@ def evaluate_asymmetric(
     """Free fall and every method on samples ``sample_ids`` x ``episodes``: per-sample mean Mcf [N]
     and the comparisons (:func:`compare_to_free_fall`), in the layout of ``evaluate_methods``."""
     sample_ids = np.asarray(sample_ids, np.int64)
-    boxes = asymmetric_pose_boxes(grid, poses)
-    batch = min(batch_worlds, len(sample_ids) * episodes)
-    envs: dict[int, FallEnv] = {}
-
-    def run(method_cfg: EnvConfig, act, desc: str, **kw) -> dict:
-        n = method_cfg.num_clusters
-        if n not in envs:
-            envs[n] = FallEnv(measure_config(method_cfg, batch), device=device)
-        env = envs[n]
-        return run_fixed_episodes(
-            grid,
-            sample_ids,
-            episodes,
-            method_cfg,
-            device,
-            act,
-            batch_worlds,
-            progress,
-            desc,
-            env,
-            **kw,
-            boxes=boxes,
-            symmetric=False,
-        )
-
-    def means(name: str, ep: dict) -> tuple[np.ndarray, list]:
-        kept, faults = drop_faulted(ep, sample_ids, name)
-        mean = pose_mean_mcf(kept["pose_id"], kept["mcf"], poses.num_samples, allow_missing=True)
-        return mean[sample_ids], faults
-
     arms = poses.arms(grid)
-    free = run(cfg, None, "free fall")
-    free_mean, free_faults = means("free fall", free)
-    out = {
-        "pose_ids": sample_ids,
-        "poses": poses,
-        "free_fall": free_mean,
-        "free_episodes": free,
-        "methods": {},
-        "faults": {"free fall": free_faults},
-    }
-    for m in methods:
+
+    def inputs(m: Method) -> tuple:
         lookup, on_batch = None, m.on_batch
         if m.num_clusters:  # the one-hot cluster id of the observation: the gate's, by grid-pose pair
             lookup = (grid.values, pair_cluster_table(clustering, m.num_clusters))
@@ -102,17 +67,24 @@ def evaluate_asymmetric(
             on_batch = lambda ids, route=m.route, gated=gated: route(gated[ids])  # noqa: E731
         elif m.on_batch is not None:
             raise ValueError(f"method {m.name!r} routes by grid pose id and cannot take asymmetric poses")
-        ep = run(
-            replace(cfg, num_clusters=m.num_clusters), m.act, m.name, cluster_lookup=lookup, on_batch=on_batch
-        )
-        mean, out["faults"][m.name] = means(m.name, ep)
-        out["methods"][m.name] = {
-            "pose_mcf": mean,
-            "episodes": ep,
-            "comparison": compare_to_free_fall(free_mean, mean, seed=cfg.seed),
-            "sources": m.sources,
-        }
-    return out
+        return lookup, on_batch
+
+    out = evaluate_methods(
+        methods,
+        grid,
+        sample_ids,
+        episodes,
+        cfg,
+        device,
+        clustering,
+        batch_worlds,
+        progress,
+        pose_count=poses.num_samples,
+        method_inputs=inputs,
+        boxes=asymmetric_pose_boxes(grid, poses),
+        symmetric=False,
+    )
+    return {**out, "poses": poses}
 
 
 def write_per_sample_csv(path: Path, grid: PoseGrid, clustering: Clustering, k: int, result: dict) -> Path:

@@ -114,12 +114,21 @@ def evaluate_methods(
     clustering: Clustering | None,
     batch_worlds: int,
     progress: bool = True,
+    *,
+    pose_count: int | None = None,
+    method_inputs: Callable[[Method], tuple] | None = None,
+    **episode_kw,
 ) -> dict:
     """Free fall and every method on ``pose_ids`` x ``episodes``; per-pose mean Mcf and comparisons.
 
     One environment per observation layout is built and reused (building thousands of worlds and
-    capturing their graph costs more than running an evaluation pass).
+    capturing their graph costs more than running an evaluation pass). Another pose set (the
+    asymmetric one) passes the size of its id space (``pose_count``, default the grid's), a
+    method's ``(cluster_lookup, on_batch)`` (``method_inputs``, default: its clusters' labels by
+    grid pose and its own ``on_batch``) and what every :func:`run_fixed_episodes` call takes besides
+    (``episode_kw``: ``boxes``, ``symmetric``).
     """
+    pose_count = grid.num_poses if pose_count is None else pose_count
     batch = min(batch_worlds, len(pose_ids) * episodes)
     envs: dict[int, FallEnv] = {}
 
@@ -131,9 +140,19 @@ def evaluate_methods(
         return envs[num_clusters]
 
     free = run_fixed_episodes(
-        grid, pose_ids, episodes, cfg, device, None, batch_worlds, progress, desc="free fall", env=env_for(0)
+        grid,
+        pose_ids,
+        episodes,
+        cfg,
+        device,
+        None,
+        batch_worlds,
+        progress,
+        desc="free fall",
+        env=env_for(0),
+        **episode_kw,
     )
-    free_pose, free_faults = _pose_means("free fall", free, grid, pose_ids)
+    free_pose, free_faults = _pose_means("free fall", free, pose_count, pose_ids)
     out = {
         "pose_ids": pose_ids,
         "free_fall": free_pose,
@@ -142,9 +161,11 @@ def evaluate_methods(
         "faults": {"free fall": free_faults},
     }
     for m in methods:
-        lookup = None
-        if m.num_clusters:
-            lookup = (grid.values, clustering.result(m.num_clusters).labels)
+        if method_inputs is not None:
+            lookup, on_batch = method_inputs(m)
+        else:
+            lookup = (grid.values, clustering.result(m.num_clusters).labels) if m.num_clusters else None
+            on_batch = m.on_batch
         ep = run_fixed_episodes(
             grid,
             pose_ids,
@@ -157,9 +178,10 @@ def evaluate_methods(
             desc=m.name,
             env=env_for(m.num_clusters),
             cluster_lookup=lookup,
-            on_batch=m.on_batch,
+            on_batch=on_batch,
+            **episode_kw,
         )
-        pose, out["faults"][m.name] = _pose_means(m.name, ep, grid, pose_ids)
+        pose, out["faults"][m.name] = _pose_means(m.name, ep, pose_count, pose_ids)
         out["methods"][m.name] = {
             "pose_mcf": pose,
             "episodes": ep,
@@ -169,11 +191,11 @@ def evaluate_methods(
     return out
 
 
-def _pose_means(name: str, ep: dict, grid: PoseGrid, pose_ids: np.ndarray) -> tuple[np.ndarray, list]:
-    """Mean Mcf ``(len(pose_ids),)`` [N] over each pose's episodes that did not fault, and the
-    faulted ``[pose_id, episode]`` pairs."""
+def _pose_means(name: str, ep: dict, pose_count: int, pose_ids: np.ndarray) -> tuple[np.ndarray, list]:
+    """Mean Mcf ``(len(pose_ids),)`` [N] over each pose's episodes that did not fault (ids below
+    ``pose_count``), and the faulted ``[pose_id, episode]`` pairs."""
     kept, faults = drop_faulted(ep, pose_ids, name)
-    return pose_mean_mcf(kept["pose_id"], kept["mcf"], grid.num_poses, allow_missing=True)[pose_ids], faults
+    return pose_mean_mcf(kept["pose_id"], kept["mcf"], pose_count, allow_missing=True)[pose_ids], faults
 
 
 def fault_note(result: dict) -> str:
