@@ -106,7 +106,7 @@ def robust_columns(table_json: Path, name: str, per_pose_csv: Path | None = None
     """``(Mcf ratio [95% CI], median ΔM % [95% CI])`` of row ``name`` of an evaluation table: its
     stored fields, else recomputed from the per-pose CSV beside it (same bootstrap settings), else
     the median alone from the row's ΔM per pose (``n/a`` for what cannot be had)."""
-    from warpfall.study.metrics import compare_to_free_fall
+    from warpfall.study.metrics import bootstrap_resamples, compare_to_free_fall, interval_percentiles
 
     row = json.loads(Path(table_json).read_text())["rows"][name]
     if row.get("mcf_ratio") is None and per_pose_csv is not None and Path(per_pose_csv).is_file():
@@ -125,9 +125,9 @@ def robust_columns(table_json: Path, name: str, per_pose_csv: Path | None = None
         boot = 2000 if row.get("bootstrap") is None else int(row["bootstrap"])
         lo = hi = math.nan
         if boot:
-            rng = np.random.default_rng(int(row.get("seed", 0)))
-            medians = np.median(delta[rng.integers(0, len(delta), (boot, len(delta)))], axis=1)
-            lo, hi = (float(v) for v in np.percentile(medians, [2.5, 97.5]))
+            resample = bootstrap_resamples(delta.size, boot, int(row.get("seed", 0)))
+            medians = np.median(delta[resample], axis=1)
+            lo, hi = (float(v) for v in np.percentile(medians, interval_percentiles(0.95)))
         row = {**row, "median_dM": float(np.median(delta)), "median_dM_ci_low": lo, "median_dM_ci_high": hi}
     ratio = _with_interval(row, "mcf_ratio", 1.0, ".3f")
     return ratio, _with_interval(row, "median_dM", 100.0, "+.2f")

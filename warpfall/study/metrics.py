@@ -183,6 +183,18 @@ class FallComparison:
         }
 
 
+def bootstrap_resamples(size: int, bootstrap: int, seed: int) -> np.ndarray:
+    """``(bootstrap, size)`` pose indices drawn with replacement from ``np.random.default_rng(seed)``:
+    the resamples behind every interval of :func:`compare_to_free_fall`."""
+    return np.random.default_rng(seed).integers(0, size, size=(int(bootstrap), size))
+
+
+def interval_percentiles(confidence: float) -> list[float]:
+    """The two percentiles [%] of a central ``confidence`` interval, e.g. [2.5, 97.5] for 0.95."""
+    tail = 100.0 * (1.0 - confidence) / 2.0
+    return [tail, 100.0 - tail]
+
+
 def _mean_std(values: np.ndarray) -> tuple[float, float]:
     if values.size == 0:
         return math.nan, math.nan
@@ -238,10 +250,8 @@ def compare_to_free_fall(
     s_mean, s_std = _mean_std(delta[success])
     f_mean, f_std = _mean_std(delta[~success])
     if bootstrap:
-        rng = np.random.default_rng(seed)
-        resample = rng.integers(0, delta.size, size=(int(bootstrap), delta.size))
-        tail = 100.0 * (1.0 - confidence) / 2.0
-        percentiles = [tail, 100.0 - tail]
+        resample = bootstrap_resamples(delta.size, bootstrap, seed)
+        percentiles = interval_percentiles(confidence)
         tdm_ci = np.percentile(delta[resample].mean(axis=1), percentiles)
         ts_ci = np.percentile(success[resample].mean(axis=1), percentiles)
         ratio_ci = np.percentile(policy[resample].mean(axis=1) / free[resample].mean(axis=1), percentiles)
