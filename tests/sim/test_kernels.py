@@ -238,6 +238,28 @@ DAMAGE_OUT = (
 )
 
 
+def launch_damage(device, cf, damage, touch, thr, jf, act_dof, dofs, active, dt, out) -> None:
+    """One substep of ``accumulate_damage`` on host arrays, into the output arrays ``out`` (by name)."""
+    wp.launch(
+        accumulate_damage,
+        dim=W,
+        device=device,
+        inputs=[
+            wp.array(cf, dtype=wp.vec3, device=device),
+            NB,
+            wpa(damage, wp.int32, device),
+            wpa(touch, wp.int32, device),
+            thr,
+            wpa(jf, wp.float32, device),
+            wpa(act_dof, wp.int32, device),
+            dofs,
+            wpa(active, wp.int32, device),
+            dt,
+        ],
+        outputs=[out[k] for k, _ in DAMAGE_OUT],
+    )
+
+
 def test_accumulate_damage_episode(device):
     rng = np.random.default_rng(201)
     dofs, dt, thr = 19, 0.005, 1.0
@@ -270,24 +292,7 @@ def test_accumulate_damage_episode(device):
         cf = (rng.normal(0, 1, (W * NB, 1, 3)) * scale[..., None]).astype(np.float32)
         jf = rng.normal(0, 8, W * dofs).astype(np.float32)
         jf[np.setdiff1d(np.arange(W * dofs), (np.arange(W)[:, None] * dofs + act_dof).ravel())] = 1e6
-        wp.launch(
-            accumulate_damage,
-            dim=W,
-            device=device,
-            inputs=[
-                wp.array(cf, dtype=wp.vec3, device=device),
-                NB,
-                wpa(damage, wp.int32, device),
-                wpa(touch, wp.int32, device),
-                thr,
-                wpa(jf, wp.float32, device),
-                wpa(act_dof, wp.int32, device),
-                dofs,
-                wpa(active, wp.int32, device),
-                dt,
-            ],
-            outputs=[arrs[k] for k, _ in DAMAGE_OUT],
-        )
+        launch_damage(device, cf, damage, touch, thr, jf, act_dof, dofs, active, dt, arrs)
         ref.step(cf, damage, touch, thr, jf, act_dof, dofs, active, dt)
         got = {k: a.numpy() for k, a in arrs.items()}
         for k in ("r_eb", "r_ej", "mcf", "mcf_time", "body_max_fz", "joint_force_prev"):
@@ -324,24 +329,8 @@ def test_accumulate_damage_touch_only_for_touch_bodies(device):
     shapes = {"body_max_fz": (W, NB), "joint_force_prev": (W, N_ACT)}
     out = {k: wp.zeros(shapes.get(k, W), dtype=d, device=device) for k, d in DAMAGE_OUT}
     ones = np.ones(max(NB, W), np.int32)
-    wp.launch(
-        accumulate_damage,
-        dim=W,
-        device=device,
-        inputs=[
-            wp.array(cf, dtype=wp.vec3, device=device),
-            NB,
-            wpa(ones[:NB], wp.int32, device),
-            wpa(touch, wp.int32, device),
-            thr,
-            wp.zeros(W * dofs, dtype=wp.float32, device=device),
-            wpa(np.arange(N_ACT), wp.int32, device),
-            dofs,
-            wpa(ones[:W], wp.int32, device),
-            0.005,
-        ],
-        outputs=[out[k] for k, _ in DAMAGE_OUT],
-    )
+    jf = np.zeros(W * dofs, np.float32)
+    launch_damage(device, cf, ones[:NB], touch, thr, jf, np.arange(N_ACT), dofs, ones[:W], 0.005, out)
     np.testing.assert_array_equal(out["touched"].numpy(), [0, 0, 1, 1, 0, 0, 0])
     np.testing.assert_array_equal(out["body_max_fz"].numpy(), np.abs(fz).astype(np.float32))
     np.testing.assert_array_equal(out["mcf_body"].numpy(), np.zeros(W))  # the ball, a damage body here
