@@ -21,6 +21,9 @@
 #                  EVAL=1 the latest checkpoint of every run is evaluated on its poses (j1: 5 x 20,
 #                  j4: 625 x E). Every call returns $OUT/ablation.tgz (configs, events, results) and
 #                  $OUT/ckpt_<variant>.tgz (each run's latest checkpoint)
+#   promote E    : the latest checkpoint of each runs/ablation/${VARIANT:-default}/single_j<N> as §IV-D's
+#                  policy $P/motivating/single_j<N>.pt, evaluated as `motivating` does (j1: 5 x 20,
+#                  j4: 625 x E); writes $OUT/motivating.tgz
 #   oracle       : the open-loop oracle (python -m warpfall.study.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
@@ -54,6 +57,8 @@ left() { local l=$(( ${DEADLINE:-$(( $(date +%s) + 86400 ))} - $(date +%s) )); e
 # a training command, stopped by SIGINT at DEADLINE; skipped (rc 124) when less than 20 s are left
 timed() { local l; l=$(left); [ "$l" -ge 20 ] || { echo "deadline: skipped $*"; return 124; }
           timeout -s INT -k 60 "$l" "$@"; }
+# the iteration of a run directory's latest model_<it>.pt (empty when it has none)
+latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
 case "$stage" in
 probe)
   mkdir -p runs/probe
@@ -133,7 +138,6 @@ learning)
   timed python train.py --motivating --variants "${variants[@]}" --iterations "$n" --save-interval 10 \
     --run-dir runs/ablation --policy-out runs/policies/ablation 2>&1 | quiet | grep -v "^PPO" | tail -6
   stamp "ablation: ${variants[*]}, $n iterations"
-  latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
   if [ "${EVAL:-0}" = 1 ]; then
     ids1=$(python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
     for j in 1 4; do
@@ -152,6 +156,24 @@ learning)
   tar czf "$OUT/ablation.tgz" $(ls -d runs/end_rule 2>/dev/null) runs/ablation/*/*/config.json runs/ablation/*/*/events.* \
     $(ls -d runs/results/ablation_j* runs/policies/ablation 2>/dev/null)
   ls -la "$OUT"
+  ;;
+promote)
+  # §IV-D's policies from the learning ablation: the latest checkpoint of each
+  # runs/ablation/${VARIANT:-default}/single_j<N> becomes $P/motivating/single_j<N>.pt, evaluated as
+  # `motivating` does (j1 on its 5 poses x 20, j4 on 625 x E)
+  mkdir -p $P/motivating runs/results
+  v=${VARIANT:-default}
+  ids1=$(python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
+  for j in 1 4; do
+    d=runs/ablation/$v/single_j$j; it=$(latest $d)
+    [ -n "$it" ] || { echo "promote: no checkpoint in $d"; exit 1; }
+    python -m warpfall.study.training.rundir "$d/model_$it.pt" "$P/motivating/single_j$j.pt" || exit 1
+    if [ "$j" = 1 ]; then poses=(--poses $ids1 --episodes 20); else poses=(--episodes "${n:-10}"); fi
+    python evaluate.py --all-poses --method "single_j$j=$P/motivating/single_j$j.pt" "${poses[@]}" \
+      --out runs/results/motivating_j$j --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+    stamp "single_j$j at iteration $it evaluated"
+  done
+  tar czf "$OUT/motivating.tgz" $P/motivating runs/results/motivating_j*
   ;;
 oracle)
   python -m warpfall.study.oracle --out runs/oracle --generations "${GEN:-10}" 2>&1 | grep -v "^$"

@@ -226,3 +226,23 @@ def continue_run(
     if changed:
         write_config(args.run_dir, record)
     return record
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m warpfall.study.training.rundir CHECKPOINT OUT``: the policy file of a run's checkpoint
+    (e.g. one that a time limit left before the run's end), with the run's ``config.json`` beside it."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("checkpoint", type=Path, help="model_<it>.pt in a run directory")
+    parser.add_argument("out", type=Path, help="the policy file to write (.pt)")
+    args = parser.parse_args(argv)
+    if not args.checkpoint.is_file():
+        parser.error(f"checkpoint {args.checkpoint} does not exist; pass a run directory's model_<it>.pt")
+    record = read_config(args.checkpoint.parent)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    print(write_policy_file(args.checkpoint, args.out, record))
+
+
+if __name__ == "__main__":
+    main()
