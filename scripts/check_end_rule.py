@@ -52,6 +52,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, help="episodes per pose (default 20; 1 on the CPU)")
     ap.add_argument("--every", type=int, help="every N-th grid pose (default 1; 25 on the CPU)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--batch-worlds",
+        type=int,
+        help="worlds per batch (default: all episodes at once; a batch size changes no fall)",
+    )
     ap.add_argument("--out", type=Path, default=paths.RESULTS / "end_rule")
     args = ap.parse_args(argv)
     try:
@@ -63,9 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     cpu = device == "cpu"
     episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
     every = args.every if args.every is not None else (25 if cpu else 1)
-    if episodes <= 0 or every <= 0:
+    if episodes <= 0 or every <= 0 or (args.batch_worlds is not None and args.batch_worlds <= 0):
         print(
-            f"error: --episodes and --every must be positive integers, got {episodes} and {every}",
+            "error: --episodes, --every and --batch-worlds must be positive integers, got "
+            f"{episodes}, {every} and {args.batch_worlds}",
             file=sys.stderr,
         )
         return 2
@@ -80,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             episodes,
             cfg,
             device,
-            batch_worlds=len(ids) * episodes,
+            batch_worlds=args.batch_worlds or len(ids) * episodes,
             progress=False,
             end_rule=rule,
         )
