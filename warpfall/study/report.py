@@ -21,6 +21,7 @@ from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.study.convergence import convergence_section, draw_trend, robust_columns
 from warpfall.study.report_asym import asymmetric_section
 from warpfall.study.report_learning import (
+    LEGACY_MOTIVATING,
     ablation_section,
     end_rule_section,
     noise_bound_section,
@@ -159,8 +160,8 @@ def curves_figure(runs: Path) -> Figure:
                 if row == 0:
                     draw_trend(ax, x, y)
                 end = max(end, int(x.max()) if len(x) else 0)
-                if run.name == "curriculum":  # its scenario 1 is §IV-D's one-joint task: that curve beside it
-                    xr, yr = scalars(runs / "motivating" / "single_j1", tag)
+                if run.name == "curriculum":  # its scenario 1 is §IV-D's one-joint task, same settings
+                    xr, yr = scalars(runs / LEGACY_MOTIVATING / "single_j1", tag)
                     if len(xr):
                         keep = xr <= x.max()
                         ax.plot(
@@ -170,7 +171,7 @@ def curves_figure(runs: Path) -> Figure:
                             lw=1.0,
                             ls="--",
                             alpha=0.8,
-                            label="single, 1 random joint (§IV-D)",
+                            label="single, 1 random joint (§IV-D, legacy)",
                         )
                     for it, scenario in [(0, 1), *curriculum_switches(run)]:
                         if it > 0:
@@ -226,7 +227,8 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         tdm = f"{fmt(100 * r['TdM'])} {tdm_ci(r)}"
         ratio, median = robust_columns(table, f"single_j{joints}", table.with_name("table_iv_per_pose.csv"))
         rows.append(
-            f"| {joints} | {r['num_poses']} x {meta['episodes']} | {its} | {MOTIVATING_ITERATIONS} | "
+            f"| {joints} | {r['num_poses']} x {meta['episodes']} ({meta.get('device_name', '?')}) | {its} | "
+            f"{MOTIVATING_ITERATIONS} | "
             f"{tdm} | {paper:+.0f} | {fmt(100 * r['TS'], '.1f')} | "
             f"{wall_clock_s(run) / 60:.1f} min ({gpu}) | {ratio} | {median} |"
         )
@@ -240,9 +242,9 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         "all four, both trained together in one simulation (`python train.py --motivating`), each "
         "evaluated on its own poses (the 5 grid poses of its scenario, and all 625).",
         "",
-        "| randomised joints | poses x episodes | iterations (ours) | iterations (paper) | TΔM (%) ours "
-        "[95% CI] | TΔM (%) paper | TS (%) ours | GPU time, ours (its share of the simulation) | "
-        "Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
+        "| randomised joints | poses x episodes (evaluated on) | iterations (ours) | iterations (paper) | "
+        "TΔM (%) ours [95% CI] | TΔM (%) paper | TS (%) ours | GPU time, ours (its share of the "
+        "simulation) | Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
         "|---:|---|---:|---:|---|---:|---:|---|---|---|",
         *rows,
     ]

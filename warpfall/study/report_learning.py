@@ -20,6 +20,8 @@ from warpfall.study.report_runs import fmt, scalars, tdm_ci
 
 END_RULE_DIRS = ("end_rule", "end_rule_cpu")  # the GPU run first; the CPU one stands in without it
 ISSUE_EPISODES = 625 * 20  # the learning issue's free-fall study for the end rule
+# §IV-D's runs with the settings from before docs/LEARNING.md (the noise-bound study's baseline)
+LEGACY_MOTIVATING = "motivating_legacy"
 POLICY_COLUMNS = (("single_j1", "motivating/j1"), ("single_j4", "motivating/j4"))  # method, evaluation
 
 
@@ -140,7 +142,7 @@ def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
     """The single policy with all four joints random (seed 1, 4096 worlds), without and with the σ
     bound: (label, run directory, colour, line style) of those present."""
     cands = [
-        ("unbounded, §IV-D run", runs / "motivating" / "single_j4", "tab:brown", "-"),
+        ("unbounded, §IV-D run", runs / LEGACY_MOTIVATING / "single_j4", "tab:brown", "-"),
         ("unbounded, Table IV's single (policy of it. 160)", runs / "single", "tab:orange", "--"),
         ("σ ≤ 1, 179 its", res / "noise_bound" / "capped_j4", "tab:cyan", "-"),
         ("σ ≤ 1, Table IV budget", res / "noise_bound" / "single_208", "tab:blue", "--"),
