@@ -46,11 +46,29 @@ def compare(full: np.ndarray, ended: np.ndarray) -> dict[str, float]:
     }
 
 
+def short_episodes(full: dict[str, np.ndarray], ended: dict[str, np.ndarray]) -> list[dict[str, float]]:
+    """The episodes whose Mcf a rule cut by more than :data:`ACCEPT_OFF`: pose, episode, both Mcf,
+    the rule's end and the time of the full episode's largest force (what to look at)."""
+    cut = (full["mcf"] - ended["mcf"]) / full["mcf"] > ACCEPT_OFF
+    return [
+        {
+            "pose": int(full["pose_id"][i]),
+            "episode": int(full["episode"][i]),
+            "mcf_full": float(full["mcf"][i]),
+            "mcf_ended": float(ended["mcf"][i]),
+            "length_s": float(ended["length"][i]),
+            "impact_time_full_s": float(full["impact_time"][i]),
+        }
+        for i in np.flatnonzero(cut)
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--episodes", type=int, help="episodes per pose (default 20; 1 on the CPU)")
     ap.add_argument("--every", type=int, help="every N-th grid pose (default 1; 25 on the CPU)")
+    ap.add_argument("--poses", type=int, nargs="+", help="only these grid pose ids (instead of --every)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--batch-worlds",
@@ -75,7 +93,11 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    ids = np.arange(0, pose_grid().num_poses, every)
+    n_poses = pose_grid().num_poses
+    ids = np.arange(0, n_poses, every) if args.poses is None else np.unique(args.poses)
+    if ids.min() < 0 or ids.max() >= n_poses:
+        print(f"error: --poses must be grid pose ids 0..{n_poses - 1}, got {args.poses}", file=sys.stderr)
+        return 2
     cfg = EnvConfig(seed=args.seed)
     runs, wall = {}, {}
     for rule in RULES:
@@ -93,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         wall[rule] = time.perf_counter() - t0
     ok = ~np.any([runs[r]["fault"] for r in RULES], axis=0)
     full = runs["time"]["mcf"][ok]
+    ref = {k: v[ok] for k, v in runs["time"].items()}
     result = {
         "command": provenance(device)["command"],
         "poses": len(ids),
@@ -106,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
                 **compare(full, runs[r]["mcf"][ok]),
                 "mean_length_s": float(runs[r]["length"][ok].mean()),
                 "wall_s": wall[r],
+                "short_episodes": short_episodes(ref, {k: v[ok] for k, v in runs[r].items()}),
             }
             for r in RULES
         },
@@ -136,6 +160,21 @@ def main(argv: list[str] | None = None) -> int:
         f"{result['faulted']}.",
         "",
     ]
+    shorts = [(r, e) for r in RULES for e in result["rules"][r]["short_episodes"]]
+    if shorts:
+        lines += [
+            "Episodes whose Mcf a rule cut by more than 1 % (times from the episode's start):",
+            "",
+            "| end rule | pose | episode | Mcf full [N] | Mcf to the rule's end [N] | ended at [s] | "
+            "full Mcf at [s] |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+            *(
+                f"| {r} | {e['pose']} | {e['episode']} | {e['mcf_full']:.0f} | {e['mcf_ended']:.0f} | "
+                f"{e['length_s']:.2f} | {e['impact_time_full_s']:.2f} |"
+                for r, e in shorts
+            ),
+            "",
+        ]
     atomic_write_text(args.out / "end_rule.json", json.dumps(result, indent=1) + "\n")
     atomic_write_text(args.out / "end_rule.md", "\n".join(lines))
     print("\n".join(lines))
