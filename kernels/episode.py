@@ -5,7 +5,8 @@ import warp as wp
 END_REST = wp.constant(0)
 """End rule: a non-ball body has touched the ground and the base is at rest (the evaluation's)."""
 END_GROUND = wp.constant(1)
-"""End rule: the robot lies on the ground, slow, with no new force peak for a quiet time (training)."""
+"""End rule: the robot lies on the ground (its centre of mass low), slow, with no new force peak for
+a quiet time (training)."""
 END_TIME = wp.constant(2)
 """End rule: none; every episode runs to the time limit (the reference of the end rules)."""
 
@@ -19,6 +20,7 @@ def evaluate_episodes(
     body_count: int,
     root_body: int,
     touched: wp.array[wp.int32],
+    com_height: wp.array[wp.float32],
     substep_count: wp.array[wp.int32],
     max_substeps: int,
     end_rule: wp.array[wp.int32],
@@ -26,6 +28,7 @@ def evaluate_episodes(
     rest_ang_speed: float,
     ground_lin_speed: float,
     ground_ang_speed: float,
+    ground_com_height: float,
     quiet_time: float,
     rest_steps: int,
     dt: float,
@@ -64,8 +67,10 @@ def evaluate_episodes(
     The episode ends (terminated) after ``rest_steps`` consecutive control steps that pass the
     world's ``end_rule[w]``: :data:`END_REST`, a non-ball body has touched the ground and the root is
     at rest (``|v| < rest_lin_speed`` m/s, ``|w| < rest_ang_speed`` rad/s); :data:`END_GROUND`, a
-    non-ball body has touched, the root is slow (``ground_lin_speed``, ``ground_ang_speed``) and the
-    episode's largest force (Mcf) is at least ``quiet_time`` [s] old; :data:`END_TIME`, never.
+    non-ball body has touched, the root is slow (``ground_lin_speed``, ``ground_ang_speed``), the
+    centre of mass is below ``ground_com_height`` [m] (lying, not propped on an arm: a propped robot
+    can still topple onto a larger impact) and the episode's largest force (Mcf) is at least
+    ``quiet_time`` [s] old; :data:`END_TIME`, never.
     Otherwise it ends at
     ``max_substeps`` (``time_limit``); ``timeout`` (return to be bootstrapped) is set there only
     where ``bootstrap_time_limit[w] != 0``, since the lump is paid on that step. ``ep_stats``
@@ -95,7 +100,8 @@ def evaluate_episodes(
     passes = bool(False)
     if end_rule[env_id] == END_GROUND:
         quiet = float(substep_count[env_id]) * dt - mcf_time[env_id] >= quiet_time
-        passes = quiet and lin < ground_lin_speed and ang < ground_ang_speed
+        low = com_height[env_id] < ground_com_height
+        passes = quiet and low and lin < ground_lin_speed and ang < ground_ang_speed
     elif end_rule[env_id] == END_REST:
         passes = lin < rest_lin_speed and ang < rest_ang_speed
     rc = int(0)
@@ -133,6 +139,28 @@ def evaluate_episodes(
     done[env_id] = finished
     timeout[env_id] = timed_out and bootstrap_time_limit[env_id] != 0
     time_limit[env_id] = timed_out
+
+
+@wp.kernel
+def compute_com_heights(
+    body_q: wp.array[wp.transform],
+    body_com: wp.array[wp.vec3],
+    body_mass: wp.array[wp.float32],
+    body_count: int,
+    # outputs
+    com_height: wp.array[wp.float32],
+):
+    """Height [m] of each world's centre of mass, ``sum m_b z_b / sum m_b`` over its ``body_count``
+    bodies (world-major), ``z_b`` that of body ``b``'s centre of mass (``body_com``, body frame);
+    ``com_height`` ``(world_count,)``."""
+    env_id = wp.tid()
+    mz = float(0.0)
+    m = float(0.0)
+    for b in range(body_count):
+        i = env_id * body_count + b
+        mz += body_mass[i] * wp.transform_point(body_q[i], body_com[i])[2]
+        m += body_mass[i]
+    com_height[env_id] = mz / m
 
 
 @wp.kernel

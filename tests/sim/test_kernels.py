@@ -16,6 +16,7 @@ from conftest import kernel_devices
 from kernels.control import advance_joint_targets, compute_joint_targets
 from kernels.damage import accumulate_damage
 from kernels.episode import (
+    compute_com_heights,
     compute_observations,
     evaluate_episodes,
     nearest_grid_index,
@@ -347,40 +348,43 @@ def test_evaluate_episodes(device):
 
 
 def _check_evaluate_episodes(device, auto_reset, dense, rng):
-    nw, nb, dofs, root = 18, NB, 20, 2
+    nw, nb, dofs, root = 20, NB, 20, 2
     max_sub, rest_steps, lin_thr, ang_thr, dt = 1000, 3, 0.05, 0.3, 0.005
-    g_lin, g_ang, quiet = 0.3, 1.0, 1.25
+    g_lin, g_ang, quiet, g_com = 0.3, 1.0, 1.25, 0.23
     w_m, w_eb, w_ej = -rng.uniform(0.001, 0.01), -rng.uniform(1e-5, 1e-4), -rng.uniform(0.01, 0.1)
     act_dof = rng.choice(dofs, N_ACT, replace=False).astype(np.int32)
     # per world: active, touched, lin slow, ang slow, previous rest count, substep count, end rule,
-    # Mcf age [s] (substep count * dt - mcf_time), bootstrap at the time limit
+    # Mcf age [s] (substep count * dt - mcf_time), bootstrap at the time limit, centre of mass low
     # "slow" means below the rule's thresholds (rest: 0.05 m/s, 0.3 rad/s; ground: 0.3, 1.0)
     cases = np.array(
         [
-            [0, 1, 1, 1, 2, 400, 0, 2.0, 1],  # 0 inactive (would terminate)
-            [1, 0, 0, 0, 0, 100, 0, 0.1, 1],  # 1 falling
-            [1, 1, 1, 1, 0, 200, 0, 0.5, 1],  # 2 first step at rest
-            [1, 1, 1, 1, 2, 300, 0, 0.2, 1],  # 3 terminated (rest: the Mcf age does not matter)
-            [1, 1, 0, 1, 2, 300, 0, 2.0, 1],  # 4 touched, base still moving
-            [1, 1, 1, 0, 2, 300, 0, 2.0, 1],  # 5 touched, base still turning
-            [1, 0, 1, 1, 2, 300, 0, 2.0, 1],  # 6 at rest, never touched
-            [1, 0, 0, 0, 0, 1000, 0, 0.1, 1],  # 7 time limit, bootstrapped
-            [1, 1, 1, 1, 2, 1016, 0, 3.0, 1],  # 8 terminated at the time limit: not a time limit
-            [0, 0, 0, 0, 1, 1200, 0, 0.1, 1],  # 9 inactive (would time out)
-            [1, 1, 1, 1, 7, 500, 1, 1.5, 0],  # 10 ground: terminated, rest count above rest_steps
-            [1, 1, 0, 0, 0, 999, 1, 0.1, 0],  # 11 one substep before the limit
-            [1, 1, 1, 1, 2, 300, 1, 1.0, 0],  # 12 ground: slow but the peak is too recent
-            [1, 1, 1, 1, 2, 300, 1, 1.3, 0],  # 13 ground: slow and quiet: terminated
-            [1, 0, 0, 0, 0, 1000, 1, 0.5, 0],  # 14 time limit, not bootstrapped
-            [1, 1, 0, 1, 2, 300, 1, 2.0, 0],  # 15 ground: quiet but the base still moving
-            [1, 1, 1, 1, 2, 300, 2, 2.0, 0],  # 16 time: slow, quiet, at rest: it goes on
-            [1, 1, 1, 1, 2, 1000, 2, 2.0, 1],  # 17 time: ends at the time limit only
+            [0, 1, 1, 1, 2, 400, 0, 2.0, 1, 1],  # 0 inactive (would terminate)
+            [1, 0, 0, 0, 0, 100, 0, 0.1, 1, 1],  # 1 falling
+            [1, 1, 1, 1, 0, 200, 0, 0.5, 1, 1],  # 2 first step at rest
+            [1, 1, 1, 1, 2, 300, 0, 0.2, 1, 1],  # 3 terminated (rest: the Mcf age does not matter)
+            [1, 1, 0, 1, 2, 300, 0, 2.0, 1, 1],  # 4 touched, base still moving
+            [1, 1, 1, 0, 2, 300, 0, 2.0, 1, 1],  # 5 touched, base still turning
+            [1, 0, 1, 1, 2, 300, 0, 2.0, 1, 1],  # 6 at rest, never touched
+            [1, 0, 0, 0, 0, 1000, 0, 0.1, 1, 1],  # 7 time limit, bootstrapped
+            [1, 1, 1, 1, 2, 1016, 0, 3.0, 1, 1],  # 8 terminated at the time limit: not a time limit
+            [0, 0, 0, 0, 1, 1200, 0, 0.1, 1, 1],  # 9 inactive (would time out)
+            [1, 1, 1, 1, 7, 500, 1, 1.5, 0, 1],  # 10 ground: terminated, rest count above rest_steps
+            [1, 1, 0, 0, 0, 999, 1, 0.1, 0, 1],  # 11 one substep before the limit
+            [1, 1, 1, 1, 2, 300, 1, 1.0, 0, 1],  # 12 ground: slow but the peak is too recent
+            [1, 1, 1, 1, 2, 300, 1, 1.3, 0, 1],  # 13 ground: slow and quiet: terminated
+            [1, 0, 0, 0, 0, 1000, 1, 0.5, 0, 1],  # 14 time limit, not bootstrapped
+            [1, 1, 0, 1, 2, 300, 1, 2.0, 0, 1],  # 15 ground: quiet but the base still moving
+            [1, 1, 1, 1, 2, 300, 2, 2.0, 0, 1],  # 16 time: slow, quiet, at rest: it goes on
+            [1, 1, 1, 1, 2, 1000, 2, 2.0, 1, 1],  # 17 time: ends at the time limit only
+            [1, 1, 1, 1, 2, 300, 1, 2.0, 0, 0],  # 18 ground: slow and quiet but propped (COM high)
+            [1, 1, 1, 1, 2, 300, 0, 2.0, 0, 0],  # 19 rest: the COM does not matter
         ]
     )
-    active, touched, lin_slow, ang_slow, rc0, sc, rule, age, boot = (cases[:, i] for i in range(9))
+    active, touched, lin_slow, ang_slow, rc0, sc, rule, age, boot, low = (cases[:, i] for i in range(10))
     active, touched, lin_slow, ang_slow, rc0, sc, rule, boot = (
         x.astype(np.int32) for x in (active, touched, lin_slow, ang_slow, rc0, sc, rule, boot)
     )
+    com = np.where(low != 0, rng.uniform(0.1, 0.22, nw), rng.uniform(0.24, 0.6, nw)).astype(np.float32)
     lin_lim = np.where(rule == 1, g_lin, lin_thr)
     ang_lim = np.where(rule == 1, g_ang, ang_thr)
     qd = rng.normal(0, 2, nw * dofs).astype(np.float32)
@@ -406,7 +410,8 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
     slow = (np.linalg.norm(twist[r, :3].astype(np.float64), axis=1) < lin_lim) & (
         np.linalg.norm(twist[r, 3:].astype(np.float64), axis=1) < ang_lim
     )
-    passes = slow & ((rule == 0) | ((rule == 1) & (sc * dt - mcf_time.astype(np.float64) >= quiet)))
+    quiet_low = (sc * dt - mcf_time.astype(np.float64) >= quiet) & (com < g_com)
+    passes = slow & ((rule == 0) | ((rule == 1) & quiet_low))
     rc = np.where((touched != 0) & passes, rc0 + 1, 0)
     term = rc >= rest_steps
     tlim = ~term & (sc >= max_sub) & (active != 0)
@@ -417,8 +422,8 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
         d_eb, d_ej = np.where(fin, w_eb * r_eb, 0.0), np.where(fin, w_ej * r_ej, 0.0)
     terms = np.stack([w_m * r_m, d_eb, d_ej], 1)
     terms[active == 0] = 0.0
-    np.testing.assert_array_equal(fin, [0, 0, 0, 1, 0, 0, 0, 1, 1, 0, 1, 0, 0, 1, 1, 0, 0, 1])
-    np.testing.assert_array_equal(tlim, [0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 1])
+    np.testing.assert_array_equal(fin, [0, 0, 0, 1, 0, 0, 0, 1, 1, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0, 1])
+    np.testing.assert_array_equal(tlim, [0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 0, 0, 1, 0, 0])
 
     stats0 = np.full((nw, 6), -7.0, np.float32)
     o = {
@@ -445,6 +450,7 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
             nb,
             root,
             wpa(touched, wp.int32, device),
+            wpa(com, wp.float32, device),
             wpa(sc, wp.int32, device),
             max_sub,
             wpa(rule, wp.int32, device),
@@ -452,6 +458,7 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
             ang_thr,
             g_lin,
             g_ang,
+            g_com,
             quiet,
             rest_steps,
             dt,
@@ -491,6 +498,37 @@ def _check_evaluate_episodes(device, auto_reset, dense, rng):
     np.testing.assert_array_equal(g["ep_stats"][~fin], stats0[~fin])
 
 
+def test_compute_com_heights(device):
+    """Against NumPy: the mass-weighted mean height of every body's centre of mass (body frame
+    offset rotated by the body's orientation), per world."""
+    rng = np.random.default_rng(311)
+    nw, nb = 5, NB
+    pos = rng.normal(0, 0.5, (nw * nb, 3))
+    quat = rng.normal(size=(nw * nb, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)  # x, y, z, w
+    com = rng.normal(0, 0.1, (nw * nb, 3))
+    mass = rng.uniform(0.1, 5.0, nw * nb)
+    x, y, z, w = quat.T
+    # the third row of the rotation matrix of (x, y, z, w): world z of a body-frame vector
+    row_z = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], 1)
+    zb = pos[:, 2] + (row_z * com).sum(1)
+    ref = (mass * zb).reshape(nw, nb).sum(1) / mass.reshape(nw, nb).sum(1)
+    out = wp.zeros(nw, dtype=wp.float32, device=device)
+    wp.launch(
+        compute_com_heights,
+        dim=nw,
+        device=device,
+        inputs=[
+            wp.array(np.concatenate([pos, quat], 1).astype(np.float32), dtype=wp.transform, device=device),
+            wp.array(com.astype(np.float32), dtype=wp.vec3, device=device),
+            wpa(mass, wp.float32, device),
+            nb,
+        ],
+        outputs=[out],
+    )
+    close(out.numpy(), ref, rtol=1e-5, atol=1e-6)
+
+
 def test_dense_reward_sums_to_the_lump(device):
     """Hand-worked: running maxima r_eb = 100, 400, 400, 900 [daN^2] over four control steps, weight
     w_eb = -0.005: dense pays -0.5, -1.5, 0, -2.5, the end mode 0, 0, 0, -4.5; both sum to -4.5."""
@@ -524,6 +562,7 @@ def test_dense_reward_sums_to_the_lump(device):
                     1,
                     0,
                     wpa(np.zeros(1, np.int32), wp.int32, device),
+                    wp.zeros(1, dtype=wp.float32, device=device),
                     wpa(np.array([sub], np.int32), wp.int32, device),
                     64,
                     wpa(np.zeros(1, np.int32), wp.int32, device),
@@ -531,6 +570,7 @@ def test_dense_reward_sums_to_the_lump(device):
                     0.3,
                     0.3,
                     1.0,
+                    0.23,
                     1.25,
                     2,
                     0.005,

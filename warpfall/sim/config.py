@@ -58,7 +58,8 @@ class EnvConfig:
     drop_height: float = 0.0  # initial gap between ball and ground [m] (drop tests)
     # how an episode ends before its time limit (kernels.episode.evaluate_episodes): "rest", the
     # base at rest after a touch-down (the evaluation's rule), or "ground", slow on the ground with no
-    # new force peak for quiet_time (training: it ends soon after the fall, never before its peak), or
+    # new force peak for quiet_time, the centre of mass low (training: it ends soon after the robot
+    # lies on the ground, never before the fall's peak), or
     # "time": every episode runs to the time limit
     end_rule: str = "ground"
     rest_lin_speed: float = 0.05  # [m/s] "rest"
@@ -66,6 +67,9 @@ class EnvConfig:
     ground_lin_speed: float = 0.3  # [m/s] "ground"
     ground_ang_speed: float = 1.0  # [rad/s] "ground"
     quiet_time: float = 1.25  # [s] "ground": time since the episode's largest force (Mcf)
+    # [m] "ground": the centre of mass below this (lying: 0.14-0.21 m, propped on an arm 0.26-0.33 m,
+    # standing 0.54 m; docs/LEARNING.md)
+    ground_com_height: float = 0.23
     rest_steps: int = 2  # consecutive control steps that pass the end rule (after a touch-down)
     # "end": the damage terms paid as one lump at the episode's end (the paper); "dense": each control
     # step pays the growth of the running maxima r_eb, r_ej (the same undiscounted episode sum)

@@ -20,6 +20,7 @@ import warp as wp
 from kernels.control import advance_joint_targets, compute_joint_targets
 from kernels.damage import accumulate_damage
 from kernels.episode import (
+    compute_com_heights,
     compute_observations,
     detect_faults,
     evaluate_episodes,
@@ -363,6 +364,7 @@ class FallEnv:
         self._mcf_time = arr(W)
         self.body_max_fz_wp = arr((W, nb))
         self._touched = arr(W, wp.int32)
+        self._com_height = arr(W, wp.float32)  # [m] (compute_com_heights, each control step)
         self._jf_prev = arr((W, n))
         self._substeps = arr(W, wp.int32)
         self._rest = arr(W, wp.int32)
@@ -689,6 +691,15 @@ class FallEnv:
     def _evaluate_episodes(self) -> None:
         cfg, lay = self.cfg, self.layout
         s = cfg.force_unit
+        # the centre of mass height of every world (the ground rule: lying, not propped)
+        wp.launch(
+            compute_com_heights,
+            dim=self.world_count,
+            device=self.wp_device,
+            inputs=[self.state_0.body_q, self.model.body_com, self.model.body_mass, self.body_count],
+            outputs=[self._com_height],
+        )
+        # rewards, the end rule and the finished episodes' statistics
         wp.launch(
             evaluate_episodes,
             dim=self.world_count,
@@ -701,6 +712,7 @@ class FallEnv:
                 self.body_count,
                 self.root_body,
                 self._touched,
+                self._com_height,
                 self._substeps,
                 cfg.max_substeps,
                 self._end_rule,
@@ -708,6 +720,7 @@ class FallEnv:
                 cfg.rest_ang_speed,
                 cfg.ground_lin_speed,
                 cfg.ground_ang_speed,
+                cfg.ground_com_height,
                 cfg.quiet_time,
                 cfg.rest_steps,
                 cfg.physics_dt,
