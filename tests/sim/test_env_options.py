@@ -44,6 +44,7 @@ def falls():
         ended |= done
     assert bool(ended.all())
     return {
+        "com_height": env._com_height.numpy().copy(),  # [m] after the last step
         "total": total,
         "eb": eb,
         "first_damage": first_damage,
@@ -66,12 +67,18 @@ def test_dense_reward_sums_to_the_lump(falls):
 
 def test_ground_rule_ends_after_the_peak_and_before_the_limit(falls):
     s, limit = falls["stats"], falls["limit"]
-    # the ground rule's falls end early, the "time" block's at the 5.04 s limit, with the same Mcf
-    assert bool((s[:4, 5] < 4.0).all()) and not bool(limit[:4].any())
-    np.testing.assert_allclose(s[4:, 5], 5.04, atol=1e-4)
+    # pose 312 lies on the ground: the ground rule ends it early; pose 10 stays propped on its arms
+    # (centre of mass 0.33 m, tilted 55 degrees) for the whole 5 s: not lying, so it runs to the limit
+    lying, propped = [1, 3], [0, 2]
+    assert bool((s[lying, 5] < 4.0).all()) and not bool(limit[lying].any())
+    np.testing.assert_allclose(s[propped, 5], 5.04, atol=1e-4)
+    assert bool(limit[propped].all())
+    np.testing.assert_allclose(s[4:, 5], 5.04, atol=1e-4)  # the "time" block: at the 5.04 s limit
     assert bool(limit[4:].all())
     np.testing.assert_array_equal(s[:2, 2], s[4:, 2])  # Mcf up to the ground rule's end = the full 5 s one
-    assert bool((s[:4, 5] - s[:4, 4] >= 1.25).all())  # it ended at least quiet_time after the peak
+    assert bool((s[lying, 5] - s[lying, 4] >= 1.25).all())  # it ended at least quiet_time after the peak
+    com = falls["com_height"]
+    assert bool((com[lying] < 0.23).all()) and bool((com[propped] > 0.3).all())
 
 
 def test_block_options_are_checked():

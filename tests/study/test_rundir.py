@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from warpfall import paths
+from warpfall.sim.config import EnvConfig
 from warpfall.study.methods import load_actor
 from warpfall.study.training import rundir
 
@@ -37,3 +38,16 @@ def test_a_missing_checkpoint_is_named(tmp_path, capsys):
         rundir.main([str(tmp_path / "model_7.pt"), str(tmp_path / "p.pt")])
     err = capsys.readouterr().err
     assert "model_7.pt does not exist" in err and "model_<it>.pt" in err
+
+
+def test_a_record_from_before_a_setting_gets_the_value_that_reproduces_it():
+    """A run's config.json written before the ground rule's centre-of-mass bound existed resumes
+    without it (None), as it was trained; a new config has the bound and refuses a bad one."""
+    record = json.loads((RUN / "config.json").read_text()) if (RUN / "config.json").is_file() else None
+    if record is not None:
+        assert "ground_com_height" not in record["env"]
+        cfg = rundir.env_config_from(record)
+        assert cfg.ground_com_height is None and cfg.end_rule == "ground"
+    assert EnvConfig().ground_com_height == 0.23
+    with pytest.raises(ValueError, match="ground_com_height=0.0 must be a height > 0"):
+        EnvConfig(ground_com_height=0.0)

@@ -17,7 +17,12 @@ NUM_BASE_OBS = 52
 END_RULES = {"rest": 0, "ground": 1, "time": 2}
 """``EnvConfig.end_rule`` names and their codes in :func:`kernels.episode.evaluate_episodes`."""
 REWARD_MODES = ("end", "dense")
-LEGACY_ENV_DEFAULTS = {"end_rule": "rest", "reward_mode": "end", "bootstrap_time_limit": True}
+LEGACY_ENV_DEFAULTS = {
+    "end_rule": "rest",
+    "reward_mode": "end",
+    "bootstrap_time_limit": True,
+    "ground_com_height": None,
+}
 """EnvConfig keys added after runs were first saved, with the values that reproduce such runs."""
 WORLD_OPTIONS = ("end_rule", "reward_mode", "bootstrap_time_limit")
 """EnvConfig settings that may differ between the worlds of one simulation (FallEnv.set_block_options)."""
@@ -68,8 +73,8 @@ class EnvConfig:
     ground_ang_speed: float = 1.0  # [rad/s] "ground"
     quiet_time: float = 1.25  # [s] "ground": time since the episode's largest force (Mcf)
     # [m] "ground": the centre of mass below this (lying: 0.14-0.21 m, propped on an arm 0.26-0.33 m,
-    # standing 0.54 m; docs/LEARNING.md)
-    ground_com_height: float = 0.23
+    # standing 0.54 m; docs/LEARNING.md); None: no such condition (runs saved before it)
+    ground_com_height: float | None = 0.23
     rest_steps: int = 2  # consecutive control steps that pass the end rule (after a touch-down)
     # "end": the damage terms paid as one lump at the episode's end (the paper); "dense": each control
     # step pays the growth of the running maxima r_eb, r_ej (the same undiscounted episode sum)
@@ -119,6 +124,10 @@ class EnvConfig:
     model_path: Path = field(default_factory=lambda: paths.USD_PATH)
 
     def __post_init__(self) -> None:
+        if self.ground_com_height is not None and not self.ground_com_height > 0.0:
+            raise ValueError(
+                f"ground_com_height={self.ground_com_height!r} must be a height > 0 [m] (None: no bound)"
+            )
         if self.ball_damping is not None and not isinstance(self.ball_damping, (list, tuple)):
             if not self.ball_damping >= 0.0:
                 raise ValueError(

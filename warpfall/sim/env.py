@@ -42,6 +42,7 @@ from warpfall.sim.config import (
 from warpfall.sim.perturbations import WorldPerturbations
 from warpfall.sim.robot import ModelFileError
 
+NO_HEIGHT_LIMIT = 1e30  # [m] the ground rule's centre-of-mass bound when EnvConfig.ground_com_height is None
 NO_DRIVER_WARNING = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
 _warp_ready = False
 
@@ -720,7 +721,7 @@ class FallEnv:
                 cfg.rest_ang_speed,
                 cfg.ground_lin_speed,
                 cfg.ground_ang_speed,
-                cfg.ground_com_height,
+                NO_HEIGHT_LIMIT if cfg.ground_com_height is None else cfg.ground_com_height,
                 cfg.quiet_time,
                 cfg.rest_steps,
                 cfg.physics_dt,
