@@ -122,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         "episodes_per_pose": episodes,
         "faulted": int((~ok).sum()),
         "ground_rule": {
-            k: getattr(cfg, k) for k in ("ground_lin_speed", "ground_ang_speed", "quiet_time", "rest_steps")
+            k: getattr(cfg, k)
+            for k in ("ground_lin_speed", "ground_ang_speed", "ground_com_height", "quiet_time", "rest_steps")
         },
         "rules": {
             r: {

@@ -69,3 +69,28 @@ def test_end_rule_section_prefers_the_gpu_run_and_gives_the_verdict(tmp_path):
     (tmp_path / "end_rule" / "end_rule.json").unlink()  # the CPU run stands in, and says what it lacks
     text = "\n".join(rl.end_rule_section(tmp_path))
     assert "625 poses x 1 paired" in text and "misses" in text and "asks for 625 poses x 20" in text
+
+
+def test_end_rule_section_names_the_episodes_a_rule_cut(tmp_path):
+    cut = {"pose": 250, "episode": 0, "mcf_full": 1488.4, "mcf_ended": 642.0, "length_s": 1.92}
+    rule = {"exact_fraction": 0.9996, "episodes": 2500, "worst_shortfall": 0.57, "off_by_1pct": 1}
+    d = {
+        "poses": 625,
+        "episodes_per_pose": 4,
+        "faulted": 0,
+        "accepted": False,
+        "rules": {
+            "time": {**rule, "exact_fraction": 1.0, "mean_length_s": 5.04, "short_episodes": []},
+            "ground": {
+                **rule,
+                "mean_length_s": 2.26,
+                "short_episodes": [{**cut, "impact_time_full_s": 2.57}],
+            },
+        },
+        "provenance": PROV,
+    }
+    (tmp_path / "end_rule_cpu").mkdir()
+    (tmp_path / "end_rule_cpu" / "end_rule.json").write_text(json.dumps(d))
+    lines = rl.end_rule_section(tmp_path)
+    assert "| ground | 250 | 0 | 1488 | 642 | 1.92 | 2.57 |" in lines
+    assert sum(line.startswith("| ground | 250") for line in lines) == 1

@@ -59,6 +59,21 @@ def end_rule_section(res: Path) -> list[str]:
         + (", which asks for 625 poses x 20 episodes (GPU)" if short else "")
         + f"; {d['faulted']} faulted episodes left out.",
     ]
+    shorts = [(name, e) for name, r in d["rules"].items() for e in r.get("short_episodes", [])]
+    if shorts:
+        lines += [
+            "",
+            "The episodes a rule cut by more than 1 %:",
+            "",
+            "| end rule | pose | episode | Mcf full [N] | Mcf to the rule's end [N] | ended at [s] | "
+            "full Mcf at [s] |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+            *(
+                f"| {name} | {e['pose']} | {e['episode']} | {e['mcf_full']:.0f} | {e['mcf_ended']:.0f} | "
+                f"{e['length_s']:.2f} | {e['impact_time_full_s']:.2f} |"
+                for name, e in shorts
+            ),
+        ]
     return lines
 
 
