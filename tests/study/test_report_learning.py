@@ -48,16 +48,21 @@ def test_sections_are_left_out_without_their_files(tmp_path):
     assert rl.end_rule_section(tmp_path) == []
 
 
-def test_end_rule_section_prefers_the_gpu_run_and_gives_the_verdict(tmp_path):
-    rule = {"exact_fraction": 0.995, "episodes": 12500, "worst_shortfall": 0.004, "off_by_1pct": 0}
-    gpu = {
+def end_rule_record(episodes_per_pose: int, accepted: bool, rules: dict) -> dict:
+    """An ``end_rule.json`` of scripts/check_end_rule.py over the 625 poses, no faulted episode."""
+    return {
         "poses": 625,
-        "episodes_per_pose": 20,
+        "episodes_per_pose": episodes_per_pose,
         "faulted": 0,
-        "accepted": True,
-        "rules": {"ground": {**rule, "mean_length_s": 2.25}},
+        "accepted": accepted,
+        "rules": rules,
         "provenance": PROV,
     }
+
+
+def test_end_rule_section_prefers_the_gpu_run_and_gives_the_verdict(tmp_path):
+    rule = {"exact_fraction": 0.995, "episodes": 12500, "worst_shortfall": 0.004, "off_by_1pct": 0}
+    gpu = end_rule_record(20, True, {"ground": {**rule, "mean_length_s": 2.25}})
     cpu = {**gpu, "episodes_per_pose": 1, "accepted": False}
     for name, d in (("end_rule", gpu), ("end_rule_cpu", cpu)):
         (tmp_path / name).mkdir()
@@ -74,21 +79,15 @@ def test_end_rule_section_prefers_the_gpu_run_and_gives_the_verdict(tmp_path):
 def test_end_rule_section_names_the_episodes_a_rule_cut(tmp_path):
     cut = {"pose": 250, "episode": 0, "mcf_full": 1488.4, "mcf_ended": 642.0, "length_s": 1.92}
     rule = {"exact_fraction": 0.9996, "episodes": 2500, "worst_shortfall": 0.57, "off_by_1pct": 1}
-    d = {
-        "poses": 625,
-        "episodes_per_pose": 4,
-        "faulted": 0,
-        "accepted": False,
-        "rules": {
+    shorts = [{**cut, "impact_time_full_s": 2.57}]
+    d = end_rule_record(
+        4,
+        False,
+        {
             "time": {**rule, "exact_fraction": 1.0, "mean_length_s": 5.04, "short_episodes": []},
-            "ground": {
-                **rule,
-                "mean_length_s": 2.26,
-                "short_episodes": [{**cut, "impact_time_full_s": 2.57}],
-            },
+            "ground": {**rule, "mean_length_s": 2.26, "short_episodes": shorts},
         },
-        "provenance": PROV,
-    }
+    )
     (tmp_path / "end_rule_cpu").mkdir()
     (tmp_path / "end_rule_cpu" / "end_rule.json").write_text(json.dumps(d))
     lines = rl.end_rule_section(tmp_path)
