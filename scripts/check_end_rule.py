@@ -27,6 +27,7 @@ from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.episodes import run_fixed_episodes
+from warpfall.study.report_learning import short_episodes_table
 
 RULES = ("time", "ground", "rest")
 EXACT = 1e-6  # relative: the same float, up to the device's summation order
@@ -114,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         wall[rule] = time.perf_counter() - t0
     ok = ~np.any([runs[r]["fault"] for r in RULES], axis=0)
-    full = runs["time"]["mcf"][ok]
     ref = {k: v[ok] for k, v in runs["time"].items()}
+    full = ref["mcf"]
     result = {
         "command": provenance(device)["command"],
         "poses": len(ids),
@@ -166,14 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += [
             "Episodes whose Mcf a rule cut by more than 1 % (times from the episode's start):",
             "",
-            "| end rule | pose | episode | Mcf full [N] | Mcf to the rule's end [N] | ended at [s] | "
-            "full Mcf at [s] |",
-            "|---|---:|---:|---:|---:|---:|---:|",
-            *(
-                f"| {r} | {e['pose']} | {e['episode']} | {e['mcf_full']:.0f} | {e['mcf_ended']:.0f} | "
-                f"{e['length_s']:.2f} | {e['impact_time_full_s']:.2f} |"
-                for r, e in shorts
-            ),
+            *short_episodes_table(shorts),
             "",
         ]
     atomic_write_text(args.out / "end_rule.json", json.dumps(result, indent=1) + "\n")

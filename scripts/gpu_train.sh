@@ -57,6 +57,8 @@ left() { local l=$(( ${DEADLINE:-$(( $(date +%s) + 86400 ))} - $(date +%s) )); e
 # a training command, stopped by SIGINT at DEADLINE; skipped (rc 124) when less than 20 s are left
 timed() { local l; l=$(left); [ "$l" -ge 20 ] || { echo "deadline: skipped $*"; return 124; }
           timeout -s INT -k 60 "$l" "$@"; }
+# the grid pose ids of §IV-D's one-joint scenario (its 5 poses)
+scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
 # the iteration of a run directory's latest model_<it>.pt (empty when it has none)
 latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
 case "$stage" in
@@ -122,7 +124,7 @@ motivating)
   [ "$last" -lt $(( n - 1 )) ] && "${mot[@]}" --iterations $(( last + 1 )) 2>&1 | quiet | tail -3
   stamp "single_j1 and single_j4 concurrently, $(( last + 1 )) of $n iterations each"
   tar czf "$OUT/motivating_train.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.*
-  ids1=$(python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
+  ids1=$(scenario1_poses)
   python evaluate.py --all-poses --method "single_j1=$P/motivating/single_j1.pt" --poses $ids1 --episodes "$m" \
     --out runs/results/motivating_j1 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
   python evaluate.py --all-poses --method "single_j4=$P/motivating/single_j4.pt" --episodes "$m" \
@@ -139,7 +141,7 @@ learning)
     --run-dir runs/ablation --policy-out runs/policies/ablation 2>&1 | quiet | grep -v "^PPO" | tail -6
   stamp "ablation: ${variants[*]}, $n iterations"
   if [ "${EVAL:-0}" = 1 ]; then
-    ids1=$(python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
+    ids1=$(scenario1_poses)
     for j in 1 4; do
       methods=(); for v in "${variants[@]}"; do d=runs/ablation/$v/single_j$j; it=$(latest $d)
         [ -n "$it" ] && methods+=(--method "${v}_j$j=$d/model_$it.pt"); done
@@ -163,7 +165,7 @@ promote)
   # `motivating` does (j1 on its 5 poses x 20, j4 on 625 x E)
   mkdir -p $P/motivating runs/results
   v=${VARIANT:-default}
-  ids1=$(python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))")
+  ids1=$(scenario1_poses)
   for j in 1 4; do
     d=runs/ablation/$v/single_j$j; it=$(latest $d)
     [ -n "$it" ] || { echo "promote: no checkpoint in $d"; exit 1; }

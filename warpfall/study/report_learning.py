@@ -25,6 +25,21 @@ LEGACY_MOTIVATING = "motivating_legacy"
 POLICY_COLUMNS = (("single_j1", "motivating/j1"), ("single_j4", "motivating/j4"))  # method, evaluation
 
 
+def short_episodes_table(shorts: list[tuple[str, dict]]) -> list[str]:
+    """Markdown rows of the episodes an end rule cut short: ``(rule, record)`` pairs, each record one of
+    ``scripts/check_end_rule.py``'s ``short_episodes``."""
+    return [
+        "| end rule | pose | episode | Mcf full [N] | Mcf to the rule's end [N] | ended at [s] | "
+        "full Mcf at [s] |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+        *(
+            f"| {rule} | {e['pose']} | {e['episode']} | {e['mcf_full']:.0f} | {e['mcf_ended']:.0f} | "
+            f"{e['length_s']:.2f} | {e['impact_time_full_s']:.2f} |"
+            for rule, e in shorts
+        ),
+    ]
+
+
 def end_rule_section(res: Path) -> list[str]:
     """How often each end rule's Mcf equals the Mcf of the full 5 s free fall."""
     path = next(
@@ -61,19 +76,7 @@ def end_rule_section(res: Path) -> list[str]:
     ]
     shorts = [(name, e) for name, r in d["rules"].items() for e in r.get("short_episodes", [])]
     if shorts:
-        lines += [
-            "",
-            "The episodes a rule cut by more than 1 %:",
-            "",
-            "| end rule | pose | episode | Mcf full [N] | Mcf to the rule's end [N] | ended at [s] | "
-            "full Mcf at [s] |",
-            "|---|---:|---:|---:|---:|---:|---:|",
-            *(
-                f"| {name} | {e['pose']} | {e['episode']} | {e['mcf_full']:.0f} | {e['mcf_ended']:.0f} | "
-                f"{e['length_s']:.2f} | {e['impact_time_full_s']:.2f} |"
-                for name, e in shorts
-            ),
-        ]
+        lines += ["", "The episodes a rule cut by more than 1 %:", "", *short_episodes_table(shorts)]
     return lines
 
 
