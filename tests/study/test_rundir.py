@@ -38,6 +38,12 @@ def test_a_missing_checkpoint_is_named(tmp_path, capsys):
         rundir.main([str(tmp_path / "model_7.pt"), str(tmp_path / "p.pt")])
     err = capsys.readouterr().err
     assert "model_7.pt does not exist" in err and "model_<it>.pt" in err
+    stray = tmp_path / "model_7.pt"
+    stray.write_bytes(b"")  # a file outside any run directory: named before torch reads it
+    with pytest.raises(SystemExit):
+        rundir.main([str(stray), str(tmp_path / "p.pt")])
+    assert "is not a run directory of train.py" in capsys.readouterr().err
+    assert not (tmp_path / "p.pt").exists()
 
 
 def test_a_record_from_before_a_setting_gets_the_value_that_reproduces_it():

@@ -239,7 +239,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if not args.checkpoint.is_file():
         parser.error(f"checkpoint {args.checkpoint} does not exist; pass a run directory's model_<it>.pt")
-    record = read_config(args.checkpoint.parent)
+    try:
+        record = read_config(args.checkpoint.parent)
+    except TrainError as exc:
+        parser.error(str(exc))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     print(write_policy_file(args.checkpoint, args.out, record))
 
