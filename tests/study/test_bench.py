@@ -54,6 +54,27 @@ def test_tiny_cpu_bench_writes_every_key(tmp_path, clustering_file, monkeypatch)
         row["ppo_iteration_s"], row["members_iteration_s"], row["baselines_iteration_s"], members=2
     )
     assert row["study_gpu_hours"] == pytest.approx(expected)
-    assert row["members"] == 2 and "study [GPU-h]" in (tmp_path / "bench.md").read_text()
+    md = (tmp_path / "bench.md").read_text()
+    assert row["members"] == 2 and "study [GPU-h]" in md
+    for part in ("iteration_s", *bench.SPLIT):
+        for name in bench.SETS:
+            assert row[f"{name}_{part}"] > 0, (name, part)
+    assert row["members_iteration_s"] == pytest.approx(
+        row["members_collection_s"] + row["members_learning_s"]
+    )
+    assert row["ppo_physics_s"] > 0 and "| 2 members | 4 |" in md and "| 3 baselines | 6 |" in md
     with pytest.raises(SystemExit):
         bench.main(["--device", "cpu", "--baselines", "--clustering", str(tmp_path / "none.json")])
+
+
+def test_split_table_by_hand():
+    # the 4096-world row: PPO 1.0 s = 0.8 collection (0.7 of it physics) + 0.2 learning; 12 members
+    # 9.0 s = 6.0 collection (3.5 physics) + 3.0 learning over 12 x 4096 = 49152 worlds
+    row = {"worlds": 4096, "mode": "graph", "members": 12, "ppo_iteration_s": 1.0, "collection_s": 0.8}
+    row |= {"learning_s": 0.2, "ppo_physics_s": 0.7, "members_iteration_s": 9.0}
+    row |= {"members_collection_s": 6.0, "members_learning_s": 3.0, "members_physics_s": 3.5}
+    row |= {f"baselines_{k}": None for k in ("iteration_s", *bench.SPLIT)}
+    lines = bench.split_table([row])
+    assert lines[-2] == "| 4096 | graph | PPO iteration | 4096 | 1.000 | 0.700 | 0.100 | 0.200 |"
+    assert lines[-1] == "| 4096 | graph | 12 members | 49152 | 9.000 | 3.500 | 2.500 | 3.000 |"
+    assert bench.split_table([{**row, "ppo_iteration_s": None, "members_iteration_s": None}]) == []

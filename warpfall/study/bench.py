@@ -58,6 +58,12 @@ from warpfall.study.training.args import (
     PAPER_K,
 )
 
+SETS = ("members", "baselines")
+SPLIT = ("collection_s", "learning_s", "physics_s")
+"""The concurrent sets, and the parts of their iteration written as ``<set>_<part>`` (the whole is
+``<set>_iteration_s``): the collection, the members' updates, and the physics of the collection
+alone (its control steps with moving arms), which bounds the collection from below."""
+
 
 def _sync(device: str) -> None:
     if device.startswith("cuda"):
@@ -119,15 +125,23 @@ def _mini_batch(batch: int) -> int:
     return 16384 if batch % 16384 == 0 else (batch // 6 if batch % 6 == 0 else batch)
 
 
-def _concurrent_iteration_s(runner, iterations: int) -> float:
-    """Median seconds of a whole concurrent iteration (shared collection + every member's update)."""
+def _concurrent_iteration_s(runner, iterations: int, steps_per_env: int) -> dict[str, float]:
+    """Median seconds of a whole concurrent iteration (shared collection + every member's update),
+    and where it goes: the collection, the members' updates, and the physics alone (``physics_s``:
+    ``steps_per_env`` control steps of the same ``K x N`` worlds with a recorded stream of moving
+    arms, timed before the training starts, which resets the env)."""
+    physics_s = steps_per_env * time_moving_steps(runner.env, 3)
     history = runner.learn(iterations + 1)  # [member][iteration]; the first iteration warms up
     runner.close()
-    per_it = [
-        records[0]["Perf/concurrent_collection_s"] + sum(r["Perf/learning_s"] for r in records)
-        for records in zip(*history, strict=True)
-    ]
-    return statistics.median(per_it[1:])
+    collection = [records[0]["Perf/concurrent_collection_s"] for records in zip(*history, strict=True)]
+    learning = [sum(r["Perf/learning_s"] for r in records) for records in zip(*history, strict=True)]
+    per_it = [c + u for c, u in zip(collection, learning, strict=True)]
+    return {
+        "iteration_s": statistics.median(per_it[1:]),
+        "collection_s": statistics.median(collection[1:]),
+        "learning_s": statistics.median(learning[1:]),
+        "physics_s": physics_s,
+    }
 
 
 def time_members(
@@ -138,11 +152,11 @@ def time_members(
     steps_per_env: int,
     clustering: Path,
     fused_adam: bool = False,
-) -> float:
+) -> dict[str, float]:
     """Seconds per iteration of ``members`` cluster members in one simulation of ``members x
     env_cfg.world_count`` worlds (``--all-clusters --concurrent``: stacked networks), block ``K``
     drawing member ``K``'s poses of the clustering's k = ``members`` (uniform 4-joint boxes if it has
-    no such k)."""
+    no such k), split as :func:`_concurrent_iteration_s` splits it."""
     from warpfall.ppo import TrainConfig
     from warpfall.ppo.concurrent import ConcurrentRunner
     from warpfall.sim.scenarios import cluster_pose_boxes, pose_grid, random_pose_box
@@ -166,15 +180,15 @@ def time_members(
         cfgs.append(cfg)
     with tempfile.TemporaryDirectory() as tmp:
         runner = ConcurrentRunner(env, cfgs, [Path(tmp) / f"cluster_{m}" for m in range(members)])
-        return _concurrent_iteration_s(runner, iterations)
+        return _concurrent_iteration_s(runner, iterations, steps_per_env)
 
 
 def time_baselines(
     worlds: int, device: str, iterations: int, steps_per_env: int, clustering: Path, fused_adam: bool = False
-) -> float:
+) -> dict[str, float]:
     """Seconds per iteration of the three baselines in one simulation of ``3 x worlds`` worlds,
     built as ``train.py --baselines`` builds it (:func:`~warpfall.study.training.together.baselines_runner`,
-    the training's env settings)."""
+    the training's env settings), split as :func:`_concurrent_iteration_s` splits it."""
     from warpfall.study.training import TrainArgs
     from warpfall.study.training.together import baselines_runner
 
@@ -189,7 +203,7 @@ def time_baselines(
             save_interval=10**9,
         )
         runner = baselines_runner(args, num_steps_per_env=steps_per_env, fused_adam=fused_adam)
-        return _concurrent_iteration_s(runner, iterations)
+        return _concurrent_iteration_s(runner, iterations, steps_per_env)
 
 
 def time_ppo(
@@ -237,6 +251,54 @@ def _summary(row: dict, gap: float, device: str) -> str:
         + part("study_gpu_hours", ", study {:.2f} GPU-hours")
         + (f", GPU memory {row['gpu_memory_gb']:.1f} GB" if device.startswith("cuda") else "")
     )
+
+
+def split_table(rows: list[dict]) -> list[str]:
+    """Markdown lines: where each timed iteration goes (physics with moving arms, the rest of the
+    collection, learning); ``[]`` when no row timed a PPO iteration."""
+    out = []
+    for r in rows:
+        parts = [
+            (
+                "PPO iteration",
+                r.get("ppo_iteration_s"),
+                r.get("collection_s"),
+                r.get("learning_s"),
+                r.get("ppo_physics_s"),
+                r["worlds"],
+            )
+        ]
+        k = r.get("members") or PAPER_K
+        for name, label, n in (("members", f"{k} members", k), ("baselines", "3 baselines", 3)):
+            parts.append(
+                (
+                    label,
+                    r.get(f"{name}_iteration_s"),
+                    r.get(f"{name}_collection_s"),
+                    r.get(f"{name}_learning_s"),
+                    r.get(f"{name}_physics_s"),
+                    n * r["worlds"],
+                )
+            )
+        for label, total, col, lea, phys, worlds in parts:
+            if total is None or col is None or phys is None:
+                continue
+            if not out:
+                out = [
+                    "",
+                    "Where an iteration goes [s]: the physics of its collection alone (its control "
+                    "steps with moving arms, timed apart), the rest of the collection (policy forward, "
+                    "sampling, storage, normalisers, statistics) and learning (every update).",
+                    "",
+                    "| worlds | mode | iteration | simulated worlds | total [s] | physics [s] | "
+                    "rest of collection [s] | learning [s] |",
+                    "|---:|---|---|---:|---:|---:|---:|---:|",
+                ]
+            out.append(
+                f"| {r['worlds']} | {r['mode']} | {label} | {worlds} | {total:.3f} | {phys:.3f} | "
+                f"{col - phys:.3f} | {lea:.3f} |"
+            )
+    return out
 
 
 def gpu_memory_gb(device: str) -> float:
@@ -343,12 +405,14 @@ def main(argv: list[str] | None = None) -> int:
                 "members": args.members,
                 "members_iteration_s": None,
                 "baselines_iteration_s": None,
+                **{f"{s}_{k}": None for s in SETS for k in SPLIT},
+                "ppo_physics_s": None,
                 "study_gpu_hours": None,
             }
             if graph:
-                row["moving_physics_world_steps_per_s"] = (
-                    w * env.cfg.substeps / time_moving_steps(env, args.steps)
-                )
+                moving = time_moving_steps(env, args.steps)
+                row["moving_physics_world_steps_per_s"] = w * env.cfg.substeps / moving
+                row["ppo_physics_s"] = args.rollout_steps * moving  # a rollout's physics alone
             if graph and args.ppo_iterations > 0:
                 mb = _mini_batch(w * args.rollout_steps)
                 col, lea = time_ppo(env, args.ppo_iterations, mb, args.rollout_steps, args.fused_adam)
@@ -356,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
             row["gpu_memory_gb"] = gpu_memory_gb(device)
             del env
             if graph and args.members:
-                row["members_iteration_s"] = time_members(
+                split = time_members(
                     env_cfg,
                     device,
                     args.ppo_iterations,
@@ -365,10 +429,12 @@ def main(argv: list[str] | None = None) -> int:
                     args.clustering,
                     args.fused_adam,
                 )
+                row.update({f"members_{k}": v for k, v in split.items()})
             if graph and args.baselines:
-                row["baselines_iteration_s"] = time_baselines(
+                split = time_baselines(
                     w, device, args.ppo_iterations, args.rollout_steps, args.clustering, args.fused_adam
                 )
+                row.update({f"baselines_{k}": v for k, v in split.items()})
             if row["ppo_iteration_s"] is not None:
                 row["study_gpu_hours"] = study_gpu_hours(
                     row["ppo_iteration_s"],
@@ -409,6 +475,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{f(r['collection_s'])} | {f(r['learning_s'])} | {f(r['members_iteration_s'])} | "
                 f"{f(r['baselines_iteration_s'])} | {f(r['study_gpu_hours'])} | {r['gpu_memory_gb']:.1f} |"
             )
+        lines += split_table(rows)
         lines += [
             "",
             "Members: "
