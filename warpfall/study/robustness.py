@@ -3,6 +3,7 @@
     python -m warpfall.study.robustness                # GPU: 625 poses x 10 episodes, every row
     python -m warpfall.study.robustness --list         # the rows and their EnvConfig settings
     python -m warpfall.study.robustness --rows nominal "latency 1 step" --poses 10 135 --episodes 2
+    python -m warpfall.study.robustness --continue     # the rows an earlier call left undone
 
 Each row changes one thing of the simulated robot or its start (:data:`ROWS`, the EnvConfig
 perturbations of issue #22) and runs Table IV's paired protocol under it
@@ -13,6 +14,14 @@ with free fall *under the same perturbation*; the free-fall columns compare that
 nominal one. On a machine without CUDA the default is small and says so: 5 poses x 1 episode, 3 rows,
 into ``results/cpu/robustness/``. Writes ``robustness.md`` and ``robustness.json`` (with provenance)
 atomically, again after every row (``"complete": false`` until the last).
+
+A GPU call is limited in time, so the full table may take two: ``--continue`` keeps the finished
+rows of ``OUT/robustness.json`` (made with the same poses, episodes, seed, methods and policy files,
+else it refuses and says which differs) and runs only the rows it lacks, in the same order; each
+call's command, commit, device and rows are recorded under ``provenance.calls`` and ``wall_s`` sums
+them. Without ``--continue`` an existing document is replaced, as ``evaluate.py`` replaces its
+tables (a note says so first); the CPU default writes under ``results/cpu/``, so that a default run
+never replaces the committed GPU table.
 """
 
 from __future__ import annotations
@@ -83,6 +92,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument(
         "--out", type=Path, default=None, help="folder (results/robustness, CPU: results/cpu/...)"
     )
+    ap.add_argument(
+        "--continue",
+        dest="resume",
+        action="store_true",
+        help="keep the finished rows of OUT/robustness.json (same poses, episodes, seed and methods) "
+        "and run only the rows it lacks",
+    )
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
 
@@ -112,21 +128,54 @@ def _pct(v: float | None, signed: bool = True) -> str:
     return f"{100.0 * v:+.1f}" if signed else f"{100.0 * v:.1f}"
 
 
-def format_markdown(doc: dict) -> str:
-    """The two tables of a robustness document: free fall per row, then each method per row."""
+def _short(value) -> str:
+    """A setting for an error message: a long id list as its count, ends and a few ids."""
+    if isinstance(value, list) and len(value) > 8:
+        return f"{len(value)} ids [{', '.join(map(str, value[:3]))}, ..., {', '.join(map(str, value[-2:]))}]"
+    return repr(value)
+
+
+def calls_of(doc: dict) -> list[dict]:
+    """The calls that made ``doc``: ``provenance.calls``, or (a document of one call, written before
+    ``--continue``) one call read off its provenance."""
     p = doc["provenance"]
-    lines = [
-        f"# Robustness: {len(doc['rows'])} perturbations x {len(doc['methods'])} methods",
-        "",
+    if "calls" in p:
+        return p["calls"]
+    keys = ("command", "commit", "device", "device_name", "date_utc")
+    return [
+        {**{k: p.get(k) for k in keys}, "rows": [r["name"] for r in doc["rows"]], "wall_s": p.get("wall_s")}
+    ]
+
+
+def provenance_line(doc: dict) -> str:
+    """Device, poses x episodes, seed, commit and command of a robustness document, and whether it
+    is incomplete; with the calls after the first when ``--continue`` made it in several."""
+    p = doc["provenance"]
+    line = (
         f"Device {p['device_name']} ({p['device']}), {doc['poses']} poses x {doc['episodes']} episodes, "
         f"seed {doc['seed']}, commit {p['commit']}; command `{p['command']}`."
-        + ("" if doc["complete"] else " **Incomplete: the run stopped before its last row.**"),
-        "",
-        "Each row runs Table IV's paired protocol under one perturbation (EnvConfig settings in "
-        "`robustness.json`); ΔM compares a method with free fall *under the same perturbation*.",
-        "",
-        "## Free fall",
-        "",
+    )
+    calls = calls_of(doc)
+    if len(calls) > 1:
+        line += (
+            " Continued by "
+            + "; ".join(
+                f"`{c['command']}` (commit {c['commit']}, {c['device_name']}, "
+                f"{len(c['rows'])} row{'s' * (len(c['rows']) != 1)}, {c['wall_s']} s)"
+                for c in calls[1:]
+            )
+            + f"; {p['wall_s']} s in all."
+        )
+    if not doc["complete"]:
+        planned = doc.get("planned_rows")
+        done = f" ({len(doc['rows'])} of {len(planned)} rows)" if planned else ""
+        line += f" **Incomplete{done}: the run stopped before its last row; `--continue` runs the rest.**"
+    return line
+
+
+def free_fall_table(doc: dict) -> list[str]:
+    """Free fall per row: mean Mcf, its paired ratio to the nominal free fall, impact time."""
+    lines = [
         "| perturbation | mean Mcf (kN) | Mcf / nominal | impact time (s) |",
         "|---|---|---|---|",
     ]
@@ -136,7 +185,22 @@ def format_markdown(doc: dict) -> str:
         lines.append(
             f"| {r['name']} | {f['mcf_mean_N'] / 1e3:.2f} | {ratio} | {f['impact_time_mean_s']:.2f} |"
         )
-    lines += [
+    return lines
+
+
+def format_markdown(doc: dict) -> str:
+    """The two tables of a robustness document: free fall per row, then each method per row."""
+    lines = [
+        f"# Robustness: {len(doc['rows'])} perturbations x {len(doc['methods'])} methods",
+        "",
+        provenance_line(doc),
+        "",
+        "Each row runs Table IV's paired protocol under one perturbation (EnvConfig settings in "
+        "`robustness.json`); ΔM compares a method with free fall *under the same perturbation*.",
+        "",
+        "## Free fall",
+        "",
+        *free_fall_table(doc),
         "",
         "## Methods against free fall",
         "",
@@ -173,11 +237,75 @@ def _jsonable(value):
     return value
 
 
+CONTINUE_KEYS = {
+    "pose_ids": "--poses",
+    "episodes": "--episodes",
+    "seed": "--seed",
+    "methods": "--method / --policies",
+    "sources_sha256": "the policy files of --method / --policies",
+    "model_id": "the robot model of this checkout",
+}
+"""What a document kept by ``--continue`` must share with the call, and the flag that sets each."""
+
+
+def _identity(doc: dict, key: str):
+    return doc["provenance"].get("model_id") if key == "model_id" else doc.get(key)
+
+
+def read_document(path: Path) -> dict:
+    """A robustness document written by :func:`write_document`, or a ValueError saying why not."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(
+            f"--continue: cannot read {path} ({exc}); pass another --out or drop --continue"
+        ) from None
+    keys = ("provenance", "pose_ids", "episodes", "seed", "methods", "rows")
+    missing = [k for k in keys if k not in doc] if isinstance(doc, dict) else list(keys)
+    if missing:
+        raise ValueError(
+            f"--continue: {path} is not a robustness document (no {', '.join(missing)}); "
+            "pass another --out or drop --continue"
+        )
+    return doc
+
+
+def kept_rows(prev: dict, new: dict, rows: list[str], path: Path) -> dict[str, dict]:
+    """The finished rows of ``prev`` (read from ``path``) that a call making ``new`` (its identity:
+    :data:`CONTINUE_KEYS`) and asking for ``rows`` keeps, by name; a ValueError naming the first
+    difference and the way out otherwise."""
+    fix = "pass another --out for a new table, or drop --continue to replace this one"
+    for key, flag in CONTINUE_KEYS.items():
+        old, now = _identity(prev, key), _identity(new, key)
+        if key == "sources_sha256" and old is None:
+            continue  # a document written before the policy files were hashed
+        if old != now:
+            raise ValueError(
+                f"--continue: {path} was made with {key} {_short(old)}, this call has {_short(now)} "
+                f"(set by {flag}); {fix}"
+            )
+    done = {r["name"]: r for r in prev["rows"]}
+    extra = [n for n in done if n not in rows]
+    if extra:
+        raise ValueError(
+            f"--continue: {path} holds rows this call does not ask for, {extra}; add them to --rows, or {fix}"
+        )
+    for name, r in done.items():
+        want = {k: _jsonable(v) for k, v in ROWS[name].items()}
+        if r["settings"] != want:
+            raise ValueError(
+                f"--continue: {path}'s row {name!r} ran with settings {r['settings']}, "
+                f"ROWS now says {want}; {fix}"
+            )
+    return done
+
+
 def run(args: argparse.Namespace) -> int:
     if args.list:
         for name, settings in ROWS.items():
             print(f"{name!r}: {settings or 'the model as it is'}")
         return 0
+    from warpfall.io import check_writable_dir, file_sha256
     from warpfall.ppo import CheckpointError
     from warpfall.provenance import provenance
     from warpfall.sim import robot
@@ -208,8 +336,6 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--batch-worlds must be a positive integer, got {args.batch_worlds}")
         cfgs = {n: EnvConfig(seed=args.seed, **ROWS[n]) for n in rows}  # every setting checked first
         out = args.out or (OUT_CPU if cpu else OUT_GPU)
-        from warpfall.io import check_writable_dir
-
         check_writable_dir(out, "--out")
         if small:
             print(
@@ -223,52 +349,91 @@ def run(args: argparse.Namespace) -> int:
             SimpleNamespace(method=args.method, policies=args.policies), device, clustering
         )
         batch = args.batch_worlds or (64 if cpu else 12500)
+        prov = provenance(device, model_id=robot.model_id())
+        call = {k: prov[k] for k in ("command", "commit", "device", "device_name", "date_utc")}
+        call |= {"batch_worlds": batch, "rows": [], "wall_s": 0.0}
+        doc = {
+            "provenance": {**prov, "calls": [call]},
+            "poses": int(ids.size),
+            "pose_ids": ids.tolist(),
+            "episodes": episodes,
+            "seed": args.seed,
+            "methods": [m.name for m in methods],
+            "sources": {m.name: list(m.sources) for m in methods},
+            "sources_sha256": {m.name: [file_sha256(f) for f in m.sources] for m in methods},
+            "planned_rows": rows,
+            "complete": False,
+            "rows": [],
+        }
+        path = out / "robustness.json"
+        done: dict[str, dict] = {}
+        continued = args.resume and path.is_file()
+        if continued:
+            prev = read_document(path)
+            done = kept_rows(prev, doc, rows, path)
+            doc = {**prev, "planned_rows": rows}
+            print(
+                f"robustness: --continue keeps {len(done)} rows of {path}, runs "
+                f"{len([n for n in rows if n not in done])}",
+                file=sys.stderr,
+            )
+        elif args.resume:
+            print(f"robustness: --continue: no {path} yet, a new table", file=sys.stderr)
+        elif path.is_file():
+            print(
+                f"note: {path} exists and is replaced after this run's first row "
+                "(--continue keeps its finished rows)",
+                file=sys.stderr,
+            )
     except (ValueError, FileNotFoundError, ClusteringFileError, CheckpointError, PoseError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 
+    todo = [n for n in rows if n not in done]
+    if not todo:
+        print(format_markdown(doc))
+        print(f"robustness: every row asked for is in {path} already; nothing to run", file=sys.stderr)
+        return 0
+    if continued:  # a call that runs rows is recorded beside the calls that ran the kept ones
+        doc["provenance"]["calls"] = [*calls_of(doc), call]
+    nominal = np.asarray(done["nominal"]["free_fall"]["pose_mcf_N"]) if "nominal" in done else None
+    wall_before = doc["provenance"].get("wall_s") or 0.0
     t0 = time.perf_counter()
-    doc = {
-        "provenance": provenance(device, model_id=robot.model_id()),
-        "poses": int(ids.size),
-        "pose_ids": ids.tolist(),
-        "episodes": episodes,
-        "seed": args.seed,
-        "methods": [m.name for m in methods],
-        "complete": False,
-        "rows": [],
-    }
-    nominal = None
-    for name in rows:
+    for name in todo:
         cfg = cfgs[name]
         res = evaluate_methods(
             methods, grid, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
         )
         if name == "nominal":
             nominal = res["free_fall"]
-        doc["rows"].append(
-            {
-                "name": name,
-                "settings": {k: _jsonable(v) for k, v in ROWS[name].items()},
-                "free_fall": {
-                    **free_fall_summary(res["free_fall"], nominal, res["free_episodes"]),
-                    "faults": len(res["faults"]["free fall"]),
-                    "pose_mcf_N": res["free_fall"].tolist(),
-                },
-                "methods": {
-                    m: {
-                        **{k: _jsonable(v) for k, v in r["comparison"].summary().items()},
-                        "faults": len(res["faults"][m]),
-                        "delta": r["comparison"].delta.tolist(),
-                    }
-                    for m, r in res["methods"].items()
-                },
-            }
-        )
-        doc["complete"] = name == rows[-1]
-        doc["provenance"]["wall_s"] = round(time.perf_counter() - t0, 1)
+            for r in done.values():  # kept rows run before their reference: the same paired ratio
+                f = r["free_fall"]
+                if f["mcf_ratio_to_nominal"] is None:
+                    f["mcf_ratio_to_nominal"] = float(np.mean(np.asarray(f["pose_mcf_N"]) / nominal))
+        done[name] = {
+            "name": name,
+            "settings": {k: _jsonable(v) for k, v in ROWS[name].items()},
+            "free_fall": {
+                **free_fall_summary(res["free_fall"], nominal, res["free_episodes"]),
+                "faults": len(res["faults"]["free fall"]),
+                "pose_mcf_N": res["free_fall"].tolist(),
+            },
+            "methods": {
+                m: {
+                    **{k: _jsonable(v) for k, v in r["comparison"].summary().items()},
+                    "faults": len(res["faults"][m]),
+                    "delta": r["comparison"].delta.tolist(),
+                }
+                for m, r in res["methods"].items()
+            },
+        }
+        doc["rows"] = [done[n] for n in rows if n in done]  # the order asked for, whichever call ran it
+        doc["complete"] = len(doc["rows"]) == len(rows)
+        call["rows"].append(name)
+        call["wall_s"] = round(time.perf_counter() - t0, 1)
+        doc["provenance"]["wall_s"] = round(wall_before + time.perf_counter() - t0, 1)
         written = write_document(out, doc)
-        print(f"robustness: row {name!r} done ({doc['provenance']['wall_s']} s)", file=sys.stderr)
+        print(f"robustness: row {name!r} done ({call['wall_s']} s)", file=sys.stderr)
     print(format_markdown(doc))
     print(f"robustness: wrote {written['md']} and {written['json']}", file=sys.stderr)
     return 0
