@@ -218,3 +218,27 @@ def test_report_puts_the_asymmetric_table_beside_table_iv(tmp_path):
     assert "2 of the 26 samples" in text and "(the CPU default: every 25th sample x 1 episode)" in text
     assert "| Multi-policy with clustering | +0.00 | [" in text and "| 50.00 | [" in text
     assert text.rstrip().endswith("| -2.70 | 50.00 |")
+
+
+def test_report_gives_a_method_without_a_table_iv_row_n_a_there(tmp_path):
+    """`evaluate.py --asymmetric --method NAME=PATH` may evaluate a policy Table IV has no row for
+    (§IV-D's four-joint single policy): its Table IV columns read n/a, the other rows are as before."""
+    four = "Single policy, 4 random joints (§IV-D)"
+    # ΔM = (1000 - 800) / 1000 = +20 % and (2000 - 1800) / 2000 = +10 %: TΔM +15 %, TS 100 %
+    rows = {
+        "Multi-policy with clustering": compare_to_free_fall([1000.0, 2000.0], [900.0, 2200.0]),
+        four: compare_to_free_fall([1000.0, 2000.0], [800.0, 1800.0]),
+    }
+    write_tables(rows, tmp_path / "table_asym")
+    meta = {"command": f"python evaluate.py --asymmetric --method '{four}=policies/motivating/single_j4.pt'"}
+    meta |= {"commit": "abc", "device_name": "CPU (x)", "poses": 2, "episodes": 1}
+    meta["asymmetric"] = {"samples": 2, "seed": 22, "evaluated": 2, "gate_k": 12}
+    (tmp_path / "table_asym.meta.json").write_text(json.dumps(meta))
+    iv = {"Multi-policy with clustering": {"TdM": -0.027, "TS": 0.5}}
+    lines = asymmetric_section(tmp_path, iv)
+    multi, single = lines[-2:]
+    assert multi.startswith("| Multi-policy with clustering | +0.00 | [") and multi.endswith(
+        "| -2.70 | 50.00 |"
+    )
+    assert single.startswith(f"| {four} | +15.00 | [") and "| 100.00 | [" in single
+    assert single.endswith("| n/a | n/a |")

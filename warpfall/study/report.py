@@ -3,7 +3,8 @@
     python scripts/make_report.py [--runs runs] [--results results] [--policies policies]
 
 Reads the evaluation tables written by ``evaluate.py`` (``table_iv.json``, ``table_iii.json``,
-``table_asym.json`` where present, and their ``.meta.json``), the training runs' ``config.json``
+``table_asym.json`` where present, and their ``.meta.json``; ``robustness/robustness.json`` where
+present), the training runs' ``config.json``
 and TensorBoard events under ``--runs``, and puts our numbers beside the paper's (Tables III and
 IV of Buzzetti et al., quoted below).
 ``results/REPORT_notes.md``, the hand-written discussion, is appended when it exists.
@@ -27,6 +28,7 @@ from warpfall.study.report_learning import (
     noise_bound_section,
     oracle_section,
 )
+from warpfall.study.report_robustness import robustness_section
 from warpfall.study.report_runs import fmt, scalars, tdm_ci, trained_iterations, wall_clock_s
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
@@ -298,6 +300,7 @@ def main(argv: list[str] | None = None) -> None:
             f"{tdm_ci(r)} | {ratio} | {median} |"
         )
     lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
+    lines += robustness_section(res)  # when python -m warpfall.study.robustness has run
     if iii:
         lines += [
             "",
