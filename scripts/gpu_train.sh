@@ -24,6 +24,15 @@
 #   promote E    : the latest checkpoint of each runs/ablation/${VARIANT:-default}/single_j<N> as §IV-D's
 #                  policy $P/motivating/single_j<N>.pt, evaluated as `motivating` does (j1: 5 x 20,
 #                  j4: 625 x E); writes $OUT/motivating.tgz
+#   randomized N : issue #22's training with randomisation: §IV-D's four-joint policy trained as the
+#                  committed policies/motivating/single_j4.pt was (default settings, seed 1, 4096
+#                  worlds) but with `--randomize robust`, N iterations (resumed from its checkpoint),
+#                  then its policy file $P/randomized/single_j4.pt; writes $OUT/randomized.tgz
+#   robustness E : the robustness table (python -m warpfall.study.robustness, 625 poses x E episodes,
+#                  every row) of the Table IV methods, §IV-D's four-joint policy and the randomised one
+#                  (when trained); continues an unfinished table; writes $OUT/robustness.tgz
+#   asymmetric E : the asymmetric-pose table (evaluate.py --asymmetric, 625 samples x E) of the same
+#                  methods; writes $OUT/asymmetric.tgz
 #   oracle       : the open-loop oracle (python -m warpfall.study.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
@@ -176,6 +185,35 @@ promote)
     stamp "single_j$j at iteration $it evaluated"
   done
   tar czf "$OUT/motivating.tgz" $P/motivating runs/results/motivating_j*
+  ;;
+randomized)
+  timed python train.py --motivating --motivating-joints 4 --randomize robust --seed 1 --iterations "$n" \
+    --save-interval 10 --run-dir runs/randomized --policy-out $P/randomized 2>&1 | quiet | grep -v "^PPO" | tail -6
+  d=runs/randomized/single_j4; it=$(latest $d)
+  [ -n "$it" ] || { echo "randomized: no checkpoint in $d"; exit 1; }
+  python -m warpfall.study.training.rundir "$d/model_$it.pt" "$P/randomized/single_j4.pt" || exit 1
+  stamp "randomized single_j4 at iteration $it"
+  tar czf "$OUT/randomized.tgz" $P/randomized $d/config.json $d/events.* "$d/model_$it.pt"
+  ;;
+robustness|asymmetric)
+  # the committed methods of Table IV, then §IV-D's four-joint policy and its randomised twin
+  methods=(); for spec in "Multi-policy with clustering=policies/multi" \
+    "Single-policy with cluster information=policies/single_cluster_info.pt" \
+    "Single-policy w/o clustering information=policies/single.pt" "Curriculum learning=policies/curriculum.pt" \
+    "Single policy, 4 joints (§IV-D)=policies/motivating/single_j4.pt" \
+    "Single policy, 4 joints, randomised=$P/randomized/single_j4.pt"; do
+    [ -e "${spec#*=}" ] && methods+=(--method "$spec"); done
+  mkdir -p runs/results
+  if [ "$stage" = robustness ]; then
+    again=(); [ -f runs/robustness/robustness.json ] && again=(--continue)
+    timed python -m warpfall.study.robustness "${methods[@]}" --episodes "${n:-10}" --out runs/robustness \
+      "${again[@]}" --no-progress 2>&1 | grep -v "^$" | grep -v "^|" ; stamp "robustness"
+    tar czf "$OUT/robustness.tgz" runs/robustness
+  else
+    timed python evaluate.py --asymmetric "${methods[@]}" --episodes "${n:-20}" --out runs/results/asymmetric \
+      --no-progress 2>&1 | grep -E "^\||error|warning|faulted"; stamp "asymmetric"
+    tar czf "$OUT/asymmetric.tgz" runs/results/asymmetric
+  fi
   ;;
 oracle)
   python -m warpfall.study.oracle --out runs/oracle --generations "${GEN:-10}" 2>&1 | grep -v "^$"
