@@ -38,10 +38,14 @@
 #   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
 #   study        : the study at the paper's budget, resumable across leases (docs/BUDGET.md): restores
 #                  the committed store checkpoints/ into runs/, trains what is next until DEADLINE
-#                  (the members together, then the baselines and the Table III members one after
-#                  another; FRACTION=<s> for s >= 0.25 of every budget), then writes $OUT/study.json,
-#                  $OUT/store_<i>.tar (the latest checkpoint of each unfinished run) and
-#                  $OUT/done.tgz (finished runs): `python -m warpfall.study.budget unpack DIR` here
+#                  (the 12 members together, then the three baselines together with `train.py
+#                  --baselines`, each as alone: 2.30 s per iteration against 3 x 1.04 s one by one on
+#                  an H100, results/speed/h100_5839338/bench.md; one by one only where --baselines
+#                  cannot continue the three, e.g. a store of the old one-by-one order; then the Table
+#                  III members one after another; FRACTION=<s> for s >= 0.25 of every budget), then
+#                  writes $OUT/study.json, $OUT/store_<i>.tar (the latest checkpoint of each
+#                  unfinished run) and $OUT/done.tgz (finished runs): `python -m
+#                  warpfall.study.budget unpack DIR` here
 #   restore, save: the first and last steps of `study` alone (save: to $OUT)
 #   status       : `[FRACTION=<s>] bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU):
 #                  per run done / iterations reached / next, the next call's command, GPU time left

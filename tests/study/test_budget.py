@@ -1,5 +1,6 @@
 """The study's budget tools (warpfall/study/budget): the plan, the checkpoint store's round trip,
-the status on a fake store (hand-worked), and a resume from a stored checkpoint (a tiny CPU run)."""
+the status on a fake store (hand-worked), a resume from a stored checkpoint, and the baselines'
+unit trained together, resumed and taken apart (tiny CPU runs)."""
 
 from __future__ import annotations
 
@@ -17,20 +18,30 @@ from torch.utils.tensorboard import SummaryWriter
 from warpfall import paths
 from warpfall.study.budget import plan as budget_plan
 from warpfall.study.budget.__main__ import main as budget_main
-from warpfall.study.budget.plan import BudgetError, check_fraction, study_plan, train_command, units
+from warpfall.study.budget.plan import (
+    BudgetError,
+    Progress,
+    baselines_apart,
+    check_fraction,
+    processes,
+    study_plan,
+    train_command,
+    units,
+)
 from warpfall.study.budget.status import format_status, policy_header
-from warpfall.study.budget.store import pack_bytes, restore, save, unpack, unpack_bytes
+from warpfall.study.budget.store import device_progress, pack_bytes, restore, save, unpack, unpack_bytes
+
+MEMBERS = [f"multi/cluster_{m}" for m in range(12)]
+BASELINES = ["single_cluster_info", "single", "curriculum"]
 
 
-@pytest.fixture
-def clusters(tmp_path):
-    """A clusters.json with what the plan reads: 2 members (k = 2), large k = 4, small k = 52."""
-    path = tmp_path / "clusters.json"
+def clusters_json(path: Path, medium: int) -> Path:
+    """A clusters.json with what the plan reads: ``medium`` members, large k = 4, small k = 52."""
     data = {
-        "metadata": {"chosen_sizes": {"large": 4, "medium": 2, "small": 52}},
+        "metadata": {"chosen_sizes": {"large": 4, "medium": medium, "small": 52}},
         "clusterings": {
             "4": {"highest_force_cluster": 3},
-            "2": {"highest_force_cluster": 1},
+            str(medium): {"highest_force_cluster": 1},
             "52": {"highest_force_cluster": 17},
         },
     }
@@ -38,33 +49,89 @@ def clusters(tmp_path):
     return path
 
 
+@pytest.fixture
+def clusters(tmp_path):
+    """The paper's sizes: 12 members (k = 12), large k = 4, small k = 52."""
+    return clusters_json(tmp_path / "clusters.json", 12)
+
+
 def test_plan_scales_every_budget_alike(clusters):
     full = {r.name: r for r in study_plan(1.0, clusters)}
-    assert list(full) == [
-        "multi/cluster_0",
-        "multi/cluster_1",
-        "single_cluster_info",
-        "single",
-        "curriculum",
+    assert list(full) == [*MEMBERS, *BASELINES, "t3_large", "t3_small"]
+    assert [full[n].iterations for n in full] == [300] * 12 + [5200] * 3 + [300, 300]
+    assert [full[n].curriculum_max_iterations for n in BASELINES] == [1200] * 3  # all three carry it
+    assert full["t3_small"].flags[:4] == ("--cluster", "17", "--k", "52")
+    quarter = {r.name: r for r in study_plan(0.25, clusters)}  # 75 : 1300 keeps 12 x 300 : 5200
+    assert [quarter[n].iterations for n in quarter] == [75] * 12 + [1300] * 3 + [75, 75]
+    assert quarter["curriculum"].curriculum_max_iterations == 300  # 1200 / 4
+    assert budget_plan.scaled(300, 0.45) == 135 and budget_plan.scaled(5, 0.5) == 3  # halves round up
+    assert [u for u, _ in units(study_plan(1.0, clusters))] == [
+        "members",
+        "baselines",
         "t3_large",
         "t3_small",
     ]
-    assert [full[n].iterations for n in full] == [300, 300, 5200, 5200, 5200, 300, 300]
-    assert (
-        full["curriculum"].flags[full["curriculum"].flags.index("--curriculum-max-iterations") + 1] == "1200"
-    )
-    assert full["t3_small"].flags[:4] == ("--cluster", "17", "--k", "52")
-    quarter = {r.name: r for r in study_plan(0.25, clusters)}  # 75 : 1300 keeps 2 x 300 : 5200
-    assert [quarter[n].iterations for n in quarter] == [75, 75, 1300, 1300, 1300, 75, 75]
-    assert "300" in quarter["curriculum"].flags  # 1200 / 4
-    assert budget_plan.scaled(300, 0.45) == 135 and budget_plan.scaled(5, 0.5) == 3  # halves round up
-    assert [u for u, _ in units(study_plan(1.0, clusters))][:2] == ["members", "single_cluster_info"]
     for bad in (0.2, 1.5, float("nan")):
         with pytest.raises(BudgetError, match="--fraction"):
             check_fraction(bad)
+    # the unit: the three in one simulation, the same command for a fresh start and a continuation
+    together = [quarter[n] for n in BASELINES]
+    for started in (False, True):
+        assert " ".join(train_command(together, started)) == (
+            "python train.py --baselines --iterations 1300 --curriculum-max-iterations 300 --run-dir runs "
+            "--policy-out runs/policies --save-interval 10 --clustering results/clusters.json"
+        )
+    # one baseline alone (where the three cannot go on together): its own start, or its resume
     resumed = train_command([full["single"]], started=True)
     assert resumed[2:6] == ["--resume", "runs/single", "--iterations", "5200"]
-    assert train_command([full["single"]], started=False)[2:4] == ["--mode", "single"]
+    assert " ".join(train_command([quarter["single"]], started=False)) == (
+        "python train.py --mode single --curriculum-max-iterations 300 --iterations 1300 --run-dir "
+        "runs/single --policy-out runs/policies/single.pt --save-interval 10 "
+        "--clustering results/clusters.json"
+    )
+    # another k: --baselines would name its run single_cluster_info_k2, so the three are units
+    other = study_plan(1.0, clusters_json(clusters.parent / "k2.json", 2))
+    assert [u for u, _ in units(other)] == ["members", *BASELINES, "t3_large", "t3_small"]
+    assert train_command([other[2]], started=False)[2:4] == ["--mode", "single-cluster-info"]
+
+
+def test_baselines_go_apart_only_where_baselines_cannot_continue_the_three(clusters):
+    """--baselines starts the three anew or resumes them all at one checkpoint with the plan's cap;
+    every other state trains each alone (hand-worked, s = 0.25: cap 300)."""
+    plan = study_plan(0.25, clusters)
+    runs = [r for r in plan if r.unit == "baselines"]
+    new, done = Progress("new"), Progress("done", 1299)
+
+    def at(last, cap=300):
+        return Progress("started", last, cap)
+
+    cases = [
+        ([new, new, new], ""),
+        ([at(99), at(99), at(99)], ""),
+        ([at(99), at(99), Progress("started", 99, None)], ""),  # no stored cap known: not refused
+        ([done, done, done], ""),
+        ([at(99), new, new], "only single_cluster_info started"),  # a store of the one-by-one plan
+        (
+            [at(99), at(99), at(89)],
+            "at different checkpoints (single_cluster_info 99, single 99, curriculum 89)",
+        ),
+        ([done, at(99), at(99)], "single_cluster_info finished"),  # not in runs/: --baselines retrains it
+        ([at(99), at(99, 1200), at(99)], "stored --curriculum-max-iterations single 1200, not 300"),
+        ([at(-1), at(-1), at(-1)], "a started run has no checkpoint"),
+    ]
+    for progress, why in cases:
+        assert baselines_apart(runs, progress) == why, progress
+    rest = {r.name: Progress("done", r.iterations - 1) for r in plan if r.unit != "baselines"}
+    together = processes(plan, {**rest, **dict(zip(BASELINES, [at(99)] * 3, strict=True))})
+    assert [(n, [r.name for r in rs], started) for n, rs, started in together] == [
+        ("baselines", BASELINES, True)
+    ]
+    apart = processes(plan, {**rest, **dict(zip(BASELINES, [done, at(99), new], strict=True))})
+    assert [(n, started) for n, _, started in apart] == [("single", True), ("curriculum", False)]
+    assert " ".join(train_command(*apart[0][1:])) == (
+        "python train.py --resume runs/single --iterations 1300 --save-interval 10 "
+        "--policy-out runs/policies/single.pt"
+    )
 
 
 def test_packed_checkpoint_round_trip_and_corruption():
@@ -147,45 +214,64 @@ def test_save_unpack_restore_keeps_only_the_latest_checkpoint(clusters, tmp_path
     assert policy_header(repo / "policies" / "table_iii" / "large.pt")["iteration"] == 299
     assert (repo / "results" / "training_runs" / "t3_large" / "config.json").is_file()
     assert (repo / "results" / "training_runs" / "logs" / "single.log").is_file()
+    finished = json.loads((repo / "checkpoints" / "finished.json").read_text())
+    assert finished == {"t3_large": {"iterations": 300, "fraction": 1.0}}  # the device has no policies/
 
     device = tmp_path / "device_runs"
-    assert restore(repo / "checkpoints", device) == ["single: restored at iteration 19"]
+    assert restore(repo / "checkpoints", device) == [
+        "finished.json: 1 finished in earlier leases",
+        "single: restored at iteration 19",
+    ]
+    assert json.loads((device / "study_finished.json").read_text()) == finished
+    progress = device_progress(plan, device)  # what `commands` trains: not t3_large again
+    assert progress["t3_large"] == Progress("done") and progress["single"].state == "started"
     assert (device / "single" / "model_19.pt").read_bytes() == (single / "model_19.pt").read_bytes()
     assert not (device / "single" / "model_9.pt").exists()
     for ev in single.glob("events.out.tfevents.*"):
         assert (device / "single" / ev.name).read_bytes() == ev.read_bytes()
-    assert "kept" in restore(repo / "checkpoints", device)[0]  # a warm machine's runs/ is not replaced
+    assert "kept" in restore(repo / "checkpoints", device)[1]  # a warm machine's runs/ is not replaced
 
     (single / "model_29.pt").write_bytes(b"later")  # the next call: only the latest stays in the store
     save(plan, runs, out, 1.0)
     unpack(out, repo)
     assert sorted(p.name for p in stored.glob("model_*")) == ["model_29.pt.bsz"]
+    assert json.loads((repo / "checkpoints" / "finished.json").read_text()) == finished  # kept
 
 
-def test_status_on_a_fake_store_hand_worked(clusters, tmp_path):
-    """2 members stored at 50 of 300 iterations, 3 s each measured: 250 x 6 s = 25 min; single stored
-    at 1000 of 5200, 2 s measured: 4200 x 2 s = 2 h 20 min; single_cluster_info and curriculum new at
-    the bench's 1.2 s: 5200 x 1.2 = 1 h 44 min each; t3_large done; t3_small new: 300 x 1.2 = 6 min.
+def store_run(store, name, it, total, rate, together=None, cap=None):
+    """A stored run as ``unpack`` leaves it: checkpoint ``it`` of ``total``, ``rate`` s measured;
+    ``together``: its config's ``concurrent`` members (trained by a unit), ``cap``: its stored
+    ``curriculum_max_iterations``."""
+    (store / name).mkdir(parents=True)
+    config = {"train_args": {"iterations": total}}
+    if cap is not None:
+        config["train_args"]["curriculum_max_iterations"] = cap
+    if together is not None:
+        config["concurrent"] = {"members": together, "block": 0, "member": 0}
+    (store / name / "config.json").write_text(json.dumps(config))
+    (store / name / f"model_{it}.pt.bsz").write_bytes(pack_bytes(b"ckpt"))
+    (store / name / "progress.json").write_text(json.dumps({"seconds_per_iteration": rate}))
+
+
+def test_status_on_a_store_of_the_one_by_one_plan_hand_worked(clusters, tmp_path):
+    """A store of the one-by-one plan: 12 members at 50 of 300 iterations, 0.5 s each measured:
+    250 x 6 s = 25 min; single alone at 1000 of 5200, 2 s measured, the other two baselines new:
+    --baselines cannot resume one and start two, so each goes alone: single 4200 x 2 s = 2 h 20 min,
+    single_cluster_info and curriculum at the bench's 1.2 s (not its 2.5 s of the three together):
+    5200 x 1.2 = 1 h 44 min each; t3_large done; t3_small new: 300 x 1.2 = 6 min.
     In all 1500 + 8400 + 6240 + 6240 + 360 = 22740 s = 6 h 19 min."""
     store, policies = tmp_path / "checkpoints", tmp_path / "policies"
-    for name, it, total, rate in (
-        ("multi/cluster_0", 49, 300, 3.0),
-        ("multi/cluster_1", 49, 300, 3.0),
-        ("single", 999, 5200, 2.0),
-    ):
-        (store / name).mkdir(parents=True)
-        (store / name / "config.json").write_text(json.dumps({"train_args": {"iterations": total}}))
-        (store / name / f"model_{it}.pt.bsz").write_bytes(pack_bytes(b"ckpt"))
-        (store / name / "progress.json").write_text(json.dumps({"seconds_per_iteration": rate}))
+    for name in MEMBERS:
+        store_run(store, name, 49, 300, 0.5, together=12)
+    store_run(store, "single", 999, 5200, 2.0)
     fake_policy(policies / "table_iii" / "large.pt", 300)
     fake_policy(policies / "single_cluster_info.pt", 161)  # a shorter run: trained anew
     bench = tmp_path / "bench.json"
-    bench.write_text(
-        json.dumps([{"worlds": 1024, "ppo_iteration_s": 0.5}, {"worlds": 4096, "ppo_iteration_s": 1.2}])
-    )
+    rows = [{"worlds": 1024, "ppo_iteration_s": 0.5}, {"worlds": 4096, "ppo_iteration_s": 1.2}]
+    bench.write_text(json.dumps([rows[0], {**rows[1], "baselines_iteration_s": 2.5}]))
     text = format_status(study_plan(1.0, clusters), store, policies, bench, 1.0, "abc1234")
-    assert "| multi/cluster_0 | member 0 | stored, unfinished | 50 / 300 | 3.00 |  |" in text
-    assert "| members together | 2 x 4096 worlds, one simulation | | | 6.00 (measured) | 25 min |" in text
+    assert "| multi/cluster_0 | member 0 | stored, unfinished | 50 / 300 | 0.50 |  |" in text
+    assert "| members together | 12 x 4096 worlds, one simulation | | | 6.00 (measured) | 25 min |" in text
     assert (
         "| single | single, no cluster information | stored, unfinished | 1000 / 5200 | "
         "2.00 (measured) | 2 h 20 min |" in text
@@ -193,6 +279,11 @@ def test_status_on_a_fake_store_hand_worked(clusters, tmp_path):
     assert (
         "| single_cluster_info | single, cluster information | not started | 0 / 5200 | "
         "1.20 (bench) | 1 h 44 min |" in text
+    )
+    assert "| 0 / 5200 | 1.20 (bench) | 1 h 44 min |" in text.split("| curriculum |")[1]
+    assert "| baselines together |" not in text
+    assert (
+        "- baselines: trained one by one (only single started): `train.py --baselines` cannot go on" in text
     )
     assert (
         "| t3_large | Table III large: k = 4, cluster 3 | done | 300 / 300 | 1.20 (bench) | 0 min |" in text
@@ -202,13 +293,82 @@ def test_status_on_a_fake_store_hand_worked(clusters, tmp_path):
         in text
     )
     assert "single_cluster_info.pt is from a run of 161 iterations: trained anew" in text
-    assert "GPU time left: 6 h 19 min" in text
+    assert (
+        "next: members: iterations 50..299; single_cluster_info: iterations 0..5199; "
+        "single: iterations 1000..5199 ..." in text
+    )
+    assert "GPU time left: 6 h 19 min (42.1 calls" in text
     assert "DEADLINE=$((S + 540)) FRACTION=1 bash scripts/gpu_train.sh abc1234 study" in text
     assert "--all-clusters --concurrent --iterations 300" in text  # the members come first
 
-    shutil.rmtree(store / "multi")  # no member stored: 2 x 1.2 s / 1.47 (one simulation) per iteration
-    text = format_status(study_plan(1.0, clusters), store, policies, bench, 1.0, "abc1234")
-    assert "| members together | 2 x 4096 worlds, one simulation | | | 1.63 (bench) | 8 min |" in text
+
+def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
+    """The three stored by --baselines at 1000 of 5200, 0.8 s each measured (their shares of one
+    simulation): 4200 x 2.4 s = 2 h 48 min; no member stored: 12 x 1.2 s / 1.47 = 9.80 s per
+    iteration, 300 x 9.80 = 2938.8 s = 49 min; t3_large done; t3_small 360 s. In all 13378.8 s =
+    3 h 43 min; with the members done 10440 s = 2 h 54 min, the baselines next. Not stored: the
+    bench's 2.5 s of the three together, 5200 x 2.5 = 13000 s = 3 h 37 min, or without it 3 x 1.2 s,
+    18720 s = 5 h 12 min. At different checkpoints each goes alone at the bench's 1.2 s (their shares
+    are no lone rate): 4200 x 1.2 = 5040 s = 1 h 24 min, 4210 x 1.2 = 5052 s = 1 h 24 min."""
+    store, policies = tmp_path / "checkpoints", tmp_path / "policies"
+    for name in BASELINES:
+        store_run(store, name, 999, 5200, 0.8, together=3, cap=1200)
+    fake_policy(policies / "table_iii" / "large.pt", 300)
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2}]))
+    plan = study_plan(1.0, clusters)
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234")
+    assert "| single | single, no cluster information | stored, unfinished | 1000 / 5200 | 0.80 |  |" in text
+    assert (
+        "| baselines together | 3 x 4096 worlds, one simulation | | | 2.40 (measured) | 2 h 48 min |" in text
+    )
+    assert "| members together | 12 x 4096 worlds, one simulation | | | 9.80 (bench) | 49 min |" in text
+    assert (
+        "next: members: iterations 0..299; baselines: iterations 1000..5199; t3_small: iterations 0..299\n"
+        in text
+    )
+    assert "GPU time left: 3 h 43 min (24.8 calls" in text
+    assert "the three baselines together 3 x 1.200 s (it has no baselines_iteration_s) per iteration" in text
+    assert "Notes:" not in text
+
+    for name in MEMBERS:
+        fake_policy(policies / f"{name}.pt", 300)
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234")
+    assert "| members together | 12 x 4096 worlds, one simulation | | | 9.80 (bench) | 0 min |" in text
+    assert "next: baselines: iterations 1000..5199; t3_small: iterations 0..299\n" in text
+    assert (
+        "  its train.py command: python train.py --baselines --iterations 5200 --curriculum-max-iterations "
+        "1200 --run-dir runs --policy-out runs/policies --save-interval 10 "
+        "--clustering results/clusters.json\n" in text
+    )
+    assert "GPU time left: 2 h 54 min (19.3 calls" in text
+
+    shutil.rmtree(store)  # none stored: the bench's rate of the three together, else 3 x one run's
+    bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2, "baselines_iteration_s": 2.5}]))
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234")
+    assert "| baselines together | 3 x 4096 worlds, one simulation | | | 2.50 (bench) | 3 h 37 min |" in text
+    assert "the three baselines together 2.500 s (its baselines_iteration_s) per iteration" in text
+    bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2, "baselines_iteration_s": None}]))
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234")
+    assert (
+        "| baselines together | 3 x 4096 worlds, one simulation | | | 3.60 (3 x bench) | 5 h 12 min |" in text
+    )
+
+    for name, it in zip(BASELINES, (999, 999, 989), strict=True):  # e.g. one checkpoint lost
+        store_run(store, name, it, 5200, 0.8, together=3, cap=1200)
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234")
+    assert "| stored, unfinished | 1000 / 5200 | 1.20 (bench) | 1 h 24 min |" in text
+    assert (
+        "| stored, unfinished | 990 / 5200 | 1.20 (bench) | 1 h 24 min |" in text.split("| curriculum |")[1]
+    )
+    assert (
+        "trained one by one (at different checkpoints (single_cluster_info 999, single 999, curriculum 989))"
+        in text
+    )
+    assert (
+        "next: single_cluster_info: iterations 1000..5199; single: iterations 1000..5199; curriculum:" in text
+    )
+    assert "its train.py command: python train.py --resume runs/single_cluster_info --iterations 5200" in text
 
 
 def test_status_cli_is_fast_and_needs_no_warp_or_torch(clusters, tmp_path):
@@ -279,21 +439,108 @@ def _flatten(d, prefix=""):
 
 def test_commands_skip_finished_units_and_resume_started_ones(clusters, tmp_path, capsys):
     runs = tmp_path / "runs"
-    fake_run(runs, "single", 1300, [9], [1.0])  # started: resumed with the plan's total
-    fake_run(runs, "t3_large", 75, [74], [1.0])  # finished at s = 0.25: skipped
+    fake_run(runs, "t3_large", 75, [74], [1.0])  # finished at s = 0.25 in runs/: skipped
     fake_policy(runs / "policies" / "table_iii" / "large.pt", 75)
+    runs.joinpath("study_finished.json").write_text(  # the members finished in an earlier lease
+        json.dumps({name: {"iterations": 75, "fraction": 0.25} for name in MEMBERS})
+    )
     argv = ["commands", "--fraction", "0.25", "--clustering", str(clusters), "--runs", str(runs)]
     assert budget_main(argv) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split()[0] for line in lines] == [
-        "members",
-        "single_cluster_info",
-        "single",
-        "curriculum",
-        "t3_small",
+    assert lines == [
+        "baselines python train.py --baselines --iterations 1300 --curriculum-max-iterations 300 --run-dir "
+        "runs --policy-out runs/policies --save-interval 10 --clustering results/clusters.json",
+        "t3_small python train.py --cluster 17 --k 52 --iterations 75 --run-dir runs/t3_small --policy-out "
+        "runs/policies/table_iii/small.pt --save-interval 10 --clustering results/clusters.json",
     ]
-    assert lines[2] == (
+    assert budget_main([*argv[:2], "1", *argv[3:]]) == 0  # 75 iterations are not the 300 of s = 1
+    assert capsys.readouterr().out.startswith("members python train.py --all-clusters --concurrent")
+
+    fake_run(runs, "single", 1300, [9], [1.0])  # single started alone (the one-by-one plan)
+    assert budget_main(argv) == 0
+    out = capsys.readouterr()
+    assert "commands: the baselines one by one: only single started" in out.err
+    lines = out.out.splitlines()
+    assert [line.split()[0] for line in lines] == ["single_cluster_info", "single", "curriculum", "t3_small"]
+    assert lines[1] == (
         "single python train.py --resume runs/single --iterations 1300 --save-interval 10 "
         "--policy-out runs/policies/single.pt"
     )
-    assert "--mode curriculum --curriculum-max-iterations 300 --iterations 1300" in lines[3]
+    assert "--mode curriculum --curriculum-max-iterations 300 --iterations 1300" in lines[2]
+
+
+def test_the_baselines_unit_goes_on_together_across_leases_and_apart_where_it_must(
+    tmp_path, monkeypatch, capsys
+):
+    """The plan's commands on the CPU (4 worlds a run, 1 iteration a call): the unit starts the three
+    in runs/<name>; through the store to a fresh machine the same command resumes them together;
+    with one a checkpoint behind, each is resumed alone until they stand together again; a run
+    whose stored curriculum cap is not the plan's (a one-by-one start) is refused by --baselines,
+    so the plan takes them apart."""
+    import importlib.util
+    import shlex
+
+    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
+    spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    cpu = ["--device", "cpu", "--num-envs", "4", "--mini-batch-size", "24"]
+    here, device = tmp_path / "here", tmp_path / "device"
+    for machine in (here, device):
+        (machine / "results").mkdir(parents=True)
+        shutil.copy2(paths.ROOT / "results" / "clusters.json", machine / "results" / "clusters.json")
+    plan = study_plan(0.25, paths.ROOT / "results" / "clusters.json")
+
+    def commands() -> tuple[dict[str, list[str]], str]:
+        assert budget_main(["commands", "--fraction", "0.25"]) == 0
+        out = capsys.readouterr()
+        return {line.split()[0]: shlex.split(line)[1:] for line in out.out.splitlines()}, out.err
+
+    def run(argv: list[str], iterations: int) -> str:
+        code = train.main([*argv[2:], *cpu, "--iterations", str(iterations)])
+        out = capsys.readouterr()
+        assert code == 0, out.out + out.err
+        return out.out + out.err
+
+    monkeypatch.chdir(here)
+    todo, _ = commands()
+    first = todo["baselines"]
+    out = run(first, 1)  # the first call, cut after iteration 0
+    assert "3 baselines concurrently (single_cluster_info, single, curriculum)" in out
+    save(plan, Path("runs"), tmp_path / "out", 0.25)
+    unpack(tmp_path / "out", tmp_path / "repo")
+    assert {
+        n for n in BASELINES if (tmp_path / "repo" / "checkpoints" / n / "model_0.pt.bsz").is_file()
+    } == set(BASELINES)
+
+    monkeypatch.chdir(device)  # the next lease: a fresh machine
+    restore(tmp_path / "repo" / "checkpoints", Path("runs"))
+    todo, why = commands()
+    assert why == "" and todo["baselines"] == first  # a continuation is the same command
+    out = run(todo["baselines"], 2)
+    assert "3 baselines concurrently" in out and "iterations 1..1" in out
+    for name in BASELINES:
+        config = json.loads(Path("runs", name, "config.json").read_text())
+        assert config["concurrent"] == {
+            "members": 3,
+            "block": BASELINES.index(name),
+            "member": BASELINES.index(name),
+        }
+        assert Path("runs", name, "model_1.pt").is_file()
+
+    Path("runs/curriculum/model_1.pt").unlink()  # one a checkpoint behind: each goes alone
+    todo, why = commands()
+    assert "at different checkpoints (single_cluster_info 1, single 1, curriculum 0)" in why
+    assert "baselines" not in todo and todo["curriculum"][2:4] == ["--resume", "runs/curriculum"]
+    run(todo["curriculum"], 2)
+    todo, why = commands()
+    assert why == "" and "baselines" in todo  # together again
+
+    config = json.loads(Path("runs/single/config.json").read_text())
+    config["train_args"]["curriculum_max_iterations"] = 1200  # as the one-by-one plan started it
+    Path("runs/single/config.json").write_text(json.dumps(config))
+    code = train.main([*todo["baselines"][2:], *cpu, "--iterations", "3"])
+    assert code == 2 and "--curriculum-max-iterations 300 (stored: 1200)" in capsys.readouterr().err
+    todo, why = commands()
+    assert "stored --curriculum-max-iterations single 1200, not 300" in why
+    assert [n for n in todo if n in BASELINES] == BASELINES

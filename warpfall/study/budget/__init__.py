@@ -3,7 +3,7 @@ committed checkpoint store (:mod:`.store`), and where the study stands (:mod:`.s
 
     python -m warpfall.study.budget status [--fraction S]   # here: done / reached / next, GPU time left
     python -m warpfall.study.budget restore                 # device: checkpoints/ -> runs/
-    python -m warpfall.study.budget commands [--fraction S] # device: the train.py command of each unit
+    python -m warpfall.study.budget commands [--fraction S] # device: the train.py command of each unit left
     python -m warpfall.study.budget save --out DIR          # device: runs/ -> DIR (the store, done runs)
     python -m warpfall.study.budget unpack DIR              # here: DIR -> checkpoints/, policies/, results/
 

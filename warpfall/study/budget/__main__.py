@@ -7,8 +7,18 @@ import shlex
 import sys
 from pathlib import Path
 
-from warpfall.study.budget.plan import BudgetError, check_fraction, clustering_sizes, study_plan, units
-from warpfall.study.budget.store import STORE, restore, run_state, save, unpack
+from warpfall.study.budget.plan import (
+    BASELINES,
+    BudgetError,
+    baselines_apart,
+    check_fraction,
+    clustering_sizes,
+    processes,
+    study_plan,
+    train_command,
+    units,
+)
+from warpfall.study.budget.store import STORE, device_progress, restore, save, unpack
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,7 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("restore", help="the store's runs into runs/ (device, start of a call)")
     p.add_argument("--store", type=Path, default=Path(STORE))
     p.add_argument("--runs", type=Path, default=Path("runs"))
-    p = sub.add_parser("commands", help="one line per unfinished unit: NAME then its train.py command")
+    p = sub.add_parser(
+        "commands", help="one line per train.py process left (a unit, or a baseline alone): NAME, command"
+    )
     common(p)
     p.add_argument("--runs", type=Path, default=Path("runs"))
     p = sub.add_parser("save", help="the store of the unfinished runs and the finished runs into --out")
@@ -67,14 +79,13 @@ def main(argv: list[str] | None = None) -> int:
 
             print(format_status(plan, args.store, args.policies, args.bench, fraction, args.commit), end="")
         elif args.command == "commands":
-            from warpfall.study.budget.plan import train_command
-
+            progress = device_progress(plan, args.runs)
             for unit, runs in units(plan):
-                states = [run_state(r, args.runs) for r in runs]
-                if all(s == "finished" for s, _ in states):
-                    continue
-                started = any(s == "unfinished" for s, _ in states)
-                print(unit.replace("/", "_"), shlex.join(train_command(runs, started)))
+                why = baselines_apart(runs, [progress[r.name] for r in runs]) if unit == BASELINES else ""
+                if why:
+                    print(f"commands: the baselines one by one: {why}", file=sys.stderr)
+            for name, runs, started in processes(plan, progress):
+                print(name.replace("/", "_"), shlex.join(train_command(runs, started)))
         elif args.command == "save":
             manifest = save(plan, args.runs, args.out, fraction)
             for name, info in manifest["runs"].items():

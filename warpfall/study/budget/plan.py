@@ -8,8 +8,13 @@ A fraction ``0.25 <= s <= 1`` scales every budget alike (``round(n s)``), so tha
 3600 : 5200 ratio to a baseline is kept.
 
 Runs are named by their folder under ``runs/`` (``multi/cluster_3``, ``single``, ``t3_large``...);
-the *units* are what one ``train.py`` process trains: ``members`` (all 12 in one simulation) or
-one run. The order of :func:`study_plan` is the order in which the ``study`` stage trains them.
+the *units* are what one ``train.py`` process trains: ``members`` (all 12 in one simulation),
+``baselines`` (the three baselines in one simulation of 3 x 4096 worlds, ``train.py --baselines``,
+each bit for bit as alone: 2.30 s per iteration against 3 x 1.04 s one by one on an H100,
+results/speed/h100_5839338/bench.md) or one run. The order of :func:`study_plan` is the order in
+which the ``study`` stage trains them; :func:`processes` says which ``train.py`` processes that
+takes from where the runs stand (the baselines fall back to one process per run where
+``--baselines`` cannot continue the three together, :func:`baselines_apart`).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from warpfall.study.training.args import (
     CLUSTER_ITERATIONS,
     CURRICULUM_MAX_ITERATIONS,
     CURRICULUM_THRESHOLD,
+    PAPER_K,
 )
 
 MIN_FRACTION = 0.25  # the issue's floor: below it the study would not test the paper's claims
@@ -32,6 +38,7 @@ SAVE_INTERVAL = 10
 CLUSTERING = "results/clusters.json"  # relative: a run stored on one machine resumes on another
 DEVICE_POLICIES = "runs/policies"  # where the device writes policy files (never policies/)
 MEMBERS = "members"
+BASELINES = "baselines"
 
 
 class BudgetError(ValueError):
@@ -41,8 +48,9 @@ class BudgetError(ValueError):
 @dataclass(frozen=True)
 class PlannedRun:
     """One run of the study: ``name`` (its folder under ``runs/`` and ``checkpoints/``), the unit that
-    trains it, its ``iterations``, its policy file under ``policies/``, and the ``train.py`` flags of
-    a fresh start (the unit's, for a member)."""
+    trains it, its ``iterations``, its policy file under ``policies/``, the ``train.py`` flags of
+    a fresh start of the run alone (the unit's, for a member) and those of its unit (the same for a
+    unit of one run)."""
 
     name: str
     unit: str
@@ -50,6 +58,24 @@ class PlannedRun:
     policy: str
     flags: tuple[str, ...]
     label: str
+    unit_flags: tuple[str, ...] = ()
+
+    @property
+    def curriculum_max_iterations(self) -> int | None:
+        """The ``--curriculum-max-iterations`` of its flags (None without)."""
+        flag = "--curriculum-max-iterations"
+        return int(self.flags[self.flags.index(flag) + 1]) if flag in self.flags else None
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where one run stands, as :func:`processes` needs it: ``state`` ``"new"``, ``"started"`` (its
+    latest checkpoint ``last``, -1 for none) or ``"done"``, and the ``curriculum_max_iterations``
+    of its stored ``config.json`` (None where unknown)."""
+
+    state: str
+    last: int = -1
+    curriculum_max_iterations: int | None = None
 
 
 def check_fraction(fraction: float) -> float:
@@ -109,12 +135,36 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     )
     runs = [
         PlannedRun(
-            f"multi/cluster_{m}", MEMBERS, members_its, f"multi/cluster_{m}.pt", members, f"member {m}"
+            f"multi/cluster_{m}",
+            MEMBERS,
+            members_its,
+            f"multi/cluster_{m}.pt",
+            members,
+            f"member {m}",
+            members,
         )
         for m in range(k)
     ]
 
-    def one(name: str, its: int, policy: str, label: str, *flags: str) -> PlannedRun:
+    # The three baselines in one simulation (train.py --baselines: runs/<name>, runs/policies/<name>.pt).
+    # Its single-cluster-info run is runs/single_cluster_info only with the paper's k = 12 (else
+    # ``_k<k>`` is appended), so with another k they are three units. Every baseline carries the
+    # curriculum's cap, which --baselines gives all three: a run started alone can join the others.
+    together = BASELINES if k == PAPER_K else ""
+    cap = ("--curriculum-max-iterations", str(cmax))
+    baselines = (
+        "--baselines",
+        "--iterations",
+        str(baseline_its),
+        *cap,
+        "--run-dir",
+        "runs",
+        "--policy-out",
+        DEVICE_POLICIES,
+        *common,
+    )
+
+    def one(name: str, its: int, policy: str, label: str, *flags: str, unit: str = "") -> PlannedRun:
         out = (
             "--iterations",
             str(its),
@@ -123,7 +173,8 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
             "--policy-out",
             f"{DEVICE_POLICIES}/{policy}",
         )
-        return PlannedRun(name, name, its, policy, (*flags, *out, *common), label)
+        own = (*flags, *out, *common)
+        return PlannedRun(name, unit or name, its, policy, own, label, baselines if unit else own)
 
     runs += [
         one(
@@ -133,8 +184,19 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
             "single, cluster information",
             "--mode",
             "single-cluster-info",
+            *cap,
+            unit=together,
         ),
-        one("single", baseline_its, "single.pt", "single, no cluster information", "--mode", "single"),
+        one(
+            "single",
+            baseline_its,
+            "single.pt",
+            "single, no cluster information",
+            "--mode",
+            "single",
+            *cap,
+            unit=together,
+        ),
         one(
             "curriculum",
             baseline_its,
@@ -142,8 +204,8 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
             f"curriculum (<= {cmax} per scenario, r_eb <= {CURRICULUM_THRESHOLD:.3g} N^2)",
             "--mode",
             "curriculum",
-            "--curriculum-max-iterations",
-            str(cmax),
+            *cap,
+            unit=together,
         ),
     ]
     for size in ("large", "small"):
@@ -163,19 +225,80 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
 
 
 def units(plan: list[PlannedRun]) -> list[tuple[str, list[PlannedRun]]]:
-    """The plan grouped by unit, in order: ``[("members", [12 runs]), ("single_cluster_info", [run]),
-    ...]``."""
+    """The plan grouped by unit, in order: ``[("members", [12 runs]), ("baselines", [3 runs]),
+    ("t3_large", [run]), ...]``."""
     out: dict[str, list[PlannedRun]] = {}
     for run in plan:
         out.setdefault(run.unit, []).append(run)
     return list(out.items())
 
 
+def baselines_apart(runs: list[PlannedRun], progress: list[Progress]) -> str:
+    """Why ``train.py --baselines`` cannot train the unfinished baselines together from where they
+    stand (``""`` when it can, or when all three are done); then each is trained alone.
+
+    ``--baselines`` starts the three anew, or resumes them when all three have started at the same
+    checkpoint (``ConcurrentRunner.resume``), each with the settings it was started with
+    (``refuse_changes``: of the plan's flags only ``--curriculum-max-iterations`` can differ, in a
+    run started alone before every baseline carried it). A run finished in an earlier lease is not
+    in ``runs/`` (only its policy file is kept, in ``policies/``), so ``--baselines`` would train it
+    again: the others go on alone.
+    """
+    if all(p.state == "done" for p in progress):
+        return ""
+    done = [r.name for r, p in zip(runs, progress, strict=True) if p.state == "done"]
+    if done:
+        return f"{', '.join(done)} finished"
+    started = {r.name: p for r, p in zip(runs, progress, strict=True) if p.state == "started"}
+    if not started:
+        return ""
+    if len(started) < len(runs):
+        return f"only {', '.join(started)} started"
+    if any(p.last < 0 for p in started.values()):
+        return "a started run has no checkpoint"
+    if len({p.last for p in started.values()}) > 1:
+        return "at different checkpoints (" + ", ".join(f"{n} {p.last}" for n, p in started.items()) + ")"
+    cap = runs[0].curriculum_max_iterations
+    other = [
+        f"{n} {p.curriculum_max_iterations}"
+        for n, p in started.items()
+        if p.curriculum_max_iterations is not None and p.curriculum_max_iterations != cap
+    ]
+    if other:
+        return f"stored --curriculum-max-iterations {', '.join(other)}, not {cap}"
+    return ""
+
+
+def processes(
+    plan: list[PlannedRun], progress: dict[str, Progress]
+) -> list[tuple[str, list[PlannedRun], bool]]:
+    """The ``train.py`` processes that train what is left of the plan, in order: ``(name, runs,
+    started)``; ``name`` is the unit's, or a baseline's own where the three go apart
+    (:func:`baselines_apart`); units whose runs are all done are left out."""
+    out = []
+    for unit, runs in units(plan):
+        states = [progress[r.name] for r in runs]
+        if all(p.state == "done" for p in states):
+            continue
+        if unit == BASELINES and baselines_apart(runs, states):
+            out += [
+                (r.name, [r], p.state == "started")
+                for r, p in zip(runs, states, strict=True)
+                if p.state != "done"
+            ]
+            continue
+        out.append((unit, runs, any(p.state == "started" for p in states)))
+    return out
+
+
 def train_command(runs: list[PlannedRun], started: bool) -> list[str]:
-    """The ``train.py`` argv that trains a unit: a fresh start, or (``started``, one run) ``--resume``
-    with the plan's total. The members' command resumes by itself."""
+    """The ``train.py`` argv that trains ``runs``: a unit of several runs (its command starts and
+    continues them alike), or one run: a fresh start, or (``started``) ``--resume`` with the plan's
+    total."""
     run = runs[0]
-    if started and run.unit != MEMBERS:
+    if run.unit == MEMBERS or len(runs) > 1:
+        return ["python", "train.py", *run.unit_flags]
+    if started:
         return [
             "python",
             "train.py",

@@ -15,10 +15,14 @@ from pathlib import Path
 from typing import Any
 
 from warpfall.study.budget.plan import (
+    BASELINES,
     MEMBERS,
     NUM_ENVS,
     BudgetError,
     PlannedRun,
+    Progress,
+    baselines_apart,
+    processes,
     train_command,
     units,
 )
@@ -81,6 +85,13 @@ class RunStatus:
     reached: int  # iterations trained (0 for a new run)
     seconds_per_iteration: float | None  # measured on the device, from the store's progress.json
     note: str = ""
+    curriculum_max_iterations: int | None = None  # of the stored config.json
+    together: int | None = None  # the stored config.json's "concurrent" members: its rate is a share
+
+    @property
+    def progress(self) -> Progress:
+        state = {"done": "done", "stored": "started", "new": "new"}[self.state]
+        return Progress(state, self.reached - 1, self.curriculum_max_iterations)
 
 
 def run_status(run: PlannedRun, store: Path, policies: Path) -> RunStatus:
@@ -89,7 +100,8 @@ def run_status(run: PlannedRun, store: Path, policies: Path) -> RunStatus:
     its = checkpoint_iterations(folder, PACKED_SUFFIX)
     if its:
         progress = read_progress(folder)
-        stored = json.loads((folder / "config.json").read_text())["train_args"]
+        config = json.loads((folder / "config.json").read_text())
+        stored = config["train_args"]
         note = ""
         if its[-1] + 1 > run.iterations:
             note = (
@@ -97,11 +109,18 @@ def run_status(run: PlannedRun, store: Path, policies: Path) -> RunStatus:
             )
         elif stored.get("iterations") != run.iterations:
             note = f"stored total {stored.get('iterations')}: continues to {run.iterations}"
-        if run.name == "curriculum":
-            cmax = int(run.flags[run.flags.index("--curriculum-max-iterations") + 1])
-            if stored.get("curriculum_max_iterations") != cmax:
-                note = f"its per-scenario cap is {stored.get('curriculum_max_iterations')}, the plan's {cmax}"
-        return RunStatus(run, "stored", its[-1] + 1, progress.get("seconds_per_iteration"), note)
+        cmax = stored.get("curriculum_max_iterations")
+        if run.name == "curriculum" and cmax != run.curriculum_max_iterations:
+            note = f"its per-scenario cap is {cmax}, the plan's {run.curriculum_max_iterations}"
+        return RunStatus(
+            run,
+            "stored",
+            its[-1] + 1,
+            progress.get("seconds_per_iteration"),
+            note,
+            cmax,
+            (config.get("concurrent") or {}).get("members"),
+        )
     header = policy_header(policies / run.policy)
     if header is not None:
         reached = int(header.get("iteration", -1)) + 1
@@ -114,30 +133,55 @@ def run_status(run: PlannedRun, store: Path, policies: Path) -> RunStatus:
     return RunStatus(run, "new", 0, None)
 
 
-def bench_rate(bench_json: Path, worlds: int = BENCH_WORLDS) -> float:
-    """Seconds per PPO iteration of one ``worlds``-world run in ``results/bench.json``."""
+@dataclass(frozen=True)
+class BenchRates:
+    """From ``results/bench.json`` at 4096 worlds: ``one_s``, one run's PPO iteration, and
+    ``baselines_s``, an iteration of the three baselines in one simulation (``baselines_iteration_s``,
+    measured by ``bench --baselines``; ``3 x one_s`` where the file has none: ``baselines_measured``
+    False)."""
+
+    one_s: float
+    baselines_s: float
+    baselines_measured: bool
+
+
+def bench_rates(bench_json: Path, worlds: int = BENCH_WORLDS) -> BenchRates:
+    """:class:`BenchRates` of the first row of ``results/bench.json`` at ``worlds`` worlds with a PPO
+    iteration time."""
     try:
         rows = json.loads(Path(bench_json).read_text())
-        return float(
-            next(r["ppo_iteration_s"] for r in rows if r["worlds"] == worlds and r["ppo_iteration_s"])
-        )
-    except (OSError, ValueError, KeyError, TypeError, StopIteration):
+        row = next(r for r in rows if r["worlds"] == worlds and r["ppo_iteration_s"])
+        one = float(row["ppo_iteration_s"])
+        together = row.get("baselines_iteration_s")
+    except (OSError, ValueError, KeyError, TypeError, StopIteration, AttributeError):
         raise BudgetError(
             f"{bench_json}: no PPO iteration time at {worlds} worlds; run "
             f"`python -m warpfall.study.bench --worlds {worlds} --out results` on the GPU"
         ) from None
+    if together:
+        return BenchRates(one, float(together), True)
+    return BenchRates(one, 3 * one, False)
 
 
-def unit_estimate(statuses: list[RunStatus], bench_s: float) -> tuple[int, float, str]:
-    """``(iterations left, seconds per iteration, source)`` of one unit: the rate measured on the
-    device (the members: the sum of their shares) where the store has it, else from the bench."""
+def unit_estimate(statuses: list[RunStatus], bench: BenchRates) -> tuple[int, float, str]:
+    """``(iterations left, seconds per iteration, source)`` of one ``train.py`` process (a unit, or a
+    baseline alone): the rate measured on the device where the store has it (a unit: the sum of its
+    runs' shares, when that unit stored them), else from the bench."""
     left = max(0, *(s.run.iterations - s.reached for s in statuses))
     measured = [s.seconds_per_iteration for s in statuses]
-    if all(m is not None for m in measured) and statuses[0].state == "stored":
-        return left, float(sum(measured)), "measured"
-    if statuses[0].run.unit == MEMBERS:
-        return left, len(statuses) * bench_s / CONCURRENT_SPEEDUP, "bench"
-    return left, bench_s, "bench"
+    stored = all(m is not None for m in measured) and statuses[0].state == "stored"
+    unit = statuses[0].run.unit
+    if unit == MEMBERS:
+        if stored:
+            return left, float(sum(measured)), "measured"
+        return left, len(statuses) * bench.one_s / CONCURRENT_SPEEDUP, "bench"
+    if len(statuses) > 1:  # the baselines together: their shares, if stored by --baselines
+        if stored and all(s.together == len(statuses) for s in statuses):
+            return left, float(sum(measured)), "measured"
+        return left, bench.baselines_s, "bench" if bench.baselines_measured else "3 x bench"
+    if stored and not (unit == BASELINES and statuses[0].together):  # not a share of --baselines
+        return left, float(measured[0]), "measured"
+    return left, bench.one_s, "bench"
 
 
 def format_status(
@@ -145,39 +189,47 @@ def format_status(
 ) -> str:
     """The status report: a table per run, then the next call and the GPU time left."""
     statuses = {r.name: run_status(r, store, policies) for r in plan}
-    bench_s = bench_rate(bench_json)
+    bench = bench_rates(bench_json)
+    progress = {name: s.progress for name, s in statuses.items()}
     lines = [
         f"study at {fraction:g} of the paper's budget (store {store}, policies {policies})",
         "",
         "| run | what | state | iterations | s/iteration | GPU time left |",
         "|---|---|---|---:|---:|---:|",
     ]
-    total_s, todo = 0.0, []
+    total_s, notes = 0.0, []
     for unit, runs in units(plan):
         st = [statuses[r.name] for r in runs]
-        left, rate, source = unit_estimate(st, bench_s)
-        total_s += left * rate
+        apart = baselines_apart(runs, [s.progress for s in st]) if unit == BASELINES else ""
+        if apart:
+            notes.append(f"- baselines: trained one by one ({apart}): `train.py --baselines` cannot go on")
+        for group in [[s] for s in st] if apart or len(st) == 1 else [st]:
+            left, rate, source = unit_estimate(group, bench)
+            total_s += left * rate
+            for s in group:
+                state = {"done": "done", "stored": "stored, unfinished", "new": "not started"}[s.state]
+                if len(group) > 1:  # a run's share of the unit's time; the unit's row follows
+                    rate_txt = f"{s.seconds_per_iteration:.2f}" if s.seconds_per_iteration else ""
+                    left_txt = ""
+                else:
+                    rate_txt, left_txt = f"{rate:.2f} ({source})", _hm(left * rate)
+                lines.append(
+                    f"| {s.run.name} | {s.run.label} | {state} | {s.reached} / {s.run.iterations} | "
+                    f"{rate_txt} | {left_txt} |"
+                )
+            if len(group) > 1:
+                lines.append(
+                    f"| {unit} together | {len(group)} x {NUM_ENVS} worlds, one simulation | | | "
+                    f"{rate:.2f} ({source}) | {_hm(left * rate)} |"
+                )
+    todo = []
+    for name, runs, started in processes(plan, progress):
+        st = [statuses[r.name] for r in runs]
+        left, rate, _ = unit_estimate(st, bench)
         if left > 0:
-            todo.append((unit, st, left, rate))
-        for s in st:
-            state = {"done": "done", "stored": "stored, unfinished", "new": "not started"}[s.state]
-            if unit == MEMBERS:  # a member's share of the unit's time; the unit's row follows
-                rate_txt = f"{s.seconds_per_iteration:.2f}" if s.seconds_per_iteration else ""
-                left_txt = ""
-            else:
-                rate_txt, left_txt = f"{rate:.2f} ({source})", _hm(left * rate)
-            lines.append(
-                f"| {s.run.name} | {s.run.label} | {state} | {s.reached} / {s.run.iterations} | "
-                f"{rate_txt} | {left_txt} |"
-            )
-        if unit == MEMBERS:
-            lines.append(
-                f"| members together | {len(st)} x {NUM_ENVS} worlds, one simulation | | | "
-                f"{rate:.2f} ({source}) | {_hm(left * rate)} |"
-            )
+            todo.append((name, st, started))
     lines.append("")
-    notes = []  # the members' notes once, with <K> for the member
-    for s in statuses.values():
+    for s in statuses.values():  # the members' notes once, with <K> for the member
         name, note = s.run.name, s.note
         if s.run.unit == MEMBERS:
             member = name.rsplit("_", 1)[1]
@@ -193,9 +245,13 @@ def format_status(
     if not todo:
         lines.append("every run is done: evaluate (`bash scripts/gpu_train.sh COMMIT evaluate 20`)")
         return "\n".join(lines) + "\n"
-    unit, st, left, rate = todo[0]
-    first = "; ".join(f"{u}: iterations {s[0].reached}..{s[0].run.iterations - 1}" for u, s, *_ in todo[:3])
-    started = st[0].state == "stored"
+    name, st, started = todo[0]
+    first = "; ".join(f"{n}: iterations {s[0].reached}..{s[0].run.iterations - 1}" for n, s, _ in todo[:3])
+    together = (
+        f"{bench.baselines_s:.3f} s (its baselines_iteration_s)"
+        if bench.baselines_measured
+        else f"3 x {bench.one_s:.3f} s (it has no baselines_iteration_s)"
+    )
     lines += [
         f"next: {first}{' ...' if len(todo) > 3 else ''}",
         f"  its train.py command: {' '.join(train_command([s.run for s in st], started))}",
@@ -204,8 +260,9 @@ def format_status(
         f"bash scripts/gpu_train.sh {commit} study",
         f"GPU time left: {_hm(total_s)} ({total_s / CALL_TRAINING_S:.1f} calls of {CALL_TRAINING_S} s "
         "of training; "
-        f"rates: measured on the device where stored, else results/bench.json's {bench_s:.3f} s per "
-        f"{BENCH_WORLDS}-world iteration, members together {CONCURRENT_SPEEDUP}x faster than one by one; "
+        f"rates: measured on the device where stored, else {bench_json}'s {bench.one_s:.3f} s per "
+        f"{BENCH_WORLDS}-world iteration, members together {CONCURRENT_SPEEDUP}x faster than one by one, "
+        f"the three baselines together {together} per iteration; "
         "the starts of the processes not counted)",
     ]
     return "\n".join(lines) + "\n"

@@ -6,6 +6,9 @@ measured seconds per iteration), its TensorBoard events as ``events.out.tfevents
 checkpoint ``model_<it>.pt.bsz``: the runner's ``model_<it>.pt`` byte-shuffled (the 4 bytes of every
 float32 side by side, so that the exponents compress) and zlib-compressed, with its length and
 SHA-256 (3.9 MB for a 4.65 MB checkpoint). :func:`restore` writes back the very bytes.
+``finished.json`` names the runs that finished in earlier leases (their folders have left the store,
+their policies are in ``policies/``, which the device does not get), so that the device does not
+train them again.
 
 Three steps move it (``python -m warpfall.study.budget ...``): ``restore`` (device, start of a call:
 store -> ``runs/``), ``save`` (device, end of a call: ``runs/`` -> ``$OUT``: ``study.json``, the
@@ -30,9 +33,11 @@ from typing import Any
 import numpy as np
 
 from warpfall.io import atomic_write_bytes, atomic_write_text
-from warpfall.study.budget.plan import MEMBERS, BudgetError, PlannedRun
+from warpfall.study.budget.plan import MEMBERS, BudgetError, PlannedRun, Progress
 
 STORE = "checkpoints"
+FINISHED = "finished.json"  # in the store: {run: {"iterations": n, "fraction": s}} of the finished runs
+DEVICE_FINISHED = "study_finished.json"  # its copy in runs/, made by restore (a warm machine keeps it)
 MAGIC = b"WFBSZ1"
 PACKED_SUFFIX = ".bsz"
 RUN_FILES = ("config.json", "curriculum.json")
@@ -90,14 +95,25 @@ def read_progress(folder: Path) -> dict[str, Any]:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
+def read_finished(path: Path) -> dict[str, dict[str, Any]]:
+    """``finished.json``: ``{run: {"iterations": n, "fraction": s}}``; {} where there is none."""
+    path = Path(path)
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
 # ---------------------------------------------------------------------------- restore (device)
 
 
 def restore(store: Path, runs: Path) -> list[str]:
     """Copy every stored run into ``runs/<name>/`` (its checkpoint unpacked, its events decompressed);
     a run that ``runs/`` holds at a later or the same checkpoint (a warm machine) is kept. Returns
-    one line per run."""
+    one line per run. The store's ``finished.json`` becomes ``runs/study_finished.json``."""
     lines = []
+    finished = Path(store) / FINISHED
+    if finished.is_file():
+        Path(runs).mkdir(parents=True, exist_ok=True)
+        shutil.copy2(finished, Path(runs) / DEVICE_FINISHED)
+        lines.append(f"{FINISHED}: {len(read_finished(finished))} finished in earlier leases")
     for name, folder in stored_runs(store).items():
         its = checkpoint_iterations(folder, PACKED_SUFFIX)
         if len(its) != 1:
@@ -154,6 +170,26 @@ def run_state(run: PlannedRun, runs: Path) -> tuple[str, int]:
     if last >= run.iterations - 1 and policy.is_file():
         return "finished", last
     return "unfinished", last
+
+
+def device_progress(plan: list[PlannedRun], runs: Path) -> dict[str, Progress]:
+    """Where each run of the plan stands on the device, for :func:`~.plan.processes`: from ``runs/``
+    (:func:`run_state`) and, for a run that is not there, ``runs/study_finished.json`` (a run
+    finished in an earlier lease with at least the plan's iterations is done)."""
+    finished = read_finished(Path(runs) / DEVICE_FINISHED)
+    out = {}
+    for run in plan:
+        state, last = run_state(run, runs)
+        if state == "finished":
+            out[run.name] = Progress("done", last)
+        elif state == "unfinished":
+            stored = json.loads((Path(runs) / run.name / "config.json").read_text()).get("train_args", {})
+            out[run.name] = Progress("started", last, stored.get("curriculum_max_iterations"))
+        elif finished.get(run.name, {}).get("iterations", 0) >= run.iterations:
+            out[run.name] = Progress("done")
+        else:
+            out[run.name] = Progress("new")
+    return out
 
 
 def _tar_add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
@@ -259,21 +295,25 @@ def _extract(archive: Path, dest: Path) -> None:
 def unpack(files: Path, repo: Path, medium_cluster: int | None = None) -> list[str]:
     """Put what ``save`` wrote (in ``files``) into the repository ``repo``: each stored run replaces
     ``checkpoints/<run>/``; each finished run's folder leaves the store, its policy goes to
-    ``policies/`` and its config and events to ``results/training_runs/<run>/``; logs to
-    ``results/training_runs/logs/``. With every member finished, ``policies/table_iii/medium.pt`` is
-    a copy of member ``medium_cluster`` (Table III's medium group is the multi-policy's member)."""
+    ``policies/`` and its config and events to ``results/training_runs/<run>/`` and it is named in
+    ``checkpoints/finished.json``; logs to ``results/training_runs/logs/``. With every member
+    finished, ``policies/table_iii/medium.pt`` is a copy of member ``medium_cluster`` (Table III's
+    medium group is the multi-policy's member)."""
     files, repo = Path(files), Path(repo)
     manifest_path = files / "study.json"
     if not manifest_path.is_file():
         raise BudgetError(f"{manifest_path} not found: pass the folder that holds the study stage's files")
     manifest = json.loads(manifest_path.read_text())
     store, lines = repo / STORE, []
+    finished = read_finished(store / FINISHED)
     for part in manifest["parts"]:
         for name in part["runs"]:
             if (store / name).exists():
                 shutil.rmtree(store / name)
         _extract(files / part["file"], store)
         lines += [f"{n}: stored ({manifest['runs'][n]['iteration'] + 1} iterations)" for n in part["runs"]]
+        for name in part["runs"]:
+            finished.pop(name, None)
     with tempfile_dir(repo) as tmp:
         _extract(files / "done.tgz", tmp)
         for name, info in manifest["runs"].items():
@@ -285,6 +325,7 @@ def unpack(files: Path, repo: Path, medium_cluster: int | None = None) -> list[s
             if dest.exists():
                 shutil.rmtree(dest)
             shutil.copytree(tmp / "training_runs" / name, dest)
+            finished[name] = {"iterations": info["iterations"], "fraction": manifest["fraction"]}
             lines.append(f"{name}: finished ({info['iterations']} iterations)")
         if (tmp / "policies").is_dir():
             shutil.copytree(tmp / "policies", repo / "policies", dirs_exist_ok=True)
@@ -294,6 +335,11 @@ def unpack(files: Path, repo: Path, medium_cluster: int | None = None) -> list[s
             medium = repo / "policies" / "table_iii" / "medium.pt"
             shutil.copy2(repo / "policies" / "multi" / f"cluster_{medium_cluster}.pt", medium)
             lines.append(f"table_iii/medium.pt: member {medium_cluster} of the multi-policy")
+    if finished:
+        store.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(store / FINISHED, json.dumps(dict(sorted(finished.items())), indent=1) + "\n")
+    elif (store / FINISHED).is_file():
+        (store / FINISHED).unlink()
     for empty in sorted((p for p in store.glob("**/") if p != store), reverse=True):
         if not any(empty.iterdir()):
             empty.rmdir()
