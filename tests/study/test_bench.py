@@ -43,6 +43,7 @@ def test_tiny_cpu_bench_writes_every_key(tmp_path, clustering_file, monkeypatch)
         "2",
         "--out",
         str(tmp_path),
+        "--profile",
     ]
     assert bench.main(argv) == 0
     (row,) = json.loads((tmp_path / "bench.json").read_text())
@@ -62,9 +63,13 @@ def test_tiny_cpu_bench_writes_every_key(tmp_path, clustering_file, monkeypatch)
     assert row["members_iteration_s"] == pytest.approx(
         row["members_collection_s"] + row["members_learning_s"]
     )
+    profile = (tmp_path / "members_profile_2.txt").read_text()
+    assert "sorted by self CPU time" in profile and "aten::addmm" in profile
     assert row["ppo_physics_s"] > 0 and "| 2 members | 4 |" in md and "| 3 baselines | 6 |" in md
     with pytest.raises(SystemExit):
         bench.main(["--device", "cpu", "--baselines", "--clustering", str(tmp_path / "none.json")])
+    with pytest.raises(SystemExit):  # nothing to profile into
+        bench.main(["--device", "cpu", "--members", "2", "--profile"])
 
 
 def test_split_table_by_hand():

@@ -125,13 +125,19 @@ def _mini_batch(batch: int) -> int:
     return 16384 if batch % 16384 == 0 else (batch // 6 if batch % 6 == 0 else batch)
 
 
-def _concurrent_iteration_s(runner, iterations: int, steps_per_env: int) -> dict[str, float]:
+def _concurrent_iteration_s(
+    runner, iterations: int, steps_per_env: int, profile: Path | None = None
+) -> dict[str, float]:
     """Median seconds of a whole concurrent iteration (shared collection + every member's update),
     and where it goes: the collection, the members' updates, and the physics alone (``physics_s``:
     ``steps_per_env`` control steps of the same ``K x N`` worlds with a recorded stream of moving
-    arms, timed before the training starts, which resets the env)."""
+    arms, timed before the training starts, which resets the env). With ``profile``, one more
+    iteration runs under :mod:`torch.profiler` and its table of operators (by CPU time, then by
+    CUDA time) is written there: what the rest of the collection and the updates are made of."""
     physics_s = steps_per_env * time_moving_steps(runner.env, 3)
     history = runner.learn(iterations + 1)  # [member][iteration]; the first iteration warms up
+    if profile is not None:
+        write_profile(lambda: runner.learn(1), runner.device, profile)
     runner.close()
     collection = [records[0]["Perf/concurrent_collection_s"] for records in zip(*history, strict=True)]
     learning = [sum(r["Perf/learning_s"] for r in records) for records in zip(*history, strict=True)]
@@ -144,6 +150,24 @@ def _concurrent_iteration_s(runner, iterations: int, steps_per_env: int) -> dict
     }
 
 
+def write_profile(work, device, path: Path, rows: int = 40) -> Path:
+    """Run ``work()`` under :mod:`torch.profiler` (CPU, and CUDA on a GPU) and write its operator
+    tables, sorted by self CPU time and by CUDA time, to ``path`` (atomically)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    cuda = torch.device(device).type == "cuda"
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])
+    with profile(activities=activities) as prof:
+        work()
+        if cuda:
+            torch.cuda.synchronize(device)
+    avg = prof.key_averages()
+    text = "# sorted by self CPU time\n" + avg.table(sort_by="self_cpu_time_total", row_limit=rows)
+    if cuda:
+        text += "\n# sorted by CUDA time\n" + avg.table(sort_by="cuda_time_total", row_limit=rows)
+    return atomic_write_text(path, text)
+
+
 def time_members(
     env_cfg: EnvConfig,
     device: str,
@@ -152,6 +176,7 @@ def time_members(
     steps_per_env: int,
     clustering: Path,
     fused_adam: bool = False,
+    profile: Path | None = None,
 ) -> dict[str, float]:
     """Seconds per iteration of ``members`` cluster members in one simulation of ``members x
     env_cfg.world_count`` worlds (``--all-clusters --concurrent``: stacked networks), block ``K``
@@ -180,7 +205,7 @@ def time_members(
         cfgs.append(cfg)
     with tempfile.TemporaryDirectory() as tmp:
         runner = ConcurrentRunner(env, cfgs, [Path(tmp) / f"cluster_{m}" for m in range(members)])
-        return _concurrent_iteration_s(runner, iterations, steps_per_env)
+        return _concurrent_iteration_s(runner, iterations, steps_per_env, profile)
 
 
 def time_baselines(
@@ -355,6 +380,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
     ap.add_argument("--nconmax", type=int, default=None, help="contacts per world (default: MuJoCo Warp's)")
     ap.add_argument("--out", type=Path, default=None, help="folder for bench.json and bench.md")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="with --members and --out: one more members iteration under torch.profiler, its operator "
+        "tables in OUT/members_profile_<worlds>.txt",
+    )
     args = ap.parse_args(argv)
     for name in ("steps", "rollout_steps"):
         if getattr(args, name) <= 0:
@@ -365,6 +396,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--members and --baselines time PPO iterations: give --ppo-iterations 1 or more")
     if args.baselines and not args.clustering.is_file():
         ap.error(f"--baselines needs a clustering file (the cluster id): {args.clustering} is missing")
+    if args.profile and not (args.members and args.out):
+        ap.error("--profile profiles a members iteration into --out: give --members and --out too")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
     device = resolve_device(args.device)
     if args.tf32:
         torch.backends.cuda.matmul.allow_tf32 = True
@@ -428,6 +463,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.rollout_steps,
                     args.clustering,
                     args.fused_adam,
+                    args.out / f"members_profile_{w}.txt" if args.profile and args.out else None,
                 )
                 row.update({f"members_{k}": v for k, v in split.items()})
             if graph and args.baselines:
@@ -445,7 +481,6 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             print(_summary(row, args.contact_gap, device), flush=True)
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / "bench.json", json.dumps(rows, indent=2) + "\n")
         cli = " ".join(sys.argv[1:] if argv is None else argv)
         lines = [
