@@ -115,20 +115,21 @@ def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypa
     method = single_method("single", paths.POLICIES / "single.pt", "cpu", clustering)
     ids = np.array([7, 400])
     clean = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
-    real = evaluation.run_fixed_episodes
+    real = evaluation.run_joint_episodes
 
     def lose(pose: int, episode: int | None):  # None: every episode of the pose
         def run(*args, **kwargs):
-            ep = real(*args, **kwargs)
-            if kwargs.get("desc") == "single":
-                hit = (ep["pose_id"] == pose) & ((ep["episode"] == episode) | (episode is None))
-                ep["mcf"][hit] = np.nan  # as the fault kernel leaves it
-                ep["fault"] = ~np.isfinite(ep["mcf"])
-            return ep
+            out = real(*args, **kwargs)
+            for ps, ep in zip(kwargs["passes"], out, strict=True):
+                if ps.name == "single":
+                    hit = (ep["pose_id"] == pose) & ((ep["episode"] == episode) | (episode is None))
+                    ep["mcf"][hit] = np.nan  # as the fault kernel leaves it
+                    ep["fault"] = ~np.isfinite(ep["mcf"])
+            return out
 
         return run
 
-    monkeypatch.setattr(evaluation, "run_fixed_episodes", lose(400, 1))
+    monkeypatch.setattr(evaluation, "run_joint_episodes", lose(400, 1))
     res = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
     assert res["faults"] == {"free fall": [], "single": [[400, 1]]}
     ep = clean["methods"]["single"]["episodes"]
@@ -143,7 +144,7 @@ def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypa
     assert outputs_complete(tmp_path / "table_iv.meta.json")
 
     # a pose whose every episode faulted has no Mcf at all: refused, naming it
-    monkeypatch.setattr(evaluation, "run_fixed_episodes", lose(7, None))
+    monkeypatch.setattr(evaluation, "run_joint_episodes", lose(7, None))
     with pytest.raises(RuntimeError, match=r"single: every episode of pose\(s\) \[7\]"):
         evaluate_methods([method], grid, ids, 1, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
 

@@ -2,7 +2,8 @@
 
 Every (pose, episode) pair is one world for one episode, keyed ``pose * episodes + episode`` so
 that its tilt is the same whatever the batch and whatever acts on the arms: free fall and every
-policy meet paired perturbations (paper §III-C, §V).
+policy meet paired perturbations (paper §III-C, §V). :mod:`warpfall.study.joint` runs the passes
+of free fall and several methods as blocks of one env.
 """
 
 from __future__ import annotations
@@ -96,11 +97,7 @@ def run_fixed_episodes(
     every world (e.g. to route worlds to the members of a multi-policy). ``boxes`` and
     ``symmetric``: see :func:`start_fixed_episodes` (``pose_ids`` then index the boxes).
     """
-    pose_ids = np.asarray(pose_ids, np.int64)
-    if episodes <= 0:
-        raise ValueError(f"episodes must be a positive integer, got {episodes}")
-    pairs_pose = np.repeat(pose_ids, episodes)
-    pairs_ep = np.tile(np.arange(episodes), len(pose_ids))
+    pairs_pose, pairs_ep = episode_pairs(pose_ids, episodes)
     total = len(pairs_pose)
     batch = min(batch_worlds, total) if env is None else env.world_count
     if env is None:
@@ -108,37 +105,78 @@ def run_fixed_episodes(
     env.set_block_options([{"end_rule": end_rule}])
     if cluster_lookup is not None:
         env.set_cluster_lookup(*cluster_lookup)
-    out = {k: np.zeros(total, np.float64) for k in EPISODE_STATS}
+    stats = np.zeros((total, len(EPISODE_STATS)), np.float32)
+    zero = torch.zeros(batch, env.num_actions, device=env.device)
     bar = tqdm(total=total, desc=desc, unit="ep", disable=not progress)
     for start in range(0, total, batch):
         stop = min(start + batch, total)
-        n = stop - start
-        # the last batch is padded with copies of its first pair; their results are dropped
-        idx = np.concatenate([np.arange(start, stop), np.full(batch - n, start)])
+        idx = padded_batch(start, stop, batch)
         poses_b = pairs_pose[idx]
         obs = start_fixed_episodes(
             env, grid, poses_b, pairs_ep[idx], episodes, cfg.seed, on_batch, boxes, symmetric
         )
         pose_t = torch.as_tensor(poses_b, device=env.device)
-        finished = torch.zeros(batch, dtype=torch.bool, device=env.device)
-        stats = torch.zeros(batch, len(EPISODE_STATS), device=env.device)
-        zero = torch.zeros(batch, env.num_actions, device=env.device)
-        for step in range(step_limit(cfg)):
-            with torch.inference_mode():
-                act = zero if policy is None else policy(obs, pose_t)
-            obs, _, done, _, _ = env.step(act)
-            new = done & ~finished
-            stats[new] = env.episode_stats[new]
-            finished |= done
-            if step % 8 == 7 and bool(finished.all()):
-                break
-        if not bool(finished.all()):
-            raise RuntimeError("some episodes did not end within the episode length; this is a bug")
-        s = stats.cpu().numpy()[:n]
-        for i, k in enumerate(EPISODE_STATS):
-            out[k][start:stop] = s[:, i]
-        bar.update(n)
+        stats[start:stop] = run_batch(env, cfg, obs, _acting(policy, zero, pose_t))[: stop - start]
+        bar.update(stop - start)
     bar.close()
+    return episode_output(pairs_pose, pairs_ep, stats)
+
+
+def padded_batch(start: int, stop: int, size: int) -> np.ndarray:
+    """The pair indices ``start..stop-1`` of a batch of ``size`` worlds, padded with copies of its
+    first pair (whose results are dropped)."""
+    return np.concatenate([np.arange(start, stop), np.full(size - (stop - start), start)])
+
+
+def _acting(
+    policy: Policy | None, zero: torch.Tensor, pose_t: torch.Tensor
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``act(obs)`` for :func:`run_batch`: ``policy(obs, pose_t)``, or ``zero`` for free fall."""
+    if policy is None:
+        return lambda obs: zero
+    return lambda obs: policy(obs, pose_t)
+
+
+def run_batch(
+    env: FallEnv, cfg: EnvConfig, obs: torch.Tensor, act: Callable[[torch.Tensor], torch.Tensor]
+) -> np.ndarray:
+    """Step the started episodes of ``env`` (first observations ``obs``) until every world's has
+    ended, with ``act(obs)`` (under ``torch.inference_mode``) giving each step's actions; returns
+    every world's :data:`EPISODE_STATS` ``(world_count, len(EPISODE_STATS))``.
+
+    A world's statistics are those of the step that ends its episode; the batch runs on until its
+    last world has ended (checked every 8 steps, a host sync) or :func:`step_limit` is reached, which
+    no episode outlasts (else a RuntimeError: a bug).
+    """
+    finished = torch.zeros(env.world_count, dtype=torch.bool, device=env.device)
+    stats = torch.zeros(env.world_count, len(EPISODE_STATS), device=env.device)
+    for step in range(step_limit(cfg)):
+        with torch.inference_mode():
+            actions = act(obs)
+        obs, _, done, _, _ = env.step(actions)
+        new = done & ~finished
+        stats[new] = env.episode_stats[new]
+        finished |= done
+        if step % 8 == 7 and bool(finished.all()):
+            break
+    if not bool(finished.all()):
+        raise RuntimeError("some episodes did not end within the episode length; this is a bug")
+    return stats.cpu().numpy()
+
+
+def episode_pairs(pose_ids: np.ndarray, episodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pose and the episode index of every (pose, episode) pair, pose-major ``(len(pose_ids) *
+    episodes,)`` each: the order of :func:`run_fixed_episodes`' output."""
+    if episodes <= 0:
+        raise ValueError(f"episodes must be a positive integer, got {episodes}")
+    pose_ids = np.asarray(pose_ids, np.int64)
+    return np.repeat(pose_ids, episodes), np.tile(np.arange(episodes), len(pose_ids))
+
+
+def episode_output(pairs_pose: np.ndarray, pairs_ep: np.ndarray, stats: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`run_fixed_episodes`' output from the pairs and their statistics ``(pairs,
+    len(EPISODE_STATS))``: float64 columns, and ``fault`` where any is non-finite."""
+    out = {k: stats[:, i].astype(np.float64) for i, k in enumerate(EPISODE_STATS)}
     out["pose_id"] = pairs_pose
     out["episode"] = pairs_ep
     out["fault"] = ~np.isfinite(np.stack([out[k] for k in EPISODE_STATS])).all(axis=0)

@@ -32,6 +32,7 @@ from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
 from warpfall.study.clustering import Clustering
 from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
+from warpfall.study.joint import EpisodePass, run_joint_episodes, share_envs
 from warpfall.study.methods import MultiPolicy, load_actor, read_manifest
 from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 
@@ -117,18 +118,69 @@ def evaluate_methods(
     *,
     pose_count: int | None = None,
     method_inputs: Callable[[Method], tuple] | None = None,
+    joint: bool = True,
     **episode_kw,
 ) -> dict:
     """Free fall and every method on ``pose_ids`` x ``episodes``; per-pose mean Mcf and comparisons.
 
-    One environment per observation layout is built and reused (building thousands of worlds and
-    capturing their graph costs more than running an evaluation pass). Another pose set (the
-    asymmetric one) passes the size of its id space (``pose_count``, default the grid's), a
-    method's ``(cluster_lookup, on_batch)`` (``method_inputs``, default: its clusters' labels by
-    grid pose and its own ``on_batch``) and what every :func:`run_fixed_episodes` call takes besides
-    (``episode_kw``: ``boxes``, ``symmetric``).
+    ``joint`` (the default) runs free fall and the methods as blocks of one simulation
+    (:func:`~warpfall.study.joint.run_joint_episodes`): as many passes of ``len(pose_ids) x
+    episodes`` worlds side by side as ``batch_worlds`` holds, so that small passes fill the GPU
+    (the robustness table's 1250-world passes), while a pass that fills a batch alone runs in the
+    same batches as before. Methods whose one-hot cluster ids differ in size (or come from
+    different cluster tables) cannot share an env and run in one joint simulation per kind, free
+    fall and the methods without a one-hot joining the first. ``joint=False``: one pass each
+    (:func:`run_fixed_episodes`), one environment per observation layout, reused. Both give the
+    same results bit for bit on the CPU for passes of 4 worlds or more (a smaller one depends on its
+    env's world count: :mod:`warpfall.study.joint`; tests/study/test_joint.py).
+
+    Another pose set (the asymmetric one) passes the size of its id space (``pose_count``, default
+    the grid's), a method's ``(cluster_lookup, on_batch)`` (``method_inputs``, default: its
+    clusters' labels by grid pose and its own ``on_batch``) and what every episode run takes
+    besides (``episode_kw``: ``boxes``, ``symmetric``).
     """
     pose_count = grid.num_poses if pose_count is None else pose_count
+    inputs = [
+        method_inputs(m) if method_inputs is not None else _default_inputs(m, grid, clustering)
+        for m in methods
+    ]
+    run: Passes = _joint_passes if joint else _separate_passes
+    free, episodes_of = run(
+        methods, inputs, grid, pose_ids, episodes, cfg, device, batch_worlds, progress, episode_kw
+    )
+    free_pose, free_faults = _pose_means("free fall", free, pose_count, pose_ids)
+    out = {
+        "pose_ids": pose_ids,
+        "free_fall": free_pose,
+        "free_episodes": free,
+        "methods": {},
+        "faults": {"free fall": free_faults},
+    }
+    for m, ep in zip(methods, episodes_of, strict=True):
+        pose, out["faults"][m.name] = _pose_means(m.name, ep, pose_count, pose_ids)
+        out["methods"][m.name] = {
+            "pose_mcf": pose,
+            "episodes": ep,
+            "comparison": compare_to_free_fall(free_pose, pose, seed=cfg.seed),
+            "sources": m.sources,
+        }
+    return out
+
+
+def _default_inputs(m: Method, grid: PoseGrid, clustering: Clustering | None) -> tuple:
+    """A method's ``(cluster_lookup, on_batch)`` on the grid poses: its k's labels, its routing."""
+    lookup = (grid.values, clustering.result(m.num_clusters).labels) if m.num_clusters else None
+    return lookup, m.on_batch
+
+
+Passes = Callable[..., tuple[dict, list[dict]]]
+"""``run(methods, inputs, grid, pose_ids, episodes, cfg, device, batch_worlds, progress, episode_kw)``
+of :func:`evaluate_methods`: free fall's episodes and each method's (``inputs``: its
+``(cluster_lookup, on_batch)``)."""
+
+
+def _separate_passes(methods, inputs, grid, pose_ids, episodes, cfg, device, batch_worlds, progress, kw):
+    """:data:`Passes`, one :func:`run_fixed_episodes` pass each."""
     batch = min(batch_worlds, len(pose_ids) * episodes)
     envs: dict[int, FallEnv] = {}
 
@@ -139,56 +191,59 @@ def evaluate_methods(
             )
         return envs[num_clusters]
 
+    common = (grid, pose_ids, episodes)
     free = run_fixed_episodes(
-        grid,
-        pose_ids,
-        episodes,
-        cfg,
-        device,
-        None,
-        batch_worlds,
-        progress,
-        desc="free fall",
-        env=env_for(0),
-        **episode_kw,
+        *common, cfg, device, None, batch_worlds, progress, desc="free fall", env=env_for(0), **kw
     )
-    free_pose, free_faults = _pose_means("free fall", free, pose_count, pose_ids)
-    out = {
-        "pose_ids": pose_ids,
-        "free_fall": free_pose,
-        "free_episodes": free,
-        "methods": {},
-        "faults": {"free fall": free_faults},
-    }
-    for m in methods:
-        if method_inputs is not None:
-            lookup, on_batch = method_inputs(m)
-        else:
-            lookup = (grid.values, clustering.result(m.num_clusters).labels) if m.num_clusters else None
-            on_batch = m.on_batch
-        ep = run_fixed_episodes(
+    out = []
+    for m, (lookup, on_batch) in zip(methods, inputs, strict=True):
+        out.append(
+            run_fixed_episodes(
+                *common,
+                replace(cfg, num_clusters=m.num_clusters),
+                device,
+                m.act,
+                batch_worlds,
+                progress,
+                desc=m.name,
+                env=env_for(m.num_clusters),
+                cluster_lookup=lookup,
+                on_batch=on_batch,
+                **kw,
+            )
+        )
+    return free, out
+
+
+def _joint_passes(methods, inputs, grid, pose_ids, episodes, cfg, device, batch_worlds, progress, kw):
+    """:data:`Passes` from one :func:`run_joint_episodes` per group of :func:`share_envs`."""
+    out: list = [None] * len(methods)
+    free = None
+    needs = [(m.num_clusters, lookup) for m, (lookup, _) in zip(methods, inputs, strict=True)]
+    for g, (k, lookup, members) in enumerate(share_envs(needs)):
+        passes = [EpisodePass("free fall", None, 0, None)] if g == 0 else []
+        passes += [
+            EpisodePass(methods[i].name, methods[i].act, methods[i].num_clusters, inputs[i][1])
+            for i in members
+        ]
+        eps = run_joint_episodes(
             grid,
             pose_ids,
             episodes,
-            replace(cfg, num_clusters=m.num_clusters),
+            replace(cfg, num_clusters=k),
             device,
-            m.act,
-            batch_worlds,
-            progress,
-            desc=m.name,
-            env=env_for(m.num_clusters),
+            passes=passes,
+            batch_worlds=batch_worlds,
+            progress=progress,
+            desc=f"{'free fall + ' * (g == 0)}{len(members)} methods",
             cluster_lookup=lookup,
-            on_batch=on_batch,
-            **episode_kw,
+            **kw,
         )
-        pose, out["faults"][m.name] = _pose_means(m.name, ep, pose_count, pose_ids)
-        out["methods"][m.name] = {
-            "pose_mcf": pose,
-            "episodes": ep,
-            "comparison": compare_to_free_fall(free_pose, pose, seed=cfg.seed),
-            "sources": m.sources,
-        }
-    return out
+        if g == 0:
+            free, eps = eps[0], eps[1:]
+        for i, ep in zip(members, eps, strict=True):
+            out[i] = ep
+    return free, out
 
 
 def _pose_means(name: str, ep: dict, pose_count: int, pose_ids: np.ndarray) -> tuple[np.ndarray, list]:
