@@ -87,15 +87,19 @@ class FakeEvaluation:
 
     def __init__(self, stop_after: int | None = None):
         self.calls: list = []
+        self.joint: list[bool] = []  # each call's evaluate_methods(joint=)
         self.stop_after = stop_after
 
     def methods(self, args, device, clustering):
         return [SimpleNamespace(name=s.split("=")[0], sources=[s.split("=", 1)[1]]) for s in args.method]
 
-    def evaluate(self, methods, grid, ids, episodes, cfg, device, clustering, batch, progress=True):
+    def evaluate(
+        self, methods, grid, ids, episodes, cfg, device, clustering, batch, progress=True, joint=True
+    ):
         if self.stop_after is not None and len(self.calls) == self.stop_after:
             raise RuntimeError("time limit")
         self.calls.append(cfg)
+        self.joint.append(joint)
         rng = np.random.default_rng(zlib.crc32(repr(cfg).encode()))
         free = 2000.0 + 1000.0 * rng.random(ids.size)
         n = ids.size * episodes
@@ -229,6 +233,16 @@ def test_continue_without_a_document_starts_one_and_with_a_complete_one_runs_not
     assert cli(fake, out, ROWS4[:2], "--continue") == 0
     assert "nothing to run" in capsys.readouterr().err
     assert fake.calls == [] and (out / "robustness.json").read_bytes() == before
+
+
+def test_rows_run_their_passes_jointly_unless_told_to_run_them_one_by_one(fake, tmp_path):
+    """Free fall and the methods of a row share one simulation by default; ``--separate-passes``
+    runs them one by one (to time the difference), and each call records which it did."""
+    assert cli(fake, tmp_path / "joint", ROWS4[:2]) == 0
+    assert cli(fake, tmp_path / "separate", ROWS4[:2], "--separate-passes") == 0
+    assert fake.joint == [True, True, False, False]
+    for name, joint in (("joint", True), ("separate", False)):
+        assert read(tmp_path / name)["provenance"]["calls"][0]["joint_passes"] is joint
 
 
 def test_without_continue_an_existing_document_is_replaced_with_a_note(fake, tmp_path, capsys):

@@ -9,11 +9,15 @@ Each row changes one thing of the simulated robot or its start (:data:`ROWS`, th
 perturbations of issue #22) and runs Table IV's paired protocol under it
 (:func:`warpfall.study.evaluation.evaluate_methods`): free fall and every method on the same poses,
 with the same seeds, so that under a perturbation drawn per episode free fall and the policy meet
-the same perturbed robot. TΔM and TS (with 95 % bootstrap intervals over poses) compare each method
-with free fall *under the same perturbation*; the free-fall columns compare that free fall with the
-nominal one. On a machine without CUDA the default is small and says so: 5 poses x 1 episode, 3 rows,
-into ``results/cpu/robustness/``. Writes ``robustness.md`` and ``robustness.json`` (with provenance)
-atomically, again after every row (``"complete": false`` until the last).
+the same perturbed robot. Free fall and the methods of a row run side by side in one simulation
+(:mod:`warpfall.study.joint`), which keeps a GPU busier than their small passes one by one
+(``--separate-passes``: one by one, as before, to time the difference; on the CPU the same
+numbers when a pass has 4 worlds or more). TΔM and TS (with 95 % bootstrap intervals over poses)
+compare each method with free fall *under the same perturbation*; the free-fall columns compare
+that free fall with the nominal one. On a machine without CUDA the default is small and says so:
+5 poses x 1 episode, 3 rows, into ``results/cpu/robustness/``. Writes ``robustness.md`` and
+``robustness.json`` (with provenance) atomically, again after every row (``"complete": false``
+until the last).
 
 A GPU call is limited in time, so the full table may take two: ``--continue`` keeps the finished
 rows of ``OUT/robustness.json`` (made with the same poses, episodes, seed, methods and policy files,
@@ -98,6 +102,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="store_true",
         help="keep the finished rows of OUT/robustness.json (same poses, episodes, seed and methods) "
         "and run only the rows it lacks",
+    )
+    ap.add_argument(
+        "--separate-passes",
+        action="store_true",
+        help="free fall and each method in a simulation pass of its own, as before joint passes "
+        "(default: side by side in one, evaluate_methods' joint; the same numbers, for timing)",
     )
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
@@ -351,7 +361,7 @@ def run(args: argparse.Namespace) -> int:
         batch = args.batch_worlds or (64 if cpu else 12500)
         prov = provenance(device, model_id=robot.model_id())
         call = {k: prov[k] for k in ("command", "commit", "device", "device_name", "date_utc")}
-        call |= {"batch_worlds": batch, "rows": [], "wall_s": 0.0}
+        call |= {"batch_worlds": batch, "joint_passes": not args.separate_passes, "rows": [], "wall_s": 0.0}
         doc = {
             "provenance": {**prov, "calls": [call]},
             "poses": int(ids.size),
@@ -402,7 +412,16 @@ def run(args: argparse.Namespace) -> int:
     for name in todo:
         cfg = cfgs[name]
         res = evaluate_methods(
-            methods, grid, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
+            methods,
+            grid,
+            ids,
+            episodes,
+            cfg,
+            device,
+            clustering,
+            batch,
+            progress=not args.no_progress,
+            joint=not args.separate_passes,
         )
         if name == "nominal":
             nominal = res["free_fall"]
