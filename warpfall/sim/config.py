@@ -90,6 +90,9 @@ class EnvConfig:
     use_graph: bool = True  # on CUDA, replay the 16-substep control step as one captured graph
     solver_iterations: int = 100
     solver_ls_iterations: int = 50
+    # MuJoCo's Newton-solver stopping tolerance (None: MuJoCo's 1e-8); a looser one stops the
+    # solver after fewer iterations (scripts/solver_accuracy.py measures what it costs)
+    solver_tolerance: float | None = None
     jacobian: str | None = None  # MuJoCo constraint Jacobian: None (auto: sparse here), "dense", "sparse"
     njmax: int = 256  # constraint rows per world (contacts x 4 pyramid rows + limits + friction)
     nconmax: int | None = None  # contacts per world (None: MuJoCo Warp's estimate)
@@ -127,6 +130,10 @@ class EnvConfig:
         if self.ground_com_height is not None and not self.ground_com_height > 0.0:
             raise ValueError(
                 f"ground_com_height={self.ground_com_height!r} must be a height > 0 [m] (None: no bound)"
+            )
+        if self.solver_tolerance is not None and not 0.0 < self.solver_tolerance < 1.0:
+            raise ValueError(
+                f"solver_tolerance={self.solver_tolerance!r} must be in (0, 1) (None: MuJoCo's 1e-8)"
             )
         if self.ball_damping is not None and not isinstance(self.ball_damping, (list, tuple)):
             if not self.ball_damping >= 0.0:

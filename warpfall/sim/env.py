@@ -298,6 +298,7 @@ class FallEnv:
                 self.model,
                 iterations=cfg.solver_iterations,
                 ls_iterations=cfg.solver_ls_iterations,
+                tolerance=cfg.solver_tolerance,
                 jacobian=cfg.jacobian,
                 njmax=cfg.njmax,
                 nconmax=cfg.nconmax,
