@@ -29,7 +29,8 @@
 #                  worlds) but with `--randomize robust`, N iterations (resumed from its checkpoint),
 #                  then its policy file $P/randomized/single_j4.pt; writes $OUT/randomized.tgz
 #   robustness E : the robustness table (python -m warpfall.study.robustness, 625 poses x E episodes,
-#                  every row) of the Table IV methods, §IV-D's four-joint policy and the randomised one
+#                  default 4: its 7 passes share 2 batches of one simulation, docs/SPEED.md; every
+#                  row) of the Table IV methods, §IV-D's four-joint policy and the randomised one
 #                  (when trained); continues an unfinished table; writes $OUT/robustness.tgz
 #   asymmetric E : the asymmetric-pose table (evaluate.py --asymmetric, 625 samples x E) of the same
 #                  methods; writes $OUT/asymmetric.tgz
@@ -210,7 +211,7 @@ robustness|asymmetric)
   mkdir -p runs/results
   if [ "$stage" = robustness ]; then
     again=(); [ -f runs/robustness/robustness.json ] && again=(--continue)
-    timed python -m warpfall.study.robustness "${methods[@]}" --episodes "${n:-10}" --out runs/robustness \
+    timed python -m warpfall.study.robustness "${methods[@]}" --episodes "${n:-4}" --out runs/robustness \
       "${again[@]}" --no-progress 2>&1 | grep -v "^$" | grep -v "^|" ; stamp "robustness"
     tar czf "$OUT/robustness.tgz" runs/robustness
   else
