@@ -71,6 +71,8 @@ left() { local l=$(( ${DEADLINE:-$(( $(date +%s) + 86400 ))} - $(date +%s) )); e
 # a training command, stopped by SIGINT at DEADLINE; skipped (rc 124) when less than 20 s are left
 timed() { local l; l=$(left); [ "$l" -ge 20 ] || { echo "deadline: skipped $*"; return 124; }
           timeout -s INT -k 60 "$l" "$@"; }
+# N (or M) of the command line, or the stage's default where it was not given (they read 0 then)
+given_or() { if [ "$1" -gt 0 ]; then echo "$1"; else echo "$2"; fi; }
 # the grid pose ids of §IV-D's one-joint scenario (its 5 poses)
 scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
 # the iteration of a run directory's latest model_<it>.pt (empty when it has none)
@@ -184,7 +186,7 @@ promote)
     d=runs/ablation/$v/single_j$j; it=$(latest $d)
     [ -n "$it" ] || { echo "promote: no checkpoint in $d"; exit 1; }
     python -m warpfall.study.training.rundir "$d/model_$it.pt" "$P/motivating/single_j$j.pt" || exit 1
-    if [ "$j" = 1 ]; then poses=(--poses $ids1 --episodes 20); else poses=(--episodes "${n:-10}"); fi
+    if [ "$j" = 1 ]; then poses=(--poses $ids1 --episodes 20); else poses=(--episodes "$(given_or "$n" 10)"); fi
     python evaluate.py --all-poses --method "single_j$j=$P/motivating/single_j$j.pt" "${poses[@]}" \
       --out runs/results/motivating_j$j --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
     stamp "single_j$j at iteration $it evaluated"
@@ -211,11 +213,11 @@ robustness|asymmetric)
   mkdir -p runs/results
   if [ "$stage" = robustness ]; then
     again=(); [ -f runs/robustness/robustness.json ] && again=(--continue)
-    timed python -m warpfall.study.robustness "${methods[@]}" --episodes "${n:-4}" --out runs/robustness \
+    timed python -m warpfall.study.robustness "${methods[@]}" --episodes "$(given_or "$n" 4)" --out runs/robustness \
       "${again[@]}" --no-progress 2>&1 | grep -v "^$" | grep -v "^|" ; stamp "robustness"
     tar czf "$OUT/robustness.tgz" runs/robustness
   else
-    timed python evaluate.py --asymmetric "${methods[@]}" --episodes "${n:-20}" --out runs/results/asymmetric \
+    timed python evaluate.py --asymmetric "${methods[@]}" --episodes "$(given_or "$n" 20)" --out runs/results/asymmetric \
       --no-progress 2>&1 | grep -E "^\||error|warning|faulted"; stamp "asymmetric"
     tar czf "$OUT/asymmetric.tgz" runs/results/asymmetric
   fi
