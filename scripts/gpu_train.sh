@@ -73,6 +73,8 @@ timed() { local l; l=$(left); [ "$l" -ge 20 ] || { echo "deadline: skipped $*"; 
           timeout -s INT -k 60 "$l" "$@"; }
 # N (or M) of the command line, or the stage's default where it was not given (they read 0 then)
 given_or() { if [ "$1" -gt 0 ]; then echo "$1"; else echo "$2"; fi; }
+# NAME=PATH of each Table IV method at its committed place (evaluation.PAPER_METHODS), one per line
+paper_methods() { python -c "from warpfall.study.evaluation import PAPER_METHODS; print('\n'.join(f'{n}=policies/{p}' for n, p in PAPER_METHODS))"; }
 # the grid pose ids of §IV-D's one-joint scenario (its 5 poses)
 scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
 # the iteration of a run directory's latest model_<it>.pt (empty when it has none)
@@ -204,12 +206,10 @@ randomized)
   ;;
 robustness|asymmetric)
   # the committed methods of Table IV, then §IV-D's four-joint policy and its randomised twin
-  methods=(); for spec in "Multi-policy with clustering=policies/multi" \
-    "Single-policy with cluster information=policies/single_cluster_info.pt" \
-    "Single-policy w/o clustering information=policies/single.pt" "Curriculum learning=policies/curriculum.pt" \
-    "Single policy, 4 joints (§IV-D)=policies/motivating/single_j4.pt" \
-    "Single policy, 4 joints, randomised=$P/randomized/single_j4.pt"; do
-    [ -e "${spec#*=}" ] && methods+=(--method "$spec"); done
+  mapfile -t specs < <(paper_methods)
+  specs+=("Single policy, 4 joints (§IV-D)=policies/motivating/single_j4.pt" \
+    "Single policy, 4 joints, randomised=$P/randomized/single_j4.pt")
+  methods=(); for spec in "${specs[@]}"; do [ -e "${spec#*=}" ] && methods+=(--method "$spec"); done
   mkdir -p runs/results
   if [ "$stage" = robustness ]; then
     again=(); [ -f runs/robustness/robustness.json ] && again=(--continue)
