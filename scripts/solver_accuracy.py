@@ -34,17 +34,15 @@ SETTINGS = (  # (iterations, line-search iterations, Jacobian, tolerance; None: 
 
 def moving_iterations(cfg: EnvConfig, worlds: int, steps: int, device: str) -> float:
     """Mean solver iterations (the last substep of each control step) over ``steps`` control steps
-    of ``worlds`` worlds with seeded uniform random actions in [-1, 1]."""
-    import torch
-
+    of ``worlds`` worlds with the bench's moving arms (:func:`warpfall.study.bench.moving_action_stream`)."""
     from warpfall.sim.env import FallEnv
+    from warpfall.study.bench import moving_action_stream
 
     env = FallEnv(replace(cfg, world_count=worlds), device=device)
     env.reset()
-    gen = torch.Generator().manual_seed(0)
     counts = []
-    for _ in range(steps):
-        env.step((2.0 * torch.rand(worlds, env.num_actions, generator=gen) - 1.0).to(env.device))
+    for actions in moving_action_stream(env, steps):
+        env.step(actions)
         counts.append(env.solver.mjw_data.solver_niter.numpy().mean())
     return float(np.mean(counts))
 

@@ -92,15 +92,20 @@ def time_control_steps(env: FallEnv, steps: int) -> float:
     return time_action_stream(env, [zero] * (steps + 1))
 
 
-def time_moving_steps(env: FallEnv, steps: int, seed: int = 0) -> float:
-    """Seconds per control step with the arms moving: a recorded stream of ``steps + 1`` uniform random
-    actions in ``[-1, 1]`` from a ``seed``-ed generator, drawn before the timing."""
+def moving_action_stream(env: FallEnv, steps: int, seed: int = 0) -> list[torch.Tensor]:
+    """``steps`` control steps of actions that keep the arms moving: uniform random in ``[-1, 1]``,
+    ``(world_count, num_actions)`` each, from a ``seed``-ed CPU generator (the same on any device)."""
     gen = torch.Generator().manual_seed(seed)
-    stream = [
+    return [
         (2.0 * torch.rand(env.world_count, env.num_actions, generator=gen) - 1.0).to(env.device)
-        for _ in range(steps + 1)
+        for _ in range(steps)
     ]
-    return time_action_stream(env, stream)
+
+
+def time_moving_steps(env: FallEnv, steps: int, seed: int = 0) -> float:
+    """Seconds per control step with the arms moving: a :func:`moving_action_stream` of ``steps + 1``
+    control steps, drawn before the timing."""
+    return time_action_stream(env, moving_action_stream(env, steps + 1, seed))
 
 
 def study_gpu_hours(

@@ -121,13 +121,18 @@ def check_rows(names: list[str]) -> list[str]:
     return sorted(dict.fromkeys(names), key=lambda n: n != "nominal")  # nominal first: the reference
 
 
+def paired_ratio(free: np.ndarray, nominal: np.ndarray) -> float:
+    """Mean over poses of a free fall's pose-mean Mcf over the nominal free fall's on the same poses."""
+    return float(np.mean(np.asarray(free) / nominal))
+
+
 def free_fall_summary(free: np.ndarray, nominal: np.ndarray | None, episodes: dict) -> dict:
     """Free fall under a perturbation: mean over poses of the pose-mean Mcf [N], its ratio to the
     nominal free fall on the same poses (paired), and the mean impact time [s]."""
     ok = ~episodes["fault"]
     return {
         "mcf_mean_N": float(np.mean(free)),
-        "mcf_ratio_to_nominal": None if nominal is None else float(np.mean(free / nominal)),
+        "mcf_ratio_to_nominal": None if nominal is None else paired_ratio(free, nominal),
         "impact_time_mean_s": float(np.mean(episodes["impact_time"][ok])),
     }
 
@@ -428,7 +433,7 @@ def run(args: argparse.Namespace) -> int:
             for r in done.values():  # kept rows run before their reference: the same paired ratio
                 f = r["free_fall"]
                 if f["mcf_ratio_to_nominal"] is None:
-                    f["mcf_ratio_to_nominal"] = float(np.mean(np.asarray(f["pose_mcf_N"]) / nominal))
+                    f["mcf_ratio_to_nominal"] = paired_ratio(f["pose_mcf_N"], nominal)
         done[name] = {
             "name": name,
             "settings": {k: _jsonable(v) for k, v in ROWS[name].items()},
