@@ -19,9 +19,10 @@ import torch
 from torch import nn
 
 from warpfall.ppo.config import PPOConfig
+from warpfall.ppo.graphed import GraphedUpdate, load_capturable_state_dict, portable_state_dict
 from warpfall.ppo.model import ActorCritic
 from warpfall.ppo.parallel import Collective, as_collective
-from warpfall.ppo.storage import RolloutStorage, bootstrap_timeouts
+from warpfall.ppo.storage import MiniBatch, RolloutStorage, bootstrap_timeouts
 
 
 def adaptive_learning_rate(
@@ -101,9 +102,14 @@ class PPO:
             ``True`` for the ``torch.distributed`` group (ignored when there is none).
         fused_adam: Adam as torch's fused kernel (``fused=True``) instead of torch's default
             implementation: the same update up to float rounding, and the same optimiser state.
+        graph_update: each mini-batch step as the replay of one captured CUDA graph
+            (:mod:`warpfall.ppo.graphed`; on a CPU the same steps run uncaptured): the same update
+            up to float rounding, and checkpoints as without it.
 
     Raises:
-        ValueError: if ``cfg.mini_batch_size`` does not divide ``num_envs * cfg.num_steps_per_env``.
+        ValueError: if ``cfg.mini_batch_size`` does not divide ``num_envs * cfg.num_steps_per_env``,
+            or ``graph_update`` is asked for with data-parallel training or a learning rate set
+            per mini-batch.
     """
 
     def __init__(
@@ -114,22 +120,29 @@ class PPO:
         device: torch.device | str,
         data_parallel: bool | Collective = False,
         fused_adam: bool = False,
+        graph_update: bool = False,
     ) -> None:
         self.cfg = cfg
         self.policy = policy
         self.device = torch.device(device)
         self.num_mini_batches = cfg.num_mini_batches(num_envs)
         self.learning_rate = cfg.learning_rate
+        self.collective = as_collective(data_parallel)
+        self.data_parallel = self.collective.world_size > 1
+        captured = graph_update and self.device.type == "cuda"
         self.optimizer = torch.optim.Adam(
-            policy.parameters(), lr=cfg.learning_rate, **({"fused": True} if fused_adam else {})
+            policy.parameters(),
+            # a captured step reads the learning rate from device memory (set by _set_learning_rate)
+            lr=torch.tensor(cfg.learning_rate, device=self.device) if captured else cfg.learning_rate,
+            **({"fused": True} if fused_adam else {}),
+            **({"capturable": True} if captured else {}),
         )
         self.storage = RolloutStorage(
             cfg.num_steps_per_env, num_envs, policy.num_obs, policy.num_actions, self.device
         )
         self._transition: _Transition | None = None
         self.explained_variance = float("nan")  # of the last rollout (compute_returns)
-        self.collective = as_collective(data_parallel)
-        self.data_parallel = self.collective.world_size > 1
+        self.graphed: GraphedUpdate | None = GraphedUpdate(self, capture=captured) if graph_update else None
         if self.data_parallel:  # every rank starts from rank 0's weights
             self.collective.broadcast_(tensor.data for tensor in [*policy.parameters(), *policy.buffers()])
 
@@ -208,77 +221,11 @@ class PPO:
             ``bounds_loss``; the final ``learning_rate`` and its mean over the steps
             (``learning_rate_mean``); the rollout's ``explained_variance`` and ``mean_abs_mu``.
         """
-        cfg = self.cfg
-        sums = torch.zeros(5, device=self.device)  # value, surrogate, entropy, kl, bounds
-        lr_sum = 0.0
-        num_updates = 0
-        per_batch = cfg.schedule == "adaptive" and cfg.lr_update == "mini_batch"
         mean_abs_mu = self.storage.mu.abs().mean().item()
-        epoch_kl = torch.zeros((), device=self.device)
-        for i, batch in enumerate(
-            self.storage.mini_batch_generator(self.num_mini_batches, cfg.num_learning_epochs)
-        ):
-            distribution = self.policy.distribution(batch.obs)
-            log_probs = self.policy.get_actions_log_prob(distribution, batch.actions)
-            values = self.policy.evaluate_normalized(batch.obs)  # the critic's units
-            entropy = self.policy.entropy(distribution).mean()
-
-            with torch.no_grad():
-                # KL averaged over the samples, then over the ranks (data-parallel)
-                kl = self.collective.mean_(
-                    gaussian_kl(batch.mu, batch.sigma, distribution.mean, distribution.stddev).mean()
-                )
-            if per_batch:
-                self._set_learning_rate(kl.item())
-
-            # ρ = π(a|s) / π_old(a|s);  L_clip = −E[min(ρ A, clip(ρ, 1−ε, 1+ε) A)]
-            ratio = torch.exp(log_probs - batch.log_probs)
-            surrogate = -batch.advantages * ratio
-            surrogate_clipped = -batch.advantages * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
-            surrogate_loss = torch.max(surrogate, surrogate_clipped).mean()
-
-            # value targets and old values in the critic's units (normalised by the running statistics)
-            returns = self.policy.normalize_values(batch.returns)
-            old_values = self.policy.normalize_values(batch.values)
-            if cfg.use_clipped_value_loss:
-                # V_clip = V_old + clip(V − V_old, −ε, ε);  L_V = E[max((V − R)², (V_clip − R)²)]
-                values_clipped = old_values + (values - old_values).clamp(-cfg.clip_param, cfg.clip_param)
-                value_loss = torch.max(
-                    (values - returns).square(), (values_clipped - returns).square()
-                ).mean()
-            else:
-                # L_V = E[(V − R)²]
-                value_loss = (values - returns).square().mean()
-
-            # L_b = E[Σ_i relu(|μ_i| − b)²]
-            b_loss = bounds_loss(distribution.mean, cfg.bounds_soft_limit)
-            # L = L_clip + c_V L_V − c_H H + c_b L_b
-            loss = (
-                surrogate_loss
-                + cfg.value_loss_coef * value_loss
-                - cfg.entropy_coef * entropy
-                + cfg.bounds_loss_coef * b_loss
-            )
-
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.reduce_gradients()
-            nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
-            self.optimizer.step()
-            # projected step: σ ≤ σ_max (clipped actions give the entropy bonus nothing to oppose above it)
-            self.policy.project_noise_std()
-
-            sums += torch.stack(
-                [value_loss.detach(), surrogate_loss.detach(), entropy.detach(), kl, b_loss.detach()]
-            )
-            lr_sum += self.learning_rate
-            num_updates += 1
-            epoch_kl = epoch_kl + kl
-            if cfg.schedule == "adaptive" and not per_batch and (i + 1) % self.num_mini_batches == 0:
-                # one step of the schedule per epoch, on the epoch's mean KL
-                self._set_learning_rate(epoch_kl.item() / self.num_mini_batches)
-                epoch_kl = torch.zeros((), device=self.device)
-
+        if self.graphed is not None:
+            sums, lr_sum, num_updates = self.graphed.run()
+        else:
+            sums, lr_sum, num_updates = self._run_mini_batches()
         self.storage.clear()
         value_loss, surrogate_loss, entropy, kl, b_loss = (sums / num_updates).tolist()
         return {
@@ -293,6 +240,103 @@ class PPO:
             "mean_abs_mu": mean_abs_mu,
         }
 
+    def _run_mini_batches(self) -> tuple[torch.Tensor, float, int]:
+        """The update's mini-batch steps, one after another; returns the sums of the five losses
+        ``(5,)`` (value, surrogate, entropy, kl, bounds), the sum of the learning rates, the count."""
+        cfg = self.cfg
+        sums = torch.zeros(5, device=self.device)
+        lr_sum = 0.0
+        num_updates = 0
+        per_batch = cfg.schedule == "adaptive" and cfg.lr_update == "mini_batch"
+        epoch_kl = torch.zeros((), device=self.device)
+        for i, batch in enumerate(
+            self.storage.mini_batch_generator(self.num_mini_batches, cfg.num_learning_epochs)
+        ):
+            loss, losses = self.mini_batch_losses(batch)
+            kl = losses[3]
+            if per_batch:
+                self._set_learning_rate(kl.item())
+            self.optimizer.zero_grad(set_to_none=True)
+            self.step_optimizer(loss)
+            sums += losses
+            lr_sum += self.learning_rate
+            num_updates += 1
+            epoch_kl = epoch_kl + kl
+            if cfg.schedule == "adaptive" and not per_batch and (i + 1) % self.num_mini_batches == 0:
+                # one step of the schedule per epoch, on the epoch's mean KL
+                self._set_learning_rate(epoch_kl.item() / self.num_mini_batches)
+                epoch_kl = torch.zeros((), device=self.device)
+        return sums, lr_sum, num_updates
+
+    def mini_batch_losses(self, batch: MiniBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """The loss of one mini-batch (with its graph) and, detached, ``(5,)``: the value loss,
+        surrogate loss, entropy, KL(old || new) and bounds loss."""
+        cfg = self.cfg
+        distribution = self.policy.distribution(batch.obs)
+        log_probs = self.policy.get_actions_log_prob(distribution, batch.actions)
+        values = self.policy.evaluate_normalized(batch.obs)  # the critic's units
+        entropy = self.policy.entropy(distribution).mean()
+
+        with torch.no_grad():
+            # KL averaged over the samples, then over the ranks (data-parallel)
+            kl = self.collective.mean_(
+                gaussian_kl(batch.mu, batch.sigma, distribution.mean, distribution.stddev).mean()
+            )
+
+        # ρ = π(a|s) / π_old(a|s);  L_clip = −E[min(ρ A, clip(ρ, 1−ε, 1+ε) A)]
+        ratio = torch.exp(log_probs - batch.log_probs)
+        surrogate = -batch.advantages * ratio
+        surrogate_clipped = -batch.advantages * ratio.clamp(1.0 - cfg.clip_param, 1.0 + cfg.clip_param)
+        surrogate_loss = torch.max(surrogate, surrogate_clipped).mean()
+
+        # value targets and old values in the critic's units (normalised by the running statistics)
+        returns = self.policy.normalize_values(batch.returns)
+        old_values = self.policy.normalize_values(batch.values)
+        if cfg.use_clipped_value_loss:
+            # V_clip = V_old + clip(V − V_old, −ε, ε);  L_V = E[max((V − R)², (V_clip − R)²)]
+            values_clipped = old_values + (values - old_values).clamp(-cfg.clip_param, cfg.clip_param)
+            value_loss = torch.max((values - returns).square(), (values_clipped - returns).square()).mean()
+        else:
+            # L_V = E[(V − R)²]
+            value_loss = (values - returns).square().mean()
+
+        # L_b = E[Σ_i relu(|μ_i| − b)²]
+        b_loss = bounds_loss(distribution.mean, cfg.bounds_soft_limit)
+        # L = L_clip + c_V L_V − c_H H + c_b L_b
+        loss = (
+            surrogate_loss
+            + cfg.value_loss_coef * value_loss
+            - cfg.entropy_coef * entropy
+            + cfg.bounds_loss_coef * b_loss
+        )
+        losses = torch.stack(
+            [value_loss.detach(), surrogate_loss.detach(), entropy.detach(), kl, b_loss.detach()]
+        )
+        return loss, losses
+
+    def step_optimizer(self, loss: torch.Tensor) -> None:
+        """Back-propagate ``loss`` into gradients that are unset (``None``), clip them, take one Adam
+        step and project σ."""
+        loss.backward()
+        self.reduce_gradients()
+        nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.max_grad_norm)
+        self.optimizer.step()
+        # projected step: σ ≤ σ_max (clipped actions give the entropy bonus nothing to oppose above it)
+        self.policy.project_noise_std()
+
+    def optimizer_state_dict(self) -> dict:
+        """The optimiser's state for a checkpoint, in the default Adam's format whatever the
+        options (``graph_update``'s capturable Adam included)."""
+        return portable_state_dict(self.optimizer)
+
+    def load_optimizer_state_dict(self, state: dict) -> None:
+        """Restore :meth:`optimizer_state_dict` (from a run with or without ``graph_update``)."""
+        if self.graphed is not None and self.graphed.capture:
+            load_capturable_state_dict(self.optimizer, state)
+            self.graphed.invalidate()  # the graph read the old state tensors
+        else:
+            self.optimizer.load_state_dict(state)
+
     def _set_learning_rate(self, kl: float) -> None:
         """One step of the adaptive schedule on ``kl``, applied to the optimiser."""
         cfg = self.cfg
@@ -300,4 +344,7 @@ class PPO:
             self.learning_rate, kl, cfg.desired_kl, cfg.min_learning_rate, cfg.max_learning_rate
         )
         for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate
+            if isinstance(group["lr"], torch.Tensor):  # graph_update: the captured step reads it
+                group["lr"].fill_(self.learning_rate)
+            else:
+                group["lr"] = self.learning_rate

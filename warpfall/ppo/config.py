@@ -138,8 +138,8 @@ class RunnerConfig:
     """Training-loop settings.
 
     ``log_dir`` is the parent folder of runs; the runner writes TensorBoard events and checkpoints
-    into its ``run_dir`` (``log_dir/<timestamp>`` unless given explicitly). ``fused_adam`` only
-    changes how the optimiser step is computed (its state and checkpoints are the same).
+    into its ``run_dir`` (``log_dir/<timestamp>`` unless given explicitly). ``fused_adam`` and
+    ``graph_update`` only change how the update is computed (its state and checkpoints are the same).
     """
 
     max_iterations: int = 1500
@@ -150,6 +150,10 @@ class RunnerConfig:
     # Adam as one fused kernel per step (torch's fused=True) instead of torch's default (foreach on
     # CUDA): the same update up to float rounding, fewer launches (docs/SPEED.md); off by default
     fused_adam: bool = False
+    # each mini-batch step (losses, backward, clipping, Adam) as the replay of one captured CUDA graph
+    # (warpfall/ppo/graphed.py): the same update up to float rounding, ~150 launches fewer per step;
+    # on a CPU the same steps run uncaptured; off by default
+    graph_update: bool = False
 
 
 @dataclass

@@ -88,6 +88,7 @@ class OnPolicyRunner(IterationLoop):
             self.device,
             data_parallel=self.collective,
             fused_adam=self.cfg.runner.fused_adam,
+            graph_update=self.cfg.runner.graph_update,
         )
         self.rank, self.world_size = self.collective.rank, self.collective.world_size
         self.is_main = self.rank == 0  # writes the events and checkpoints
@@ -233,7 +234,7 @@ class OnPolicyRunner(IterationLoop):
             "num_envs": self.env.num_envs,
             "config": self.cfg.to_dict(),
             "model_state_dict": self.policy.state_dict(),
-            "optimizer_state_dict": self.alg.optimizer.state_dict(),
+            "optimizer_state_dict": self.alg.optimizer_state_dict(),
             "learning_rate": self.alg.learning_rate,
             "rng_state": get_rng_state(),
         }
@@ -266,7 +267,7 @@ class OnPolicyRunner(IterationLoop):
                 )
         try:
             self.policy.load_state_dict(ckpt["model_state_dict"])
-            self.alg.optimizer.load_state_dict(ckpt["optimizer_state_dict"])
+            self.alg.load_optimizer_state_dict(ckpt["optimizer_state_dict"])
         except (RuntimeError, ValueError, KeyError) as e:
             raise CheckpointError(
                 f"{path}: network does not match the current PolicyConfig (checkpoint policy config: "

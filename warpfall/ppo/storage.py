@@ -130,8 +130,22 @@ class RolloutStorage:
         """``A ← (A − mean(A)) / (std(A) + eps)`` over the whole ``(T, N)`` batch."""
         self.advantages.sub_(self.advantages.mean()).div_(self.advantages.std() + eps)
 
-    def mini_batch_generator(self, num_mini_batches: int, num_epochs: int) -> Iterator[MiniBatch]:
-        """Yield ``num_epochs * num_mini_batches`` mini-batches.
+    def flat(self) -> MiniBatch:
+        """The whole rollout as one batch of ``(B, ...)`` views of the buffers (no copies)."""
+        return MiniBatch(
+            obs=self.obs.flatten(0, 1),
+            actions=self.actions.flatten(0, 1),
+            values=self.values.flatten(0, 1),
+            returns=self.returns.flatten(0, 1),
+            advantages=self.advantages.flatten(0, 1),
+            log_probs=self.log_probs.flatten(0, 1),
+            mu=self.mu.flatten(0, 1),
+            sigma=self.sigma.flatten(0, 1),
+        )
+
+    def mini_batch_indices(self, num_mini_batches: int, num_epochs: int) -> Iterator[torch.Tensor]:
+        """Yield ``num_epochs * num_mini_batches`` index sets ``(B / num_mini_batches,)`` into
+        :meth:`flat`.
 
         Each epoch draws a fresh random permutation of the ``B`` samples and cuts it into
         ``num_mini_batches`` equal slices, so every sample is used exactly once per epoch.
@@ -143,18 +157,13 @@ class RolloutStorage:
                 f"{self.num_steps} * {self.num_envs} = {batch_size} samples"
             )
         size = batch_size // num_mini_batches
-        flat = MiniBatch(
-            obs=self.obs.flatten(0, 1),
-            actions=self.actions.flatten(0, 1),
-            values=self.values.flatten(0, 1),
-            returns=self.returns.flatten(0, 1),
-            advantages=self.advantages.flatten(0, 1),
-            log_probs=self.log_probs.flatten(0, 1),
-            mu=self.mu.flatten(0, 1),
-            sigma=self.sigma.flatten(0, 1),
-        )
         for _ in range(num_epochs):
             permutation = torch.randperm(batch_size, device=self.device)
             for i in range(num_mini_batches):
-                idx = permutation[i * size : (i + 1) * size]
-                yield MiniBatch(*(field[idx] for field in flat))
+                yield permutation[i * size : (i + 1) * size]
+
+    def mini_batch_generator(self, num_mini_batches: int, num_epochs: int) -> Iterator[MiniBatch]:
+        """Yield the ``num_epochs * num_mini_batches`` mini-batches of :meth:`mini_batch_indices`."""
+        flat = self.flat()
+        for idx in self.mini_batch_indices(num_mini_batches, num_epochs):
+            yield MiniBatch(*(field[idx] for field in flat))

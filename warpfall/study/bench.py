@@ -180,7 +180,7 @@ def time_members(
     members: int,
     steps_per_env: int,
     clustering: Path,
-    fused_adam: bool = False,
+    options: dict[str, bool] | None = None,
     profile: Path | None = None,
 ) -> dict[str, float]:
     """Seconds per iteration of ``members`` cluster members in one simulation of ``members x
@@ -204,7 +204,7 @@ def time_members(
     for m in range(members):
         cfg = TrainConfig()
         cfg.runner.seed, cfg.runner.device, cfg.runner.save_interval = 1 + m, device, 10**9
-        cfg.runner.fused_adam = fused_adam
+        _apply_options(cfg, options)
         cfg.ppo.num_steps_per_env = steps_per_env
         cfg.ppo.mini_batch_size = _mini_batch(w * steps_per_env)
         cfgs.append(cfg)
@@ -214,7 +214,12 @@ def time_members(
 
 
 def time_baselines(
-    worlds: int, device: str, iterations: int, steps_per_env: int, clustering: Path, fused_adam: bool = False
+    worlds: int,
+    device: str,
+    iterations: int,
+    steps_per_env: int,
+    clustering: Path,
+    options: dict[str, bool] | None = None,
 ) -> dict[str, float]:
     """Seconds per iteration of the three baselines in one simulation of ``3 x worlds`` worlds,
     built as ``train.py --baselines`` builds it (:func:`~warpfall.study.training.together.baselines_runner`,
@@ -232,19 +237,29 @@ def time_baselines(
             clustering=clustering,
             save_interval=10**9,
         )
-        runner = baselines_runner(args, num_steps_per_env=steps_per_env, fused_adam=fused_adam)
+        runner = baselines_runner(args, num_steps_per_env=steps_per_env, runner_options=options)
         return _concurrent_iteration_s(runner, iterations, steps_per_env)
 
 
+def _apply_options(cfg, options: dict[str, bool] | None) -> None:
+    """Set the learning step's speed options (``RunnerConfig.fused_adam``, ``graph_update``)."""
+    for name, value in (options or {}).items():
+        setattr(cfg.runner, name, value)
+
+
 def time_ppo(
-    env: FallEnv, iterations: int, mini_batch: int | None, steps_per_env: int = 24, fused_adam: bool = False
+    env: FallEnv,
+    iterations: int,
+    mini_batch: int | None,
+    steps_per_env: int = 24,
+    options: dict[str, bool] | None = None,
 ) -> tuple[float, float]:
     """Median (collection, learning) seconds of PPO iterations at the paper's settings."""
     from warpfall.ppo import OnPolicyRunner, TrainConfig
 
     cfg = TrainConfig()
     cfg.runner.device = str(env.device)
-    cfg.runner.fused_adam = fused_adam
+    _apply_options(cfg, options)
     cfg.ppo.num_steps_per_env = steps_per_env
     if mini_batch is not None:
         cfg.ppo.mini_batch_size = mini_batch
@@ -362,6 +377,11 @@ def main(argv: list[str] | None = None) -> int:
         "--fused-adam", action="store_true", help="RunnerConfig.fused_adam: Adam as one fused kernel"
     )
     ap.add_argument(
+        "--graph-update",
+        action="store_true",
+        help="RunnerConfig.graph_update: each mini-batch step as the replay of one CUDA graph",
+    )
+    ap.add_argument(
         "--tf32", action="store_true", help="TF32 matmuls in the networks (changes rounding: measure only)"
     )
     ap.add_argument(
@@ -409,6 +429,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.tf32:
         torch.backends.cuda.matmul.allow_tf32 = True
     gpu, commit = device_name(device), git_commit()
+    options = {"fused_adam": args.fused_adam, "graph_update": args.graph_update}
     rows = []
     for w in args.worlds:
         modes = [True] if args.no_eager or not device.startswith("cuda") else [False, True]
@@ -441,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
                 "moving_physics_world_steps_per_s": None,
                 "rollout_steps": args.rollout_steps,
                 "fused_adam": args.fused_adam,
+                "graph_update": args.graph_update,
                 "tf32": args.tf32,
                 "members": args.members,
                 "members_iteration_s": None,
@@ -455,7 +477,7 @@ def main(argv: list[str] | None = None) -> int:
                 row["ppo_physics_s"] = args.rollout_steps * moving  # a rollout's physics alone
             if graph and args.ppo_iterations > 0:
                 mb = _mini_batch(w * args.rollout_steps)
-                col, lea = time_ppo(env, args.ppo_iterations, mb, args.rollout_steps, args.fused_adam)
+                col, lea = time_ppo(env, args.ppo_iterations, mb, args.rollout_steps, options)
                 row.update(ppo_iteration_s=col + lea, collection_s=col, learning_s=lea)
             row["gpu_memory_gb"] = gpu_memory_gb(device)
             del env
@@ -467,13 +489,13 @@ def main(argv: list[str] | None = None) -> int:
                     args.members,
                     args.rollout_steps,
                     args.clustering,
-                    args.fused_adam,
+                    options,
                     args.out / f"members_profile_{w}.txt" if args.profile and args.out else None,
                 )
                 row.update({f"members_{k}": v for k, v in split.items()})
             if graph and args.baselines:
                 split = time_baselines(
-                    w, device, args.ppo_iterations, args.rollout_steps, args.clustering, args.fused_adam
+                    w, device, args.ppo_iterations, args.rollout_steps, args.clustering, options
                 )
                 row.update({f"baselines_{k}": v for k, v in split.items()})
             if row["ppo_iteration_s"] is not None:
@@ -523,7 +545,7 @@ def main(argv: list[str] | None = None) -> int:
             + "; baselines: "
             + ("3 in one simulation" if args.baselines else "not timed (3 x PPO iteration)")
             + f"; {args.rollout_steps} steps per env per iteration; fused Adam {args.fused_adam}, "
-            f"TF32 {args.tf32}. "
+            f"graph update {args.graph_update}, TF32 {args.tf32}. "
             "Study = (300 x members + 5200 x baselines iteration) / 3600 (warpfall/study/bench.py).",
         ]
         atomic_write_text(args.out / "bench.md", "\n".join(lines) + "\n")

@@ -147,11 +147,12 @@ def baseline_runs(args: TrainArgs) -> tuple[list[tuple[TrainArgs, str]], list[st
 
 
 def baselines_runner(
-    args: TrainArgs, num_steps_per_env: int | None = None, fused_adam: bool = False
+    args: TrainArgs, num_steps_per_env: int | None = None, runner_options: dict[str, bool] | None = None
 ) -> ConcurrentRunner:
     """The fresh runner of ``--baselines`` in ``args.run_dir`` (overwritten), as training builds it:
     what the benchmark times (:mod:`warpfall.study.bench`). ``num_steps_per_env``: another rollout
-    length than Table I's 24 (a quick look on the CPU); ``fused_adam``: ``RunnerConfig.fused_adam``."""
+    length than Table I's 24 (a quick look on the CPU); ``runner_options``: ``RunnerConfig``'s speed
+    options (``fused_adam``, ``graph_update``)."""
     runs, _ = baseline_runs(dataclasses.replace(args, overwrite=True))
     todo = [(m, a, "new") for m, (a, _) in enumerate(runs)]
     records = []
@@ -159,7 +160,7 @@ def baselines_runner(
         record = new_run(a, extra={"concurrent": {"members": len(todo), "block": m, "member": m}})
         if num_steps_per_env is not None:
             record["train"]["ppo"]["num_steps_per_env"] = num_steps_per_env
-        record["train"]["runner"]["fused_adam"] = fused_adam
+        record["train"]["runner"].update(runner_options or {})
         records.append(record)
     return build_concurrently(todo, records, exact=True, started=False)
 
