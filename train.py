@@ -177,6 +177,12 @@ def build_parser() -> argparse.ArgumentParser:
         f"(default {' '.join(map(str, training.MOTIVATING_JOINTS))})",
     )
     ap.add_argument(
+        "--graph-update",
+        action=argparse.BooleanOptionalAction,
+        help="each PPO mini-batch step as the replay of one captured CUDA graph (RunnerConfig."
+        "graph_update; the same update up to float rounding; may change on --resume)",
+    )
+    ap.add_argument(
         "--save-interval",
         type=int,
         metavar="N",

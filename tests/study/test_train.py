@@ -77,11 +77,16 @@ def test_single_run_writes_the_run_and_resumes(tmp_path, capsys):
     code, err = run_cli(["--resume", run, "--seed", 9], capsys)
     assert code == 2 and "--seed 9 (stored: 1)" in err
 
-    code, _ = run_cli(["--resume", run, "--iterations", 3], capsys)
+    # a resumed run may change how its update is computed (RunnerConfig.graph_update: rounding only)
+    code, _ = run_cli(["--resume", run, "--iterations", 3, "--graph-update"], capsys)
     assert code == 0
     assert read_checkpoint(run / "model_2.pt")["iteration"] == 2
     resumed = json.loads((run / "config.json").read_text())
-    assert resumed["train_args"] == {**config["train_args"], "iterations": 3}
+    assert (
+        config["train_args"]["graph_update"] is False and config["train"]["runner"]["graph_update"] is False
+    )
+    assert resumed["train_args"] == {**config["train_args"], "iterations": 3, "graph_update": True}
+    assert resumed["train"]["runner"]["graph_update"] is True
     assert resumed["env"] == config["env"] and len(resumed["resumes"]) == 1
 
     # a run planned longer and stopped (here: config says 10, the last checkpoint is model_2) ends

@@ -36,7 +36,7 @@ CURRICULUM_FILE = "curriculum.json"
 POLICY_FILE = "policy_file.pt"
 
 # TrainArgs fields a resumed run may change; every other field must match the stored config.
-RESUMABLE = ("iterations", "device", "save_interval", "policy_out")
+RESUMABLE = ("iterations", "device", "save_interval", "policy_out", "graph_update")
 _NOT_CONFIG = (
     "run_dir",
     "resume",
@@ -112,6 +112,8 @@ class TrainArgs:
     max_learning_rate: float = PPOConfig.max_learning_rate  # cap of the adaptive KL schedule
     # perturbations drawn per episode (warpfall/study/randomize.py): a preset name or a knob list
     randomize: str | None = None
+    # RunnerConfig.graph_update: the PPO update as CUDA graph replays (float rounding only)
+    graph_update: bool = False
 
     def __post_init__(self) -> None:
         for name in ("run_dir", "clustering", "policy_out"):

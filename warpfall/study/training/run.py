@@ -29,7 +29,8 @@ set), never into the committed ``policies/`` unless ``--policy-out`` says so; ``
 ``manifest.json`` to its folder: the layout ``evaluate.py`` reads (``policies/multi/``).
 
 Resuming (``--resume RUN_DIR``) takes every setting from ``RUN_DIR/config.json``. Only
-``--iterations`` (a new total), ``--device``, ``--save-interval`` and ``--policy-out`` may change;
+``--iterations`` (a new total), ``--device``, ``--save-interval``, ``--policy-out`` and
+``--graph-update`` (float rounding only) may change;
 any other flag whose value differs from the stored one is refused (exit code 2), a flag repeating the
 stored value is accepted. The resumed env is reseeded with ``seed + first iteration`` so that
 its episodes do not replay the random stream of the first iterations (the runner's RNG states are

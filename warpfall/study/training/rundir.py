@@ -212,6 +212,7 @@ def continue_run(
             max_iterations=args.iterations,
             save_interval=args.save_interval,
             device=args.device,
+            graph_update=args.graph_update,
         )
         record["train"] = dict(record["train"], runner=runner)
         record["train_args"].update({k: jsonable(getattr(args, k)) for k in RESUMABLE})

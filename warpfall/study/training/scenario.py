@@ -48,6 +48,7 @@ def run_configs(args: TrainArgs) -> tuple[EnvConfig, TrainConfig]:
             log_dir=str(args.run_dir.parent),
             seed=args.seed,
             device=args.device,
+            graph_update=args.graph_update,
         ),
     )
     env_cfg, train_cfg = apply_variant(args.variant, env_cfg, train_cfg)
