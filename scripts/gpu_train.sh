@@ -5,6 +5,9 @@
 #                  worlds (contact gap 0.1 m and 0); writes $OUT/probe.tgz
 #   bench        : results/bench.{md,json} for 1024/4096/8192 worlds, the old contact gap, the dense
 #                  Jacobian, smaller njmax/nconmax, 16384 and 49152 worlds; writes $OUT/bench.tgz
+#   speed        : issue #18's before/after: the CUDA test of the captured PPO update, then the
+#                  4096-world bench (PPO, --members, --baselines) with the default update and the
+#                  members' torch profile, and with --graph-update; writes $OUT/speed.tgz
 #   members N    : the 12 members concurrently (one simulation of 12 x 4096 worlds), N iterations
 #                  each, then 2 iterations of each member one by one (the time of the other way)
 #   baselines N M: the three baselines (N iterations; curriculum N*1200/5200 per scenario) and the
@@ -105,6 +108,17 @@ bench)
   python -m warpfall.study.bench --worlds 16384 49152 --no-eager --steps 4 --ppo-iterations 0 --out runs/bench/large 2>&1 | quiet
   stamp "large"
   tar czf "$OUT/bench.tgz" runs/bench
+  ;;
+speed)
+  # issue #18's before/after in one call: the captured update's CUDA test, then the 4096-world row
+  # (PPO, 12 members, 3 baselines) with the default update (+ the members' torch profile) and with
+  # --graph-update; each bench is cut at DEADLINE (it writes its files only at its end)
+  python -m pytest -q -p no:cacheprovider tests/ppo/test_graphed_update.py 2>&1 | tail -3; stamp "graph test"
+  b=(python -m warpfall.study.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 2 --members --baselines)
+  mkdir -p runs/speed
+  timed "${b[@]}" --profile --out runs/speed/default 2>&1 | quiet | tail -2; stamp "bench default"
+  timed "${b[@]}" --graph-update --out runs/speed/graph 2>&1 | quiet | tail -2; stamp "bench graph"
+  tar czf "$OUT/speed.tgz" runs/speed
   ;;
 members)
   timed python train.py --all-clusters --concurrent --iterations "$n" --save-interval 5 --run-dir runs/multi \
