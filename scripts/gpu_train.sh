@@ -29,7 +29,8 @@
 #                  j4: 625 x E); writes $OUT/motivating.tgz
 #   randomized N : issue #22's training with randomisation: §IV-D's four-joint policy trained as the
 #                  committed policies/motivating/single_j4.pt was (default settings, seed 1, 4096
-#                  worlds) but with `--randomize robust`, N iterations (resumed from its checkpoint),
+#                  worlds) but with `--randomize robust`, N iterations (111: the committed one's, up to
+#                  its model_110.pt; resumed from its checkpoint),
 #                  then its policy file $P/randomized/single_j4.pt; writes $OUT/randomized.tgz
 #   robustness E : the robustness table (python -m warpfall.study.robustness, 625 poses x E episodes,
 #                  default 4: its 7 passes share 2 batches of one simulation, docs/SPEED.md; every
