@@ -5,6 +5,9 @@
 #                  worlds (contact gap 0.1 m and 0); writes $OUT/probe.tgz
 #   bench        : results/bench.{md,json} for 1024/4096/8192 worlds, the old contact gap, the dense
 #                  Jacobian, smaller njmax/nconmax, 16384 and 49152 worlds; writes $OUT/bench.tgz
+#   update       : the first call of a lease, before the bundle is booted (needs no Warp): the CUDA
+#                  test of the captured PPO update and scripts/time_update.py (the update alone per
+#                  speed option, 4096 and 12288 worlds); writes $OUT/update*.json
 #   speed        : issue #18's before/after: the CUDA test of the captured PPO update, then the
 #                  4096-world bench (PPO, --members, --baselines) with the default update and the
 #                  members' torch profile, and with --graph-update; writes $OUT/speed.tgz
@@ -109,6 +112,13 @@ bench)
   python -m warpfall.study.bench --worlds 16384 49152 --no-eager --steps 4 --ppo-iterations 0 --out runs/bench/large 2>&1 | quiet
   stamp "large"
   tar czf "$OUT/bench.tgz" runs/bench
+  ;;
+update)
+  # no bundle needed (no Warp): the captured update's CUDA test and the update alone per option
+  PYTHONPATH="$PWD/tests:$PYTHONPATH" python -m pytest -q -p no:cacheprovider --noconftest \
+    tests/ppo/test_graphed_update.py 2>&1 | tail -3; stamp "graph test"
+  python scripts/time_update.py --out "$OUT/update.json"; stamp "update"
+  python scripts/time_update.py --worlds 12288 --updates 3 --out "$OUT/update_12288.json"; stamp "update 12288"
   ;;
 speed)
   # issue #18's before/after in one call: the captured update's CUDA test, then the 4096-world row
