@@ -25,6 +25,7 @@ import torch
 
 from warpfall.ppo import PolicyConfig, PPOConfig
 from warpfall.ppo.algorithm import PPO
+from warpfall.ppo.loop import synchronize
 from warpfall.ppo.model import ActorCritic
 
 NUM_OBS, NUM_ACTIONS = 52, 14  # FallEnv's sizes without a cluster id
@@ -34,11 +35,6 @@ OPTIONS = {
     "graph_update": {"graph_update": True},
     "graph_update + fused_adam": {"graph_update": True, "fused_adam": True},
 }
-
-
-def synchronize(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
 
 
 def fill_rollout(alg: PPO, worlds: int, seed: int) -> None:

@@ -18,7 +18,7 @@ def test_every_sample_used_exactly_once_per_epoch():
             ids[t, :, None], ids[t, :, None], ids[t], torch.zeros(num_envs), ids[t], ids[t],
             ids[t, :, None], torch.ones(num_envs, 1),
         )  # fmt: skip
-    batches = list(storage.mini_batch_generator(num_mini_batches, num_epochs))
+    batches = [storage.gather(i) for i in storage.mini_batch_indices(num_mini_batches, num_epochs)]
     assert len(batches) == num_mini_batches * num_epochs
     for epoch in range(num_epochs):
         epoch_batches = batches[epoch * num_mini_batches : (epoch + 1) * num_mini_batches]

@@ -222,10 +222,7 @@ class PPO:
             (``learning_rate_mean``); the rollout's ``explained_variance`` and ``mean_abs_mu``.
         """
         mean_abs_mu = self.storage.mu.abs().mean().item()
-        if self.graphed is not None:
-            sums, lr_sum, num_updates = self.graphed.run()
-        else:
-            sums, lr_sum, num_updates = self._run_mini_batches()
+        sums, lr_sum, num_updates = self._run_mini_batches()
         self.storage.clear()
         value_loss, surrogate_loss, entropy, kl, b_loss = (sums / num_updates).tolist()
         return {
@@ -241,23 +238,27 @@ class PPO:
         }
 
     def _run_mini_batches(self) -> tuple[torch.Tensor, float, int]:
-        """The update's mini-batch steps, one after another; returns the sums of the five losses
-        ``(5,)`` (value, surrogate, entropy, kl, bounds), the sum of the learning rates, the count."""
+        """The update's mini-batch steps, one after another (with ``graph_update``, each a replay of
+        :class:`GraphedUpdate`'s step); returns the sums of the five losses ``(5,)`` (value,
+        surrogate, entropy, kl, bounds), the sum of the learning rates, the count."""
         cfg = self.cfg
         sums = torch.zeros(5, device=self.device)
         lr_sum = 0.0
         num_updates = 0
         per_batch = cfg.schedule == "adaptive" and cfg.lr_update == "mini_batch"
         epoch_kl = torch.zeros((), device=self.device)
-        for i, batch in enumerate(
-            self.storage.mini_batch_generator(self.num_mini_batches, cfg.num_learning_epochs)
+        for i, index in enumerate(
+            self.storage.mini_batch_indices(self.num_mini_batches, cfg.num_learning_epochs)
         ):
-            loss, losses = self.mini_batch_losses(batch)
+            if self.graphed is not None:
+                losses = self.graphed.step(index)
+            else:
+                loss, losses = self.mini_batch_losses(self.storage.gather(index))
+                if per_batch:
+                    self._set_learning_rate(losses[3].item())
+                self.optimizer.zero_grad(set_to_none=True)
+                self.step_optimizer(loss)
             kl = losses[3]
-            if per_batch:
-                self._set_learning_rate(kl.item())
-            self.optimizer.zero_grad(set_to_none=True)
-            self.step_optimizer(loss)
             sums += losses
             lr_sum += self.learning_rate
             num_updates += 1

@@ -8,8 +8,8 @@ replay; what changes between steps lives in device memory the graph reads:
 - the mini-batch's sample indices (``index``, copied in before each replay) into the rollout
   storage's flat views (its buffers are written in place, so their addresses stay);
 - the learning rate (a device tensor in Adam's param group, ``capturable=True``);
-- the sums of the logged losses and of the epoch's KL, accumulated inside the graph and read once
-  per epoch (the adaptive schedule) and once per update.
+- the step's losses, the graph's output, which the update sums after each replay (it reads the
+  epoch's KL once per epoch for the adaptive schedule, as without the graph).
 
 Capture needs warm-up steps (cuBLAS handles, Adam's lazily created state). They change weights and
 optimiser state, so both are restored afterwards: the first replay starts from what the default
@@ -28,8 +28,6 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from warpfall.ppo.storage import MiniBatch
-
 if TYPE_CHECKING:
     from warpfall.ppo.algorithm import PPO
 
@@ -37,7 +35,8 @@ WARMUP_STEPS = 3  # before capture, on a side stream (torch's "whole network cap
 
 
 class GraphedUpdate:
-    """Runs a :class:`~warpfall.ppo.algorithm.PPO` update as replays of one captured mini-batch step.
+    """The mini-batch step of a :class:`~warpfall.ppo.algorithm.PPO` update as replays of one
+    captured graph (``PPO._run_mini_batches`` calls :meth:`step` for every mini-batch).
 
     Args:
         alg: the learner; its optimiser must have ``capturable=True`` and a tensor learning rate
@@ -61,8 +60,7 @@ class GraphedUpdate:
         batch = alg.storage.num_steps * alg.storage.num_envs
         device = alg.device
         self.index = torch.zeros(batch // alg.num_mini_batches, dtype=torch.long, device=device)
-        self.sums = torch.zeros(5, device=device)  # value, surrogate, entropy, kl, bounds
-        self.epoch_kl = torch.zeros((), device=device)
+        self.losses = torch.zeros(5, device=device)  # of the last step: the graph's output
         self.graph: torch.cuda.CUDAGraph | None = None
 
     def invalidate(self) -> None:
@@ -72,12 +70,8 @@ class GraphedUpdate:
     def _step(self) -> None:
         """One mini-batch step on the samples ``index`` (what the graph holds); gradients must be
         unset (``None``) before it, as the captured backward writes them, not adds to them."""
-        alg = self.alg
-        batch = MiniBatch(*(field[self.index] for field in alg.storage.flat()))
-        loss, losses = alg.mini_batch_losses(batch)
-        alg.step_optimizer(loss)
-        self.sums += losses
-        self.epoch_kl += losses[3]
+        loss, self.losses = self.alg.mini_batch_losses(self.alg.storage.gather(self.index))
+        self.alg.step_optimizer(loss)
 
     def _capture(self) -> None:
         alg = self.alg
@@ -115,31 +109,19 @@ class GraphedUpdate:
         with torch.cuda.graph(self.graph):
             self._step()
 
-    def run(self) -> tuple[torch.Tensor, float, int]:
-        """The update's mini-batch steps; returns what ``PPO._run_mini_batches`` returns: the sums of
-        the five losses ``(5,)``, the sum of the learning rates, the number of steps."""
-        alg, cfg = self.alg, self.alg.cfg
-        if self.capture and self.graph is None:
+    def step(self, index: torch.Tensor) -> torch.Tensor:
+        """One mini-batch step on the samples ``index`` (captured at the first step, then a replay);
+        returns its detached losses ``(5,)`` (see ``PPO.mini_batch_losses``), valid until the next
+        step overwrites them."""
+        self.index.copy_(index)
+        if not self.capture:
+            self.alg.optimizer.zero_grad(set_to_none=True)
+            self._step()
+            return self.losses
+        if self.graph is None:
             self._capture()
-        self.sums.zero_()
-        self.epoch_kl.zero_()
-        lr_sum, num_updates = 0.0, 0
-        for i, index in enumerate(
-            alg.storage.mini_batch_indices(alg.num_mini_batches, cfg.num_learning_epochs)
-        ):
-            self.index.copy_(index)
-            if self.graph is not None:
-                self.graph.replay()
-            else:
-                alg.optimizer.zero_grad(set_to_none=True)
-                self._step()
-            lr_sum += alg.learning_rate
-            num_updates += 1
-            if cfg.schedule == "adaptive" and (i + 1) % alg.num_mini_batches == 0:
-                # one step of the schedule per epoch, on the epoch's mean KL
-                alg._set_learning_rate(self.epoch_kl.item() / alg.num_mini_batches)
-                self.epoch_kl.zero_()
-        return self.sums.clone(), lr_sum, num_updates
+        self.graph.replay()
+        return self.losses
 
 
 def portable_state_dict(optimizer: torch.optim.Optimizer) -> dict[str, Any]:

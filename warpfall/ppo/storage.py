@@ -162,8 +162,6 @@ class RolloutStorage:
             for i in range(num_mini_batches):
                 yield permutation[i * size : (i + 1) * size]
 
-    def mini_batch_generator(self, num_mini_batches: int, num_epochs: int) -> Iterator[MiniBatch]:
-        """Yield the ``num_epochs * num_mini_batches`` mini-batches of :meth:`mini_batch_indices`."""
-        flat = self.flat()
-        for idx in self.mini_batch_indices(num_mini_batches, num_epochs):
-            yield MiniBatch(*(field[idx] for field in flat))
+    def gather(self, index: torch.Tensor) -> MiniBatch:
+        """The samples ``index`` ``(M,)`` of :meth:`flat` as one mini-batch (copies)."""
+        return MiniBatch(*(field[index] for field in self.flat()))
