@@ -51,7 +51,9 @@
 #                  an H100, results/speed/h100_5839338/bench.md; one by one only where --baselines
 #                  cannot continue the three, e.g. a store of the old one-by-one order; then the Table
 #                  III members one after another; FRACTION=<s> for s >= 0.25 of every budget;
-#                  TRAIN_FLAGS="--graph-update" adds flags to every train.py command), then
+#                  TRAIN_FLAGS adds flags to every train.py command: default --graph-update, the
+#                  captured update, 0.216 -> 0.057 s per update on an H100, results/speed/h100_06c4694;
+#                  TRAIN_FLAGS= for none), then
 #                  writes $OUT/study.json, $OUT/store_<i>.tar (the latest checkpoint of each
 #                  unfinished run) and $OUT/done.tgz (finished runs): `python -m
 #                  warpfall.study.budget unpack DIR` here
@@ -280,7 +282,7 @@ study)
   python -m warpfall.study.budget commands --fraction "$f" > runs/study_units.txt || exit 1
   while read -r unit cmd; do
     [ "$(left)" -ge 120 ] || { echo "deadline: $unit and the rest wait for the next call"; break; }
-    eval "timed $cmd ${TRAIN_FLAGS:-}" < /dev/null 2>&1 | quiet >> "runs/logs/$unit.log"; rc=$?
+    eval "timed $cmd ${TRAIN_FLAGS---graph-update}" < /dev/null 2>&1 | quiet >> "runs/logs/$unit.log"; rc=$?
     echo "$unit: rc $rc at $(( $(date +%s) - t0 )) s"; grep -v "^PPO" "runs/logs/$unit.log" | tail -2
     [ "$rc" = 0 ] || break  # stopped at DEADLINE (130) or failed: the next call continues it
   done < runs/study_units.txt

@@ -302,6 +302,23 @@ def test_status_on_a_store_of_the_one_by_one_plan_hand_worked(clusters, tmp_path
     assert "--all-clusters --concurrent --iterations 300" in text  # the members come first
 
 
+def test_status_counts_the_benchs_members_rate_hand_worked(clusters, tmp_path):
+    """A bench with ``--members 12`` gives the members' rate itself: 300 x 6.5 s = 1950 s = 32 min
+    (not 12 x 1.2 s / 1.47 = 9.80 s); a bench of 2 members is not the study's set: 9.80 s again."""
+    store, policies = tmp_path / "checkpoints", tmp_path / "policies"
+    bench = tmp_path / "bench.json"
+    row = {"worlds": 4096, "ppo_iteration_s": 1.2, "members": 12, "members_iteration_s": 6.5}
+    bench.write_text(json.dumps([row]))
+    plan = study_plan(1.0, clusters)
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234")
+    assert "| members together | 12 x 4096 worlds, one simulation | | | 6.50 (bench) | 32 min |" in text
+    assert "members together 6.500 s (its members_iteration_s)" in text
+    bench.write_text(json.dumps([{**row, "members": 2}]))
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234")
+    assert "| members together | 12 x 4096 worlds, one simulation | | | 9.80 (bench) | 49 min |" in text
+    assert "members together 1.47x faster than one by one" in text
+
+
 def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
     """The three stored by --baselines at 1000 of 5200, 0.8 s each measured (their shares of one
     simulation): 4200 x 2.4 s = 2 h 48 min; no member stored: 12 x 1.2 s / 1.47 = 9.80 s per

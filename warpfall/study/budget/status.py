@@ -18,6 +18,7 @@ from warpfall.study.budget.plan import (
     BASELINES,
     MEMBERS,
     NUM_ENVS,
+    PAPER_K,
     BudgetError,
     PlannedRun,
     Progress,
@@ -138,11 +139,13 @@ class BenchRates:
     """From ``results/bench.json`` at 4096 worlds: ``one_s``, one run's PPO iteration, and
     ``baselines_s``, an iteration of the three baselines in one simulation (``baselines_iteration_s``,
     measured by ``bench --baselines``; ``3 x one_s`` where the file has none: ``baselines_measured``
-    False)."""
+    False), and ``members_s``, an iteration of the 12 members in one simulation
+    (``members_iteration_s`` of ``bench --members 12``; None where the file has none)."""
 
     one_s: float
     baselines_s: float
     baselines_measured: bool
+    members_s: float | None = None
 
 
 def bench_rates(bench_json: Path, worlds: int = BENCH_WORLDS) -> BenchRates:
@@ -153,14 +156,16 @@ def bench_rates(bench_json: Path, worlds: int = BENCH_WORLDS) -> BenchRates:
         row = next(r for r in rows if r["worlds"] == worlds and r["ppo_iteration_s"])
         one = float(row["ppo_iteration_s"])
         together = row.get("baselines_iteration_s")
+        members = row.get("members_iteration_s") if row.get("members") == PAPER_K else None
     except (OSError, ValueError, KeyError, TypeError, StopIteration, AttributeError):
         raise BudgetError(
             f"{bench_json}: no PPO iteration time at {worlds} worlds; run "
             f"`python -m warpfall.study.bench --worlds {worlds} --out results` on the GPU"
         ) from None
+    members = float(members) if members else None
     if together:
-        return BenchRates(one, float(together), True)
-    return BenchRates(one, 3 * one, False)
+        return BenchRates(one, float(together), True, members)
+    return BenchRates(one, 3 * one, False, members)
 
 
 def unit_estimate(statuses: list[RunStatus], bench: BenchRates) -> tuple[int, float, str]:
@@ -174,6 +179,8 @@ def unit_estimate(statuses: list[RunStatus], bench: BenchRates) -> tuple[int, fl
     if unit == MEMBERS:
         if stored:
             return left, float(sum(measured)), "measured"
+        if bench.members_s is not None and len(statuses) == PAPER_K:
+            return left, bench.members_s, "bench"
         return left, len(statuses) * bench.one_s / CONCURRENT_SPEEDUP, "bench"
     if len(statuses) > 1:  # the baselines together: their shares, if stored by --baselines
         if stored and all(s.together == len(statuses) for s in statuses):
@@ -261,8 +268,13 @@ def format_status(
         f"GPU time left: {_hm(total_s)} ({total_s / CALL_TRAINING_S:.1f} calls of {CALL_TRAINING_S} s "
         "of training; "
         f"rates: measured on the device where stored, else {bench_json}'s {bench.one_s:.3f} s per "
-        f"{BENCH_WORLDS}-world iteration, members together {CONCURRENT_SPEEDUP}x faster than one by one, "
-        f"the three baselines together {together} per iteration; "
+        f"{BENCH_WORLDS}-world iteration, members together "
+        + (
+            f"{bench.members_s:.3f} s (its members_iteration_s), "
+            if bench.members_s is not None
+            else f"{CONCURRENT_SPEEDUP}x faster than one by one, "
+        )
+        + f"the three baselines together {together} per iteration; "
         "the starts of the processes not counted)",
     ]
     return "\n".join(lines) + "\n"
