@@ -65,6 +65,8 @@
 # sends every training SIGINT at that time (it ends the iteration, saves a checkpoint and exits 130),
 # so that a call ends at a checkpoint, not at the device tool's kill; SEQ=0 skips the one-by-one
 # timing of `members`; END_RULE=0 skips the end-rule check of `learning` (when time is short).
+# KCACHE_OUT=1 returns the compiled kernels as $OUT/kcache.tgz.part<i>; copied here into .kcache/
+# (git-ignored) and carried, they spare the next machine its ~3 minutes of compilation.
 set -uo pipefail
 if [ "${1:-}" = status ]; then  # where the study stands: JSON and policy headers only, no GPU, no Warp
   exec python -m warpfall.study.budget status --fraction "${FRACTION:-1}" \
@@ -89,6 +91,18 @@ paper_methods() { python -c "from warpfall.study.evaluation import PAPER_METHODS
 scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
 # the iteration of a run directory's latest model_<it>.pt (empty when it has none)
 latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
+# Warp's compiled kernels (scripts/kernel_cache.py): a cache packed by an earlier lease and carried
+# in .kcache/ goes back before anything compiles (once per machine), and KCACHE_OUT=1 packs this
+# machine's cache into $OUT when the stage ends, in the files $OUT has left of the device's 8
+if [ "$stage" != update ]; then
+  if [ -f .kcache/kcache.tgz.part0 ] && [ ! -f runs/.kcache_restored ]; then
+    python scripts/kernel_cache.py unpack .kcache && mkdir -p runs && touch runs/.kcache_restored
+    stamp "kernel cache"
+  fi
+  if [ "${KCACHE_OUT:-0}" = 1 ]; then
+    trap 'python scripts/kernel_cache.py pack "$OUT" --max-files $(( 8 - $(find "$OUT" -type f | wc -l) ))' EXIT
+  fi
+fi
 case "$stage" in
 probe)
   mkdir -p runs/probe

@@ -1,0 +1,120 @@
+"""scripts/kernel_cache.py: a module compiled in one Warp cache loads from another without compiling,
+after pack and unpack; bad parts are refused by name. CPU modules stand in for CUDA ones here (the
+same binary + ``.meta`` pair, with ``.o`` for the binary)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+import tarfile
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from warpfall import paths
+
+_spec = importlib.util.spec_from_file_location("kernel_cache", paths.ROOT / "scripts" / "kernel_cache.py")
+kc = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(kc)
+
+KERNEL = textwrap.dedent(
+    """
+    import warp as wp
+    wp.config.verbose = True
+
+    @wp.kernel
+    def add_one_kernel_cache_test(a: wp.array(dtype=float)):
+        i = wp.tid()
+        a[i] = a[i] + 1.0
+
+    a = wp.zeros(3, dtype=float, device="cpu")
+    wp.launch(add_one_kernel_cache_test, dim=3, inputs=[a], device="cpu")
+    print("sum", a.numpy().sum())
+    """
+)
+
+
+def run_kernel(script: Path, cache_root: Path) -> str:
+    env = {**os.environ, "WARP_CACHE_PATH": str(cache_root)}
+    out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, check=True)
+    return out.stdout + out.stderr
+
+
+def version_dir(root: Path) -> Path:
+    (d,) = [p for p in root.iterdir() if p.is_dir()]
+    return d
+
+
+def test_pack_unpack_loads_without_compiling(tmp_path):
+    script = tmp_path / "kernel.py"
+    script.write_text(KERNEL)
+    first = run_kernel(script, tmp_path / "a")
+    assert "(compiled)" in first and "sum 3.0" in first
+    cache_a = version_dir(tmp_path / "a")
+    files = kc.module_files(cache_a, binaries=(".o",))
+    assert {f.suffix for f in files} == {".o", ".meta"}  # no .cpp source travels
+    parts = kc.pack(cache_a, tmp_path / "out", part_mb=512 / 2**20, max_files=1000, binaries=(".o",))
+    assert len(parts) > 1 and all(p.stat().st_size <= 512 for p in parts)  # cut into parts
+    assert kc.parts_in(tmp_path / "out") == parts
+
+    cache_b = tmp_path / "b" / cache_a.name  # Warp's <WARP_CACHE_PATH>/<version>
+    assert kc.unpack(tmp_path / "out", cache_b) == len(files)
+    second = run_kernel(script, tmp_path / "b")
+    assert "(cached)" in second and "(compiled)" not in second and "sum 3.0" in second
+
+
+def test_pack_refuses_too_many_parts_and_skips_an_empty_cache(tmp_path):
+    module = tmp_path / "cache" / "wp_mod_abc"
+    module.mkdir(parents=True)
+    (module / "wp_mod_abc.sm90.cubin").write_bytes(os.urandom(4096))
+    (module / "wp_mod_abc.meta").write_text("{}")
+    (module / "wp_mod_abc.cu").write_text("// source")
+    with pytest.raises(ValueError, match="more than --max-files 2"):
+        kc.pack(tmp_path / "cache", tmp_path / "out", part_mb=1000 / 2**20, max_files=2)
+    assert not (tmp_path / "out").exists()  # nothing written
+    (parts,) = [kc.pack(tmp_path / "cache", tmp_path / "out", part_mb=15, max_files=8)]
+    with tarfile.open(parts[0]) as tar:
+        assert sorted(tar.getnames()) == ["wp_mod_abc/wp_mod_abc.meta", "wp_mod_abc/wp_mod_abc.sm90.cubin"]
+    (tmp_path / "empty").mkdir()
+    assert kc.pack(tmp_path / "empty", tmp_path / "out2", part_mb=15, max_files=8) == []
+
+
+def test_unpack_refuses_missing_or_cut_parts(tmp_path):
+    with pytest.raises(FileNotFoundError, match="holds no kcache.tgz.part"):
+        kc.unpack(tmp_path, tmp_path / "cache")
+    module = tmp_path / "cache" / "wp_m"
+    module.mkdir(parents=True)
+    (module / "wp_m.sm90.cubin").write_bytes(os.urandom(3000))
+    (module / "wp_m.meta").write_text("{}")
+    parts = kc.pack(tmp_path / "cache", tmp_path / "out", part_mb=1000 / 2**20, max_files=10)
+    parts[1].unlink()
+    with pytest.raises(ValueError, match="are not 0..*carry every part"):
+        kc.unpack(tmp_path / "out", tmp_path / "new")
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / "kcache.tgz.part0").write_bytes(parts[0].read_bytes())
+    with pytest.raises(ValueError, match="not a whole kernel-cache archive"):
+        kc.unpack(cut, tmp_path / "new")
+
+
+def test_unpack_refuses_a_member_outside_the_cache(tmp_path):
+    evil = tmp_path / "evil"
+    evil.mkdir()
+    payload = tmp_path / "x.meta"
+    payload.write_text("{}")
+    with tarfile.open(evil / "kcache.tgz.part0", "w:gz") as tar:
+        tar.add(payload, arcname="../outside.meta")
+    with pytest.raises(ValueError, match="not a file inside the cache"):
+        kc.unpack(evil, tmp_path / "cache")
+    assert not (tmp_path / "outside.meta").exists()
+
+
+def test_main_names_bad_options(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        kc.main(["pack", str(tmp_path), "--part-mb", "0", "--cache", str(tmp_path)])
+    assert "--part-mb 0.0" in capsys.readouterr().err
+    assert kc.main(["unpack", str(tmp_path / "none"), "--cache", str(tmp_path / "c")]) == 2
+    assert "holds no kcache.tgz.part" in capsys.readouterr().err
