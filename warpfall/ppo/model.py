@@ -85,7 +85,8 @@ class EmpiricalNormalization(nn.Module):
     def update(self, x: torch.Tensor) -> None:
         """Fold the batch ``x`` ``(N, num_obs)`` into the running statistics."""
         x = x.to(torch.float64)
-        n = torch.tensor(float(x.shape[0]), dtype=torch.float64, device=x.device)
+        # a fill, not torch.tensor(): copying a host scalar to the GPU makes the host wait for it
+        n = torch.full((), float(x.shape[0]), dtype=torch.float64, device=x.device)
         total_sum, total_sq = x.sum(dim=0), (x * x).sum(dim=0)
         if dist.is_available() and dist.is_initialized():
             packed = torch.cat([n.view(1), total_sum, total_sq])

@@ -51,6 +51,7 @@ from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import FallEnv, resolve_device
+from warpfall.study.profiling import write_profile
 from warpfall.study.training.args import (
     BASELINE_ITERATIONS,
     CLUSTER_ITERATIONS,
@@ -153,24 +154,6 @@ def _concurrent_iteration_s(
         "learning_s": statistics.median(learning[1:]),
         "physics_s": physics_s,
     }
-
-
-def write_profile(work, device, path: Path, rows: int = 40) -> Path:
-    """Run ``work()`` under :mod:`torch.profiler` (CPU, and CUDA on a GPU) and write its operator
-    tables, sorted by self CPU time and by CUDA time, to ``path`` (atomically)."""
-    from torch.profiler import ProfilerActivity, profile
-
-    cuda = torch.device(device).type == "cuda"
-    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])
-    with profile(activities=activities) as prof:
-        work()
-        if cuda:
-            torch.cuda.synchronize(device)
-    avg = prof.key_averages()
-    text = "# sorted by self CPU time\n" + avg.table(sort_by="self_cpu_time_total", row_limit=rows)
-    if cuda:
-        text += "\n# sorted by CUDA time\n" + avg.table(sort_by="cuda_time_total", row_limit=rows)
-    return atomic_write_text(path, text)
 
 
 def time_members(
