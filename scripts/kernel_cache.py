@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import argparse
 import io
-import os
 import sys
 import tarfile
 from pathlib import Path
+
+from warpfall.io import atomic_write_bytes
 
 PART_PREFIX = "kcache.tgz.part"
 CUDA_BINARIES = (".cubin", ".ptx")
@@ -67,15 +68,7 @@ def pack(cache: Path, out: Path, part_mb: float, max_files: int, binaries=CUDA_B
             f"{part_mb} MiB, more than --max-files {max_files}: pass a larger --part-mb or "
             "--max-files, or pack in a call that returns fewer files"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    parts = []
-    for i, chunk in enumerate(chunks):
-        path = out / f"{PART_PREFIX}{i}"
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_bytes(chunk)
-        os.replace(tmp, path)
-        parts.append(path)
-    return parts
+    return [atomic_write_bytes(out / f"{PART_PREFIX}{i}", chunk) for i, chunk in enumerate(chunks)]
 
 
 def parts_in(folder: Path) -> list[Path]:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 
+from warpfall.io import atomic_write_text
 from warpfall.ppo import PolicyConfig, PPOConfig
 from warpfall.ppo.algorithm import PPO
 from warpfall.ppo.loop import synchronize
@@ -103,8 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
     }
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(doc, indent=1) + "\n")
+        atomic_write_text(args.out, json.dumps(doc, indent=1) + "\n")
     return 0
 
 

@@ -23,19 +23,25 @@ SYNC_MESSAGE = "synchronizing CUDA operation"  # torch's warning under set_sync_
 @contextlib.contextmanager
 def recorded_syncs(cuda: bool):
     """The block's torch operations that made the host wait for the GPU, as the warnings of
-    ``torch.cuda.set_sync_debug_mode("warn")`` (a list, filled as they come; always ``[]`` without
-    CUDA). Warp's own synchronisations are not torch operations and are not seen."""
+    ``torch.cuda.set_sync_debug_mode("warn")`` (a list, filled when the block ends; always ``[]``
+    without CUDA). Other warnings of the block are issued again after it, not swallowed. Warp's own
+    synchronisations are not torch operations and are not seen."""
+    syncs: list[warnings.WarningMessage] = []
     if not cuda:
-        yield []
+        yield syncs
         return
     previous = torch.cuda.get_sync_debug_mode()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         torch.cuda.set_sync_debug_mode("warn")
         try:
-            yield caught
+            yield syncs
         finally:
             torch.cuda.set_sync_debug_mode(previous)
+    syncs += [w for w in caught if SYNC_MESSAGE in str(w.message)]
+    for w in caught:
+        if SYNC_MESSAGE not in str(w.message):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
 
 
 def sync_sites_table(caught: list[warnings.WarningMessage], rows: int = 30) -> str:
