@@ -43,14 +43,17 @@
 #                  methods; writes $OUT/asymmetric.tgz
 #   oracle       : the open-loop oracle (python -m warpfall.study.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
-#   evaluate E   : Table IV and Table III (E episodes per pose); writes $OUT/results.tgz
+#   evaluate E   : Table IV, Table III and §IV-D (E episodes per pose) of policies/ (the committed
+#                  ones, e.g. the study's once unpacked; EVAL_POLICIES=<dir> for others); writes
+#                  $OUT/results.tgz
 #   study        : the study at the paper's budget, resumable across leases (docs/BUDGET.md): restores
 #                  the committed store checkpoints/ into runs/, trains what is next until DEADLINE
-#                  (the 12 members together, then the three baselines together with `train.py
-#                  --baselines`, each as alone: 2.30 s per iteration against 3 x 1.04 s one by one on
-#                  an H100, results/speed/h100_5839338/bench.md; one by one only where --baselines
-#                  cannot continue the three, e.g. a store of the old one-by-one order; then the Table
-#                  III members one after another; FRACTION=<s> for s >= 0.25 of every budget;
+#                  (the 12 members together, the Table III members one after another, §IV-D's two
+#                  together, then the three baselines together with `train.py --baselines`, each as
+#                  alone: 2.30 s per iteration against 3 x 1.04 s one by one on an H100,
+#                  results/speed/h100_5839338/bench.md; one by one only where --baselines cannot
+#                  continue the three, e.g. a store of the old one-by-one order);
+#                  FRACTION=<s> for s >= 0.25 of every budget;
 #                  TRAIN_FLAGS adds flags to every train.py command: default --graph-update, the
 #                  captured update, 0.216 -> 0.057 s per update on an H100, results/speed/h100_06c4694;
 #                  TRAIN_FLAGS= for none), then
@@ -275,11 +278,19 @@ pack)
   ls -la "$OUT"
   ;;
 evaluate)
+  E=${EVAL_POLICIES:-policies}  # the committed policies: the study's, once unpacked here
   mkdir -p runs/results
-  python evaluate.py --all-poses --episodes "$n" --policies $P --out runs/results --no-progress 2>&1 | quiet | tail -12
+  python evaluate.py --all-poses --episodes "$n" --policies $E --out runs/results --no-progress 2>&1 | quiet | tail -12
   stamp "table iv"
-  python evaluate.py --cluster-groups --episodes "$n" --policies $P --out runs/results --no-progress 2>&1 | quiet | tail -8
+  python evaluate.py --cluster-groups --episodes "$n" --policies $E --out runs/results --no-progress 2>&1 | quiet | tail -8
   stamp "table iii"
+  if [ -f $E/motivating/single_j1.pt ] && [ -f $E/motivating/single_j4.pt ]; then  # §IV-D, as `motivating`
+    python evaluate.py --all-poses --method "single_j1=$E/motivating/single_j1.pt" --poses $(scenario1_poses) \
+      --episodes "$n" --out runs/results/motivating_j1 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+    python evaluate.py --all-poses --method "single_j4=$E/motivating/single_j4.pt" --episodes "$n" \
+      --out runs/results/motivating_j4 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+    stamp "section iv-d"
+  fi
   tar czf "$OUT/results.tgz" runs/results
   ;;
 restore)

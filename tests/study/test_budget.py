@@ -33,6 +33,7 @@ from warpfall.study.budget.store import device_progress, pack_bytes, restore, sa
 
 MEMBERS = [f"multi/cluster_{m}" for m in range(12)]
 BASELINES = ["single_cluster_info", "single", "curriculum"]
+MOTIVATING = ["motivating/single_j1", "motivating/single_j4"]
 
 
 def clusters_json(path: Path, medium: int) -> Path:
@@ -57,20 +58,29 @@ def clusters(tmp_path):
 
 def test_plan_scales_every_budget_alike(clusters):
     full = {r.name: r for r in study_plan(1.0, clusters)}
-    assert list(full) == [*MEMBERS, *BASELINES, "t3_large", "t3_small"]
-    assert [full[n].iterations for n in full] == [300] * 12 + [5200] * 3 + [300, 300]
+    assert list(full) == [*MEMBERS, "t3_large", "t3_small", *MOTIVATING, *BASELINES]
+    assert [full[n].iterations for n in full] == [300] * 12 + [300, 300] + [500] * 2 + [5200] * 3
     assert [full[n].curriculum_max_iterations for n in BASELINES] == [1200] * 3  # all three carry it
     assert full["t3_small"].flags[:4] == ("--cluster", "17", "--k", "52")
     quarter = {r.name: r for r in study_plan(0.25, clusters)}  # 75 : 1300 keeps 12 x 300 : 5200
-    assert [quarter[n].iterations for n in quarter] == [75] * 12 + [1300] * 3 + [75, 75]
+    assert [quarter[n].iterations for n in quarter] == [75] * 12 + [75, 75] + [125] * 2 + [1300] * 3
     assert quarter["curriculum"].curriculum_max_iterations == 300  # 1200 / 4
     assert budget_plan.scaled(300, 0.45) == 135 and budget_plan.scaled(5, 0.5) == 3  # halves round up
     assert [u for u, _ in units(study_plan(1.0, clusters))] == [
         "members",
-        "baselines",
         "t3_large",
         "t3_small",
+        "motivating",
+        "baselines",
     ]
+    # §IV-D's two in one simulation: one command starts and continues both
+    motivating = [quarter[n] for n in MOTIVATING]
+    for started in (False, True):
+        assert " ".join(train_command(motivating, started)) == (
+            "python train.py --motivating --iterations 125 --run-dir runs/motivating --policy-out "
+            "runs/policies/motivating --save-interval 10 --clustering results/clusters.json"
+        )
+    assert [r.policy for r in motivating] == ["motivating/single_j1.pt", "motivating/single_j4.pt"]
     for bad in (0.2, 1.5, float("nan")):
         with pytest.raises(BudgetError, match="--fraction"):
             check_fraction(bad)
@@ -91,8 +101,8 @@ def test_plan_scales_every_budget_alike(clusters):
     )
     # another k: --baselines would name its run single_cluster_info_k2, so the three are units
     other = study_plan(1.0, clusters_json(clusters.parent / "k2.json", 2))
-    assert [u for u, _ in units(other)] == ["members", *BASELINES, "t3_large", "t3_small"]
-    assert train_command([other[2]], started=False)[2:4] == ["--mode", "single-cluster-info"]
+    assert [u for u, _ in units(other)] == ["members", "t3_large", "t3_small", "motivating", *BASELINES]
+    assert train_command([other[6]], started=False)[2:4] == ["--mode", "single-cluster-info"]
 
 
 def test_baselines_go_apart_only_where_baselines_cannot_continue_the_three(clusters):
@@ -258,8 +268,9 @@ def test_status_on_a_store_of_the_one_by_one_plan_hand_worked(clusters, tmp_path
     250 x 6 s = 25 min; single alone at 1000 of 5200, 2 s measured, the other two baselines new:
     --baselines cannot resume one and start two, so each goes alone: single 4200 x 2 s = 2 h 20 min,
     single_cluster_info and curriculum at the bench's 1.2 s (not its 2.5 s of the three together):
-    5200 x 1.2 = 1 h 44 min each; t3_large done; t3_small new: 300 x 1.2 = 6 min.
-    In all 1500 + 8400 + 6240 + 6240 + 360 = 22740 s = 6 h 19 min."""
+    5200 x 1.2 = 1 h 44 min each; t3_large done; t3_small new: 300 x 1.2 = 6 min; §IV-D's two new,
+    in one simulation: 500 x 2 x 1.2 / 1.47 = 816.3 s = 14 min.
+    In all 1500 + 8400 + 6240 + 6240 + 360 + 816.3 = 23556.3 s = 6 h 33 min, 43.6 calls of 540 s."""
     store, policies = tmp_path / "checkpoints", tmp_path / "policies"
     for name in MEMBERS:
         store_run(store, name, 49, 300, 0.5, together=12)
@@ -294,10 +305,11 @@ def test_status_on_a_store_of_the_one_by_one_plan_hand_worked(clusters, tmp_path
     )
     assert "single_cluster_info.pt is from a run of 161 iterations: trained anew" in text
     assert (
-        "next: members: iterations 50..299; single_cluster_info: iterations 0..5199; "
-        "single: iterations 1000..5199 ..." in text
+        "next: members: iterations 50..299; t3_small: iterations 0..299; motivating: iterations 0..499 ..."
+        in text
     )
-    assert "GPU time left: 6 h 19 min (42.1 calls" in text
+    assert "| motivating together | 2 x 4096 worlds, one simulation | | | 1.63 (bench) | 14 min |" in text
+    assert "GPU time left: 6 h 33 min (43.6 calls" in text
     assert "DEADLINE=$((S + 540)) FRACTION=1 bash scripts/gpu_train.sh abc1234 study" in text
     assert "--all-clusters --concurrent --iterations 300" in text  # the members come first
 
@@ -322,8 +334,9 @@ def test_status_counts_the_benchs_members_rate_hand_worked(clusters, tmp_path):
 def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
     """The three stored by --baselines at 1000 of 5200, 0.8 s each measured (their shares of one
     simulation): 4200 x 2.4 s = 2 h 48 min; no member stored: 12 x 1.2 s / 1.47 = 9.80 s per
-    iteration, 300 x 9.80 = 2938.8 s = 49 min; t3_large done; t3_small 360 s. In all 13378.8 s =
-    3 h 43 min; with the members done 10440 s = 2 h 54 min, the baselines next. Not stored: the
+    iteration, 300 x 9.80 = 2938.8 s = 49 min; t3_large and §IV-D done; t3_small 360 s. In all
+    13378.8 s = 3 h 43 min; with the members and t3_small done 10080 s = 2 h 48 min, the baselines
+    next. Not stored: the
     bench's 2.5 s of the three together, 5200 x 2.5 = 13000 s = 3 h 37 min, or without it 3 x 1.2 s,
     18720 s = 5 h 12 min. At different checkpoints each goes alone at the bench's 1.2 s (their shares
     are no lone rate): 4200 x 1.2 = 5040 s = 1 h 24 min, 4210 x 1.2 = 5052 s = 1 h 24 min."""
@@ -331,6 +344,8 @@ def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
     for name in BASELINES:
         store_run(store, name, 999, 5200, 0.8, together=3, cap=1200)
     fake_policy(policies / "table_iii" / "large.pt", 300)
+    for name in MOTIVATING:
+        fake_policy(policies / f"{name}.pt", 500)
     bench = tmp_path / "bench.json"
     bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2}]))
     plan = study_plan(1.0, clusters)
@@ -341,7 +356,7 @@ def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
     )
     assert "| members together | 12 x 4096 worlds, one simulation | | | 9.80 (bench) | 49 min |" in text
     assert (
-        "next: members: iterations 0..299; baselines: iterations 1000..5199; t3_small: iterations 0..299\n"
+        "next: members: iterations 0..299; t3_small: iterations 0..299; baselines: iterations 1000..5199\n"
         in text
     )
     assert "GPU time left: 3 h 43 min (24.8 calls" in text
@@ -350,15 +365,16 @@ def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
 
     for name in MEMBERS:
         fake_policy(policies / f"{name}.pt", 300)
+    fake_policy(policies / "table_iii" / "small.pt", 300)
     text = format_status(plan, store, policies, bench, 1.0, "abc1234")
     assert "| members together | 12 x 4096 worlds, one simulation | | | 9.80 (bench) | 0 min |" in text
-    assert "next: baselines: iterations 1000..5199; t3_small: iterations 0..299\n" in text
+    assert "next: baselines: iterations 1000..5199\n" in text
     assert (
         "  its train.py command: python train.py --baselines --iterations 5200 --curriculum-max-iterations "
         "1200 --run-dir runs --policy-out runs/policies --save-interval 10 "
         "--clustering results/clusters.json\n" in text
     )
-    assert "GPU time left: 2 h 54 min (19.3 calls" in text
+    assert "GPU time left: 2 h 48 min (18.7 calls" in text
 
     shutil.rmtree(store)  # none stored: the bench's rate of the three together, else 3 x one run's
     bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2, "baselines_iteration_s": 2.5}]))
@@ -465,10 +481,12 @@ def test_commands_skip_finished_units_and_resume_started_ones(clusters, tmp_path
     assert budget_main(argv) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines == [
-        "baselines python train.py --baselines --iterations 1300 --curriculum-max-iterations 300 --run-dir "
-        "runs --policy-out runs/policies --save-interval 10 --clustering results/clusters.json",
         "t3_small python train.py --cluster 17 --k 52 --iterations 75 --run-dir runs/t3_small --policy-out "
         "runs/policies/table_iii/small.pt --save-interval 10 --clustering results/clusters.json",
+        "motivating python train.py --motivating --iterations 125 --run-dir runs/motivating --policy-out "
+        "runs/policies/motivating --save-interval 10 --clustering results/clusters.json",
+        "baselines python train.py --baselines --iterations 1300 --curriculum-max-iterations 300 --run-dir "
+        "runs --policy-out runs/policies --save-interval 10 --clustering results/clusters.json",
     ]
     assert budget_main([*argv[:2], "1", *argv[3:]]) == 0  # 75 iterations are not the 300 of s = 1
     assert capsys.readouterr().out.startswith("members python train.py --all-clusters --concurrent")
@@ -478,12 +496,18 @@ def test_commands_skip_finished_units_and_resume_started_ones(clusters, tmp_path
     out = capsys.readouterr()
     assert "commands: the baselines one by one: only single started" in out.err
     lines = out.out.splitlines()
-    assert [line.split()[0] for line in lines] == ["single_cluster_info", "single", "curriculum", "t3_small"]
-    assert lines[1] == (
+    assert [line.split()[0] for line in lines] == [
+        "t3_small",
+        "motivating",
+        "single_cluster_info",
+        "single",
+        "curriculum",
+    ]
+    assert lines[3] == (
         "single python train.py --resume runs/single --iterations 1300 --save-interval 10 "
         "--policy-out runs/policies/single.pt"
     )
-    assert "--mode curriculum --curriculum-max-iterations 300 --iterations 1300" in lines[2]
+    assert "--mode curriculum --curriculum-max-iterations 300 --iterations 1300" in lines[4]
 
 
 def test_the_baselines_unit_goes_on_together_across_leases_and_apart_where_it_must(
@@ -561,3 +585,53 @@ def test_the_baselines_unit_goes_on_together_across_leases_and_apart_where_it_mu
     todo, why = commands()
     assert "stored --curriculum-max-iterations single 1200, not 300" in why
     assert [n for n in todo if n in BASELINES] == BASELINES
+
+
+def test_the_motivating_unit_goes_through_the_store_to_another_machine(tmp_path, monkeypatch, capsys):
+    """§IV-D's unit on the CPU (4 worlds a run): its command starts single_j1 and single_j4 in one
+    simulation under runs/motivating; stored and restored on a fresh machine, the same command
+    continues both from their checkpoint."""
+    import importlib.util
+    import shlex
+
+    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
+    spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    cpu = ["--device", "cpu", "--num-envs", "4", "--mini-batch-size", "24"]
+    here, device = tmp_path / "here", tmp_path / "device"
+    for machine in (here, device):
+        (machine / "results").mkdir(parents=True)
+        shutil.copy2(paths.ROOT / "results" / "clusters.json", machine / "results" / "clusters.json")
+    plan = study_plan(0.25, paths.ROOT / "results" / "clusters.json")
+    finished = {name: {"iterations": 75, "fraction": 0.25} for name in [*MEMBERS, "t3_large", "t3_small"]}
+
+    def motivating_command() -> list[str]:
+        Path("runs").mkdir(exist_ok=True)
+        Path("runs/study_finished.json").write_text(json.dumps(finished))  # the units before it
+        assert budget_main(["commands", "--fraction", "0.25"]) == 0
+        first = capsys.readouterr().out.splitlines()[0]
+        assert first.split()[0] == "motivating"
+        return shlex.split(first)[1:]
+
+    def run(argv: list[str], iterations: int) -> None:
+        code = train.main([*argv[2:], *cpu, "--iterations", str(iterations)])
+        out = capsys.readouterr()
+        assert code == 0, out.out + out.err
+
+    monkeypatch.chdir(here)
+    first = motivating_command()
+    run(first, 1)
+    assert {p.name for p in Path("runs/motivating").iterdir()} >= {"single_j1", "single_j4"}
+    save(plan, Path("runs"), tmp_path / "out", 0.25)
+    unpack(tmp_path / "out", tmp_path / "repo")
+    for name in MOTIVATING:
+        assert (tmp_path / "repo" / "checkpoints" / name / "model_0.pt.bsz").is_file()
+
+    monkeypatch.chdir(device)  # the next lease: a fresh machine
+    restore(tmp_path / "repo" / "checkpoints", Path("runs"))
+    assert motivating_command() == first  # a continuation is the same command
+    run(first, 2)
+    for name in MOTIVATING:
+        assert Path("runs", name, "model_1.pt").is_file()
+        assert json.loads(Path("runs", name, "config.json").read_text())["train_args"]["motivating"] is False

@@ -3,12 +3,14 @@ the ``train.py`` command that starts or continues each.
 
 Budget at ``s = 1`` (§III-C, §IV): 12 members x 300 iterations (trained together), 5200 iterations
 for each of the three baselines, the curriculum's 1200 per scenario at most (its ``r_eb``
-threshold is not scaled), and the Table III members of k = 4 and k = 52 at 300, 4096 worlds each.
+threshold is not scaled), the Table III members of k = 4 and k = 52 at 300 and §IV-D's two single
+policies (1 and 4 randomised joints) at 500, 4096 worlds each.
 A fraction ``0.25 <= s <= 1`` scales every budget alike (``round(n s)``), so that the members'
 3600 : 5200 ratio to a baseline is kept.
 
 Runs are named by their folder under ``runs/`` (``multi/cluster_3``, ``single``, ``t3_large``...);
 the *units* are what one ``train.py`` process trains: ``members`` (all 12 in one simulation),
+``motivating`` (§IV-D's two in one simulation, ``train.py --motivating``),
 ``baselines`` (the three baselines in one simulation of 3 x 4096 worlds, ``train.py --baselines``,
 each bit for bit as alone: 2.30 s per iteration against 3 x 1.04 s one by one on an H100,
 results/speed/h100_5839338/bench.md) or one run. The order of :func:`study_plan` is the order in
@@ -29,6 +31,8 @@ from warpfall.study.training.args import (
     CLUSTER_ITERATIONS,
     CURRICULUM_MAX_ITERATIONS,
     CURRICULUM_THRESHOLD,
+    MOTIVATING_ITERATIONS,
+    MOTIVATING_JOINTS,
     PAPER_K,
 )
 
@@ -39,6 +43,7 @@ CLUSTERING = "results/clusters.json"  # relative: a run stored on one machine re
 DEVICE_POLICIES = "runs/policies"  # where the device writes policy files (never policies/)
 MEMBERS = "members"
 BASELINES = "baselines"
+MOTIVATING = "motivating"
 
 
 class BudgetError(ValueError):
@@ -176,6 +181,44 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
         own = (*flags, *out, *common)
         return PlannedRun(name, unit or name, its, policy, own, label, baselines if unit else own)
 
+    for size in ("large", "small"):
+        runs.append(
+            one(
+                f"t3_{size}",
+                scaled(CLUSTER_ITERATIONS, s),
+                f"table_iii/{size}.pt",
+                f"Table III {size}: k = {sizes[size]}, cluster {highest[size]}",
+                "--cluster",
+                str(highest[size]),
+                "--k",
+                str(sizes[size]),
+            )
+        )
+    # §IV-D's motivating experiment: the single policy with only the first pose joint randomised and
+    # with all four, in one simulation; `train.py --motivating` starts and continues both alike.
+    motivating = (
+        "--motivating",
+        "--iterations",
+        str(scaled(MOTIVATING_ITERATIONS, s)),
+        "--run-dir",
+        "runs/motivating",
+        "--policy-out",
+        f"{DEVICE_POLICIES}/motivating",
+        *common,
+    )
+    runs += [
+        PlannedRun(
+            f"motivating/single_j{j}",
+            MOTIVATING,
+            scaled(MOTIVATING_ITERATIONS, s),
+            f"motivating/single_j{j}.pt",
+            motivating,
+            f"§IV-D: {j} randomised pose joint{'s' if j > 1 else ''}",
+            motivating,
+        )
+        for j in MOTIVATING_JOINTS
+    ]
+    # The baselines last: 80 % of the study's GPU time, so the shorter units' tables come first.
     runs += [
         one(
             "single_cluster_info",
@@ -208,19 +251,6 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
             unit=together,
         ),
     ]
-    for size in ("large", "small"):
-        runs.append(
-            one(
-                f"t3_{size}",
-                scaled(CLUSTER_ITERATIONS, s),
-                f"table_iii/{size}.pt",
-                f"Table III {size}: k = {sizes[size]}, cluster {highest[size]}",
-                "--cluster",
-                str(highest[size]),
-                "--k",
-                str(sizes[size]),
-            )
-        )
     return runs
 
 

@@ -17,6 +17,7 @@ from typing import Any
 from warpfall.study.budget.plan import (
     BASELINES,
     MEMBERS,
+    MOTIVATING,
     NUM_ENVS,
     PAPER_K,
     BudgetError,
@@ -176,10 +177,10 @@ def unit_estimate(statuses: list[RunStatus], bench: BenchRates) -> tuple[int, fl
     measured = [s.seconds_per_iteration for s in statuses]
     stored = all(m is not None for m in measured) and statuses[0].state == "stored"
     unit = statuses[0].run.unit
-    if unit == MEMBERS:
+    if unit in (MEMBERS, MOTIVATING):  # runs of one simulation: the sum of their shares
         if stored:
             return left, float(sum(measured)), "measured"
-        if bench.members_s is not None and len(statuses) == PAPER_K:
+        if unit == MEMBERS and bench.members_s is not None and len(statuses) == PAPER_K:
             return left, bench.members_s, "bench"
         return left, len(statuses) * bench.one_s / CONCURRENT_SPEEDUP, "bench"
     if len(statuses) > 1:  # the baselines together: their shares, if stored by --baselines
