@@ -510,16 +510,10 @@ def test_commands_skip_finished_units_and_resume_started_ones(clusters, tmp_path
     assert "--mode curriculum --curriculum-max-iterations 300 --iterations 1300" in lines[4]
 
 
-def test_the_baselines_unit_goes_on_together_across_leases_and_apart_where_it_must(
-    tmp_path, monkeypatch, capsys
-):
-    """The plan's commands on the CPU (4 worlds a run, 1 iteration a call): the unit starts the three
-    in runs/<name>; through the store to a fresh machine the same command resumes them together;
-    with one a checkpoint behind, each is resumed alone until they stand together again; a run
-    whose stored curriculum cap is not the plan's (a one-by-one start) is refused by --baselines,
-    so the plan takes them apart."""
+def _two_machines(tmp_path, monkeypatch):
+    """``(train.py as a module, its CPU flags, here, device, the plan at s = 0.25)``: two folders
+    that each hold results/clusters.json, for the plan's commands run on the CPU (4 worlds a run)."""
     import importlib.util
-    import shlex
 
     monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
     spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
@@ -530,7 +524,20 @@ def test_the_baselines_unit_goes_on_together_across_leases_and_apart_where_it_mu
     for machine in (here, device):
         (machine / "results").mkdir(parents=True)
         shutil.copy2(paths.ROOT / "results" / "clusters.json", machine / "results" / "clusters.json")
-    plan = study_plan(0.25, paths.ROOT / "results" / "clusters.json")
+    return train, cpu, here, device, study_plan(0.25, paths.ROOT / "results" / "clusters.json")
+
+
+def test_the_baselines_unit_goes_on_together_across_leases_and_apart_where_it_must(
+    tmp_path, monkeypatch, capsys
+):
+    """The plan's commands on the CPU (4 worlds a run, 1 iteration a call): the unit starts the three
+    in runs/<name>; through the store to a fresh machine the same command resumes them together;
+    with one a checkpoint behind, each is resumed alone until they stand together again; a run
+    whose stored curriculum cap is not the plan's (a one-by-one start) is refused by --baselines,
+    so the plan takes them apart."""
+    import shlex
+
+    train, cpu, here, device, plan = _two_machines(tmp_path, monkeypatch)
 
     def commands() -> tuple[dict[str, list[str]], str]:
         assert budget_main(["commands", "--fraction", "0.25"]) == 0
@@ -591,19 +598,9 @@ def test_the_motivating_unit_goes_through_the_store_to_another_machine(tmp_path,
     """§IV-D's unit on the CPU (4 worlds a run): its command starts single_j1 and single_j4 in one
     simulation under runs/motivating; stored and restored on a fresh machine, the same command
     continues both from their checkpoint."""
-    import importlib.util
     import shlex
 
-    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
-    spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
-    train = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(train)
-    cpu = ["--device", "cpu", "--num-envs", "4", "--mini-batch-size", "24"]
-    here, device = tmp_path / "here", tmp_path / "device"
-    for machine in (here, device):
-        (machine / "results").mkdir(parents=True)
-        shutil.copy2(paths.ROOT / "results" / "clusters.json", machine / "results" / "clusters.json")
-    plan = study_plan(0.25, paths.ROOT / "results" / "clusters.json")
+    train, cpu, here, device, plan = _two_machines(tmp_path, monkeypatch)
     finished = {name: {"iterations": 75, "fraction": 0.25} for name in [*MEMBERS, "t3_large", "t3_small"]}
 
     def motivating_command() -> list[str]:
