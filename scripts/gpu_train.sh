@@ -45,7 +45,8 @@
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV, Table III and §IV-D (E episodes per pose) of policies/ (the committed
 #                  ones, e.g. the study's once unpacked; EVAL_POLICIES=<dir> for others); writes
-#                  $OUT/results.tgz
+#                  $OUT/results.tgz (runs/results/ holds what goes into results/ here: table_iv.*,
+#                  table_iii.*, motivating/j1/ and motivating/j4/, as scripts/make_report.py reads)
 #   study        : the study at the paper's budget, resumable across leases (docs/BUDGET.md): restores
 #                  the committed store checkpoints/ into runs/, trains what is next until DEADLINE
 #                  (the 12 members together, the Table III members one after another, §IV-D's two
@@ -286,9 +287,9 @@ evaluate)
   stamp "table iii"
   if [ -f $E/motivating/single_j1.pt ] && [ -f $E/motivating/single_j4.pt ]; then  # §IV-D, as `motivating`
     python evaluate.py --all-poses --method "single_j1=$E/motivating/single_j1.pt" --poses $(scenario1_poses) \
-      --episodes "$n" --out runs/results/motivating_j1 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+      --episodes "$n" --out runs/results/motivating/j1 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
     python evaluate.py --all-poses --method "single_j4=$E/motivating/single_j4.pt" --episodes "$n" \
-      --out runs/results/motivating_j4 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+      --out runs/results/motivating/j4 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
     stamp "section iv-d"
   fi
   tar czf "$OUT/results.tgz" runs/results
