@@ -93,6 +93,13 @@ given_or() { if [ "$1" -gt 0 ]; then echo "$1"; else echo "$2"; fi; }
 paper_methods() { python -c "from warpfall.study.evaluation import PAPER_METHODS; print('\n'.join(f'{n}=policies/{p}' for n, p in PAPER_METHODS))"; }
 # the grid pose ids of §IV-D's one-joint scenario (its 5 poses)
 scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
+# §IV-D's evaluation of single_j<J> (the policy file POLICY) into OUT, E episodes per pose: j1 on
+# scenario 1's 5 poses, j4 on all 625. Usage: evaluate_iv_d J POLICY OUT E
+evaluate_iv_d() {
+  local poses=(); [ "$1" = 1 ] && poses=(--poses $(scenario1_poses))
+  python evaluate.py --all-poses --method "single_j$1=$2" "${poses[@]}" --episodes "$4" --out "$3" --no-progress \
+    2>&1 | grep -E "^\||error|warning|faulted"
+}
 # the iteration of a run directory's latest model_<it>.pt (empty when it has none)
 latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
 # Warp's compiled kernels (scripts/kernel_cache.py): a cache packed by an earlier lease and carried
@@ -188,11 +195,7 @@ motivating)
   [ "$last" -lt $(( n - 1 )) ] && "${mot[@]}" --iterations $(( last + 1 )) 2>&1 | quiet | tail -3
   stamp "single_j1 and single_j4 concurrently, $(( last + 1 )) of $n iterations each"
   tar czf "$OUT/motivating_train.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.*
-  ids1=$(scenario1_poses)
-  python evaluate.py --all-poses --method "single_j1=$P/motivating/single_j1.pt" --poses $ids1 --episodes "$m" \
-    --out runs/results/motivating_j1 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
-  python evaluate.py --all-poses --method "single_j4=$P/motivating/single_j4.pt" --episodes "$m" \
-    --out runs/results/motivating_j4 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+  for j in 1 4; do evaluate_iv_d $j $P/motivating/single_j$j.pt runs/results/motivating_j$j "$m"; done
   stamp "evaluated"
   tar czf "$OUT/motivating.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.* runs/results/motivating_j*
   ;;
@@ -229,14 +232,12 @@ promote)
   # `motivating` does (j1 on its 5 poses x 20, j4 on 625 x E)
   mkdir -p $P/motivating runs/results
   v=${VARIANT:-default}
-  ids1=$(scenario1_poses)
   for j in 1 4; do
     d=runs/ablation/$v/single_j$j; it=$(latest $d)
     [ -n "$it" ] || { echo "promote: no checkpoint in $d"; exit 1; }
     python -m warpfall.study.training.rundir "$d/model_$it.pt" "$P/motivating/single_j$j.pt" || exit 1
-    if [ "$j" = 1 ]; then poses=(--poses $ids1 --episodes 20); else poses=(--episodes "$(given_or "$n" 10)"); fi
-    python evaluate.py --all-poses --method "single_j$j=$P/motivating/single_j$j.pt" "${poses[@]}" \
-      --out runs/results/motivating_j$j --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+    if [ "$j" = 1 ]; then e=20; else e=$(given_or "$n" 10); fi
+    evaluate_iv_d $j $P/motivating/single_j$j.pt runs/results/motivating_j$j "$e"
     stamp "single_j$j at iteration $it evaluated"
   done
   tar czf "$OUT/motivating.tgz" $P/motivating runs/results/motivating_j*
@@ -286,10 +287,7 @@ evaluate)
   python evaluate.py --cluster-groups --episodes "$n" --policies $E --out runs/results --no-progress 2>&1 | quiet | tail -8
   stamp "table iii"
   if [ -f $E/motivating/single_j1.pt ] && [ -f $E/motivating/single_j4.pt ]; then  # §IV-D, as `motivating`
-    python evaluate.py --all-poses --method "single_j1=$E/motivating/single_j1.pt" --poses $(scenario1_poses) \
-      --episodes "$n" --out runs/results/motivating/j1 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
-    python evaluate.py --all-poses --method "single_j4=$E/motivating/single_j4.pt" --episodes "$n" \
-      --out runs/results/motivating/j4 --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+    for j in 1 4; do evaluate_iv_d $j $E/motivating/single_j$j.pt runs/results/motivating/j$j "$n"; done
     stamp "section iv-d"
   fi
   tar czf "$OUT/results.tgz" runs/results

@@ -125,6 +125,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     s = check_fraction(fraction)
     k, sizes, highest = clustering_sizes(clusters_json)
     members_its, baseline_its = scaled(CLUSTER_ITERATIONS, s), scaled(BASELINE_ITERATIONS, s)
+    motivating_its = scaled(MOTIVATING_ITERATIONS, s)
     cmax = scaled(CURRICULUM_MAX_ITERATIONS, s)
     common = ("--save-interval", str(SAVE_INTERVAL), "--clustering", CLUSTERING)
     members = (
@@ -185,7 +186,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
         runs.append(
             one(
                 f"t3_{size}",
-                scaled(CLUSTER_ITERATIONS, s),
+                members_its,
                 f"table_iii/{size}.pt",
                 f"Table III {size}: k = {sizes[size]}, cluster {highest[size]}",
                 "--cluster",
@@ -199,7 +200,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     motivating = (
         "--motivating",
         "--iterations",
-        str(scaled(MOTIVATING_ITERATIONS, s)),
+        str(motivating_its),
         "--run-dir",
         "runs/motivating",
         "--policy-out",
@@ -210,7 +211,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
         PlannedRun(
             f"motivating/single_j{j}",
             MOTIVATING,
-            scaled(MOTIVATING_ITERATIONS, s),
+            motivating_its,
             f"motivating/single_j{j}.pt",
             motivating,
             f"§IV-D: {j} randomised pose joint{'s' if j > 1 else ''}",
