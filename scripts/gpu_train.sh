@@ -93,12 +93,13 @@ given_or() { if [ "$1" -gt 0 ]; then echo "$1"; else echo "$2"; fi; }
 paper_methods() { python -c "from warpfall.study.evaluation import PAPER_METHODS; print('\n'.join(f'{n}=policies/{p}' for n, p in PAPER_METHODS))"; }
 # the grid pose ids of §IV-D's one-joint scenario (its 5 poses)
 scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
-# §IV-D's evaluation of single_j<J> (the policy file POLICY) into OUT, E episodes per pose: j1 on
-# scenario 1's 5 poses, j4 on all 625. Usage: evaluate_iv_d J POLICY OUT E
+# §IV-D's evaluation of single_j<J> (the policy file POLICY), E episodes per pose: j1 on scenario 1's
+# 5 poses, j4 on all 625; into runs/results/motivating/j<J>, the layout scripts/make_report.py reads
+# under results/. Usage: evaluate_iv_d J POLICY E
 evaluate_iv_d() {
   local poses=(); [ "$1" = 1 ] && poses=(--poses $(scenario1_poses))
-  python evaluate.py --all-poses --method "single_j$1=$2" "${poses[@]}" --episodes "$4" --out "$3" --no-progress \
-    2>&1 | grep -E "^\||error|warning|faulted"
+  python evaluate.py --all-poses --method "single_j$1=$2" "${poses[@]}" --episodes "$3" \
+    --out "runs/results/motivating/j$1" --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
 }
 # the iteration of a run directory's latest model_<it>.pt (empty when it has none)
 latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
@@ -190,14 +191,14 @@ motivating)
   mot=(python train.py --motivating --save-interval 10 --run-dir runs/motivating --policy-out $P/motivating)
   # SIGINT after T s: the runner ends the iteration and saves both runs; they are then ended there
   timeout -s INT -k 60 "${T:-100000}" "${mot[@]}" --iterations "$n" 2>&1 | quiet | grep -v "^PPO" | tail -4
-  last=$(ls runs/motivating/single_j4 | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1)
+  last=$(latest runs/motivating/single_j4)
   [ -n "$last" ] || { echo "motivating: no checkpoint in runs/motivating/single_j4 (raise T)"; exit 1; }
   [ "$last" -lt $(( n - 1 )) ] && "${mot[@]}" --iterations $(( last + 1 )) 2>&1 | quiet | tail -3
   stamp "single_j1 and single_j4 concurrently, $(( last + 1 )) of $n iterations each"
   tar czf "$OUT/motivating_train.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.*
-  for j in 1 4; do evaluate_iv_d $j $P/motivating/single_j$j.pt runs/results/motivating_j$j "$m"; done
+  for j in 1 4; do evaluate_iv_d $j $P/motivating/single_j$j.pt "$m"; done
   stamp "evaluated"
-  tar czf "$OUT/motivating.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.* runs/results/motivating_j*
+  tar czf "$OUT/motivating.tgz" $P/motivating runs/motivating/*/config.json runs/motivating/*/events.* runs/results/motivating
   ;;
 learning)
   mkdir -p runs/results
@@ -237,10 +238,10 @@ promote)
     [ -n "$it" ] || { echo "promote: no checkpoint in $d"; exit 1; }
     python -m warpfall.study.training.rundir "$d/model_$it.pt" "$P/motivating/single_j$j.pt" || exit 1
     if [ "$j" = 1 ]; then e=20; else e=$(given_or "$n" 10); fi
-    evaluate_iv_d $j $P/motivating/single_j$j.pt runs/results/motivating_j$j "$e"
+    evaluate_iv_d $j $P/motivating/single_j$j.pt "$e"
     stamp "single_j$j at iteration $it evaluated"
   done
-  tar czf "$OUT/motivating.tgz" $P/motivating runs/results/motivating_j*
+  tar czf "$OUT/motivating.tgz" $P/motivating runs/results/motivating
   ;;
 randomized)
   timed python train.py --motivating --motivating-joints 4 --randomize robust --seed 1 --iterations "$n" \
@@ -287,7 +288,7 @@ evaluate)
   python evaluate.py --cluster-groups --episodes "$n" --policies $E --out runs/results --no-progress 2>&1 | quiet | tail -8
   stamp "table iii"
   if [ -f $E/motivating/single_j1.pt ] && [ -f $E/motivating/single_j4.pt ]; then  # §IV-D, as `motivating`
-    for j in 1 4; do evaluate_iv_d $j $E/motivating/single_j$j.pt runs/results/motivating/j$j "$n"; done
+    for j in 1 4; do evaluate_iv_d $j $E/motivating/single_j$j.pt "$n"; done
     stamp "section iv-d"
   fi
   tar czf "$OUT/results.tgz" runs/results
