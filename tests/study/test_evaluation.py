@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from warpfall import paths
+from warpfall.io import file_sha256
 from warpfall.ppo import DeterministicPolicy
 from warpfall.ppo.model import EmpiricalNormalization, mlp
 from warpfall.sim.config import EnvConfig
@@ -101,6 +102,10 @@ def test_interrupted_output_set_is_detected(tmp_path):
     )
     write_outputs(tmp_path, "table_iv", grid, res, "iv", {})
     assert outputs_complete(tmp_path / "table_iv.meta.json")
+    # the meta names the evaluated policy file and its hash (the report checks it: report_sources)
+    meta = json.loads((tmp_path / "table_iv.meta.json").read_text())
+    assert meta["sources"]["single"] == [str(paths.POLICIES / "single.pt")]
+    assert meta["sources_sha256"]["single"] == [file_sha256(paths.POLICIES / "single.pt")]
     (tmp_path / "table_iv.csv").write_text("a newer, partial run\n")  # as if the next run died here
     assert not outputs_complete(tmp_path / "table_iv.meta.json")
 

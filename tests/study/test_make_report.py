@@ -55,7 +55,7 @@ def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
         for ax in (top[col], bottom[col]):
             lo, hi = ax.get_xlim()
             assert lo < 0 < last < hi < 1.1 * last + 1, (col, ax.get_xlim())
-    assert top[0].get_xlim()[1] < 13 and top[4].get_xlim()[1] > 110  # 12 against 111 iterations
+    assert top[0].get_xlim()[1] < 83 and top[4].get_xlim()[1] > 124  # 75 against 125 iterations
     member_lines = [line for line in top[0].get_lines() if line.get_gid() != "trend"]
     assert len({tuple(line.get_color()) for line in member_lines}) == 12
     trends = [len([line for line in ax.get_lines() if line.get_gid() == "trend"]) for ax in fig.axes]

@@ -453,12 +453,19 @@ def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: 
 
 def write_meta(path: Path, paths: dict, result: dict, extra: dict) -> Path:
     """The meta file of a set of tables, written last, with the hash of every output (``paths``): a
-    set is complete when they match. ``extra`` holds the provenance and the evaluation's settings."""
+    set is complete when they match. ``extra`` holds the provenance and the evaluation's settings;
+    ``sources_sha256`` the hashes of the evaluated policy files."""
     meta = {
         **extra,
         "outputs": paths,
         "sha256": {k: file_sha256(Path(v)) for k, v in paths.items()},
         "sources": {n: r["sources"] for n, r in result["methods"].items()},
+        # the evaluated policy files' hashes, aligned with "sources": the report checks them against
+        # the committed files (warpfall.study.report_sources)
+        "sources_sha256": {
+            n: [file_sha256(Path(f)) if Path(f).is_file() else None for f in r["sources"]]
+            for n, r in result["methods"].items()
+        },
         "faults": {n: {"count": len(f), "pose_episode": f} for n, f in result["faults"].items()},
     }
     return atomic_write_text(path, json.dumps(meta, indent=2) + "\n")

@@ -30,6 +30,7 @@ from warpfall.study.report_learning import (
 )
 from warpfall.study.report_robustness import robustness_section
 from warpfall.study.report_runs import fmt, scalars, tdm_ci, trained_iterations, wall_clock_s
+from warpfall.study.report_sources import replaced_policies_section
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
     "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
@@ -212,15 +213,19 @@ def plot_curves(runs: Path, out: Path) -> Path:
 
 def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
     """§IV-D's motivating experiment: ``res/motivating/j<N>/table_iv.json`` beside the paper's TΔM."""
-    rows = []
+    rows, replaced = [], []
     for joints, paper in PAPER_MOTIVATING.items():
         table = res / "motivating" / f"j{joints}" / "table_iv.json"
         if not table.is_file():
             continue
         r = json.loads(table.read_text())["rows"][f"single_j{joints}"]
         meta = json.loads(table.with_name("table_iv.meta.json").read_text())
-        run = runs / "motivating" / f"single_j{joints}"
-        its = trained_iterations(policies / "motivating" / f"single_j{joints}.pt")
+        committed = policies / "motivating" / f"single_j{joints}.pt"
+        evaluated = evaluated_file(res, meta, f"single_j{joints}")  # a run's checkpoint, where it is here
+        its = trained_iterations(evaluated or committed)
+        run = evaluated.parent if evaluated is not None else runs / "motivating" / f"single_j{joints}"
+        if its != trained_iterations(committed):
+            replaced.append(f"`{committed.name}` ({trained_iterations(committed)} iterations)")
         gpu = (
             json.loads((run / "config.json").read_text()).get("provenance", {}).get("device_name", "?")
             if (run / "config.json").is_file()
@@ -249,7 +254,24 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         "simulation) | Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
         "|---:|---|---:|---:|---|---:|---:|---|---|---|",
         *rows,
+        *(
+            [
+                "",
+                f"The committed `{policies.name}/motivating/` holds newer policies than these rows': "
+                f"{', '.join(replaced)}; evaluate them again to update the rows.",
+            ]
+            if replaced
+            else []
+        ),
     ]
+
+
+def evaluated_file(res: Path, meta: dict, method: str) -> Path | None:
+    """The one file an evaluation ran for ``method``, where this checkout has it (its ``sources``
+    are relative to the checkout's root, the parent of ``res``), else None."""
+    sources = meta.get("sources", {}).get(method, [])
+    path = res.parent / sources[0] if len(sources) == 1 else None
+    return path if path is not None and path.is_file() else None
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -276,6 +298,7 @@ def main(argv: list[str] | None = None) -> None:
         f"Evaluation: `{iv_meta['command']}` at commit `{iv_meta['commit']}` on "
         f"{iv_meta['device_name']}, {iv_meta['poses']} poses x {iv_meta['episodes']} episodes, "
         f"seed {iv_meta['seed']}.",
+        *replaced_policies_section(res, args.policies),
         "",
         "## Table IV: every method on the 625 poses",
         "",
