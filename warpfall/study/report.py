@@ -223,7 +223,9 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         committed = policies / "motivating" / f"single_j{joints}.pt"
         evaluated = evaluated_file(res, meta, f"single_j{joints}")  # a run's checkpoint, where it is here
         its = trained_iterations(evaluated or committed)
-        run = evaluated.parent if evaluated is not None else runs / "motivating" / f"single_j{joints}"
+        run = runs / "motivating" / f"single_j{joints}"
+        if evaluated is not None and (evaluated.parent / "config.json").is_file():
+            run = evaluated.parent  # the evaluated checkpoint's own run: its GPU time
         if its != trained_iterations(committed):
             replaced.append(f"`{committed.name}` ({trained_iterations(committed)} iterations)")
         gpu = (
