@@ -59,12 +59,14 @@ def test_sigint_writes_checkpoint_then_raises(tmp_path):
             os.kill(os.getpid(), signal.SIGINT)
         return {"Custom/iteration_squared": float(it * it)}
 
+    # the handler the process had (Python's default, or SIG_IGN in a shell's background job)
+    before = signal.getsignal(signal.SIGINT)
     runner = make_runner(tmp_path, extra_log=interrupt_at_1)
     with pytest.raises(KeyboardInterrupt):
         runner.learn(10)
     runner.close()
     assert find_latest_checkpoint(tmp_path) == tmp_path / "model_1.pt"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # learn() puts it back
     resumed = make_runner(tmp_path)
     resumed.resume()
     assert resumed.iteration == 2
