@@ -222,12 +222,13 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         meta = json.loads(table.with_name("table_iv.meta.json").read_text())
         committed = policies / "motivating" / f"single_j{joints}.pt"
         evaluated = evaluated_file(res, meta, f"single_j{joints}")  # a run's checkpoint, where it is here
-        its = trained_iterations(evaluated or committed)
+        committed_its = trained_iterations(committed)
+        its = trained_iterations(evaluated) if evaluated is not None else committed_its
         run = runs / "motivating" / f"single_j{joints}"
         if evaluated is not None and (evaluated.parent / "config.json").is_file():
             run = evaluated.parent  # the evaluated checkpoint's own run: its GPU time
-        if its != trained_iterations(committed):
-            replaced.append(f"`{committed.name}` ({trained_iterations(committed)} iterations)")
+        if its != committed_its:
+            replaced.append(f"`{committed.name}` ({committed_its} iterations)")
         gpu = (
             json.loads((run / "config.json").read_text()).get("provenance", {}).get("device_name", "?")
             if (run / "config.json").is_file()
