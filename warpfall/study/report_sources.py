@@ -20,6 +20,10 @@ TABLES = (
     ("Table III, large", "table_iii_large.meta.json"),
     ("Table III, medium", "table_iii_medium.meta.json"),
     ("Table III, small", "table_iii_small.meta.json"),
+    # §IV-D's rows ran a run's checkpoint so far, which has no committed twin (report.motivating_section
+    # compares its iterations instead); an evaluation of policies/motivating/ is compared here
+    ("§IV-D, one joint", "motivating/j1/table_iv.meta.json"),
+    ("§IV-D, four joints", "motivating/j4/table_iv.meta.json"),
     ("asymmetric poses", "table_asym.meta.json"),
     ("robustness", "robustness/robustness.json"),
 )
