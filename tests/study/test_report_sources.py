@@ -69,4 +69,15 @@ def test_section_lists_each_replaced_table_and_is_empty_otherwise(tmp_path):
     assert "## Tables of replaced policies" in lines
     row = "| Table IV | Multi | `policies/multi/cluster_0.pt` ... `cluster_2.pt` (3 files) |"
     assert lines[-1] == row
+    # §IV-D's tables, once evaluated from policies/motivating/, are checked the same way
+    (pol / "motivating").mkdir()
+    (pol / "motivating" / "single_j4.pt").write_bytes(b"retrained j4")
+    (res / "motivating" / "j4").mkdir(parents=True)
+    j4 = {
+        "sources": {"single_j4": ["runs/policies/motivating/single_j4.pt"]},
+        "sources_sha256": {"single_j4": [sha(b"j4")]},
+    }
+    (res / "motivating" / "j4" / "table_iv.meta.json").write_text(json.dumps(j4))
+    lines = replaced_policies_section(res, pol)
+    assert lines[-2:] == [row, "| §IV-D, four joints | single_j4 | `policies/motivating/single_j4.pt` |"]
     assert report_sources.short_list(["a.pt", "b.pt"]) == "`a.pt`, `b.pt`"
