@@ -188,6 +188,21 @@ def test_delta_heatmap_names_the_joints_and_marks_unevaluated_poses():
     assert not full.axes[0].patches and not full.legends  # every pose evaluated: nothing hatched
 
 
+def test_heatmap_title_gives_the_tables_figures():
+    """The title's TΔM and TS have the table's two decimals and count the poses below free fall:
+    622 successes of 625 are TS 99.52 %, never a rounded "100 %"."""
+    grid = pose_grid()
+    # hand-worked: TΔM = mean(0.2, -0.1, 0.0, 0.5) = +15 %, TS = 2 of 4 = 50 %
+    delta = np.array([0.2, -0.1, 0.0, 0.5])
+    fig = delta_heatmap_figure(grid, np.array([0, 7, 312, 624]), {"a": (delta, delta > 0)})
+    title = "a\nTΔM +15.00 %, TS 50.00 %\n2 of 4 poses below free fall, 4 of 625 evaluated"
+    assert fig.axes[0].get_title() == title
+    success = np.arange(625) >= 3
+    full = delta_heatmap_figure(grid, np.arange(625), {"b": (np.where(success, 0.5, -0.1), success)})
+    # TΔM = (622 x 0.5 − 3 x 0.1) / 625 = 310.7 / 625 = +49.712 %
+    assert full.axes[0].get_title() == "b\nTΔM +49.71 %, TS 99.52 %\n622 of 625 poses below free fall"
+
+
 def test_heatmap_is_replotted_from_its_per_pose_csv(tmp_path):
     """evaluate.py --replot-heatmap: the per-pose CSV carries everything the heatmap shows (the
     same PNG as the evaluation drew), and the meta's hash follows the new figure."""

@@ -320,6 +320,18 @@ def plot_delta_heatmaps(path: Path, grid: PoseGrid, result: dict) -> Path:
     return atomic_save_figure(delta_heatmap_figure(grid, result["pose_ids"], methods), path, dpi=110)
 
 
+def heatmap_summary(delta: np.ndarray, success: np.ndarray, num_poses: int) -> str:
+    """A panel's TΔM and TS as its table prints them, then the count of poses below free fall.
+
+    TS keeps two decimals: rounded to an integer, 622 of 625 successes would read "TS 100 %".
+    """
+    success = np.asarray(success, dtype=bool)
+    n = len(success)
+    text = f"TΔM {100 * np.mean(delta):+.2f} %, TS {100 * np.mean(success):.2f} %\n"
+    text += f"{int(success.sum())} of {n} poses below free fall"
+    return text + ("" if n == num_poses else f", {n} of {num_poses} evaluated")
+
+
 def delta_heatmap_figure(
     grid: PoseGrid, pose_ids: np.ndarray, methods: Mapping[str, tuple[np.ndarray, np.ndarray]]
 ) -> Figure:
@@ -362,11 +374,7 @@ def delta_heatmap_figure(
         right.set_yticks(range(n), [f"{v:.0f}" for v in deg[2]], fontsize=6.5)
         top.set_xlabel(f"joint 4, {names[3]} [deg]: column within a block", fontsize=8)
         right.set_ylabel(f"joint 3, {names[2]} [deg]: row within a block", fontsize=8)
-        ax.set_title(
-            f"{name}\nTΔM {100 * delta.mean():+.1f} %, TS {100 * np.mean(success):.0f} % "
-            f"({len(pose_ids)} of {grid.num_poses} poses)",
-            fontsize=9,
-        )
+        ax.set_title(f"{name}\n{heatmap_summary(delta, success, grid.num_poses)}", fontsize=9)
     fig.colorbar(
         im, ax=list(axes), shrink=0.8, extend="both", label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]"
     )
