@@ -404,6 +404,34 @@ def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
     assert "its train.py command: python train.py --resume runs/single_cluster_info --iterations 5200" in text
 
 
+def test_status_gives_the_training_mcf_trend_of_stored_runs_hand_worked(clusters, tmp_path):
+    """A stored run's two leases of events (as ``save`` compresses them): Mcf 2000 - 10 i over
+    iterations 0..49, then 1000 + 4 (i - 50) over 50..99. The last 50 are the second lease's, a
+    line of slope +4 N / iteration without residual: mean 1000 + 4 x 24.5 = 1098 N, interval
+    [+4, +4], rising. A stored run without events gets no line."""
+    import lzma
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    store, policies = tmp_path / "checkpoints", tmp_path / "policies"
+    for name in BASELINES:
+        store_run(store, name, 99, 5200, 0.8, together=3, cap=1200)
+    for lease, (steps, mcf) in enumerate(
+        [(range(50), lambda i: 2000 - 10 * i), (range(50, 100), lambda i: 1000 + 4 * (i - 50))]
+    ):
+        logdir = tmp_path / f"lease{lease}"
+        with SummaryWriter(str(logdir)) as w:
+            for i in steps:
+                w.add_scalar("Episode/mcf", mcf(i), i)
+        (event,) = logdir.glob("events.out.tfevents.*")
+        (store / "single" / f"events.out.tfevents.{lease}.xz").write_bytes(lzma.compress(event.read_bytes()))
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2}]))
+    text = format_status(study_plan(1.0, clusters), store, policies, bench, 1.0, "abc1234")
+    assert "- single: 1.098 kN over 50..99, +4.00 [+4.00, +4.00] N / iteration (rising)\n" in text
+    assert "- curriculum:" not in text and "- single_cluster_info:" not in text
+
+
 def test_status_cli_is_fast_and_needs_no_warp_or_torch(clusters, tmp_path):
     code = (
         "import sys; from warpfall.study.budget.__main__ import main; "

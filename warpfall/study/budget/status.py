@@ -1,18 +1,22 @@
 """Where the study stands: per run done / iterations reached / not started, what the next device call
 trains, and the GPU time left, from the store, the committed policies and the measured rates.
 
-Reads JSON and the pickled header of the policy files only (no torch, no Warp), so that it answers
-in a fraction of a second on any machine.
+Reads JSON, the pickled header of the policy files and the stored runs' TensorBoard events (no
+torch, no Warp), so that it answers in a second or two on any machine.
 """
 
 from __future__ import annotations
 
 import json
+import lzma
 import pickle
+import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from warpfall.study.budget.plan import (
     BASELINES,
@@ -29,6 +33,7 @@ from warpfall.study.budget.plan import (
     units,
 )
 from warpfall.study.budget.store import PACKED_SUFFIX, checkpoint_iterations, read_progress
+from warpfall.study.convergence import MCF_TAG, Trend, trend
 
 CONCURRENT_SPEEDUP = 1.47  # 12 members in one simulation against one by one, H100 (docs/SPEED.md)
 BENCH_WORLDS = 4096
@@ -246,6 +251,15 @@ def format_status(
             notes.append(f"- {name}: {note}")
     if notes:
         lines += ["Notes:", *notes, ""]
+    stored = [s.run.name for s in statuses.values() if s.state == "stored"]
+    trends = [(name, stored_mcf_trend(store / name)) for name in stored]
+    if any(t is not None for _, t in trends):
+        lines += [
+            "Training Mcf of the stored runs, last 50 logged iterations (slope with its 95 % interval, "
+            "warpfall/study/convergence.py):",
+            *(f"- {name}: {describe_trend(t)}" for name, t in trends if t is not None),
+            "",
+        ]
     size = sum(p.stat().st_size for p in store.glob("**/*") if p.is_file()) if store.is_dir() else 0
     lines.append(
         f"store: {size / 1e6:.1f} MB in {store}/ (a device call carries 64 MiB of working tree in all)"
@@ -279,6 +293,31 @@ def format_status(
         "the starts of the processes not counted)",
     ]
     return "\n".join(lines) + "\n"
+
+
+def stored_mcf_trend(folder: Path) -> Trend | None:
+    """The last-50-iteration trend of a stored run's training Mcf, read from its xz-compressed
+    events (every lease's file: a resumed run's steps go on where its checkpoint was); None
+    without events or with fewer than 3 logged iterations."""
+    from warpfall.study.report_runs import scalars
+
+    files = sorted(folder.glob("events.out.tfevents.*.xz"))
+    if not files:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        for f in files:
+            (Path(tmp) / f.name[: -len(".xz")]).write_bytes(lzma.decompress(f.read_bytes()))
+        x, y = scalars(Path(tmp), MCF_TAG)
+    order = np.argsort(x, kind="stable")
+    return trend(x[order], y[order])
+
+
+def describe_trend(t: Trend) -> str:
+    """``0.414 kN over 751..800, -0.12 [-0.35, +0.11] N / iteration (flat)``."""
+    return (
+        f"{t.mean / 1e3:.3f} kN over {t.first}..{t.last}, {t.slope:+.2f} [{t.low:+.2f}, {t.high:+.2f}] "
+        f"N / iteration ({t.verdict})"
+    )
 
 
 def _hm(seconds: float) -> str:
