@@ -2,7 +2,7 @@
 trains, and the GPU time left, from the store, the committed policies and the measured rates.
 
 Reads JSON, the pickled header of the policy files and the stored runs' TensorBoard events (no
-torch, no Warp), so that it answers in a second or two on any machine.
+torch, no Warp), so that it answers in a few seconds on any machine.
 """
 
 from __future__ import annotations
