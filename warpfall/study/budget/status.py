@@ -8,7 +8,6 @@ torch, no Warp), so that it answers in a few seconds on any machine.
 from __future__ import annotations
 
 import json
-import lzma
 import pickle
 import tempfile
 import zipfile
@@ -32,7 +31,7 @@ from warpfall.study.budget.plan import (
     train_command,
     units,
 )
-from warpfall.study.budget.store import PACKED_SUFFIX, checkpoint_iterations, read_progress
+from warpfall.study.budget.store import PACKED_SUFFIX, checkpoint_iterations, decompress_events, read_progress
 from warpfall.study.convergence import MCF_TAG, Trend, trend
 
 CONCURRENT_SPEEDUP = 1.47  # 12 members in one simulation against one by one, H100 (docs/SPEED.md)
@@ -301,12 +300,9 @@ def stored_mcf_trend(folder: Path) -> Trend | None:
     without events or with fewer than 3 logged iterations."""
     from warpfall.study.report_runs import scalars
 
-    files = sorted(folder.glob("events.out.tfevents.*.xz"))
-    if not files:
-        return None
     with tempfile.TemporaryDirectory() as tmp:
-        for f in files:
-            (Path(tmp) / f.name[: -len(".xz")]).write_bytes(lzma.decompress(f.read_bytes()))
+        if not decompress_events(folder, Path(tmp)):
+            return None
         x, y = scalars(Path(tmp), MCF_TAG)
     order = np.argsort(x, kind="stable")
     return trend(x[order], y[order])

@@ -104,6 +104,15 @@ def read_finished(path: Path) -> dict[str, dict[str, Any]]:
 # ---------------------------------------------------------------------------- restore (device)
 
 
+def decompress_events(folder: Path, target: Path) -> bool:
+    """Write a stored run's ``events.out.tfevents.*.xz`` (every lease's file) decompressed into
+    ``target``; False when it has none."""
+    files = sorted(Path(folder).glob("events.out.tfevents.*.xz"))
+    for ev in files:
+        atomic_write_bytes(Path(target) / ev.name[: -len(".xz")], lzma.decompress(ev.read_bytes()))
+    return bool(files)
+
+
 def restore(store: Path, runs: Path) -> list[str]:
     """Copy every stored run into ``runs/<name>/`` (its checkpoint unpacked, its events decompressed);
     a run that ``runs/`` holds at a later or the same checkpoint (a warm machine) is kept. Returns
@@ -129,8 +138,7 @@ def restore(store: Path, runs: Path) -> list[str]:
         for f in RUN_FILES:
             if (folder / f).is_file():
                 shutil.copy2(folder / f, target / f)
-        for ev in sorted(folder.glob("events.out.tfevents.*.xz")):
-            atomic_write_bytes(target / ev.name[: -len(".xz")], lzma.decompress(ev.read_bytes()))
+        decompress_events(folder, target)
         packed = folder / f"model_{its[0]}.pt{PACKED_SUFFIX}"
         atomic_write_bytes(target / f"model_{its[0]}.pt", unpack_bytes(packed.read_bytes(), str(packed)))
         lines.append(f"{name}: restored at iteration {its[0]}")
