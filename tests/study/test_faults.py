@@ -132,13 +132,27 @@ def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path
     assert len(record["resumes"]) == 1
 
 
+def _wait_for_output(proc, text, timeout=240):
+    """Read ``proc``'s output until ``text`` appears (a progress bar ends its lines with \\r, so
+    it is read a character at a time); returns what was read."""
+    t0, seen = time.time(), ""
+    while text not in seen:
+        c = proc.stdout.read(1)
+        assert c, f"the process ended before printing {text!r}: {seen}"
+        assert time.time() - t0 < timeout, f"{text!r} never printed: {seen}"
+        seen += c
+    return seen
+
+
 def test_sigint_writes_a_checkpoint_first(tmp_path):
     run = tmp_path / "run"
     proc = _train(run, save_interval=1000)
-    _wait_for(run / "config.json", proc)
-    time.sleep(8.0)  # inside the training loop
+    # the progress bar opens after the loop's SIGINT handler is installed (ppo.loop.learn): no
+    # guess of how long the start takes on a loaded machine
+    seen = _wait_for_output(proc, "PPO:")
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=240)
+    out = seen + out
     assert proc.returncode != 0
     assert "interrupted: saved" in out, out
     assert list(run.glob("model_*.pt"))
