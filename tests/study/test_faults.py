@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -134,14 +135,24 @@ def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path
 
 def _wait_for_output(proc, text, timeout=240):
     """Read ``proc``'s output until ``text`` appears (a progress bar ends its lines with \\r, so
-    it is read a character at a time); returns what was read."""
-    t0, seen = time.time(), ""
-    while text not in seen:
-        c = proc.stdout.read(1)
-        assert c, f"the process ended before printing {text!r}: {seen}"
-        assert time.time() - t0 < timeout, f"{text!r} never printed: {seen}"
-        seen += c
-    return seen
+    it is read a character at a time); returns what was read. The reading runs in a thread so
+    that ``timeout`` holds while the process prints nothing, too."""
+    seen, done = [], threading.Event()
+
+    def read():
+        while c := proc.stdout.read(1):
+            seen.append(c)
+            if "".join(seen[-len(text) :]) == text:
+                break
+        done.set()  # found, or the output ended
+
+    threading.Thread(target=read, daemon=True).start()
+    if not done.wait(timeout):
+        proc.kill()
+        raise AssertionError(f"{text!r} never printed in {timeout} s: {''.join(seen)}")
+    out = "".join(seen)
+    assert text in out, f"the process ended before printing {text!r}: {out}"
+    return out
 
 
 def test_sigint_writes_a_checkpoint_first(tmp_path):
