@@ -118,3 +118,86 @@ def test_main_names_bad_options(tmp_path, capsys):
     assert "--part-mb 0.0" in capsys.readouterr().err
     assert kc.main(["unpack", str(tmp_path / "none"), "--cache", str(tmp_path / "c")]) == 2
     assert "holds no kcache.tgz.part" in capsys.readouterr().err
+
+
+BUILD_SCRIPT = textwrap.dedent(
+    """
+    import json, sys
+    from typing import Any
+    import warp as wp
+
+    @wp.kernel
+    def scale_kernel_cache_build_test(a: wp.array(dtype=float), s: float):
+        i = wp.tid()
+        a[i] = a[i] * s
+
+    @wp.kernel
+    def double_kernel_cache_build_test(a: wp.array(dtype=Any)):  # generic: an overload per type
+        i = wp.tid()
+        a[i] = a[i] + a[i]
+
+    a = wp.ones(8, dtype=float, device="cpu")
+    wp.launch(scale_kernel_cache_build_test, dim=8, inputs=[a, 2.0], device="cpu")
+    wp.launch(double_kernel_cache_build_test, dim=8, inputs=[a], device="cpu")
+    wp.launch_tiled(scale_kernel_cache_build_test, dim=[1], inputs=[a, 2.0], block_dim=64, device="cpu")
+    module = scale_kernel_cache_build_test.module
+    ids = [module.get_module_identifier(block_dim=b) for b in (256, 64)]  # as a CUDA launch loads it
+    json.dump({"ids": ids, "sum": float(a.numpy().sum())}, open(sys.argv[1], "w"))
+    """
+)
+
+
+def test_build_compiles_each_launched_module_as_a_cuda_launch_loads_it(tmp_path):
+    """`build` runs a script on the CPU and packs, for each launched module, the CUBIN and PTX for
+    sm_90 and the .meta under the names a CUDA device looks up: the default block size (256) for a
+    plain launch, the given one for a tiled launch, each state of a module that grows."""
+    script, info = tmp_path / "launches.py", tmp_path / "ids.json"
+    script.write_text(BUILD_SCRIPT)
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(paths.ROOT / "scripts" / "kernel_cache.py"),
+            "build",
+            str(tmp_path / "kc"),
+            "--run",
+            f"{script} {info}",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(paths.ROOT)},
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    ran = __import__("json").loads(info.read_text())
+    assert ran["sum"] == 7 * 4.0 + 8.0  # the script ran as usual (the tiled launch: one CPU thread)
+    # three: the module as first launched, again once the generic kernel's overload joined it (its
+    # hash changes, so a CUDA run loads it anew), and the tiled launch's block size
+    assert "3 module variants compiled for sm_90, 0 left to the device" in out.stdout
+    n = kc.unpack(tmp_path / "kc", tmp_path / "cache")
+    for module_id in ran["ids"]:
+        for name in (f"{module_id}.sm90.cubin", f"{module_id}.sm90.ptx", f"{module_id}.meta"):
+            assert (tmp_path / "cache" / module_id / name).stat().st_size > 0, name
+    assert n == 9
+    assert (
+        "double_kernel_cache_build_test"
+        in (tmp_path / "cache" / ran["ids"][0] / f"{ran['ids'][0]}.meta").read_text()
+    )
+
+
+def test_build_refuses_a_missing_script_before_running_anything(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(paths.ROOT / "scripts" / "kernel_cache.py"),
+            "build",
+            str(tmp_path / "kc"),
+            "--run",
+            "no_such_script.py --x",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(paths.ROOT)},
+    )
+    assert out.returncode == 2 and "no script 'no_such_script.py'" in out.stderr
+    assert not (tmp_path / "kc").exists()
