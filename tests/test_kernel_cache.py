@@ -5,6 +5,7 @@ same binary + ``.meta`` pair, with ``.o`` for the binary)."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import subprocess
 import sys
@@ -147,28 +148,27 @@ BUILD_SCRIPT = textwrap.dedent(
 )
 
 
+def run_build(tmp_path: Path, run: str) -> subprocess.CompletedProcess:
+    """`kernel_cache.py build <tmp_path>/kc --run RUN`, from ``tmp_path``."""
+    script = str(paths.ROOT / "scripts" / "kernel_cache.py")
+    return subprocess.run(
+        [sys.executable, script, "build", str(tmp_path / "kc"), "--run", run],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(paths.ROOT)},
+    )
+
+
 def test_build_compiles_each_launched_module_as_a_cuda_launch_loads_it(tmp_path):
     """`build` runs a script on the CPU and packs, for each launched module, the CUBIN and PTX for
     sm_90 and the .meta under the names a CUDA device looks up: the default block size (256) for a
     plain launch, the given one for a tiled launch, each state of a module that grows."""
     script, info = tmp_path / "launches.py", tmp_path / "ids.json"
     script.write_text(BUILD_SCRIPT)
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(paths.ROOT / "scripts" / "kernel_cache.py"),
-            "build",
-            str(tmp_path / "kc"),
-            "--run",
-            f"{script} {info}",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        env={**os.environ, "PYTHONPATH": str(paths.ROOT)},
-    )
+    out = run_build(tmp_path, f"{script} {info}")
     assert out.returncode == 0, out.stdout + out.stderr
-    ran = __import__("json").loads(info.read_text())
+    ran = json.loads(info.read_text())
     assert ran["sum"] == 7 * 4.0 + 8.0  # the script ran as usual (the tiled launch: one CPU thread)
     # three: the module as first launched, again once the generic kernel's overload joined it (its
     # hash changes, so a CUDA run loads it anew), and the tiled launch's block size
@@ -185,19 +185,6 @@ def test_build_compiles_each_launched_module_as_a_cuda_launch_loads_it(tmp_path)
 
 
 def test_build_refuses_a_missing_script_before_running_anything(tmp_path):
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(paths.ROOT / "scripts" / "kernel_cache.py"),
-            "build",
-            str(tmp_path / "kc"),
-            "--run",
-            "no_such_script.py --x",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        env={**os.environ, "PYTHONPATH": str(paths.ROOT)},
-    )
+    out = run_build(tmp_path, "no_such_script.py --x")
     assert out.returncode == 2 and "no script 'no_such_script.py'" in out.stderr
     assert not (tmp_path / "kc").exists()
