@@ -660,3 +660,19 @@ def test_the_motivating_unit_goes_through_the_store_to_another_machine(tmp_path,
     for name in MOTIVATING:
         assert Path("runs", name, "model_1.pt").is_file()
         assert json.loads(Path("runs", name, "config.json").read_text())["train_args"]["motivating"] is False
+
+
+def test_status_says_whether_a_kernel_cache_is_there_to_carry(clusters, tmp_path):
+    """The next-call section names the carried kernel cache: its parts and size, or how to build it."""
+    store, policies, bench = tmp_path / "checkpoints", tmp_path / "policies", tmp_path / "bench.json"
+    bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2}]))
+    plan, kcache = study_plan(1.0, clusters), tmp_path / ".kcache"
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234", kcache)
+    assert f"kernel cache: none in {kcache}/; build it here" in text
+    assert f"python scripts/kernel_cache.py build {kcache}" in text
+    kcache.mkdir()
+    (kcache / "kcache.tgz.part0").write_bytes(b"x" * 2**20)
+    (kcache / "kcache.tgz.part1").write_bytes(b"x" * 2**19)
+    text = format_status(plan, store, policies, bench, 1.0, "abc1234", kcache)
+    assert f"kernel cache: 2 part(s), 1.5 MiB in {kcache}/: carry it in the call" in text
+    assert "kernel cache" not in format_status(plan, store, policies, bench, 1.0, "abc1234")

@@ -41,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policies", type=Path, default=Path("policies"))
     p.add_argument("--bench", type=Path, default=Path("results/bench.json"))
     p.add_argument("--commit", default="COMMIT", help="the commit to name in the next call's command")
+    p.add_argument("--kcache", type=Path, default=Path(".kcache"), help="the kernel cache to carry")
     p = sub.add_parser("restore", help="the store's runs into runs/ (device, start of a call)")
     p.add_argument("--store", type=Path, default=Path(STORE))
     p.add_argument("--runs", type=Path, default=Path("runs"))
@@ -77,7 +78,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "status":
             from warpfall.study.budget.status import format_status
 
-            print(format_status(plan, args.store, args.policies, args.bench, fraction, args.commit), end="")
+            text = format_status(
+                plan, args.store, args.policies, args.bench, fraction, args.commit, args.kcache
+            )
+            print(text, end="")
         elif args.command == "commands":
             progress = device_progress(plan, args.runs)
             for unit, runs in units(plan):

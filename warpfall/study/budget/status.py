@@ -197,9 +197,16 @@ def unit_estimate(statuses: list[RunStatus], bench: BenchRates) -> tuple[int, fl
 
 
 def format_status(
-    plan: list[PlannedRun], store: Path, policies: Path, bench_json: Path, fraction: float, commit: str
+    plan: list[PlannedRun],
+    store: Path,
+    policies: Path,
+    bench_json: Path,
+    fraction: float,
+    commit: str,
+    kcache: Path | None = None,
 ) -> str:
-    """The status report: a table per run, then the next call and the GPU time left."""
+    """The status report: a table per run, then the next call and the GPU time left; with
+    ``kcache`` (the carried kernel-cache folder), whether it holds a cache to carry."""
     statuses = {r.name: run_status(r, store, policies) for r in plan}
     bench = bench_rates(bench_json)
     progress = {name: s.progress for name, s in statuses.items()}
@@ -279,6 +286,7 @@ def format_status(
         "next call (trains in this order until DEADLINE, then saves the store to $OUT):",
         f"  S=$(date +%s); DEADLINE=$((S + {CALL_TRAINING_S})) FRACTION={fraction:g} "
         f"bash scripts/gpu_train.sh {commit} study",
+        *([kernel_cache_line(kcache)] if kcache is not None else []),
         f"GPU time left: {_hm(total_s)} ({total_s / CALL_TRAINING_S:.1f} calls of {CALL_TRAINING_S} s "
         "of training; "
         f"rates: measured on the device where stored, else {bench_json}'s {bench.one_s:.3f} s per "
@@ -292,6 +300,18 @@ def format_status(
         "the starts of the processes not counted)",
     ]
     return "\n".join(lines) + "\n"
+
+
+def kernel_cache_line(folder: Path) -> str:
+    """Whether ``folder`` holds kernel-cache parts for the study call to carry (docs/BUDGET.md)."""
+    parts = sorted(folder.glob("kcache.tgz.part*")) if folder.is_dir() else []
+    if not parts:
+        return (
+            f"  kernel cache: none in {folder}/; build it here while the device is asked for "
+            f"(`python scripts/kernel_cache.py build {folder}`, ~10 min), or the call compiles ~200 s"
+        )
+    size = sum(p.stat().st_size for p in parts) / 2**20
+    return f"  kernel cache: {len(parts)} part(s), {size:.1f} MiB in {folder}/: carry it in the call"
 
 
 def stored_mcf_trend(folder: Path) -> Trend | None:
