@@ -13,6 +13,7 @@ kept and the stashed copy, ``HEAD``'s, dropped. ``size`` prints what a call woul
 
     python scripts/device_tree.py slim boot        # boot calls: a bundle part fills the call
     python scripts/device_tree.py slim study       # study calls: the store, not the policies
+    python scripts/device_tree.py slim study-evaluate   # the store and the policies (EVALUATE=<E>)
     python scripts/device_tree.py size .devpkg/p2 .kcache   # exit 1 over 64 MiB
     python scripts/device_tree.py restore
 """
@@ -33,6 +34,7 @@ KEEP = {
     "boot": ("results/clusters.json",),
     "study": ("results/clusters.json", "checkpoints"),
     "evaluate": ("results/clusters.json", "policies"),
+    "study-evaluate": ("results/clusters.json", "checkpoints", "policies"),  # EVALUATE=<E> study
 }
 
 

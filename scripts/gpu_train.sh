@@ -60,7 +60,10 @@
 #                  TRAIN_FLAGS= for none), then
 #                  writes $OUT/study.json, $OUT/store_<i>.tar (the latest checkpoint of each
 #                  unfinished run) and $OUT/done.tgz (finished runs): `python -m
-#                  warpfall.study.budget unpack DIR` here
+#                  warpfall.study.budget unpack DIR` here; EVALUATE=<E> then runs `evaluate E`
+#                  in the same call once every run is done, if EVAL_NEEDS (240) s are left before
+#                  DEADLINE, on the carried policies/ (`device_tree.py slim study-evaluate`) with
+#                  the ones this machine trained over them
 #   restore, save: the first and last steps of `study` alone (save: to $OUT)
 #   status       : `[FRACTION=<s>] bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU):
 #                  per run done / iterations reached / next, the next call's command, GPU time left
@@ -100,6 +103,21 @@ evaluate_iv_d() {
   local poses=(); [ "$1" = 1 ] && poses=(--poses $(scenario1_poses))
   python evaluate.py --all-poses --method "single_j$1=$2" "${poses[@]}" --episodes "$3" \
     --out "runs/results/motivating/j$1" --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
+}
+# Tables IV and III and §IV-D of the policy folder DIR, E episodes per pose, into runs/results and
+# $OUT/results.tgz (the `evaluate` stage). Usage: evaluate_all E DIR
+evaluate_all() {
+  local e=$1 d=$2
+  mkdir -p runs/results
+  python evaluate.py --all-poses --episodes "$e" --policies "$d" --out runs/results --no-progress 2>&1 | quiet | tail -12
+  stamp "table iv"
+  python evaluate.py --cluster-groups --episodes "$e" --policies "$d" --out runs/results --no-progress 2>&1 | quiet | tail -8
+  stamp "table iii"
+  if [ -f "$d/motivating/single_j1.pt" ] && [ -f "$d/motivating/single_j4.pt" ]; then  # §IV-D, as `motivating`
+    for j in 1 4; do evaluate_iv_d $j "$d/motivating/single_j$j.pt" "$e"; done
+    stamp "section iv-d"
+  fi
+  tar czf "$OUT/results.tgz" runs/results
 }
 # the iteration of a run directory's latest model_<it>.pt (empty when it has none)
 latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
@@ -281,17 +299,7 @@ pack)
   ls -la "$OUT"
   ;;
 evaluate)
-  E=${EVAL_POLICIES:-policies}  # the committed policies: the study's, once unpacked here
-  mkdir -p runs/results
-  python evaluate.py --all-poses --episodes "$n" --policies $E --out runs/results --no-progress 2>&1 | quiet | tail -12
-  stamp "table iv"
-  python evaluate.py --cluster-groups --episodes "$n" --policies $E --out runs/results --no-progress 2>&1 | quiet | tail -8
-  stamp "table iii"
-  if [ -f $E/motivating/single_j1.pt ] && [ -f $E/motivating/single_j4.pt ]; then  # §IV-D, as `motivating`
-    for j in 1 4; do evaluate_iv_d $j $E/motivating/single_j$j.pt "$n"; done
-    stamp "section iv-d"
-  fi
-  tar czf "$OUT/results.tgz" runs/results
+  evaluate_all "$n" "${EVAL_POLICIES:-policies}"  # the committed policies: the study's, once unpacked here
   ;;
 restore)
   python -m warpfall.study.budget restore
@@ -313,6 +321,22 @@ study)
   done < runs/study_units.txt
   python -m warpfall.study.budget save --fraction "$f" --out "$OUT"
   stamp "saved"
+  # EVALUATE=<E>: once every run is done, the evaluation in the same call when it still fits before
+  # DEADLINE; the committed policies/ (carried: `slim study-evaluate`) with this machine's new ones
+  if [ "${EVALUATE:-0}" -gt 0 ]; then
+    python -m warpfall.study.budget commands --fraction "$f" > runs/study_units_left.txt || exit 1
+    if [ -s runs/study_units_left.txt ]; then
+      echo "evaluate: the study is not done yet ($(cut -d' ' -f1 runs/study_units_left.txt | tr '\n' ' '))"
+    elif [ ! -d policies/multi ]; then
+      echo "evaluate: no committed policies/ in the tree: slim study-evaluate, not study"
+    elif [ "$(left)" -lt "${EVAL_NEEDS:-240}" ]; then
+      echo "evaluate: $(left) s left before DEADLINE, under EVAL_NEEDS=${EVAL_NEEDS:-240}: the next call"
+    else
+      rm -rf runs/eval_policies && mkdir -p runs/eval_policies
+      cp -r policies/. runs/eval_policies/ && cp -r $P/. runs/eval_policies/  # this machine's win
+      evaluate_all "$EVALUATE" runs/eval_policies
+    fi
+  fi
   ls -la "$OUT"
   ;;
 esac

@@ -76,6 +76,13 @@ def test_slim_boot_leaves_checkpoints_too(repo: Path) -> None:
     assert "checkpoints/single/model_10.pt.bsz" in moved and "results/clusters.json" not in moved
 
 
+def test_slim_study_evaluate_keeps_the_store_and_the_policies(repo: Path) -> None:
+    """The study call that evaluates once the study is done (``EVALUATE=<E>``) reads both."""
+    moved = dt.slim(repo, "study-evaluate")
+    assert sorted(moved) == ["results/table_iv.csv", "results/videos/fall.mp4"]
+    assert (repo / "policies/multi/cluster_0.pt").is_file() and (repo / "checkpoints/single").is_dir()
+
+
 def test_restore_keeps_a_file_written_meanwhile(repo: Path) -> None:
     dt.slim(repo, "study")
     (repo / "policies/multi").mkdir(parents=True)

@@ -362,6 +362,7 @@ def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
     assert "GPU time left: 3 h 43 min (24.8 calls" in text
     assert "the three baselines together 3 x 1.200 s (it has no baselines_iteration_s) per iteration" in text
     assert "Notes:" not in text
+    assert "the last unit" not in text  # members and t3_small first: no evaluation yet
 
     for name in MEMBERS:
         fake_policy(policies / f"{name}.pt", 300)
@@ -375,6 +376,8 @@ def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
         "--clustering results/clusters.json\n" in text
     )
     assert "GPU time left: 2 h 48 min (18.7 calls" in text
+    assert "the last unit: after the boot, `python scripts/device_tree.py slim study-evaluate`" in text
+    assert "EVALUATE=20 before `bash`" in text
 
     shutil.rmtree(store)  # none stored: the bench's rate of the three together, else 3 x one run's
     bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2, "baselines_iteration_s": 2.5}]))

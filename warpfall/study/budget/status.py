@@ -287,6 +287,15 @@ def format_status(
         f"  S=$(date +%s); DEADLINE=$((S + {CALL_TRAINING_S})) FRACTION={fraction:g} "
         f"bash scripts/gpu_train.sh {commit} study",
         *([kernel_cache_line(kcache)] if kcache is not None else []),
+        *(
+            [
+                "  the last unit: after the boot, `python scripts/device_tree.py slim study-evaluate` and "
+                "EVALUATE=20 before `bash`, and the call that ends the study evaluates it as well "
+                "(`evaluate 20`) if 240 s are left before DEADLINE"
+            ]
+            if len(todo) == 1
+            else []
+        ),
         f"GPU time left: {_hm(total_s)} ({total_s / CALL_TRAINING_S:.1f} calls of {CALL_TRAINING_S} s "
         "of training; "
         f"rates: measured on the device where stored, else {bench_json}'s {bench.one_s:.3f} s per "
