@@ -332,9 +332,10 @@ study)
     elif [ "$(left)" -lt "${EVAL_NEEDS:-240}" ]; then
       echo "evaluate: $(left) s left before DEADLINE, under EVAL_NEEDS=${EVAL_NEEDS:-240}: the next call"
     else
-      rm -rf runs/eval_policies && mkdir -p runs/eval_policies
-      cp -r policies/. runs/eval_policies/ && cp -r $P/. runs/eval_policies/  # this machine's win
-      evaluate_all "$EVALUATE" runs/eval_policies
+      # a folder named policies: the report maps each evaluated file to policies/<the rest>
+      rm -rf runs/merged/policies && mkdir -p runs/merged/policies
+      cp -r policies/. runs/merged/policies/ && cp -r $P/. runs/merged/policies/  # this machine's win
+      evaluate_all "$EVALUATE" runs/merged/policies
     fi
   fi
   ls -la "$OUT"

@@ -18,6 +18,7 @@ import pytest
 from test_budget import BASELINES, MEMBERS, MOTIVATING, clusters_json
 
 from warpfall import paths
+from warpfall.study.report_sources import committed_path
 
 # A stand-in for `python`: `python evaluate.py ...` logs its arguments and writes a marker in
 # --out; anything else goes to this interpreter.
@@ -93,19 +94,21 @@ def study(root: Path, seconds_to_deadline: int) -> tuple[str, Path, list[str]]:
 def test_the_call_that_ends_the_study_evaluates_the_merged_policies(tree: Path) -> None:
     text, out, calls = study(tree, 540)
     assert (out / "study.json").is_file() and (out / "results.tgz").is_file()
-    merged = tree / "runs" / "eval_policies"
+    merged = tree / "runs" / "merged" / "policies"
     assert (merged / "single.pt").read_text() == "new"  # this machine's policy wins
     assert (merged / "multi" / "cluster_0.pt").read_text() == "old"
     assert (merged / "single_cluster_info.pt").read_text() == "old"
-    rest = "--episodes 20 --policies runs/eval_policies --out runs/results --no-progress"
+    rest = "--episodes 20 --policies runs/merged/policies --out runs/results --no-progress"
     assert calls[:2] == [f"--all-poses {rest}", f"--cluster-groups {rest}"]
     j1, j4 = calls[2:]  # §IV-D: j1 on scenario 1's 5 poses, j4 on all 625
-    assert "single_j1=runs/eval_policies/motivating/single_j1.pt" in j1 and "--poses" in j1
-    assert "single_j4=runs/eval_policies/motivating/single_j4.pt" in j4 and "--poses" not in j4
+    assert "single_j1=runs/merged/policies/motivating/single_j1.pt" in j1 and "--poses" in j1
+    assert "single_j4=runs/merged/policies/motivating/single_j4.pt" in j4 and "--poses" not in j4
     assert "--episodes 20 --out runs/results/motivating/j4" in j4
     with tarfile.open(out / "results.tgz") as tar:
         assert {"runs/results/marker", "runs/results/motivating/j4/marker"} <= set(tar.getnames())
     assert "[section iv-d:" in text
+    # the report finds the committed twin of each evaluated file (its `policies` folder's part)
+    assert committed_path("runs/merged/policies/single.pt", Path("policies")) == Path("policies/single.pt")
 
 
 def test_no_evaluation_while_runs_are_left_or_time_is_short(tree: Path) -> None:
