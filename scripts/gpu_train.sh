@@ -326,7 +326,7 @@ study)
   if [ "${EVALUATE:-0}" -gt 0 ]; then
     python -m warpfall.study.budget commands --fraction "$f" > runs/study_units_left.txt || exit 1
     if [ -s runs/study_units_left.txt ]; then
-      echo "evaluate: the study is not done yet ($(cut -d' ' -f1 runs/study_units_left.txt | tr '\n' ' '))"
+      echo "evaluate: the study is not done yet ($(cut -d' ' -f1 runs/study_units_left.txt | paste -sd' '))"
     elif [ ! -d policies/multi ]; then
       echo "evaluate: no committed policies/ in the tree: slim study-evaluate, not study"
     elif [ "$(left)" -lt "${EVAL_NEEDS:-240}" ]; then

@@ -124,7 +124,7 @@ def test_no_evaluation_while_runs_are_left_or_time_is_short(tree: Path) -> None:
     shutil.rmtree(tree / "runs")
     text, out, calls = study(tree, 60)
     assert "deadline: baselines and the rest wait for the next call" in text
-    assert "evaluate: the study is not done yet (baselines )" in text
+    assert "evaluate: the study is not done yet (baselines)" in text
     assert calls == [] and not (out / "results.tgz").exists()
 
 
