@@ -46,13 +46,7 @@ def tree(tmp_path: Path) -> Path:
     (root / "checkpoints").mkdir()
     finished = {name: {"iterations": n, "fraction": 0.25} for name, n in its.items()}
     (root / "checkpoints" / "finished.json").write_text(json.dumps(finished))
-    for name in [
-        "multi/cluster_0",
-        "single",
-        "single_cluster_info",
-        "motivating/single_j1",
-        "motivating/single_j4",
-    ]:
+    for name in ["multi/cluster_0", "single", "single_cluster_info", *MOTIVATING]:
         (root / "policies" / f"{name}.pt").parent.mkdir(parents=True, exist_ok=True)
         (root / "policies" / f"{name}.pt").write_text("old")
     (root / "runs" / "policies").mkdir(parents=True)
