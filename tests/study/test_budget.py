@@ -679,3 +679,27 @@ def test_status_says_whether_a_kernel_cache_is_there_to_carry(clusters, tmp_path
     text = format_status(plan, store, policies, bench, 1.0, "abc1234", kcache)
     assert f"kernel cache: 2 part(s), 1.5 MiB in {kcache}/: carry it in the call" in text
     assert "kernel cache" not in format_status(plan, store, policies, bench, 1.0, "abc1234")
+
+
+def test_status_once_every_run_is_done_gives_the_evaluation_call(clusters, tmp_path):
+    """Every run's policy at its full budget and no store: no next training call, but the
+    evaluation's: the tree to slim, the call with the commit, the kernel cache to carry."""
+    store, policies, bench = tmp_path / "checkpoints", tmp_path / "policies", tmp_path / "bench.json"
+    bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2}]))
+    for name in MEMBERS:
+        fake_policy(policies / f"{name}.pt", 300)
+    for name in ("large", "small"):
+        fake_policy(policies / "table_iii" / f"{name}.pt", 300)
+    for name in MOTIVATING:
+        fake_policy(policies / f"{name}.pt", 500)
+    for name in BASELINES:
+        fake_policy(policies / f"{name}.pt", 5200)
+    kcache = tmp_path / ".kcache"
+    kcache.mkdir()
+    (kcache / "kcache.tgz.part0").write_bytes(b"x" * 2**20)
+    text = format_status(study_plan(1.0, clusters), store, policies, bench, 1.0, "abc1234", kcache)
+    assert "stored, unfinished" not in text and "next call (trains" not in text
+    assert "every run is done: the next call evaluates them" in text
+    assert "  here: python scripts/device_tree.py slim evaluate\n" in text
+    assert "  call: source .devpkg/boot.sh; bash scripts/gpu_train.sh abc1234 evaluate 20\n" in text
+    assert f"kernel cache: 1 part(s), 1.0 MiB in {kcache}/: carry it in the call" in text

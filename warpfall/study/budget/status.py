@@ -271,7 +271,12 @@ def format_status(
         f"store: {size / 1e6:.1f} MB in {store}/ (a device call carries 64 MiB of working tree in all)"
     )
     if not todo:
-        lines.append("every run is done: evaluate (`bash scripts/gpu_train.sh COMMIT evaluate 20`)")
+        lines += [
+            "every run is done: the next call evaluates them (after the boot; docs/BUDGET.md)",
+            "  here: python scripts/device_tree.py slim evaluate",
+            f"  call: source .devpkg/boot.sh; bash scripts/gpu_train.sh {commit} evaluate 20",
+            *([kernel_cache_line(kcache)] if kcache is not None else []),
+        ]
         return "\n".join(lines) + "\n"
     name, st, started = todo[0]
     first = "; ".join(f"{n}: iterations {s[0].reached}..{s[0].run.iterations - 1}" for n, s, _ in todo[:3])
