@@ -42,8 +42,8 @@ def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
     """One column (Mcf above, return below) per method group of the committed runs, each with its
     own x range, and the curriculum's scenario switches as vertical lines named by scenario."""
     runs = paths.RESULTS / "training_runs"
-    # curriculum.json: scenario 2 after iteration 47, 3 after 95, 4 after 143 (the 48-iteration maximum)
-    assert make_report.curriculum_switches(runs / "curriculum") == [(48, 2), (96, 3), (144, 4)]
+    # curriculum.json (s = 0.25 study): scenario 2 after iteration 25, 3 after 50, 4 after 54
+    assert make_report.curriculum_switches(runs / "curriculum") == [(26, 2), (51, 3), (55, 4)]
     groups = make_report.curve_groups(runs)
     assert [len(g) for _, g in groups] == [12, 2, 1, 2, 2]  # members, baselines, curriculum, III, §IV-D
     fig = make_report.curves_figure(runs)
@@ -66,6 +66,12 @@ def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
         if col % len(groups) != curriculum:
             assert not switches
             continue
-        assert [tuple(line.get_xdata()) for line in switches] == [(48, 48), (96, 96), (144, 144)]
-        labels = {t.get_text().strip(): t.get_position()[0] for t in ax.texts}
-        assert labels == {"scenario 1": 0, "scenario 2": 48, "scenario 3": 96, "scenario 4": 144}
+        assert [tuple(line.get_xdata()) for line in switches] == [(26, 26), (51, 51), (55, 55)]
+        labels = {t.get_text().strip(): t.get_position() for t in ax.texts}
+        # 1299 iterations: a label within 4 % (51.96) of the last at its height goes one lower
+        assert labels == {
+            "scenario 1": (0, 0.98),
+            "scenario 2": (26, 0.68),
+            "scenario 3": (51, 0.38),
+            "scenario 4": (55, 0.98),
+        }

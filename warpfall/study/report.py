@@ -176,12 +176,17 @@ def curves_figure(runs: Path) -> Figure:
                             alpha=0.8,
                             label="single, 1 random joint (§IV-D, legacy)",
                         )
+                    # a label within 4 % of the x range of the last one at its height goes lower
+                    label_last: dict[float, int] = {}
                     for it, scenario in [(0, 1), *curriculum_switches(run)]:
                         if it > 0:
                             ax.axvline(it, color="k", ls=":", lw=1.1, gid=SWITCH_GID)
+                        free = [y for y in (0.98, 0.68, 0.38) if it - label_last.get(y, -end) >= 0.04 * end]
+                        label_y = free[0] if free else 0.98
+                        label_last[label_y] = it
                         ax.text(
                             it,
-                            0.98,
+                            label_y,
                             f" scenario {scenario}",
                             transform=ax.get_xaxis_transform(),
                             rotation=90,

@@ -158,10 +158,13 @@ def trailing_means(curve: dict[int, float], n: int = 10) -> dict[int, float]:
 
 def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
     """The single policy with all four joints random (seed 1, 4096 worlds), without and with the σ
-    bound: (label, run directory, colour, line style) of those present."""
+    bound: (label, run directory, colour, line style) of those present. The unbounded Table IV
+    single run of 2026-12-13 (208 iterations) is kept in ``res/noise_bound/single_unbounded_208``
+    since the study's baseline replaced ``runs/single``."""
+    unbounded_single = res / "noise_bound" / "single_unbounded_208"
     cands = [
         ("unbounded, §IV-D run", runs / LEGACY_MOTIVATING / "single_j4", "tab:brown", "-"),
-        ("unbounded, Table IV's single (policy of it. 160)", runs / "single", "tab:orange", "--"),
+        ("unbounded, 12-13 Table IV's single (policy of it. 160)", unbounded_single, "tab:orange", "--"),
         ("σ ≤ 1, 179 its", res / "noise_bound" / "capped_j4", "tab:cyan", "-"),
         ("σ ≤ 1, Table IV budget", res / "noise_bound" / "single_208", "tab:blue", "--"),
     ]
@@ -169,8 +172,8 @@ def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
 
 
 def noise_bound_section(runs: Path, res: Path) -> list[str]:
-    """The single policy with all four joints random, without (the §IV-D run and Table IV's single
-    baseline, under ``runs``) and with the σ bound (``res/noise_bound/capped_j4`` and
+    """The single policy with all four joints random, without (the §IV-D run under ``runs`` and
+    the 12-13 Table IV single baseline) and with the σ bound (``res/noise_bound/capped_j4`` and
     ``res/noise_bound/single_208``), and the evaluations ``res/noise_bound/<NOISE_BOUND_EVALS>``;
     writes ``res/noise_bound.png`` (Mcf, σ and learning rate against the iteration).
     """
