@@ -32,8 +32,8 @@ import tempfile
 from pathlib import Path
 
 from warpfall.io import atomic_write_bytes
+from warpfall.kcache import PART_PREFIX, parts_in
 
-PART_PREFIX = "kcache.tgz.part"
 CUDA_BINARIES = (".cubin", ".ptx")
 
 
@@ -80,12 +80,6 @@ def pack(cache: Path, out: Path, part_mb: float, max_files: int, binaries=CUDA_B
             "--max-files, or pack in a call that returns fewer files"
         )
     return [atomic_write_bytes(out / f"{PART_PREFIX}{i}", chunk) for i, chunk in enumerate(chunks)]
-
-
-def parts_in(folder: Path) -> list[Path]:
-    """``folder``'s ``kcache.tgz.part<i>`` files in order (``[]`` when it has none)."""
-    found = [p for p in folder.glob(f"{PART_PREFIX}*") if p.name[len(PART_PREFIX) :].isdigit()]
-    return sorted(found, key=lambda p: int(p.name[len(PART_PREFIX) :]))
 
 
 def unpack(folder: Path, cache: Path) -> int:

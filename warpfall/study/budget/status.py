@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from warpfall.kcache import parts_in
 from warpfall.study.budget.plan import (
     BASELINES,
     MEMBERS,
@@ -270,12 +271,13 @@ def format_status(
     lines.append(
         f"store: {size / 1e6:.1f} MB in {store}/ (a device call carries 64 MiB of working tree in all)"
     )
+    cache_lines = [kernel_cache_line(kcache)] if kcache is not None else []
     if not todo:
         lines += [
             "every run is done: the next call evaluates them (after the boot; docs/BUDGET.md)",
             "  here: python scripts/device_tree.py slim evaluate",
             f"  call: source .devpkg/boot.sh; bash scripts/gpu_train.sh {commit} evaluate 20",
-            *([kernel_cache_line(kcache)] if kcache is not None else []),
+            *cache_lines,
         ]
         return "\n".join(lines) + "\n"
     name, st, started = todo[0]
@@ -291,7 +293,7 @@ def format_status(
         "next call (trains in this order until DEADLINE, then saves the store to $OUT):",
         f"  S=$(date +%s); DEADLINE=$((S + {CALL_TRAINING_S})) FRACTION={fraction:g} "
         f"bash scripts/gpu_train.sh {commit} study",
-        *([kernel_cache_line(kcache)] if kcache is not None else []),
+        *cache_lines,
         *(
             [
                 "  the last unit: after the boot, `python scripts/device_tree.py slim study-evaluate` and "
@@ -318,7 +320,7 @@ def format_status(
 
 def kernel_cache_line(folder: Path) -> str:
     """Whether ``folder`` holds kernel-cache parts for the study call to carry (docs/BUDGET.md)."""
-    parts = sorted(folder.glob("kcache.tgz.part*")) if folder.is_dir() else []
+    parts = parts_in(folder)
     if not parts:
         return (
             f"  kernel cache: none in {folder}/; build it here while the device is asked for "
