@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from warpfall import paths
-from warpfall.study import report, report_learning
+from warpfall.study import report, report_learning, report_runs
 
 
 @pytest.fixture(scope="module")
@@ -22,6 +22,15 @@ def test_trailing_means_by_hand():
     # a run that starts later (a resumed one) counts its window from its own first iteration
     assert report_learning.trailing_means({10: 1.0, 11: 3.0}, n=2) == {11: 2.0}
     assert report_learning.trailing_means({10: 1.0}, n=2) == {}
+
+
+def test_percent_cells_by_hand():
+    """A fraction in percent, and "n/a" where a group has no such pose (Table III's groups at
+    s = 0.25 have no failed pose: their fΔM is None in table_iii.json)."""
+    assert report_runs.pct(0.70237) == "+70.24"
+    assert report_runs.pct(0.9968, ".1f") == "99.7"
+    assert report_runs.pct(None) == "n/a"
+    assert report_runs.pct(float("nan")) == "n/a"
 
 
 def test_committed_report_is_what_the_script_makes_of_the_committed_results(make_report, tmp_path):

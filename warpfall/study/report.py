@@ -29,7 +29,7 @@ from warpfall.study.report_learning import (
     oracle_section,
 )
 from warpfall.study.report_robustness import robustness_section
-from warpfall.study.report_runs import fmt, scalars, tdm_ci, trained_iterations, wall_clock_s
+from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci, trained_iterations, wall_clock_s
 from warpfall.study.report_sources import replaced_policies_section
 
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
@@ -239,12 +239,12 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
             if (run / "config.json").is_file()
             else "?"
         )
-        tdm = f"{fmt(100 * r['TdM'])} {tdm_ci(r)}"
+        tdm = f"{pct(r['TdM'])} {tdm_ci(r)}"
         ratio, median = robust_columns(table, f"single_j{joints}", table.with_name("table_iv_per_pose.csv"))
         rows.append(
             f"| {joints} | {r['num_poses']} x {meta['episodes']} ({meta.get('device_name', '?')}) | {its} | "
             f"{MOTIVATING_ITERATIONS} | "
-            f"{tdm} | {paper:+.0f} | {fmt(100 * r['TS'], '.1f')} | "
+            f"{tdm} | {paper:+.0f} | {pct(r['TS'], '.1f')} | "
             f"{wall_clock_s(run) / 60:.1f} min ({gpu}) | {ratio} | {median} |"
         )
     if not rows:
@@ -325,7 +325,7 @@ def main(argv: list[str] | None = None) -> None:
             continue
         ratio, median = robust_columns(res / "table_iv.json", name, res / "table_iv_per_pose.csv")
         lines.append(
-            f"| {name} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | {fmt(100 * r['TS'], '.2f')} | {p[1]:.2f} | "
+            f"| {name} | {pct(r['TdM'])} | {p[0]:+.2f} | {pct(r['TS'], '.2f')} | {p[1]:.2f} | "
             f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.4f')} | {p[2]:.2f} ± {p[3]:.4f} | "
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
             f"{tdm_ci(r)} | {ratio} | {median} |"
@@ -349,9 +349,9 @@ def main(argv: list[str] | None = None) -> None:
                 continue
             ratio, median = robust_columns(iii_path, name, res / f"table_iii_{name.lower()}_per_pose.csv")
             lines.append(
-                f"| {name} | {r['num_poses']} | {fmt(100 * r['TdM'])} | {p[0]:+.2f} | "
-                f"{fmt(100 * r['TS'], '.1f')} | {p[1]:.2f} | {fmt(100 * r['s_mean'])} | "
-                f"{p[2]:+.2f} | {fmt(100 * r['f_mean'])} | {p[4]:+.2f} | {ratio} | {median} |"
+                f"| {name} | {r['num_poses']} | {pct(r['TdM'])} | {p[0]:+.2f} | "
+                f"{pct(r['TS'], '.1f')} | {p[1]:.2f} | {pct(r['s_mean'])} | "
+                f"{p[2]:+.2f} | {pct(r['f_mean'])} | {p[4]:+.2f} | {ratio} | {median} |"
             )
     lines += [
         "",

@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure
-from warpfall.study.report_runs import fmt, scalars, tdm_ci
+from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci
 
 END_RULE_DIRS = ("end_rule", "end_rule_cpu")  # the GPU run first; the CPU one stands in without it
 ISSUE_EPISODES = 625 * 20  # the learning issue's free-fall study for the end rule
@@ -286,7 +286,7 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
         ]
         for pname, r in json.loads(table.read_text())["rows"].items():
             lines.append(
-                f"| {pname} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | {fmt(100 * r['TS'], '.1f')} | "
+                f"| {pname} | {pct(r['TdM'])} {tdm_ci(r)} | {pct(r['TS'], '.1f')} | "
                 f"{fmt(r['s_mean'], '.2f')} ± {fmt(r['s_std'], '.3f')} | "
                 f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.3f')} |"
             )
@@ -349,8 +349,8 @@ def ablation_section(res: Path) -> list[str]:
             r, meta = evals.get(method, evals.get(name.split("/")[0], (None, None)))
             ev_txt = (
                 (
-                    f"{r['num_poses']} poses x {meta['episodes']} | {fmt(100 * r['TdM'])} {tdm_ci(r)} | "
-                    f"{fmt(100 * r['TS'], '.1f')}"
+                    f"{r['num_poses']} poses x {meta['episodes']} | {pct(r['TdM'])} {tdm_ci(r)} | "
+                    f"{pct(r['TS'], '.1f')}"
                 )
                 if r
                 else "not evaluated | | "

@@ -14,9 +14,14 @@ def fmt(v: float | None, spec: str = "+.2f") -> str:
     return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
+def pct(v: float | None, spec: str = "+.2f") -> str:
+    """A fraction ``v`` in percent, as :func:`fmt` writes it ("n/a" when absent: no failed pose)."""
+    return fmt(None if v is None else 100 * v, spec)
+
+
 def tdm_ci(r: dict) -> str:
     """A table row's 95 % bootstrap interval of TΔM, in %: ``[lo, hi]``."""
-    return f"[{fmt(100 * r['TdM_ci_low'])}, {fmt(100 * r['TdM_ci_high'])}]"
+    return f"[{pct(r['TdM_ci_low'])}, {pct(r['TdM_ci_high'])}]"
 
 
 @functools.cache
