@@ -16,6 +16,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from warpfall import paths
+from warpfall.io import file_sha256
 from warpfall.study.budget import plan as budget_plan
 from warpfall.study.budget.__main__ import main as budget_main
 from warpfall.study.budget.plan import (
@@ -703,3 +704,66 @@ def test_status_once_every_run_is_done_gives_the_evaluation_call(clusters, tmp_p
     assert "  here: python scripts/device_tree.py slim evaluate\n" in text
     assert "  call: source .devpkg/boot.sh; bash scripts/gpu_train.sh abc1234 evaluate 20\n" in text
     assert f"kernel cache: 1 part(s), 1.0 MiB in {kcache}/: carry it in the call" in text
+
+
+def test_status_once_evaluated_names_the_tables_and_what_is_stale(clusters, tmp_path):
+    """With every run done, ``results`` decides: each of the `evaluate` stage's six tables present
+    at 20 episodes per pose with the committed policy files' SHA-256 -> "evaluated" and the report
+    command; a table at 10 episodes, of a replaced file or missing -> the evaluation call, naming it."""
+    store, policies, bench = tmp_path / "checkpoints", tmp_path / "policies", tmp_path / "bench.json"
+    results = tmp_path / "results"
+    bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2}]))
+    for name in MEMBERS:
+        fake_policy(policies / f"{name}.pt", 300)
+    for name in ("large", "small"):
+        fake_policy(policies / "table_iii" / f"{name}.pt", 300)
+    for name in MOTIVATING:
+        fake_policy(policies / f"{name}.pt", 500)
+    for name in BASELINES:
+        fake_policy(policies / f"{name}.pt", 5200)
+
+    def meta(rel: str, source: str, episodes: int = 20, digest: str | None = None) -> None:
+        (results / rel).parent.mkdir(parents=True, exist_ok=True)
+        sha = digest or file_sha256(policies / source)
+        doc = {
+            "command": f"evaluate {rel}",
+            "commit": "c0ffee1",
+            "device_name": "GPU X",
+            "date_utc": "D",
+            "episodes": episodes,
+            "sources": {"m": [f"runs/policies/{source}"]},
+            "sources_sha256": {"m": [sha]},
+        }
+        (results / rel).write_text(json.dumps(doc))
+
+    def status() -> str:
+        return format_status(study_plan(1.0, clusters), store, policies, bench, 1.0, "abc1234", None, results)
+
+    text = status()  # nothing evaluated yet: all six named
+    assert "every run is done: the next call evaluates them" in text
+    assert "not yet evaluated: Table IV (no table_iv.meta.json), Table III, large (no " in text
+    assert "§IV-D, four joints (no motivating/j4/table_iv.meta.json)\n" in text
+    meta("table_iv.meta.json", "single.pt")
+    for group in ("large", "medium", "small"):
+        meta(f"table_iii_{group}.meta.json", "table_iii/large.pt")
+    meta("motivating/j1/table_iv.meta.json", "motivating/single_j1.pt")
+    meta("motivating/j4/table_iv.meta.json", "motivating/single_j4.pt", episodes=10)
+    text = status()
+    assert "not yet evaluated: §IV-D, four joints (10 episodes per pose)\n" in text
+    meta("motivating/j4/table_iv.meta.json", "motivating/single_j4.pt", digest="0" * 64)
+    assert "not yet evaluated: §IV-D, four joints (of other policy files)\n" in status()
+    meta("motivating/j4/table_iv.meta.json", "motivating/single_j4.pt")
+    text = status()
+    assert (
+        "every run is done and evaluated: Tables IV and III and §IV-D of the committed policies at 20 "
+        in text
+    )
+    assert "(evaluate table_iv.meta.json at c0ffee1 on GPU X, D)" in text
+    assert f"  here: python scripts/make_report.py --runs {results}/training_runs --results {results}" in text
+    assert "gpu_train.sh abc1234 evaluate" not in text
+    # a table whose policy file is not under policies/ (here: no table_iii/medium.pt) is not of them
+    meta("table_iii_medium.meta.json", "table_iii/large.pt")
+    doc = json.loads((results / "table_iii_medium.meta.json").read_text())
+    doc["sources"]["m"] = ["runs/policies/table_iii/medium.pt"]
+    (results / "table_iii_medium.meta.json").write_text(json.dumps(doc))
+    assert "not yet evaluated: Table III, medium (of other policy files)\n" in status()

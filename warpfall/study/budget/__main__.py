@@ -42,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bench", type=Path, default=Path("results/bench.json"))
     p.add_argument("--commit", default="COMMIT", help="the commit to name in the next call's command")
     p.add_argument("--kcache", type=Path, default=Path(".kcache"), help="the kernel cache to carry")
+    p.add_argument("--results", type=Path, default=Path("results"), help="where the evaluation's tables are")
     p = sub.add_parser("restore", help="the store's runs into runs/ (device, start of a call)")
     p.add_argument("--store", type=Path, default=Path(STORE))
     p.add_argument("--runs", type=Path, default=Path("runs"))
@@ -79,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             from warpfall.study.budget.status import format_status
 
             text = format_status(
-                plan, args.store, args.policies, args.bench, fraction, args.commit, args.kcache
+                plan, args.store, args.policies, args.bench, fraction, args.commit, args.kcache, args.results
             )
             print(text, end="")
         elif args.command == "commands":

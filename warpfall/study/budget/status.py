@@ -34,10 +34,13 @@ from warpfall.study.budget.plan import (
 )
 from warpfall.study.budget.store import PACKED_SUFFIX, checkpoint_iterations, decompress_events, read_progress
 from warpfall.study.convergence import MCF_TAG, Trend, trend
+from warpfall.study.report_sources import TABLES, committed_path, replaced_sources
 
 CONCURRENT_SPEEDUP = 1.47  # 12 members in one simulation against one by one, H100 (docs/SPEED.md)
 BENCH_WORLDS = 4096
 CALL_TRAINING_S = 540  # the training of one 10-minute device call (DEADLINE = start + 540 s)
+EVAL_EPISODES = 20  # the paper's episodes per pose: Tables IV and III and §IV-D (issue 19)
+PAPER_TABLES = TABLES[:6]  # Table IV, Table III's three groups, §IV-D's two: the `evaluate` stage's
 
 
 class _Stub:
@@ -205,9 +208,11 @@ def format_status(
     fraction: float,
     commit: str,
     kcache: Path | None = None,
+    results: Path | None = None,
 ) -> str:
     """The status report: a table per run, then the next call and the GPU time left; with
-    ``kcache`` (the carried kernel-cache folder), whether it holds a cache to carry."""
+    ``kcache`` (the carried kernel-cache folder), whether it holds a cache to carry; once every
+    run is done, whether ``results`` holds their evaluation (:func:`unevaluated_tables`)."""
     statuses = {r.name: run_status(r, store, policies) for r in plan}
     bench = bench_rates(bench_json)
     progress = {name: s.progress for name, s in statuses.items()}
@@ -273,8 +278,20 @@ def format_status(
     )
     cache_lines = [kernel_cache_line(kcache)] if kcache is not None else []
     if not todo:
+        stale = unevaluated_tables(results, policies) if results is not None else []
+        if results is not None and not stale:
+            meta = json.loads((results / PAPER_TABLES[0][1]).read_text())
+            lines += [
+                f"every run is done and evaluated: Tables IV and III and §IV-D of the committed policies at "
+                f"{EVAL_EPISODES} episodes per pose in {results}/ ({meta.get('command', '?')} at "
+                f"{meta.get('commit', '?')} on {meta.get('device_name', '?')}, {meta.get('date_utc', '?')})",
+                f"  here: python scripts/make_report.py --runs {results}/training_runs --results {results} "
+                f"--policies {policies}",
+            ]
+            return "\n".join(lines) + "\n"
         lines += [
-            "every run is done: the next call evaluates them (after the boot; docs/BUDGET.md)",
+            "every run is done: the next call evaluates them (after the boot; docs/BUDGET.md)"
+            + (f"; not yet evaluated: {', '.join(stale)}" if stale else ""),
             "  here: python scripts/device_tree.py slim evaluate",
             f"  call: source .devpkg/boot.sh; bash scripts/gpu_train.sh {commit} evaluate 20",
             *cache_lines,
@@ -316,6 +333,26 @@ def format_status(
         "the starts of the processes not counted)",
     ]
     return "\n".join(lines) + "\n"
+
+
+def unevaluated_tables(results: Path, policies: Path) -> list[str]:
+    """The `evaluate` stage's tables under ``results`` that are missing, have fewer than
+    :data:`EVAL_EPISODES` episodes per pose, or were made with policy files that ``policies`` no
+    longer holds as they were (report_sources: the recorded SHA-256 differs, or the file is gone)."""
+    stale = []
+    for label, rel in PAPER_TABLES:
+        path = results / rel
+        if not path.is_file():
+            stale.append(f"{label} (no {rel})")
+            continue
+        meta = json.loads(path.read_text())
+        sources = [src for files in meta.get("sources", {}).values() for src in files]
+        gone = [src for src in sources if (c := committed_path(src, policies)) is None or not c.is_file()]
+        if meta.get("episodes", 0) < EVAL_EPISODES:
+            stale.append(f"{label} ({meta.get('episodes')} episodes per pose)")
+        elif gone or replaced_sources(meta, policies):
+            stale.append(f"{label} (of other policy files)")
+    return stale
 
 
 def kernel_cache_line(folder: Path) -> str:
