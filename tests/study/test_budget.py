@@ -192,6 +192,18 @@ def fake_policy(path: Path, iterations: int, num_envs: int = 4096) -> None:
     )
 
 
+def fake_finished_study(policies: Path) -> None:
+    """Every run of the s = 1 plan's policy file under ``policies``, at its full budget."""
+    for name in MEMBERS:
+        fake_policy(policies / f"{name}.pt", 300)
+    for name in ("large", "small"):
+        fake_policy(policies / "table_iii" / f"{name}.pt", 300)
+    for name in MOTIVATING:
+        fake_policy(policies / f"{name}.pt", 500)
+    for name in BASELINES:
+        fake_policy(policies / f"{name}.pt", 5200)
+
+
 def test_save_unpack_restore_keeps_only_the_latest_checkpoint(clusters, tmp_path):
     plan = study_plan(1.0, clusters)
     runs, out, repo = tmp_path / "runs", tmp_path / "out", tmp_path / "repo"
@@ -687,14 +699,7 @@ def test_status_once_every_run_is_done_gives_the_evaluation_call(clusters, tmp_p
     evaluation's: the tree to slim, the call with the commit, the kernel cache to carry."""
     store, policies, bench = tmp_path / "checkpoints", tmp_path / "policies", tmp_path / "bench.json"
     bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2}]))
-    for name in MEMBERS:
-        fake_policy(policies / f"{name}.pt", 300)
-    for name in ("large", "small"):
-        fake_policy(policies / "table_iii" / f"{name}.pt", 300)
-    for name in MOTIVATING:
-        fake_policy(policies / f"{name}.pt", 500)
-    for name in BASELINES:
-        fake_policy(policies / f"{name}.pt", 5200)
+    fake_finished_study(policies)
     kcache = tmp_path / ".kcache"
     kcache.mkdir()
     (kcache / "kcache.tgz.part0").write_bytes(b"x" * 2**20)
@@ -713,14 +718,7 @@ def test_status_once_evaluated_names_the_tables_and_what_is_stale(clusters, tmp_
     store, policies, bench = tmp_path / "checkpoints", tmp_path / "policies", tmp_path / "bench.json"
     results = tmp_path / "results"
     bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.2}]))
-    for name in MEMBERS:
-        fake_policy(policies / f"{name}.pt", 300)
-    for name in ("large", "small"):
-        fake_policy(policies / "table_iii" / f"{name}.pt", 300)
-    for name in MOTIVATING:
-        fake_policy(policies / f"{name}.pt", 500)
-    for name in BASELINES:
-        fake_policy(policies / f"{name}.pt", 5200)
+    fake_finished_study(policies)
 
     def meta(rel: str, source: str, episodes: int = 20, digest: str | None = None) -> None:
         (results / rel).parent.mkdir(parents=True, exist_ok=True)
