@@ -17,6 +17,7 @@ from warpfall.sim.config import EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import load_clustering
 from warpfall.study.evaluation import (
+    DELTA_SCALE_PCT,
     NOT_EVALUATED,
     delta_heatmap_figure,
     evaluate_methods,
@@ -184,6 +185,10 @@ def test_delta_heatmap_names_the_joints_and_marks_unevaluated_poses():
         assert cell.get_hatch() == NOT_EVALUATED["hatch"]
         assert cell.get_facecolor() == to_rgba(NOT_EVALUATED["facecolor"])
     assert [t.get_text() for t in fig.legends[0].get_texts()] == ["not evaluated (621 poses)"]
+    # ΔM <= +100 % always: the scale is ±100 %, with an arrow only for losses beyond -100 %
+    assert panels[0].images[0].get_clim() == (-DELTA_SCALE_PCT, DELTA_SCALE_PCT) == (-100.0, 100.0)
+    bar = next(ax for ax in fig.axes if not ax.images and ax.get_ylabel().startswith("ΔM"))
+    assert bar.get_ylim() == (-100.0, 100.0)
     full = delta_heatmap_figure(grid, np.arange(grid.num_poses), {"a": (np.zeros(625), np.zeros(625, bool))})
     assert not full.axes[0].patches and not full.legends  # every pose evaluated: nothing hatched
 

@@ -308,6 +308,11 @@ def method_cells(result: dict, row: int) -> list:
     return cells
 
 
+DELTA_SCALE_PCT = 100.0
+"""The heatmaps' colour scale, ±100 %: ΔM is at most +100 % (a policy Mcf of 0), so the scale holds
+every gain and saturates only losses beyond −100 % (the colour bar's arrow below). It was ±60 %
+while no policy beat free fall by much; at the s = 0.25 study's +70-82 % that hid every gain."""
+
 NOT_EVALUATED = {"facecolor": "0.8", "edgecolor": "0.45", "hatch": "////", "linewidth": 0.0}
 """Style of a heatmap cell whose pose was not evaluated: grey and hatched, never read as ΔM = 0."""
 
@@ -358,7 +363,8 @@ def delta_heatmap_figure(
         delta = np.asarray(delta, dtype=np.float64)
         img = np.full((n * n, n * n), np.nan)
         img[rows, cols] = 100.0 * delta
-        im = ax.imshow(img, cmap="RdBu", vmin=-60, vmax=60, origin="upper", interpolation="nearest")
+        lim = DELTA_SCALE_PCT
+        im = ax.imshow(img, cmap="RdBu", vmin=-lim, vmax=lim, origin="upper", interpolation="nearest")
         for r, c in zip(*np.nonzero(missing), strict=True):
             ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1.0, 1.0, gid="not evaluated", **NOT_EVALUATED))
         for k in range(1, n):
@@ -376,7 +382,7 @@ def delta_heatmap_figure(
         right.set_ylabel(f"joint 3, {names[2]} [deg]: row within a block", fontsize=8)
         ax.set_title(f"{name}\n{heatmap_summary(delta, success, grid.num_poses)}", fontsize=9)
     fig.colorbar(
-        im, ax=list(axes), shrink=0.8, extend="both", label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]"
+        im, ax=list(axes), shrink=0.8, extend="min", label="ΔM = (Mcf_free − Mcf_policy) / Mcf_free [%]"
     )
     if missing.any():
         fig.legend(
