@@ -14,8 +14,8 @@ from pathlib import Path
 
 from warpfall.io import file_sha256
 
-# the report's tables that name committed policy files, in the report's order
-TABLES = (
+# the `evaluate` stage's tables (scripts/gpu_train.sh): the paper's Tables IV and III and §IV-D
+PAPER_TABLES = (
     ("Table IV", "table_iv.meta.json"),
     ("Table III, large", "table_iii_large.meta.json"),
     ("Table III, medium", "table_iii_medium.meta.json"),
@@ -24,6 +24,9 @@ TABLES = (
     # compares its iterations instead); an evaluation of policies/motivating/ is compared here
     ("§IV-D, one joint", "motivating/j1/table_iv.meta.json"),
     ("§IV-D, four joints", "motivating/j4/table_iv.meta.json"),
+)
+# the report's tables that name committed policy files, in the report's order
+TABLES = PAPER_TABLES + (
     ("asymmetric poses", "table_asym.meta.json"),
     ("robustness", "robustness/robustness.json"),
 )

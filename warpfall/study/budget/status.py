@@ -34,13 +34,12 @@ from warpfall.study.budget.plan import (
 )
 from warpfall.study.budget.store import PACKED_SUFFIX, checkpoint_iterations, decompress_events, read_progress
 from warpfall.study.convergence import MCF_TAG, Trend, trend
-from warpfall.study.report_sources import TABLES, committed_path, replaced_sources
+from warpfall.study.report_sources import PAPER_TABLES, committed_path, replaced_sources
 
 CONCURRENT_SPEEDUP = 1.47  # 12 members in one simulation against one by one, H100 (docs/SPEED.md)
 BENCH_WORLDS = 4096
 CALL_TRAINING_S = 540  # the training of one 10-minute device call (DEADLINE = start + 540 s)
 EVAL_EPISODES = 20  # the paper's episodes per pose: Tables IV and III and §IV-D (issue 19)
-PAPER_TABLES = TABLES[:6]  # Table IV, Table III's three groups, §IV-D's two: the `evaluate` stage's
 
 
 class _Stub:
