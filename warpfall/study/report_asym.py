@@ -7,16 +7,13 @@ the simulator; the section is empty when ``evaluate.py --asymmetric`` has not be
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
-
-def _pct(v: float | None, spec: str) -> str:
-    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(100 * v, spec)
+from warpfall.study.report_runs import pct
 
 
 def _ci(r: dict, key: str, spec: str) -> str:
-    return f"[{_pct(r.get(f'{key}_ci_low'), spec)}, {_pct(r.get(f'{key}_ci_high'), spec)}]"
+    return f"[{pct(r.get(f'{key}_ci_low'), spec)}, {pct(r.get(f'{key}_ci_high'), spec)}]"
 
 
 def asymmetric_section(res: Path, iv: dict) -> list[str]:
@@ -49,7 +46,7 @@ def asymmetric_section(res: Path, iv: dict) -> list[str]:
     for name, r in rows.items():
         t = iv.get(name, {})
         lines.append(
-            f"| {name} | {_pct(r['TdM'], '+.2f')} | {_ci(r, 'TdM', '+.2f')} | {_pct(r['TS'], '.2f')} | "
-            f"{_ci(r, 'TS', '.2f')} | {_pct(t.get('TdM'), '+.2f')} | {_pct(t.get('TS'), '.2f')} |"
+            f"| {name} | {pct(r['TdM'], '+.2f')} | {_ci(r, 'TdM', '+.2f')} | {pct(r['TS'], '.2f')} | "
+            f"{_ci(r, 'TS', '.2f')} | {pct(t.get('TdM'), '+.2f')} | {pct(t.get('TS'), '.2f')} |"
         )
     return lines

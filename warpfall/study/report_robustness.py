@@ -10,14 +10,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from warpfall.study.robustness import _pct, free_fall_table, provenance_line
+from warpfall.study.report_runs import pct
+from warpfall.study.robustness import free_fall_table, provenance_line
 
 
 def method_cell(m: dict | None) -> str:
     """One method under one perturbation: ``TΔM [95 % CI] / TS`` in percent, and its faults if any."""
     if m is None:
         return "n/a"
-    cell = f"{_pct(m['TdM'])} [{_pct(m['TdM_ci_low'])}, {_pct(m['TdM_ci_high'])}] / {_pct(m['TS'], False)}"
+    tdm = f"{pct(m['TdM'], '+.1f')} [{pct(m['TdM_ci_low'], '+.1f')}, {pct(m['TdM_ci_high'], '+.1f')}]"
+    cell = f"{tdm} / {pct(m['TS'], '.1f')}"
     return cell + (f" ({m['faults']} faults)" if m.get("faults") else "")
 
 

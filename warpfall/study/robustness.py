@@ -41,6 +41,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from warpfall import paths
+from warpfall.study.report_runs import pct
 
 ROWS: dict[str, dict] = {
     "nominal": {},
@@ -137,12 +138,6 @@ def free_fall_summary(free: np.ndarray, nominal: np.ndarray | None, episodes: di
     }
 
 
-def _pct(v: float | None, signed: bool = True) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "n/a"
-    return f"{100.0 * v:+.1f}" if signed else f"{100.0 * v:.1f}"
-
-
 def _short(value) -> str:
     """A setting for an error message: a long id list as its count, ends and a few ids."""
     if isinstance(value, list) and len(value) > 8:
@@ -227,9 +222,9 @@ def format_markdown(doc: dict) -> str:
     for r in doc["rows"]:
         for name, m in r["methods"].items():
             lines.append(
-                f"| {r['name']} | {name} | {_pct(m['TdM'])} | [{_pct(m['TdM_ci_low'])}, "
-                f"{_pct(m['TdM_ci_high'])}] | {_pct(m['TS'], False)} | [{_pct(m['TS_ci_low'], False)}, "
-                f"{_pct(m['TS_ci_high'], False)}] | {m['faults']} |"
+                f"| {r['name']} | {name} | {pct(m['TdM'], '+.1f')} | [{pct(m['TdM_ci_low'], '+.1f')}, "
+                f"{pct(m['TdM_ci_high'], '+.1f')}] | {pct(m['TS'], '.1f')} | [{pct(m['TS_ci_low'], '.1f')}, "
+                f"{pct(m['TS_ci_high'], '.1f')}] | {m['faults']} |"
             )
     return "\n".join(lines) + "\n"
 
