@@ -7,7 +7,8 @@ import shutil
 import pytest
 
 from warpfall import paths
-from warpfall.study import report, report_learning, report_runs
+from warpfall.study import report, report_clusters, report_learning, report_runs
+from warpfall.study.clustering import load_clustering
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +85,27 @@ def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
             "scenario 3": (51, 0.38),
             "scenario 4": (55, 0.98),
         }
+
+
+def test_cluster_section_by_hand(tmp_path):
+    """Table IV by cluster on the committed k = 12 clustering and a hand-made per-pose CSV: free fall
+    2000 N everywhere; the multi-policy ΔM 0.5 (Mcf 1000 N); the single policy ΔM 0.6 (800 N), but
+    0.4 (1200 N) on cluster 1's poses. So the single policy is ahead on 625 - |cluster 1| poses and in
+    11 of the 12 cluster means."""
+    labels = load_clustering(paths.RESULTS / "clusters.json").chosen("medium").labels
+    multi, single = "Multi-policy with clustering", "Single"
+    rows = [f"pose_id,mcf_free_fall,delta[{multi}],mcf[{multi}],delta[{single}],mcf[{single}]"]
+    for pose, c in enumerate(labels):
+        d, mcf = (0.4, 1200.0) if c == 1 else (0.6, 800.0)
+        rows.append(f"{pose},2000.0,0.5,1000.0,{d},{mcf}")
+    (tmp_path / "table_iv_per_pose.csv").write_text("\n".join(rows) + "\n")
+    shutil.copy(paths.RESULTS / "clusters.json", tmp_path / "clusters.json")
+    lines = report_clusters.cluster_section(tmp_path, [multi, single, "not evaluated"])
+    assert lines[1] == "## Table IV by cluster (k = 12, the multi-policy's clustering)"
+    assert f"| 1 | {(labels == 1).sum()} | 2.00 | +50.0 / 1.00 | +40.0 / 1.20 |" in lines
+    assert f"| 0 | {(labels == 0).sum()} | 2.00 | +50.0 / 1.00 | +60.0 / 0.80 |" in lines
+    assert lines[-1] == (
+        f"- Single: ΔM above the multi-policy's on {625 - (labels == 1).sum()} of 625 poses; its cluster "
+        "mean above the multi-policy's in 11 of 12 clusters."
+    )
+    assert report_clusters.cluster_section(tmp_path / "none", [multi]) == []

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from warpfall.study.report_robustness import method_cell, robustness_section
+from warpfall.study.report_robustness import change_cell, change_table, method_cell, robustness_section
 
 
 def method(tdm, lo, hi, ts, faults=0) -> dict:
@@ -72,6 +72,15 @@ def test_a_cell_is_tdm_with_its_interval_then_ts_in_percent():
     assert method_cell(None) == "n/a"
 
 
+def test_a_change_cell_is_points_from_nominal_marked_outside_its_interval():
+    nominal = method(0.70, 0.68, 0.72, 0.99)
+    assert change_cell(method(0.69, 0, 0, 0), nominal) == "-1.0"  # inside [+68, +72]: no mark
+    assert change_cell(method(0.26, 0, 0, 0), nominal) == "-44.0*"
+    assert change_cell(method(0.73, 0, 0, 0), nominal) == "+3.0*"
+    assert change_cell(None, nominal) == change_cell(method(0.5, 0, 0, 0), None) == "n/a"
+    assert change_table({"methods": ["Multi"], "rows": [{"name": "tilt 5°", "methods": {}}]}) == []
+
+
 def test_section_has_provenance_free_fall_and_one_column_per_method(tmp_path):
     write(tmp_path, document())
     lines = robustness_section(tmp_path)
@@ -88,11 +97,16 @@ def test_section_has_provenance_free_fall_and_one_column_per_method(tmp_path):
         "| contact 0.01 s | 5.15 | 2.050 | 0.85 |",
     ]
     j = lines.index("| perturbation | Multi | Single |")
-    assert lines[j + 1 :] == [
+    assert lines[j + 1 : j + 4] == [
         "|---|---|---|",
         "| nominal | +13.8 [+10.1, +17.2] / 72.0 | -5.0 [n/a, n/a] / 40.0 |",
         "| contact 0.01 s | +7.4 [-27.6, +36.2] / 80.0 | -77.8 [-274.3, +34.8] / 40.0 (2 faults) |",
     ]
+    # then the change from the nominal row: Multi 0.074 - 0.1379 = -6.4 points, below its nominal
+    # interval [0.101, 0.172], so marked; Single -0.778 + 0.05 = -72.8, a nominal without an interval
+    k = lines.index("| perturbation | Multi | Single |", j + 1)
+    assert lines[k + 1 :] == ["|---|---:|---:|", "| contact 0.01 s | -6.4* | -72.8 |"]
+    assert lines[k - 2].startswith("TΔM under each perturbation minus the same method's nominal TΔM")
 
 
 def test_an_incomplete_table_of_two_calls_says_so(tmp_path):

@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.study.convergence import convergence_section, draw_trend, robust_columns
 from warpfall.study.report_asym import asymmetric_section
+from warpfall.study.report_clusters import cluster_section
 from warpfall.study.report_learning import (
     LEGACY_MOTIVATING,
     ablation_section,
@@ -330,6 +331,7 @@ def main(argv: list[str] | None = None) -> None:
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
             f"{tdm_ci(r)} | {ratio} | {median} |"
         )
+    lines += cluster_section(res, list(PAPER_IV))  # Table IV's per-pose CSV over the k = 12 clusters
     lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
     lines += robustness_section(res)  # when python -m warpfall.study.robustness has run
     if iii:

@@ -54,4 +54,37 @@ def robustness_section(res: Path) -> list[str]:
     for r in doc["rows"]:
         cells = [method_cell(r["methods"].get(m)) for m in methods]
         lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    return lines + change_table(doc)
+
+
+def change_cell(m: dict | None, nominal: dict | None) -> str:
+    """A row's TΔM minus the nominal row's, in points, ``*`` when it lies outside the nominal 95 %
+    interval (no mark without one); ``n/a`` where either TΔM is missing."""
+    if m is None or nominal is None or m.get("TdM") is None or nominal.get("TdM") is None:
+        return "n/a"
+    lo, hi = nominal.get("TdM_ci_low"), nominal.get("TdM_ci_high")
+    outside = lo is not None and hi is not None and not lo <= m["TdM"] <= hi
+    return pct(m["TdM"] - nominal["TdM"], "+.1f") + ("*" if outside else "")
+
+
+def change_table(doc: dict) -> list[str]:
+    """Markdown lines: each perturbed row's TΔM change from the method's nominal row (points);
+    ``[]`` when the document has no nominal row."""
+    nominal = next((r for r in doc["rows"] if r["name"] == "nominal"), None)
+    if nominal is None:
+        return []
+    methods = doc["methods"]
+    lines = [
+        "",
+        "TΔM under each perturbation minus the same method's nominal TΔM, in points (`*`: outside the "
+        "nominal row's 95 % interval):",
+        "",
+        "| perturbation | " + " | ".join(methods) + " |",
+        "|---|" + "---:|" * len(methods),
+    ]
+    for r in doc["rows"]:
+        if r is nominal:
+            continue
+        cells = [change_cell(r["methods"].get(m), nominal["methods"].get(m)) for m in methods]
+        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     return lines
