@@ -48,13 +48,19 @@ def robustness_section(res: Path) -> list[str]:
         "Each method under each perturbation: TΔM [95 % CI] / TS, in percent (percentile bootstrap over "
         "poses).",
         "",
-        "| perturbation | " + " | ".join(methods) + " |",
-        "|---|" + "---|" * len(methods),
+        *row_table(methods, doc["rows"], lambda r, m: method_cell(r["methods"].get(m)), "---|"),
     ]
-    for r in doc["rows"]:
-        cells = [method_cell(r["methods"].get(m)) for m in methods]
-        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     return lines + change_table(doc)
+
+
+def row_table(methods: list[str], rows: list[dict], cell, align: str) -> list[str]:
+    """A markdown table: one line per row (its ``name`` first), one column per method, each cell
+    ``cell(row, method)``; ``align`` is each method column's separator (``---|`` or ``---:|``)."""
+    return [
+        "| perturbation | " + " | ".join(methods) + " |",
+        "|---|" + align * len(methods),
+        *(f"| {r['name']} | " + " | ".join(cell(r, m) for m in methods) + " |" for r in rows),
+    ]
 
 
 def change_cell(m: dict | None, nominal: dict | None) -> str:
@@ -73,18 +79,16 @@ def change_table(doc: dict) -> list[str]:
     nominal = next((r for r in doc["rows"] if r["name"] == "nominal"), None)
     if nominal is None:
         return []
-    methods = doc["methods"]
-    lines = [
+    perturbed = [r for r in doc["rows"] if r is not nominal]
+    return [
         "",
         "TΔM under each perturbation minus the same method's nominal TΔM, in points (`*`: outside the "
         "nominal row's 95 % interval):",
         "",
-        "| perturbation | " + " | ".join(methods) + " |",
-        "|---|" + "---:|" * len(methods),
+        *row_table(
+            doc["methods"],
+            perturbed,
+            lambda r, m: change_cell(r["methods"].get(m), nominal["methods"].get(m)),
+            "---:|",
+        ),
     ]
-    for r in doc["rows"]:
-        if r is nominal:
-            continue
-        cells = [change_cell(r["methods"].get(m), nominal["methods"].get(m)) for m in methods]
-        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
-    return lines
