@@ -349,6 +349,7 @@ def reset_episode_buffers(
     body_max_fz: wp.array2d[wp.float32],
     touched: wp.array[wp.int32],
     joint_force_prev: wp.array2d[wp.float32],
+    joint_peak: wp.array2d[wp.float32],
     substep_count: wp.array[wp.int32],
     rest_count: wp.array[wp.int32],
     prev_action: wp.array2d[wp.float32],
@@ -371,6 +372,8 @@ def reset_episode_buffers(
     for i in range(joint_force_prev.shape[1]):
         joint_force_prev[env_id, i] = 0.0
         prev_action[env_id, i] = 0.0
+    for i in range(joint_peak.shape[1]):
+        joint_peak[env_id, i] = 0.0
     touched[env_id] = 0
     substep_count[env_id] = 0
     rest_count[env_id] = 0

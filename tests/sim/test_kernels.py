@@ -14,7 +14,13 @@ import warp as wp
 from conftest import kernel_devices
 
 from kernels.control import advance_joint_targets, compute_joint_targets
-from kernels.damage import accumulate_damage
+from kernels.damage import (
+    FRICTION_DOF,
+    LIMIT_JOINT,
+    accumulate_damage,
+    compute_joint_torques,
+    record_episode_peaks,
+)
 from kernels.episode import (
     compute_com_heights,
     compute_observations,
@@ -30,6 +36,7 @@ RTOL = 1e-5
 N_ACT = 14
 W = 7  # worlds
 NB = 5  # bodies per world
+NL = 20  # loaded joints: 14 actuated, 6 fingers
 
 pytestmark = pytest.mark.parametrize("device", DEVICES)
 
@@ -204,7 +211,7 @@ class DamageRef:
     def __init__(self, st: dict):
         self.s = {k: np.array(v, np.float64 if v.dtype.kind == "f" else np.int64) for k, v in st.items()}
 
-    def step(self, cf, damage, touch, thr, jf, act_dof, dofs, active, dt):
+    def step(self, cf, damage, touch, thr, total, drive, yank_total, active, dt):
         s = self.s
         for w in np.flatnonzero(active):
             t = (s["substep_count"][w] + 1) * dt
@@ -217,7 +224,8 @@ class DamageRef:
             for b in range(NB):
                 if damage[b] and fz[b] > s["mcf"][w]:
                     s["mcf"][w], s["mcf_body"][w], s["mcf_time"][w] = fz[b], b, t
-            df = jf[w * dofs + act_dof].astype(np.float64)
+            df = (total[w, :N_ACT] if yank_total else drive[w]).astype(np.float64)
+            s["joint_peak"][w] = np.maximum(s["joint_peak"][w], np.abs(total[w]))
             yank = float(np.sum((df - s["joint_force_prev"][w]) ** 2))
             if s["substep_count"][w] == 0:
                 yank = 0.0
@@ -235,11 +243,12 @@ DAMAGE_OUT = (
     ("body_max_fz", wp.float32),
     ("touched", wp.int32),
     ("joint_force_prev", wp.float32),
+    ("joint_peak", wp.float32),
     ("substep_count", wp.int32),
 )
 
 
-def launch_damage(device, cf, damage, touch, thr, jf, act_dof, dofs, active, dt, out) -> None:
+def launch_damage(device, cf, damage, touch, thr, total, drive, yank_total, active, dt, out) -> None:
     """One substep of ``accumulate_damage`` on host arrays, into the output arrays ``out`` (by name)."""
     wp.launch(
         accumulate_damage,
@@ -251,9 +260,9 @@ def launch_damage(device, cf, damage, touch, thr, jf, act_dof, dofs, active, dt,
             wpa(damage, wp.int32, device),
             wpa(touch, wp.int32, device),
             thr,
-            wpa(jf, wp.float32, device),
-            wpa(act_dof, wp.int32, device),
-            dofs,
+            wpa(total, wp.float32, device),
+            wpa(drive, wp.float32, device),
+            yank_total,
             wpa(active, wp.int32, device),
             dt,
         ],
@@ -261,10 +270,10 @@ def launch_damage(device, cf, damage, touch, thr, jf, act_dof, dofs, active, dt,
     )
 
 
-def test_accumulate_damage_episode(device):
+@pytest.mark.parametrize("yank_total", [1, 0])
+def test_accumulate_damage_episode(device, yank_total):
     rng = np.random.default_rng(201)
-    dofs, dt, thr = 19, 0.005, 1.0
-    act_dof = rng.choice(dofs, N_ACT, replace=False).astype(np.int32)
+    dt, thr = 0.005, 1.0
     damage = np.array([0, 1, 1, 0, 1], np.int32)
     touch = np.array([0, 1, 0, 1, 1], np.int32)
     active = np.array([1, 1, 0, 1, 1, 0, 1], np.int32)
@@ -281,6 +290,7 @@ def test_accumulate_damage_episode(device):
         "touched": np.where(fresh, 0, rng.integers(0, 2, W)).astype(np.int32),
         # a previous joint force also where the episode starts: it must be ignored there (no yank)
         "joint_force_prev": rng.normal(0, 5, (W, N_ACT)).astype(np.float32),
+        "joint_peak": np.where(fresh[:, None], 0.0, rng.uniform(0, 9, (W, NL))).astype(np.float32),
         "substep_count": sc0,
     }
     ref = DamageRef(st)
@@ -291,12 +301,12 @@ def test_accumulate_damage_episode(device):
         # forces: most bodies lightly touching or not at all, occasional impacts, growing in time
         scale = rng.choice([0.0, 0.3, 3.0, 10.0 + 3 * sub], size=(W * NB, 1), p=[0.15, 0.35, 0.3, 0.2])
         cf = (rng.normal(0, 1, (W * NB, 1, 3)) * scale[..., None]).astype(np.float32)
-        jf = rng.normal(0, 8, W * dofs).astype(np.float32)
-        jf[np.setdiff1d(np.arange(W * dofs), (np.arange(W)[:, None] * dofs + act_dof).ravel())] = 1e6
-        launch_damage(device, cf, damage, touch, thr, jf, act_dof, dofs, active, dt, arrs)
-        ref.step(cf, damage, touch, thr, jf, act_dof, dofs, active, dt)
+        total = rng.normal(0, 8, (W, NL)).astype(np.float32)
+        drive = rng.normal(0, 3, (W, N_ACT)).astype(np.float32)
+        launch_damage(device, cf, damage, touch, thr, total, drive, yank_total, active, dt, arrs)
+        ref.step(cf, damage, touch, thr, total, drive, yank_total, active, dt)
         got = {k: a.numpy() for k, a in arrs.items()}
-        for k in ("r_eb", "r_ej", "mcf", "mcf_time", "body_max_fz", "joint_force_prev"):
+        for k in ("r_eb", "r_ej", "mcf", "mcf_time", "body_max_fz", "joint_force_prev", "joint_peak"):
             np.testing.assert_allclose(got[k], ref.s[k], rtol=RTOL, atol=1e-6, err_msg=f"{k} substep {sub}")
         for k in ("mcf_body", "touched", "substep_count"):
             np.testing.assert_array_equal(got[k], ref.s[k], err_msg=f"{k} substep {sub}")
@@ -317,7 +327,7 @@ def test_accumulate_damage_touch_only_for_touch_bodies(device):
     """Forces above the threshold on a non-touch body (the ball) leave ``touched`` at 0; just
     below the threshold on a touch body too; just above it sets the flag."""
     rng = np.random.default_rng(202)
-    thr, dofs = 2.5, N_ACT
+    thr = 2.5
     touch = np.array([0, 1, 1, 1, 1], np.int32)
     cf = np.zeros((W * NB, 1, 3), np.float32)
     cf[:, 0, :2] = rng.normal(0, 50, (W * NB, 2))  # tangential forces never count
@@ -327,14 +337,96 @@ def test_accumulate_damage_touch_only_for_touch_bodies(device):
     fz[2, 2] = thr * 1.001
     fz[3, 4] = -thr * 1.5  # |f_z| counts, either sign
     cf[:, 0, 2] = fz.ravel()
-    shapes = {"body_max_fz": (W, NB), "joint_force_prev": (W, N_ACT)}
+    shapes = {"body_max_fz": (W, NB), "joint_force_prev": (W, N_ACT), "joint_peak": (W, NL)}
     out = {k: wp.zeros(shapes.get(k, W), dtype=d, device=device) for k, d in DAMAGE_OUT}
     ones = np.ones(max(NB, W), np.int32)
-    jf = np.zeros(W * dofs, np.float32)
-    launch_damage(device, cf, ones[:NB], touch, thr, jf, np.arange(N_ACT), dofs, ones[:W], 0.005, out)
+    total, drive = np.zeros((W, NL), np.float32), np.zeros((W, N_ACT), np.float32)
+    launch_damage(device, cf, ones[:NB], touch, thr, total, drive, 1, ones[:W], 0.005, out)
     np.testing.assert_array_equal(out["touched"].numpy(), [0, 0, 1, 1, 0, 0, 0])
     np.testing.assert_array_equal(out["body_max_fz"].numpy(), np.abs(fz).astype(np.float32))
     np.testing.assert_array_equal(out["mcf_body"].numpy(), np.zeros(W))  # the ball, a damage body here
+
+
+def joint_torques_ref(nefc, etype, eid, force, qfrc_act, qfrc_pas, joint_slot, dof_slot, slot_dof):
+    """NumPy float64 reference of ``compute_joint_torques``: (total (W, slots), drive (W, 14))."""
+    total = (qfrc_act[:, slot_dof] + qfrc_pas[:, slot_dof]).astype(np.float64)
+    drive = qfrc_act[:, slot_dof[:N_ACT]].astype(np.float64)
+    for w in range(len(nefc)):
+        for r in range(nefc[w]):
+            s = {LIMIT_JOINT: joint_slot, FRICTION_DOF: dof_slot}.get(int(etype[w, r]))
+            if s is not None and s[eid[w, r]] >= 0:
+                total[w, s[eid[w, r]]] += force[w, r]
+    return total, drive
+
+
+def test_compute_joint_torques(device):
+    """Drive + passive + the end-stop and friction-loss rows of each loaded joint, and nothing else:
+    contact and other rows, rows past ``nefc`` and rows of unloaded joints leave it alone."""
+    rng = np.random.default_rng(211)
+    njnt, nv, njmax = 31, 36, 40
+    slot_joint = rng.choice(np.arange(3, njnt), NL, replace=False)
+    jnt_dof = np.sort(rng.choice(nv, njnt, replace=False))  # one hinge DOF per joint
+    joint_slot = np.full(njnt, -1, np.int32)
+    joint_slot[slot_joint] = np.arange(NL)
+    dof_slot = np.full(nv, -1, np.int32)
+    dof_slot[jnt_dof[slot_joint]] = np.arange(NL)
+    slot_dof = jnt_dof[slot_joint].astype(np.int32)
+    nefc = np.array([0, 40, 17, 3, 25, 40, 9], np.int32)
+    types = [0, FRICTION_DOF, LIMIT_JOINT, 6, 7]  # equality, friction, limit, contacts
+    etype = rng.choice(types, (W, njmax)).astype(np.int32)
+    eid = np.where(etype == LIMIT_JOINT, rng.integers(0, njnt, (W, njmax)), rng.integers(0, nv, (W, njmax)))
+    eid = eid.astype(np.int32)
+    force = rng.normal(0, 20, (W, njmax)).astype(np.float32)
+    force[np.arange(njmax)[None, :] >= nefc[:, None]] = 1e6  # unused rows: never read
+    qa = rng.normal(0, 5, (W, nv)).astype(np.float32)
+    qp = rng.normal(0, 1, (W, nv)).astype(np.float32)
+    total = wp.full((W, NL), wp.nan, dtype=wp.float32, device=device)
+    drive = wp.full((W, N_ACT), wp.nan, dtype=wp.float32, device=device)
+    wp.launch(
+        compute_joint_torques,
+        dim=W,
+        device=device,
+        inputs=[
+            wpa(nefc, wp.int32, device),
+            wpa(etype, wp.int32, device),
+            wpa(eid, wp.int32, device),
+            wpa(force, wp.float32, device),
+            wpa(qa, wp.float32, device),
+            wpa(qp, wp.float32, device),
+            wpa(joint_slot, wp.int32, device),
+            wpa(dof_slot, wp.int32, device),
+            wpa(slot_dof, wp.int32, device),
+        ],
+        outputs=[total, drive],
+    )
+    want_total, want_drive = joint_torques_ref(
+        nefc, etype, eid, force, qa, qp, joint_slot, dof_slot, slot_dof
+    )
+    close(total.numpy(), want_total, atol=1e-4)
+    close(drive.numpy(), want_drive)
+    # not vacuous: constraint rows moved some slots away from drive + passive
+    moved = np.abs(want_total - (qa + qp)[:, slot_dof]) > 1e-3
+    assert moved.sum() >= 10 and not moved[0].any()  # world 0 has no rows
+
+
+def test_record_episode_peaks(device):
+    rng = np.random.default_rng(212)
+    done = np.array([1, 0, 1, 1, 0, 0, 1], bool)
+    fault = np.array([0, 0, 1, 0, 1, 0, 0], bool)
+    peak = rng.uniform(0, 50, (W, NL)).astype(np.float32)
+    before = rng.uniform(0, 50, (W, NL)).astype(np.float32)
+    out = wpa(before, wp.float32, device)
+    wp.launch(
+        record_episode_peaks,
+        dim=W,
+        device=device,
+        inputs=[wpa(done, wp.bool, device), wpa(fault, wp.bool, device), wpa(peak, wp.float32, device)],
+        outputs=[out],
+    )
+    got = out.numpy()
+    np.testing.assert_array_equal(got[done & ~fault], peak[done & ~fault])
+    assert np.isnan(got[done & fault]).all()
+    np.testing.assert_array_equal(got[~done], before[~done])  # running episodes keep the last one's
 
 
 # ---------------------------------------------------------------------------------------- episodes
@@ -627,6 +719,7 @@ RESET_OUT = (
     ("body_max_fz", wp.float32, (NB,)),
     ("touched", wp.int32, ()),
     ("joint_force_prev", wp.float32, (N_ACT,)),
+    ("joint_peak", wp.float32, (NL,)),
     ("substep_count", wp.int32, ()),
     ("rest_count", wp.int32, ()),
     ("prev_action", wp.float32, (N_ACT,)),

@@ -17,11 +17,14 @@ NUM_BASE_OBS = 52
 END_RULES = {"rest": 0, "ground": 1, "time": 2}
 """``EnvConfig.end_rule`` names and their codes in :func:`kernels.episode.evaluate_episodes`."""
 REWARD_MODES = ("end", "dense")
+JOINT_TORQUES = ("total", "drive")
+"""``EnvConfig.joint_torque``: what ``df_i`` of r_ej counts (kernels/damage.py)."""
 LEGACY_ENV_DEFAULTS = {
     "end_rule": "rest",
     "reward_mode": "end",
     "bootstrap_time_limit": True,
     "ground_com_height": None,
+    "joint_torque": "drive",
 }
 """EnvConfig keys added after runs were first saved, with the values that reproduce such runs."""
 WORLD_OPTIONS = ("end_rule", "reward_mode", "bootstrap_time_limit")
@@ -82,6 +85,10 @@ class EnvConfig:
     # the time-limit step pays the lump, so by default its return is complete and not bootstrapped;
     # True bootstraps it with γV(s_t) as well (the earlier behaviour, which counts the lump twice)
     bootstrap_time_limit: bool = False
+    # what df_i of r_ej counts: "total", the torque joint i carries about its axis (drive + end stop +
+    # friction loss + passive; the paper's "total force acting on the i-th actuated joint"), or
+    # "drive", the drive's torque alone (clamped at the effort limit; runs saved before "total")
+    joint_torque: str = "total"
     touch_threshold: float = 1.0  # [N]: |cf_z| above which a body touches the ground
     damage_ball: bool = False  # count the ball's rolling contact as damage (off: see docs)
     num_clusters: int = 0  # > 0 appends a one-hot cluster id of this size to the observation
@@ -157,6 +164,11 @@ class EnvConfig:
             raise ValueError(f"end_rule={self.end_rule!r} is not one of {tuple(END_RULES)}")
         if self.reward_mode not in REWARD_MODES:
             raise ValueError(f"reward_mode={self.reward_mode!r} is not one of {REWARD_MODES}")
+        if self.joint_torque not in JOINT_TORQUES:
+            raise ValueError(
+                f"joint_torque={self.joint_torque!r} is not one of {JOINT_TORQUES} "
+                "(total: drive + end stop + friction + passive, the paper's; drive: the legacy measure)"
+            )
 
     def perturbation_range(self, name: str) -> tuple[float, float] | None:
         """``(low, high)`` of perturbation ``name`` (:data:`PERTURBATIONS`; equal for a fixed value), or

@@ -18,7 +18,7 @@ import torch
 import warp as wp
 
 from kernels.control import advance_joint_targets, compute_joint_targets
-from kernels.damage import accumulate_damage
+from kernels.damage import accumulate_damage, compute_joint_torques, record_episode_peaks
 from kernels.episode import (
     compute_com_heights,
     compute_observations,
@@ -151,6 +151,30 @@ def set_ball_damping(b: newton.ModelBuilder, damping: float) -> None:
         b.joint_damping[d] = float(damping)
 
 
+def joint_slot_tables(mj_model, device: str) -> tuple[wp.array, wp.array, wp.array]:
+    """The slot tables of :func:`kernels.damage.compute_joint_torques`: ``joint_slot (njnt,)`` and
+    ``dof_slot (nv,)``, the :data:`~warpfall.sim.robot.LOADED_JOINTS` slot of each MuJoCo joint and
+    DOF (-1: none), and ``slot_dof (slots,)``, each slot's MuJoCo DOF; found by joint name in the
+    solver's MuJoCo model (one world's)."""
+    import mujoco
+
+    names = [mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) or "" for j in range(mj_model.njnt)]
+    joint_slot = np.full(mj_model.njnt, -1, np.int32)
+    dof_slot = np.full(mj_model.nv, -1, np.int32)
+    slot_dof = np.zeros(len(robot.LOADED_JOINTS), np.int32)
+    for s, jn in enumerate(robot.LOADED_JOINTS):
+        found = [j for j, name in enumerate(names) if name == jn or name.endswith("_joints_" + jn)]
+        if len(found) != 1:
+            raise ModelFileError(
+                f"joint {jn!r} is not once in the solver's MuJoCo model ({len(found)} matches)"
+            )
+        j = found[0]
+        joint_slot[j] = s
+        dof_slot[mj_model.jnt_dofadr[j]] = s
+        slot_dof[s] = mj_model.jnt_dofadr[j]
+    return tuple(wp.array(a, dtype=wp.int32, device=device) for a in (joint_slot, dof_slot, slot_dof))
+
+
 @dataclass(frozen=True)
 class RobotLayout:
     """Indices of one world's robot in the Newton model (stable: derived from the model itself)."""
@@ -235,7 +259,10 @@ class FallEnv:
 
     ``cf_b``: ground contact force on body ``b`` per substep; the ball's rolling contact is not
     damage (``damage_ball=False``: it carries m·g whenever the robot stands). ``df_i``: the torque
-    of actuated joint ``i``'s drive [N m]. ``r_eb`` is in daN^2 in the reward (forces / 10 N),
+    actuated joint ``i`` carries about its axis [N m], drive + end stop + friction loss (the
+    paper's total joint force; ``joint_torque="drive"``: the drive alone, the legacy term), whose
+    per-episode peaks, with the fingers', are ``episode_joint_peak`` ``(world_count, 20)``
+    (:data:`~warpfall.sim.robot.LOADED_JOINTS`). ``r_eb`` is in daN^2 in the reward (forces / 10 N),
     which makes ``w_eb r_eb`` O(10^2) as in the paper; all reported statistics are in SI units.
     ``reward_mode="end"`` pays the two damage terms as one lump on the episode's last step (the
     paper); ``"dense"`` (default) pays each control step the growth of the running maxima, so the
@@ -311,9 +338,7 @@ class FallEnv:
             )
             self.contacts = self.pipeline.contacts()
             K = self.solver.ObservableKind
-            self.observables = self.solver.observables(
-                kinds={K.CONTACT_F, K.QFRC_ACTUATOR}, contacts=self.contacts
-            )
+            self.observables = self.solver.observables(kinds={K.CONTACT_F}, contacts=self.contacts)
             ground = self.model.shape_count - 1
             self.body_count = nb = len(lay.body_names)
             self.sensor = newton.sensors.SensorContact(
@@ -368,6 +393,13 @@ class FallEnv:
         self._touched = arr(W, wp.int32)
         self._com_height = arr(W, wp.float32)  # [m] (compute_com_heights, each control step)
         self._jf_prev = arr((W, n))
+        # joint torques [N m] of the substep (compute_joint_torques) and their per-episode maxima
+        nl = len(robot.LOADED_JOINTS)
+        self._joint_slots = joint_slot_tables(self.solver.mj_model, d)
+        self._total_torque = arr((W, nl))
+        self._drive_torque = arr((W, n))
+        self._joint_peak = arr((W, nl))
+        self.episode_joint_peak_wp = arr((W, nl))
         self._substeps = arr(W, wp.int32)
         self._rest = arr(W, wp.int32)
         self._active = arr(W, wp.int32)
@@ -404,6 +436,7 @@ class FallEnv:
         self.time_limit = wp.to_torch(self.time_limit_wp)
         self.fault = wp.to_torch(self.fault_wp)
         self.episode_stats = wp.to_torch(self.episode_stats_wp)
+        self.episode_joint_peak = wp.to_torch(self.episode_joint_peak_wp)
         self.actions = wp.to_torch(self.actions_wp)
         self.body_max_fz = wp.to_torch(self.body_max_fz_wp)
         self.cluster_id = wp.to_torch(self._cluster_id)
@@ -657,7 +690,24 @@ class FallEnv:
             )
             # 3. contact force on each body from the ground
             self.sensor.update(self.state_1, self.contacts, observables=self.observables)
-            # 4. damage maxima
+            # 4. the torque each loaded joint carries: drive, end stop, friction loss, passive
+            mjd = self.solver.mjw_data
+            wp.launch(
+                compute_joint_torques,
+                dim=W,
+                device=self.wp_device,
+                inputs=[
+                    mjd.nefc,
+                    mjd.efc.type,
+                    mjd.efc.id,
+                    mjd.efc.force,
+                    mjd.qfrc_actuator,
+                    mjd.qfrc_passive,
+                    *self._joint_slots,
+                ],
+                outputs=[self._total_torque, self._drive_torque],
+            )
+            # 5. damage maxima
             wp.launch(
                 accumulate_damage,
                 dim=W,
@@ -668,9 +718,9 @@ class FallEnv:
                     self._damage_body,
                     self._touch_body,
                     cfg.touch_threshold,
-                    self.observables.qfrc_actuator,
-                    self._act_dof,
-                    lay.dofs_per_world,
+                    self._total_torque,
+                    self._drive_torque,
+                    int(cfg.joint_torque == "total"),
                     self._active,
                     cfg.physics_dt,
                 ],
@@ -683,6 +733,7 @@ class FallEnv:
                     self.body_max_fz_wp,
                     self._touched,
                     self._jf_prev,
+                    self._joint_peak,
                     self._substeps,
                 ],
             )
@@ -773,6 +824,13 @@ class FallEnv:
             ],
         )
         wp.launch(
+            record_episode_peaks,
+            dim=self.world_count,
+            device=self.wp_device,
+            inputs=[self.done_wp, self.fault_wp, self._joint_peak],
+            outputs=[self.episode_joint_peak_wp],
+        )
+        wp.launch(
             select_resets,
             dim=self.world_count,
             device=self.wp_device,
@@ -799,6 +857,7 @@ class FallEnv:
                 self.body_max_fz_wp,
                 self._touched,
                 self._jf_prev,
+                self._joint_peak,
                 self._substeps,
                 self._rest,
                 self._prev_action,

@@ -335,6 +335,41 @@ def max_joint_speeds() -> list[float]:
     return [ARM_JOINT_PARAMS[name[2:]][2] for name in ACTUATED_JOINTS]
 
 
+FINGER_JOINTS: tuple[str, ...] = tuple(f"{s}_finger_{i}_joint" for s in ("r", "l") for i in range(3))
+"""The 6 passive finger joints (right hand 0..2, then left)."""
+
+LOADED_JOINTS: tuple[str, ...] = ACTUATED_JOINTS + FINGER_JOINTS
+"""The joints whose torque the damage measure follows (joint overload): actuated, then fingers."""
+
+FINGER_TORQUE_RATING = 1.5  # [N m]
+"""Rated torque of a passive finger joint, an assumption of this model (no drive sets one): about
+its own spring's torque at the end of its travel (0.8 N m/rad x pi/2 = 1.26 N m), rounded up."""
+
+JOINT_GROUPS: dict[str, tuple[str, ...]] = {
+    "shoulder": ("shoulder_sagittal", "shoulder_frontal", "shoulder_transversal"),
+    "elbow": ("elbow",),
+    "wrist": ("wrist_1", "wrist_2", "wrist_3"),
+    "finger": tuple(f"finger_{i}_joint" for i in range(3)),
+}
+"""The loaded joints by kind, both arms (names without the ``r_``/``l_`` side prefix)."""
+
+
+def joint_ratings() -> list[float]:
+    """Rated torque [N m] of every joint of :data:`LOADED_JOINTS`: an actuated joint's effort limit
+    (its drive's clamp), a finger's :data:`FINGER_TORQUE_RATING`."""
+    return [
+        ARM_JOINT_PARAMS[name[2:]][1] if name in ACTUATED_JOINTS else FINGER_TORQUE_RATING
+        for name in LOADED_JOINTS
+    ]
+
+
+def joint_group_slots() -> dict[str, list[int]]:
+    """The :data:`LOADED_JOINTS` indices of each :data:`JOINT_GROUPS` group."""
+    return {
+        g: [i for i, n in enumerate(LOADED_JOINTS) if n[2:] in names] for g, names in JOINT_GROUPS.items()
+    }
+
+
 # ---------------------------------------------------------------------------------------------
 # USD writer
 # ---------------------------------------------------------------------------------------------

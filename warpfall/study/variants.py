@@ -5,7 +5,8 @@ A variant is a set of overrides of :class:`~warpfall.sim.config.EnvConfig`,
 defaults. ``default`` changes nothing: it is today's configuration. ``legacy`` is the configuration
 before the learning fixes (the paper's lump reward with the at-rest end rule and rsl_rl's PPO);
 each ``legacy+<fix>`` adds one fix to it, so that every fix is measured alone and together
-(``python train.py --motivating --variants ...``, docs/LEARNING.md).
+(``python train.py --motivating --variants ...``, docs/LEARNING.md). ``legacy_torque`` keeps
+today's learning settings but the damage term r_ej of runs saved before the total joint torque.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ if TYPE_CHECKING:  # plain data at import: the CLI reads the table before torch 
 DEFAULT = "default"
 
 LEGACY: dict[str, dict[str, Any]] = {
-    "env": dict(LEGACY_ENV_DEFAULTS),  # lump reward, at-rest end, time limits bootstrapped
+    # lump reward, at-rest end, time limits bootstrapped (the damage measure stays today's)
+    "env": {k: v for k, v in LEGACY_ENV_DEFAULTS.items() if k != "joint_torque"},
     "policy": {"value_normalization": False},
     "ppo": {"entropy_coef": 0.01, "bounds_loss_coef": 0.0, "lr_update": "mini_batch"},
 }
@@ -44,10 +46,15 @@ def _merge(*parts: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+LEGACY_TORQUE = "legacy_torque"
+"""Today's settings with the damage measure's joint term as it was: r_ej from the drive torque alone
+(``EnvConfig.joint_torque="drive"``), not the total torque the joint carries (end stops included)."""
+
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     DEFAULT: _merge(),
     "legacy": _merge(LEGACY),
     **{f"legacy+{name}": _merge(LEGACY, fix) for name, fix in FIXES.items()},
+    LEGACY_TORQUE: _merge({"env": {"joint_torque": "drive"}}),
 }
 
 
