@@ -218,9 +218,10 @@ def test_heatmap_is_replotted_from_its_per_pose_csv(tmp_path):
         "pose_ids": ids,
         "free_fall": free,
         "faults": {"free fall": [], "m": []},
-        "free_episodes": {"fault": np.zeros(3, bool)},
+        "free_episodes": {"fault": np.zeros(3, bool), "pose_id": ids, "joint_peak": np.ones((3, 20))},
         "methods": {
             "m": {
+                "episodes": {"fault": np.zeros(3, bool), "pose_id": ids, "joint_peak": np.ones((3, 20))},
                 "pose_mcf": free * [0.8, 1.3, 0.9],
                 "sources": ["m.pt"],
                 "comparison": compare_to_free_fall(free, free * [0.8, 1.3, 0.9]),

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from warpfall.sim import robot
 from warpfall.sim.config import EPISODE_STATS, EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
@@ -22,6 +23,10 @@ from warpfall.sim.scenarios import grid_pose_boxes
 
 MEASURE_END_RULE = "rest"
 """How a measured episode ends (free-fall study, evaluation, videos): at rest, or at the time limit."""
+
+EPISODE_COLUMNS = len(EPISODE_STATS) + len(robot.LOADED_JOINTS)
+"""Columns of one finished episode's row in :func:`run_batch`: its :data:`EPISODE_STATS`, then the
+peak |torque| [N m] of every joint of :data:`~warpfall.sim.robot.LOADED_JOINTS`."""
 
 # obs (W, num_obs), pose ids (W,) -> actions (W, 14); None means free fall (zero speed: targets held)
 Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -84,7 +89,9 @@ def run_fixed_episodes(
     """Run ``episodes`` episodes of each grid pose in ``pose_ids`` and return their statistics.
 
     Returns arrays of shape ``(len(pose_ids) * episodes,)``: ``pose_id``, ``episode`` and every
-    :data:`warpfall.sim.config.EPISODE_STATS` column (SI units), ordered pose-major, and ``fault`` (bool):
+    :data:`warpfall.sim.config.EPISODE_STATS` column (SI units), ordered pose-major, ``joint_peak``
+    ``(len(pose_ids) * episodes, 20)``, the peak |torque| [N m] of each joint of
+    :data:`~warpfall.sim.robot.LOADED_JOINTS` over the episode, and ``fault`` (bool):
     the simulation state went non-finite and the env ended the episode with NaN statistics (see
     ``kernels.episode.detect_faults``); callers decide how to count those. Poses are exact grid
     values (no interval noise); each episode's perturbation comes from ``cfg.seed`` and its key.
@@ -105,7 +112,7 @@ def run_fixed_episodes(
     env.set_block_options([{"end_rule": end_rule}])
     if cluster_lookup is not None:
         env.set_cluster_lookup(*cluster_lookup)
-    stats = np.zeros((total, len(EPISODE_STATS)), np.float32)
+    stats = np.zeros((total, EPISODE_COLUMNS), np.float32)
     zero = torch.zeros(batch, env.num_actions, device=env.device)
     bar = tqdm(total=total, desc=desc, unit="ep", disable=not progress)
     for start in range(0, total, batch):
@@ -142,20 +149,22 @@ def run_batch(
 ) -> np.ndarray:
     """Step the started episodes of ``env`` (first observations ``obs``) until every world's has
     ended, with ``act(obs)`` (under ``torch.inference_mode``) giving each step's actions; returns
-    every world's :data:`EPISODE_STATS` ``(world_count, len(EPISODE_STATS))``.
+    every world's :data:`EPISODE_STATS` and joint peaks ``(world_count, EPISODE_COLUMNS)``.
 
     A world's statistics are those of the step that ends its episode; the batch runs on until its
     last world has ended (checked every 8 steps, a host sync) or :func:`step_limit` is reached, which
     no episode outlasts (else a RuntimeError: a bug).
     """
     finished = torch.zeros(env.world_count, dtype=torch.bool, device=env.device)
-    stats = torch.zeros(env.world_count, len(EPISODE_STATS), device=env.device)
+    stats = torch.zeros(env.world_count, EPISODE_COLUMNS, device=env.device)
+    n = len(EPISODE_STATS)
     for step in range(step_limit(cfg)):
         with torch.inference_mode():
             actions = act(obs)
         obs, _, done, _, _ = env.step(actions)
         new = done & ~finished
-        stats[new] = env.episode_stats[new]
+        stats[new, :n] = env.episode_stats[new]
+        stats[new, n:] = env.episode_joint_peak[new]
         finished |= done
         if step % 8 == 7 and bool(finished.all()):
             break
@@ -174,9 +183,10 @@ def episode_pairs(pose_ids: np.ndarray, episodes: int) -> tuple[np.ndarray, np.n
 
 
 def episode_output(pairs_pose: np.ndarray, pairs_ep: np.ndarray, stats: np.ndarray) -> dict[str, np.ndarray]:
-    """:func:`run_fixed_episodes`' output from the pairs and their statistics ``(pairs,
-    len(EPISODE_STATS))``: float64 columns, and ``fault`` where any is non-finite."""
+    """:func:`run_fixed_episodes`' output from the pairs and their rows ``(pairs, EPISODE_COLUMNS)``:
+    float64 columns, ``joint_peak`` ``(pairs, 20)``, and ``fault`` where a statistic is non-finite."""
     out = {k: stats[:, i].astype(np.float64) for i, k in enumerate(EPISODE_STATS)}
+    out["joint_peak"] = stats[:, len(EPISODE_STATS) :].astype(np.float64)
     out["pose_id"] = pairs_pose
     out["episode"] = pairs_ep
     out["fault"] = ~np.isfinite(np.stack([out[k] for k in EPISODE_STATS])).all(axis=0)

@@ -35,6 +35,7 @@ from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_epis
 from warpfall.study.joint import EpisodePass, run_joint_episodes, share_envs
 from warpfall.study.methods import MultiPolicy, load_actor, read_manifest
 from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
+from warpfall.study.overload import format_overload_table, result_overload, write_overload_tables
 
 PAPER_METHODS = (
     ("Multi-policy with clustering", "multi"),
@@ -453,11 +454,16 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
 
 
 def write_outputs(out_dir: Path, stem: str, grid: PoseGrid, result: dict, kind: str, extra: dict) -> dict:
-    """Tables (md/csv/json), the per-pose CSV and the heatmap; returns the written paths."""
+    """Tables (md/csv/json), the joint-overload table below them (and in ``<stem>_overload.*``), the
+    per-pose CSV and the heatmap; returns the written paths."""
     rows = {name: r["comparison"] for name, r in result["methods"].items()}
-    note = fault_note(result)
-    note = f"Simulation faults:\n{note}" if note else ""
+    overload = result_overload(result)
+    faults = fault_note(result)
+    note = format_overload_table(overload) + (f"\nSimulation faults:\n{faults}" if faults else "")
     paths = {k: str(v) for k, v in write_tables(rows, out_dir / stem, kind=kind, note=note).items()}
+    paths.update(
+        {k: str(v) for k, v in write_overload_tables(overload, out_dir / f"{stem}_overload").items()}
+    )
     paths["per_pose"] = str(write_per_pose_csv(out_dir / f"{stem}_per_pose.csv", grid, result))
     if kind == "iv":
         paths["heatmap"] = str(plot_delta_heatmaps(out_dir / f"{stem}_delta_heatmap.png", grid, result))

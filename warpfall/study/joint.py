@@ -45,10 +45,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from warpfall.sim.config import EPISODE_STATS, NUM_BASE_OBS, EnvConfig
+from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
 from warpfall.study.episodes import (
+    EPISODE_COLUMNS,
     MEASURE_END_RULE,
     Policy,
     episode_output,
@@ -144,7 +145,7 @@ def run_joint_episodes(
         env.set_cluster_lookup(*cluster_lookup)
     # (pass, first pair) of every chunk, pass-major
     chunks = [(p, start) for p in range(len(passes)) for start in range(0, total, chunk)]
-    stats = [np.zeros((total, len(EPISODE_STATS)), np.float32) for _ in passes]
+    stats = [np.zeros((total, EPISODE_COLUMNS), np.float32) for _ in passes]
     bar = tqdm(total=total * len(passes), desc=desc, unit="ep", disable=not progress)
     for first in range(0, len(chunks), per):
         idx = np.zeros(chunk * per, np.int64)  # rows of no chunk: copies of pair 0, zero actions
