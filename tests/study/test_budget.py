@@ -261,6 +261,31 @@ def test_save_unpack_restore_keeps_only_the_latest_checkpoint(clusters, tmp_path
     assert json.loads((repo / "checkpoints" / "finished.json").read_text()) == finished  # kept
 
 
+def test_unpack_with_an_archive_keeps_what_it_replaces(clusters, tmp_path):
+    """A retrained run's policy and training record replace the committed ones only after these
+    moved to policies/<archive>/ and results/<archive>/training_runs/; a second replacement keeps
+    the first archived version."""
+    plan = study_plan(1.0, clusters)
+    runs, out, repo = tmp_path / "runs", tmp_path / "out", tmp_path / "repo"
+    fake_run(runs, "t3_large", 300, [290, 299], [1.0])
+    fake_policy(runs / "policies" / "table_iii" / "large.pt", 300)
+    old = repo / "policies" / "table_iii" / "large.pt"
+    fake_policy(old, 75)
+    record = repo / "results" / "training_runs" / "t3_large"
+    record.mkdir(parents=True)
+    (record / "config.json").write_text('{"old": true}')
+    save(plan, runs, out, 1.0)
+    lines = unpack(out, repo, archive="legacy")
+    assert "policies/table_iii/large.pt: kept as policies/legacy/table_iii/large.pt" in lines
+    assert policy_header(repo / "policies" / "legacy" / "table_iii" / "large.pt")["iteration"] == 74
+    assert policy_header(old)["iteration"] == 299
+    kept = repo / "results" / "legacy" / "training_runs" / "t3_large" / "config.json"
+    assert json.loads(kept.read_text()) == {"old": True}
+    assert json.loads((record / "config.json").read_text()) != {"old": True}
+    unpack(out, repo, archive="legacy")  # again: the archive keeps the first version
+    assert policy_header(repo / "policies" / "legacy" / "table_iii" / "large.pt")["iteration"] == 74
+
+
 def store_run(store, name, it, total, rate, together=None, cap=None):
     """A stored run as ``unpack`` leaves it: checkpoint ``it`` of ``total``, ``rate`` s measured;
     ``together``: its config's ``concurrent`` members (trained by a unit), ``cap``: its stored

@@ -61,6 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("files", type=Path, help="the folder with study.json, store_<i>.tar and done.tgz")
     p.add_argument("--repo", type=Path, default=Path("."))
     p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+    p.add_argument(
+        "--archive",
+        metavar="NAME",
+        help="keep each policy and training run that this replaces in policies/NAME/ and "
+        "results/NAME/training_runs/ (a study that retrains committed runs)",
+    )
     return ap
 
 
@@ -72,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.command == "unpack":
             _, _, highest = clustering_sizes(args.clustering)
-            print("\n".join(unpack(args.files, args.repo, medium_cluster=highest["medium"])))
+            print(
+                "\n".join(
+                    unpack(args.files, args.repo, medium_cluster=highest["medium"], archive=args.archive)
+                )
+            )
             return 0
         fraction = check_fraction(args.fraction)
         plan = study_plan(fraction, args.clustering)

@@ -300,13 +300,20 @@ def _extract(archive: Path, dest: Path) -> None:
         tar.extractall(dest, filter="data")
 
 
-def unpack(files: Path, repo: Path, medium_cluster: int | None = None) -> list[str]:
+def unpack(
+    files: Path, repo: Path, medium_cluster: int | None = None, archive: str | None = None
+) -> list[str]:
     """Put what ``save`` wrote (in ``files``) into the repository ``repo``: each stored run replaces
     ``checkpoints/<run>/``; each finished run's folder leaves the store, its policy goes to
     ``policies/`` and its config and events to ``results/training_runs/<run>/`` and it is named in
     ``checkpoints/finished.json``; logs to ``results/training_runs/logs/``. With every member
     finished, ``policies/table_iii/medium.pt`` is a copy of member ``medium_cluster`` (Table III's
-    medium group is the multi-policy's member)."""
+    medium group is the multi-policy's member).
+
+    ``archive`` (a name): a study that retrains committed runs keeps what it replaces. A policy file
+    or training-run folder about to be replaced first moves to ``policies/<archive>/`` or
+    ``results/<archive>/training_runs/`` (same relative path), unless that already holds it (the
+    first replaced version is the one kept)."""
     files, repo = Path(files), Path(repo)
     manifest_path = files / "study.json"
     if not manifest_path.is_file():
@@ -330,12 +337,18 @@ def unpack(files: Path, repo: Path, medium_cluster: int | None = None) -> list[s
             if (store / name).exists():
                 shutil.rmtree(store / name)
             dest = repo / "results" / "training_runs" / name
+            if archive:
+                lines += _archive(dest, repo / "results" / archive / "training_runs" / name, repo)
             if dest.exists():
                 shutil.rmtree(dest)
             shutil.copytree(tmp / "training_runs" / name, dest)
             finished[name] = {"iterations": info["iterations"], "fraction": manifest["fraction"]}
             lines.append(f"{name}: finished ({info['iterations']} iterations)")
         if (tmp / "policies").is_dir():
+            if archive:
+                for new in sorted(f for f in (tmp / "policies").rglob("*") if f.is_file()):
+                    rel = new.relative_to(tmp / "policies")
+                    lines += _archive(repo / "policies" / rel, repo / "policies" / archive / rel, repo)
             shutil.copytree(tmp / "policies", repo / "policies", dirs_exist_ok=True)
         if (tmp / "logs").is_dir():
             shutil.copytree(tmp / "logs", repo / "results" / "training_runs" / "logs", dirs_exist_ok=True)
@@ -352,6 +365,16 @@ def unpack(files: Path, repo: Path, medium_cluster: int | None = None) -> list[s
         if not any(empty.iterdir()):
             empty.rmdir()
     return lines
+
+
+def _archive(path: Path, to: Path, repo: Path) -> list[str]:
+    """Move ``path`` (a file or folder) to ``to`` unless ``to`` exists or ``path`` does not; the line
+    that says so."""
+    if not path.exists() or to.exists():
+        return []
+    to.parent.mkdir(parents=True, exist_ok=True)
+    shutil.move(str(path), str(to))
+    return [f"{path.relative_to(repo)}: kept as {to.relative_to(repo)}"]
 
 
 class tempfile_dir:
