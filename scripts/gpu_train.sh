@@ -41,6 +41,11 @@
 #                  (when trained); continues an unfinished table; writes $OUT/robustness.tgz
 #   asymmetric E : the asymmetric-pose table (evaluate.py --asymmetric, 625 samples x E) of the same
 #                  methods; writes $OUT/asymmetric.tgz
+#   freefall E   : the free-fall study (625 poses x E episodes, default 20) and its clustering (k = 2..68,
+#                  the chosen 4/12/52) into runs/freefall/ (freefall.csv + meta, clusters.json, the
+#                  silhouette and k = 12 figures); with INSTALL=1 also copied over results/ on this
+#                  machine, so that a `study` in the same call trains on the new clusters; writes
+#                  $OUT/freefall.tgz
 #   oracle       : the open-loop oracle (python -m warpfall.study.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV, Table III and §IV-D (E episodes per pose) of policies/ (the committed
@@ -297,6 +302,18 @@ pack)
   tar czf "$OUT/train.tgz" $P runs/*/config.json runs/*/events.* runs/multi/*/config.json runs/multi/*/events.* \
     runs/multi_sequential/*/config.json runs/multi_sequential/*/events.* runs/curriculum/curriculum.json runs/logs
   ls -la "$OUT"
+  ;;
+freefall)
+  e=$(given_or "$n" 20)
+  mkdir -p runs/freefall
+  python -m warpfall.study.freefall --episodes "$e" --csv runs/freefall/freefall.csv 2>&1 | quiet | tail -4
+  stamp "free-fall study, $e episodes per pose"
+  python -m warpfall.study.freefall --cluster --csv runs/freefall/freefall.csv --out runs/freefall/clusters.json 2>&1 | tail -4
+  stamp "clustering"
+  tar czf "$OUT/freefall.tgz" runs/freefall
+  if [ "${INSTALL:-0}" = 1 ]; then
+    cp runs/freefall/freefall.csv runs/freefall/freefall.meta.json runs/freefall/clusters.json results/
+  fi
   ;;
 evaluate)
   evaluate_all "$n" "${EVAL_POLICIES:-policies}"  # the committed policies: the study's, once unpacked here
