@@ -59,6 +59,25 @@ def check_writable_dir(path: str | os.PathLike[str], flag: str) -> Path:
     return path
 
 
+def check_writable_file(path: str | os.PathLike[str], flag: str) -> Path:
+    """Prove, without creating anything, that file ``path`` can be written later (its nearest
+    existing folder is a writable folder and ``path`` is no folder): a ``ValueError`` names
+    ``flag``, the path, the reason and the fix otherwise. For outputs written at the end of a run."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{flag} {path} is a folder; name a file in it, e.g. {path / 'policy_file.pt'}")
+    existing = path.parent
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        reason = f"{existing} is a file"
+    elif not os.access(existing, os.W_OK | os.X_OK):
+        reason = f"{existing} is not writable"
+    else:
+        return path
+    raise ValueError(f"{flag} {path}: cannot write there ({reason}); choose a path you can write to")
+
+
 def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically (see :func:`atomic_write_bytes`) and return the path."""
     return atomic_write_bytes(path, text.encode(encoding))

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from warpfall.io import atomic_write_text, check_writable_dir
+from warpfall.io import atomic_write_text, check_writable_dir, check_writable_file
 from warpfall.ppo import (
     TrainConfig,
     export_checkpoint,
@@ -78,6 +78,18 @@ def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
     for path in entries:
         path.unlink()
     log(f"--overwrite: cleared {run_dir}")
+
+
+def check_policy_out(args: TrainArgs) -> None:
+    """Refuse a policy file that could not be written once the training is over, before any run
+    directory is touched (:class:`TrainError` naming ``--policy-out``). One inside the run
+    directory is left to that directory's own check, which names ``--run-dir``."""
+    if args.run_dir is not None and args.policy_out.is_relative_to(args.run_dir):
+        return
+    try:
+        check_writable_file(args.policy_out, "--policy-out")
+    except ValueError as exc:
+        raise TrainError(str(exc)) from None
 
 
 def last_iteration(run_dir: Path) -> int:
@@ -170,6 +182,7 @@ def new_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | Non
     if world_size > 1:
         record["world_size"] = world_size
     record.update(extra or {})
+    check_policy_out(args)
     prepare_run_dir(args.run_dir, args.overwrite)
     write_config(args.run_dir, record)
     return record
@@ -184,6 +197,7 @@ def continue_run(
     A data-parallel run may be resumed with another number of ranks (``world_size``): a warning only.
     """
     record = read_config(args.run_dir)
+    check_policy_out(args)
     if last_iteration(args.run_dir) >= 0:  # a bad checkpoint is refused before config.json changes
         read_checkpoint(find_latest_checkpoint(args.run_dir))
     stored_ranks = record.get("world_size", 1)

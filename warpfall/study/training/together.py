@@ -51,6 +51,7 @@ from warpfall.study.training.curriculum import (
 )
 from warpfall.study.training.resolve import load_args_clustering, resolve_args
 from warpfall.study.training.rundir import (
+    check_policy_out,
     continue_run,
     env_config_from,
     final_checkpoint,
@@ -191,6 +192,8 @@ def train_concurrently(
         )
     started = states == {"started"}
     root = todo[0][1]
+    for _, a, _ in todo:  # every policy file first: no run directory is touched for a bad one
+        check_policy_out(a)
     records = []
     for m, a, _ in todo:
         extra = {"concurrent": {"members": len(todo), "block": len(records), "member": m}}
