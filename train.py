@@ -38,27 +38,39 @@ from pathlib import Path
 
 from warpfall.study import training
 from warpfall.study.randomize import PRESETS
+from warpfall.study.training.args import TrainingInterrupted
 from warpfall.study.variants import VARIANTS
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse -> build the config -> train. Mistakes exit with code 2 and a message."""
+    """Parse -> build the config -> train. Mistakes exit with code 2 and a message, Ctrl-C with 130.
+
+    Ctrl-C is matched first and by names already loaded: the user errors live in modules that
+    load torch and Warp, and naming them while an interrupted import is half done would fail.
+    """
     given = vars(build_parser().parse_args(argv))
+    main_rank = os.environ.get("RANK", "0") == "0"  # torchrun: every rank raises it, rank 0 tells
     try:
         args = training.args_from_cli(given)
         training.train(args)
-    except training.USER_ERRORS as exc:
-        if os.environ.get("RANK", "0") == "0":  # torchrun: every rank raises it, rank 0 tells
-            print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except training.TrainingInterrupted as exc:
-        if os.environ.get("RANK", "0") == "0":
+    except TrainingInterrupted as exc:
+        if main_rank:
             print(f"interrupted: continue with {exc.resume}", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
-        if os.environ.get("RANK", "0") == "0":
-            print("interrupted before the first checkpoint: nothing to resume", file=sys.stderr)
+        if main_rank:
+            print(
+                "interrupted before the first checkpoint: nothing to resume; run the same command "
+                "again to start afresh",
+                file=sys.stderr,
+            )
         return 130
+    except Exception as exc:
+        if not isinstance(exc, training.USER_ERRORS):
+            raise
+        if main_rank:
+            print(f"error: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

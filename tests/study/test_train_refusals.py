@@ -1,4 +1,6 @@
-"""train.py refuses what it cannot finish before any simulation. No environment is stepped here."""
+"""train.py refuses what it cannot finish before any simulation, and says what it does instead of
+doing it silently: the policy file's place, Ctrl-C while the modules load. No environment is
+stepped here."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import pytest
 
 from warpfall import paths
 from warpfall.study import training
+from warpfall.study.training import run as training_run
 from warpfall.study.training import rundir as training_rundir
 
 _spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
@@ -47,6 +50,26 @@ def test_a_set_checks_every_policy_file_before_any_run(clustering_file, tmp_path
     code, out = run_cli([*argv, "--policy-out", blocker, *CPU], capsys)
     assert code == 2 and f"--policy-out {blocker / 'single_cluster_info_k4.pt'}" in out
     assert not (tmp_path / "runs").exists()
+
+
+class _HalfLoaded:
+    """``training`` as it looks while Ctrl-C interrupts the import of Warp: its lazy names fail."""
+
+    def __getattr__(self, name):
+        if name == "USER_ERRORS":
+            raise AttributeError("partially initialized module 'warp' has no attribute 'config'")
+        return getattr(training, name)
+
+
+def test_ctrl_c_while_the_modules_load_exits_130(monkeypatch, capsys):
+    def interrupted(given):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train, "training", _HalfLoaded())
+    monkeypatch.setattr(training_run, "args_from_cli", interrupted)
+    code, out = run_cli(["--mode", "single", *CPU], capsys)
+    assert code == 130 and "nothing to resume; run the same command again" in out
+    assert "Traceback" not in out
 
 
 def test_a_policy_file_in_a_new_folder_is_accepted(tmp_path):
