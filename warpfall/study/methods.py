@@ -56,6 +56,10 @@ def _exported_format(path: Path) -> str | None:
     """``"TorchScript"`` or ``"ONNX"`` for the files :mod:`warpfall.ppo.export` writes, else ``None``."""
     if path.suffix == ".onnx":
         return "ONNX"
+    with open(path, "rb") as handle:  # a renamed ONNX file: ModelProto's ir_version, then producer
+        head = handle.read(64)
+    if head[:1] == b"\x08" and b"pytorch" in head:
+        return "ONNX"
     if zipfile.is_zipfile(path):
         with zipfile.ZipFile(path) as archive:
             if any(name.endswith("/constants.pkl") or "/code/" in name for name in archive.namelist()):

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from warpfall import paths
 from warpfall.io import atomic_write_text
 from warpfall.sim.poses import NUM_JOINTS, PoseGrid, from_full_pose
 from warpfall.study.clustering.features import FEATURE_LABELS, FEATURE_NAMES, FREEFALL_COMMAND
@@ -366,7 +367,11 @@ def load_clustering(
             f"`{FREEFALL_COMMAND}` and then the clustering `{CLUSTER_COMMAND}`"
         )
     rerun = f"re-create it with `{FREEFALL_COMMAND}` and `{CLUSTER_COMMAND}`"
-    restore = f"restore the committed one with `git checkout -- {path}`, or {rerun}"
+    restore = (
+        f"restore the committed one with `git checkout -- {path}`, or {rerun}"
+        if path.resolve().is_relative_to(paths.ROOT)  # git restores only the checkout's files
+        else f"restore it from where it came from, or {rerun}"
+    )
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as error:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -218,13 +219,21 @@ def check_args(args: TrainArgs) -> None:
             "itself: drop --mode, --randomized-joints, --concurrent, --motivating and --resume"
         )
     if args.concurrent and not args.all_clusters:
-        raise TrainError("--concurrent trains the members of --all-clusters together; add --all-clusters")
+        raise TrainError(
+            "--concurrent trains the members of --all-clusters together; add --all-clusters "
+            "(the three baselines train together with --baselines, §IV-D's two runs with --motivating)"
+        )
     if args.all_clusters and args.resume:
         raise TrainError("--all-clusters resumes unfinished members by itself; run it again without --resume")
-    initial_lr = PPOConfig().learning_rate
-    if not initial_lr <= args.max_learning_rate:
+    if not (math.isfinite(args.curriculum_threshold) and args.curriculum_threshold > 0):
         raise TrainError(
-            f"--max-learning-rate must be at least the initial learning rate "
+            f"--curriculum-threshold must be a positive finite mean r_eb in N^2, got "
+            f"{args.curriculum_threshold:g} (default {CURRICULUM_THRESHOLD:.3g})"
+        )
+    initial_lr = PPOConfig().learning_rate
+    if not initial_lr <= args.max_learning_rate < math.inf:
+        raise TrainError(
+            f"--max-learning-rate must be finite and at least the initial learning rate "
             f"{initial_lr:g}, got {args.max_learning_rate:g}"
         )
     for name in ("iterations", "num_envs", "save_interval", "curriculum_max_iterations"):

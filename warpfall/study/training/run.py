@@ -264,6 +264,8 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
     if last_iteration(args.run_dir) == args.iterations - 1:
         log(f"{args.run_dir} has finished its {args.iterations} iterations")
         return distributed.run_on_main(finish, args, record)
+    if not fresh and last_iteration(args.run_dir) < 0:
+        log(f"{args.run_dir} has no checkpoint yet: starting at iteration 0 with its stored config")
     seed_offset = info.rank * RANK_SEED_STRIDE  # 0 in a single process
     scenario, env_cfg = record["scenario"], env_config_from(record)
     env_cfg = dataclasses.replace(env_cfg, seed=env_cfg.seed + seed_offset)

@@ -130,7 +130,10 @@ def read_config(run_dir: Path) -> dict[str, Any]:
         record = json.loads(path.read_text(encoding="utf-8"))
         record["train_args"]  # noqa: B018 - presence check
     except (ValueError, KeyError, TypeError) as exc:
-        raise TrainError(f"{path} is unreadable ({type(exc).__name__}: {exc})") from None
+        raise TrainError(
+            f"{path} is unreadable ({type(exc).__name__}: {exc}); restore it from a copy of the run, "
+            f"or start the run afresh: the same command with --run-dir {run_dir} --overwrite"
+        ) from None
     return record
 
 
