@@ -92,6 +92,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="folder for the tables and figures (default results/, results/cpu/ on the CPU)",
     )
     ap.add_argument("--json", type=Path, default=None, help="also write the table rows to this JSON file")
+    ap.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace committed results (results/, outside results/cpu/): without it, an output "
+        "that would replace one is refused before any simulation",
+    )
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
 

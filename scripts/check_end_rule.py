@@ -7,7 +7,9 @@ The same paired free falls (zero actions, the study's seeds) run three times: to
 (``end_rule="time"``, the reference), with training's ``"ground"`` rule and with the evaluation's
 ``"rest"`` rule. Per episode it compares Mcf measured up to each rule's end with the full 5 s one.
 Acceptance (the learning issue): the ground rule's Mcf equals the full Mcf on at least 99 % of the
-episodes and is within 1 % on the others. Writes ``<out>/end_rule.{md,json}``.
+episodes and is within 1 % on the others. Writes ``<out>/end_rule.{md,json}`` (default
+``runs/end_rule``, ignored by git; a committed folder such as ``results/end_rule_cpu`` is replaced
+only with ``--overwrite``).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from warpfall import paths
+from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
@@ -76,11 +79,15 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         help="worlds per batch (default: all episodes at once; a batch size changes no fall)",
     )
-    ap.add_argument("--out", type=Path, default=paths.RESULTS / "end_rule")
+    ap.add_argument(
+        "--out", type=Path, default=paths.RUNS / "end_rule", help="folder (default runs/end_rule)"
+    )
+    ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     args = ap.parse_args(argv)
     try:
         device = resolve_device(args.device)
         check_writable_dir(args.out, "--out")  # before the falls, not after them
+        refuse_to_replace([args.out / "end_rule.md", args.out / "end_rule.json"], args.overwrite)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,7 +1,7 @@
 """Fall videos and USD animations of evaluation episodes, rendered headless on the CPU.
 
-    python -m warpfall.media.video --pose 312 --episode 0 --seed 0 --method policies/multi --gif
-    python -m warpfall.media.video --examples          # the three committed examples in results/videos/
+    python -m warpfall.media.video --pose 312 --episode 0 --seed 0 --gif   # into runs/videos/
+    python -m warpfall.media.video --examples --overwrite   # remake the committed results/videos/
 
 One (pose, episode, seed) of the evaluation is recorded twice at physics rate (200 Hz,
 :mod:`warpfall.media.recording`): free fall and the chosen method, with the same perturbation (paired
@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from warpfall import paths
+from warpfall.committed import refuse_to_replace
 from warpfall.media.recording import RESULTS, Recording, record_episode, table_episodes
 from warpfall.media.render import GLUnavailableError, VideoConfig, use_headless_gl, write_video
 from warpfall.media.usd_anim import export_usd
@@ -159,7 +161,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="episodes per pose of the evaluation, which fixes the random key "
         "(default: results/table_iv.meta.json's)",
     )
-    ap.add_argument("--out", type=Path, default=VIDEOS)
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder (default runs/videos; with --examples results/videos, the committed ones)",
+    )
+    ap.add_argument("--overwrite", action="store_true", help="replace committed videos in --out")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--gif", action="store_true", help="also write a small GIF")
     ap.add_argument("--slow", type=float, default=2.0, help="playback slow-down (1: real time)")
@@ -183,6 +191,12 @@ def main(argv: list[str] | None = None) -> int:
     use_headless_gl()  # before anything imports MuJoCo
     cfg = VideoConfig(fps=args.fps, slow=args.slow)
     try:
+        if args.out is None:
+            args.out = VIDEOS if args.examples else paths.RUNS / "videos"
+        mine = "" if args.examples else f"pose{args.pose}_ep{args.episode}_seed{args.seed}_"
+        if args.out.is_dir():  # the README beside the committed examples is not written here
+            outputs = [p for p in args.out.iterdir() if p.name != "README.md" and p.name.startswith(mine)]
+            refuse_to_replace(outputs, args.overwrite)
         if args.examples:
             write_examples(args.out, args.device, cfg, args.frames)
             return 0

@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from warpfall import paths
+from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_bytes, check_writable_dir, file_sha256
 from warpfall.ppo import CheckpointError, DeterministicPolicy
 from warpfall.ppo.export import ONNX_INPUT, ONNX_OUTPUT
@@ -283,11 +284,19 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--policies", type=Path, default=paths.POLICIES / "multi", help="multi-policy folder")
     ap.add_argument("--clustering", type=Path, default=paths.RESULTS / "clusters.json")
-    ap.add_argument("--out", type=Path, default=paths.POLICIES, help=f"folder for {STEM}.onnx and {STEM}.pt")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=paths.POLICIES,
+        help=f"folder for {STEM}.onnx and {STEM}.pt (default policies/: the committed files, replaced "
+        "only with --overwrite)",
+    )
+    ap.add_argument("--overwrite", action="store_true", help="replace the committed files in --out")
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(argv)
     command = " ".join(["python -m warpfall.study.deploy", *argv])
     try:
+        refuse_to_replace([args.out / f"{STEM}.onnx", args.out / f"{STEM}.pt"], args.overwrite)
         written = export_deployed(args.policies, args.clustering, args.out, command=command)
     except (ValueError, FileNotFoundError, CheckpointError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from warpfall import paths
+from warpfall.committed import refuse_to_replace
 from warpfall.provenance import write_provenance
 from warpfall.sim import robot
 from warpfall.sim.config import EnvConfig
@@ -147,9 +148,18 @@ def main(argv: list[str] | None = None) -> int:
         help="large,medium,small cluster counts (default 4,12,52)",
     )
     ap.add_argument("--n-init", type=int, default=10)
+    ap.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the committed results/freefall.csv or clusters.json and its figures",
+    )
     args = ap.parse_args(argv)
     try:
         if args.cluster:
+            figures = [args.out.parent / "silhouette.png", *args.out.parent.glob("clusters_k*.png")]
+            refuse_to_replace(
+                [args.out, *figures], args.overwrite, "write them under runs/ with --out runs/clusters.json"
+            )
             csv = args.csv or RESULTS / "freefall.csv"
             c = run_clustering(csv, args.out, args.sizes, args.seed, args.n_init)
             sil = [c.result(k).silhouette for k in c.ks]
@@ -174,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
             args.csv = RESULTS / "cpu" / "freefall.csv" if cpu else RESULTS / "freefall.csv"
         if episodes <= 0:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
+        refuse_to_replace(
+            [args.csv, args.csv.with_suffix(".meta.json")],
+            args.overwrite,
+            "write it under runs/ with --csv runs/freefall.csv",
+        )
         batch = args.batch_worlds or (64 if cpu else 12500)
         stats = run_study(episodes, device, args.seed, args.csv, args.poses, batch)
         print(

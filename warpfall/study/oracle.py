@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from warpfall import paths
+from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
@@ -219,6 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--out", type=Path, help="output folder (default results/oracle; results/cpu/oracle on a CPU)"
     )
+    ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     args = ap.parse_args(argv)
     try:
         device = resolve_device(args.device)
@@ -247,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or (RESULTS / "cpu" / "oracle" if cpu else RESULTS / "oracle")
     try:
         check_writable_dir(out, "--out")  # before the search, not after it
+        refuse_to_replace([out / n for n in ("oracle.md", "oracle.json", "oracle_plans.npz")], args.overwrite)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

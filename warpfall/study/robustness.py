@@ -98,6 +98,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--out", type=Path, default=None, help="folder (results/robustness, CPU: results/cpu/...)"
     )
     ap.add_argument(
+        "--overwrite", action="store_true", help="replace committed results in OUT (results/robustness)"
+    )
+    ap.add_argument(
         "--continue",
         dest="resume",
         action="store_true",
@@ -315,6 +318,7 @@ def run(args: argparse.Namespace) -> int:
         for name, settings in ROWS.items():
             print(f"{name!r}: {settings or 'the model as it is'}")
         return 0
+    from warpfall.committed import refuse_to_replace
     from warpfall.io import check_writable_dir, file_sha256
     from warpfall.ppo import CheckpointError
     from warpfall.provenance import provenance
@@ -347,6 +351,7 @@ def run(args: argparse.Namespace) -> int:
         cfgs = {n: EnvConfig(seed=args.seed, **ROWS[n]) for n in rows}  # every setting checked first
         out = args.out or (OUT_CPU if cpu else OUT_GPU)
         check_writable_dir(out, "--out")
+        refuse_to_replace([out / "robustness.json", out / "robustness.md"], args.overwrite)
         if small:
             print(
                 f"no CUDA device: a small CPU robustness run, {len(ids)} poses x 1 episode, "

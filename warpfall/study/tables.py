@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from warpfall import paths
+from warpfall.committed import refuse_to_replace
 from warpfall.io import check_writable_dir
 from warpfall.ppo import CheckpointError
 from warpfall.provenance import git_commit, provenance
@@ -110,7 +111,14 @@ def run(args: argparse.Namespace) -> int:
     """``evaluate.py``'s work for parsed ``args``: Table IV, Table III, the asymmetric table or a heatmap
     replot; 2 on bad input."""
     try:
+        overwrite = getattr(args, "overwrite", False)
         if args.replot_heatmap:
+            stems = [csv.with_name(csv.name.removesuffix("_per_pose.csv")) for csv in args.replot_heatmap]
+            refuse_to_replace(
+                [p for stem in stems for p in (f"{stem}_delta_heatmap.png", f"{stem}.meta.json")],
+                overwrite,
+                "replot a copy of the CSV under runs/ (the figure is drawn beside it)",
+            )
             grid, commit = pose_grid(), git_commit()  # before the first figure changes the checkout
             for csv in args.replot_heatmap:
                 print(f"evaluate: wrote {replot_delta_heatmap(csv, grid, commit)}", file=sys.stderr)
@@ -146,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
         check_writable_dir(args.out, "--out")  # before any simulation: results are never lost at the end
         if args.json is not None:
             check_writable_dir(args.json.parent, "--json")
+        stem = STEM if asym is not None else ("table_iv" if args.all_poses else "table_iii")
+        refuse_to_replace([*args.out.glob(f"{stem}*"), *([args.json] if args.json else [])], overwrite)
         grid = pose_grid()
         clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)
         cfg = EnvConfig(seed=args.seed)
