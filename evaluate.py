@@ -7,11 +7,13 @@
     python evaluate.py --replot-heatmap results/table_iv_per_pose.csv   # redraw its heatmap, no simulation
 
 Every method runs the 625 grid poses x 20 episodes with deterministic actions and the free-fall
-perturbations (paired seeds). On a machine without CUDA the default is small and says so: every
-5th pose, 1 episode, written to ``results/cpu/`` so that the committed GPU tables stay as they
-are. Results go to ``results/`` (``--out``): ``table_iv.{md,csv,json}``, ``table_iv_per_pose.csv``,
-``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command, commit, device, hashes), and the
-same for ``table_iii``. ``--asymmetric`` writes ``table_asym.{md,csv,json}``,
+perturbations (paired seeds). On a machine without CUDA the default is small and says so: a
+stratified sample of 125 poses that covers every value of each joint (warpfall/study/cpu_sample.py),
+1 episode, written to ``results/cpu/`` (ignored by git), and printed beside the committed GPU
+table on the same poses; Table III runs its groups' poses x 1 episode. Results go to ``results/``
+(``--out``; a committed file is replaced only with ``--overwrite``): ``table_iv.{md,csv,json}``,
+``table_iv_per_pose.csv``, ``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command,
+commit, device, hashes), and the same for ``table_iii``. ``--asymmetric`` writes ``table_asym.{md,csv,json}``,
 ``table_asym_per_sample.csv`` and ``table_asym.meta.json`` (on the CPU: every 25th sample x 1
 episode, into ``results/cpu/``). ``--replot-heatmap`` redraws ``<stem>_delta_heatmap.png`` from a
 ``<stem>_per_pose.csv`` (after a change to the figure) and updates the heatmap's hash in

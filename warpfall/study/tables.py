@@ -22,6 +22,7 @@ from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import resolve_device
 from warpfall.sim.poses import PoseError
 from warpfall.sim.scenarios import asymmetric_poses, pose_grid
+from warpfall.study import cpu_sample
 from warpfall.study.asymmetric import CPU_EVERY, STEM, evaluate_asymmetric, write_asymmetric_outputs
 from warpfall.study.clustering import ClusteringFileError, load_clustering
 from warpfall.study.evaluation import (
@@ -132,19 +133,21 @@ def run(args: argparse.Namespace) -> int:
         if episodes <= 0:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         small = cpu and args.episodes is None and args.poses is None
-        if small:
-            what, full = (
-                (f"every {CPU_EVERY}th sample", f"{asym.num_samples} samples")
-                if asym is not None
-                else ("every 5th pose", "625 poses")
-            )
-            print(
-                f"no CUDA device: a small CPU evaluation, {what} x 1 episode, into results/cpu/ "
-                f"(the full table: {full} x 20 episodes; pass --episodes and --poses to insist)",
-                file=sys.stderr,
-            )
         if args.out is None:
             args.out = RESULTS / "cpu" if cpu else RESULTS
+        if small:
+            if asym is not None:
+                what, full = f"every {CPU_EVERY}th sample", f"{asym.num_samples} samples"
+            elif args.all_poses:
+                what, full = cpu_sample.DESCRIPTION, "625 poses"
+            else:
+                what, full = "the poses of each size's highest-force cluster", "the same poses"
+            insist = "--episodes and --poses" if args.all_poses or asym is not None else "--episodes 20"
+            print(
+                f"no CUDA device: a small CPU evaluation, {what} x 1 episode, into {args.out} "
+                f"(the full table: {full} x 20 episodes; pass {insist} to insist)",
+                file=sys.stderr,
+            )
         if args.batch_worlds is not None and args.batch_worlds <= 0:
             raise ValueError(
                 f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
@@ -167,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
             if args.poses is not None:
                 ids = np.asarray(args.poses, np.int64)
             else:
-                ids = np.arange(0, grid.num_poses, 5 if small else 1)
+                ids = cpu_sample.stratified_pose_ids(grid) if small else np.arange(grid.num_poses)
             if ids.size == 0 or ids.min() < 0 or ids.max() >= grid.num_poses:
                 raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
             methods = table_iv_methods(args, device, clustering)
@@ -179,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
                 episodes=episodes,
                 seed=args.seed,
                 poses=int(ids.size),
+                cpu_default=f"{cpu_sample.DESCRIPTION} x 1 episode" if small else None,
                 wall_s=round(time.perf_counter() - t0, 1),
                 model_id=robot.model_id(),
             )
@@ -186,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
             warn_faults(result)
             rows = {n: r["comparison"] for n, r in result["methods"].items()}
             print(format_table(rows, kind="iv"))
+            if small:
+                print(cpu_sample.gpu_comparison({n: 100 * r.TdM for n, r in rows.items()}, ids, grid))
             print(
                 f"evaluate: wrote {args.out / 'table_iv'}.{{md,csv,json,meta.json}}, table_iv_per_pose.csv "
                 f"and table_iv_delta_heatmap.png in {args.out}",
