@@ -49,12 +49,9 @@ def test_tiny_cpu_bench_writes_every_key(tmp_path, clustering_file, monkeypatch)
     (row,) = json.loads((tmp_path / "bench.json").read_text())
     committed = json.loads((paths.RESULTS / "bench.json").read_text())[0]
     assert set(committed) | set(NEW_KEYS) <= set(row)
-    for key in NEW_KEYS:
+    for key in set(NEW_KEYS) - {"study_gpu_hours"}:
         assert row[key] is not None and row[key] > 0, key
-    expected = bench.study_gpu_hours(
-        row["ppo_iteration_s"], row["members_iteration_s"], row["baselines_iteration_s"], members=2
-    )
-    assert row["study_gpu_hours"] == pytest.approx(expected)
+    assert row["study_gpu_hours"] is None  # no GPU-hours from CPU timings
     md = (tmp_path / "bench.md").read_text()
     assert row["members"] == 2 and "study [GPU-h]" in md
     for part in ("iteration_s", *bench.SPLIT):
@@ -83,3 +80,16 @@ def test_split_table_by_hand():
     assert lines[-2] == "| 4096 | graph | PPO iteration | 4096 | 1.000 | 0.700 | 0.100 | 0.200 |"
     assert lines[-1] == "| 4096 | graph | 12 members | 49152 | 9.000 | 3.500 | 2.500 | 3.000 |"
     assert bench.split_table([{**row, "ppo_iteration_s": None, "members_iteration_s": None}]) == []
+
+
+def test_cpu_rates_and_estimates_are_labelled():
+    """A CPU's few thousand world-steps/s print as such, not as 0.000 M, and no GPU-hours."""
+    row = {"worlds": 2, "mode": "graph", "physics_world_steps_per_s": 1234.0, "control_steps_per_s": 3.0}
+    row |= {"ppo_iteration_s": 1.0, "collection_s": 0.5, "learning_s": 0.5, "study_gpu_hours": 7.0}
+    row |= {"members": None, "gpu_memory_gb": 1.0}
+    line = bench._summary(row, 0.01, "cpu")
+    assert "1,234 world-steps/s" in line and "0.000 M" not in line
+    assert "GPU-hours" in line and "7.00" not in line and "no GPU-hours estimate" in line
+    assert "3.200 M world-steps/s" in bench._summary(
+        {**row, "physics_world_steps_per_s": 3.2e6}, 0.01, "cuda:0"
+    )

@@ -14,6 +14,7 @@ from warpfall import paths
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study import cpu_sample, tables
 from warpfall.study.evaluation import read_per_pose_csv
+from warpfall.study.progress import BatchProgress
 
 _spec = importlib.util.spec_from_file_location("evaluate", paths.ROOT / "evaluate.py")
 evaluate = importlib.util.module_from_spec(_spec)
@@ -77,3 +78,19 @@ def test_the_cpu_default_of_table_iii_says_what_it_runs(tmp_path, capsys, stub_s
     err = capsys.readouterr().err
     assert "the poses of each size's highest-force cluster x 1 episode" in err
     assert f"into {tmp_path}" in err and "every 5th" not in err and "625" not in err
+
+
+def test_the_first_batch_is_a_step_of_its_own(capsys):
+    """Kernel compilation happens in the first batch: the ETA's bar starts after it, which tqdm
+    leaves out of its rate (its initial count)."""
+    bar = BatchProgress(10, "free fall")
+    bar.update(3)
+    assert bar.bar is None
+    bar.batch_done()
+    assert bar.bar is not None and bar.bar.initial == 3 and bar.bar.n == 3
+    bar.update(7)
+    bar.batch_done()
+    bar.close()
+    err = capsys.readouterr().err
+    assert "free fall: first batch, with the kernel compilation" in err
+    assert "free fall: first batch (3 of 10 ep) in" in err

@@ -265,7 +265,7 @@ def _summary(row: dict, gap: float, device: str) -> str:
 
     return (
         f"{row['worlds']:6d} worlds {row['mode']:5s} gap {gap}: "
-        f"{row['physics_world_steps_per_s'] / 1e6:7.3f} M world-steps/s"
+        f"{steps_per_s(row['physics_world_steps_per_s'])} world-steps/s"
         + part("moving_physics_world_steps_per_s", " ({:,.0f} arms moving)")
         + f", {row['control_steps_per_s']:7.2f} control steps/s"
         + (
@@ -276,9 +276,18 @@ def _summary(row: dict, gap: float, device: str) -> str:
         )
         + part("members_iteration_s", f", {row['members']} members {{:.3f}} s")
         + part("baselines_iteration_s", ", 3 baselines {:.3f} s")
-        + part("study_gpu_hours", ", study {:.2f} GPU-hours")
+        + (
+            part("study_gpu_hours", ", study {:.2f} GPU-hours")
+            if device.startswith("cuda")
+            else ", no GPU-hours estimate from CPU timings"
+        )
         + (f", GPU memory {row['gpu_memory_gb']:.1f} GB" if device.startswith("cuda") else "")
     )
+
+
+def steps_per_s(rate: float) -> str:
+    """A rate in millions where it is one (a GPU's), else whole (a CPU's: not ``0.000 M``)."""
+    return f"{rate / 1e6:7.3f} M" if rate >= 1e5 else f"{rate:,.0f}"
 
 
 def split_table(rows: list[dict]) -> list[str]:
@@ -481,7 +490,7 @@ def main(argv: list[str] | None = None) -> int:
                     w, device, args.ppo_iterations, args.rollout_steps, args.clustering, options
                 )
                 row.update({f"baselines_{k}": v for k, v in split.items()})
-            if row["ppo_iteration_s"] is not None:
+            if row["ppo_iteration_s"] is not None and device.startswith("cuda"):  # not from CPU timings
                 row["study_gpu_hours"] = study_gpu_hours(
                     row["ppo_iteration_s"],
                     row["members_iteration_s"],

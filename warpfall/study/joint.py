@@ -43,7 +43,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from warpfall.sim.config import EPISODE_STATS, NUM_BASE_OBS, EnvConfig
 from warpfall.sim.env import FallEnv
@@ -58,6 +57,7 @@ from warpfall.study.episodes import (
     run_batch,
     start_fixed_episodes,
 )
+from warpfall.study.progress import BatchProgress
 
 
 @dataclass(frozen=True)
@@ -145,7 +145,7 @@ def run_joint_episodes(
     # (pass, first pair) of every chunk, pass-major
     chunks = [(p, start) for p in range(len(passes)) for start in range(0, total, chunk)]
     stats = [np.zeros((total, len(EPISODE_STATS)), np.float32) for _ in passes]
-    bar = tqdm(total=total * len(passes), desc=desc, unit="ep", disable=not progress)
+    bar = BatchProgress(total * len(passes), desc, disable=not progress)  # compilation: its own step
     for first in range(0, len(chunks), per):
         idx = np.zeros(chunk * per, np.int64)  # rows of no chunk: copies of pair 0, zero actions
         blocks: list[Block] = []
@@ -163,6 +163,7 @@ def run_joint_episodes(
         for p, rows, pairs in blocks:
             stats[p][pairs.start : pairs.stop] = s[rows][: len(pairs)]
             bar.update(len(pairs))
+        bar.batch_done()
     bar.close()
     return [episode_output(pairs_pose, pairs_ep, s) for s in stats]
 
