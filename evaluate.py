@@ -46,6 +46,10 @@ def sample_count(text: str) -> int:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
+
+
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     what = ap.add_mutually_exclusive_group(required=True)
     what.add_argument("--all-poses", action="store_true", help="Table IV: every method on all 625 poses")
@@ -75,7 +79,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="evaluate this actor file / checkpoint / multi-policy folder instead of policies/",
     )
     ap.add_argument("--policies", type=Path, default=POLICIES, help="folder of committed policies")
-    ap.add_argument("--clustering", type=Path, default=RESULTS / "clusters.json")
+    ap.add_argument(
+        "--clustering",
+        type=Path,
+        default=RESULTS / "clusters.json",
+        help="clustering file: the multi-policy's gate, Table III's groups (default results/clusters.json)",
+    )
     ap.add_argument("--episodes", type=int, default=None, help="episodes per pose (20; 1 on the CPU)")
     ap.add_argument(
         "--poses",
@@ -85,7 +94,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="only these pose ids (Table IV; sample ids with --asymmetric)",
     )
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the episodes' perturbations, shared by free fall and every method (default 0)",
+    )
     ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
     ap.add_argument(
         "--out",
@@ -100,8 +114,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="replace committed results (results/, outside results/cpu/): without it, an output "
         "that would replace one is refused before any simulation",
     )
-    ap.add_argument("--no-progress", action="store_true")
-    return ap.parse_args(argv)
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar (logs, batch jobs)")
+    return ap
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -82,11 +82,16 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         argument_default=argparse.SUPPRESS,
     )
-    method = ap.add_mutually_exclusive_group()
-    method.add_argument("--cluster", type=int, metavar="K", help="train the policy of cluster K")
-    method.add_argument("--all-clusters", action="store_true", help="train every cluster's policy")
-    method.add_argument("--mode", choices=training.MODES[1:], help="a baseline method")
-    method.add_argument(
+    method = ap.add_argument_group("method: what to train (one of these five), and its settings")
+    budget = ap.add_argument_group("budget")
+    env = ap.add_argument_group("environment")
+    out = ap.add_argument_group("output: run directory and policy file")
+    speed = ap.add_argument_group("speed")
+    one = method.add_mutually_exclusive_group()
+    one.add_argument("--cluster", type=int, metavar="K", help="train the policy of cluster K")
+    one.add_argument("--all-clusters", action="store_true", help="train every cluster's policy")
+    one.add_argument("--mode", choices=training.MODES[1:], help="a baseline method")
+    one.add_argument(
         "--motivating",
         action="store_true",
         help="§IV-D's experiment: the single policy "
@@ -94,63 +99,63 @@ def build_parser() -> argparse.ArgumentParser:
         f"{training.MOTIVATING_ITERATIONS} iterations each, in one simulation of "
         "2 x num_envs worlds (runs/motivating, policies/motivating)",
     )
-    method.add_argument(
+    one.add_argument(
         "--baselines",
         action="store_true",
         help="the three baselines (single-cluster-info, single, curriculum) in one simulation of "
         "3 x num_envs worlds, each exactly as when trained alone (runs/<name>; "
         "--policy-out FOLDER puts FOLDER/<name>.pt)",
     )
-    ap.add_argument(
+    speed.add_argument(
         "--concurrent",
         action="store_true",
         help="with --all-clusters: train every member at "
         "once in one simulation of k x num_envs worlds (warpfall/ppo/concurrent.py)",
     )
-    ap.add_argument("--k", type=int, help="clustering size (default: the clustering's medium size, 12)")
-    ap.add_argument(
+    method.add_argument("--k", type=int, help="clustering size (default: the clustering's medium size, 12)")
+    budget.add_argument(
         "--iterations",
         type=int,
         help="PPO iterations (default: "
         f"{training.CLUSTER_ITERATIONS} per cluster, {training.BASELINE_ITERATIONS} for a "
         "baseline); with --resume, the new total",
     )
-    ap.add_argument(
+    env.add_argument(
         "--num-envs", type=int, help=f"parallel worlds (default 4096; {training.CPU_NUM_ENVS} without CUDA)"
     )
-    ap.add_argument(
+    env.add_argument(
         "--mini-batch-size",
         type=int,
         help="PPO mini-batch in samples, a divisor of "
         "num_envs * 24 (default 16384 where it divides that, else a quarter of it: "
         f"{training.CPU_MINI_BATCH} for the CPU's {training.CPU_NUM_ENVS} envs)",
     )
-    ap.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
-    ap.add_argument("--seed", type=int, help=f"seed (default {d.seed}; --all-clusters: seed + K)")
-    ap.add_argument("--run-dir", type=Path, help="run directory (default runs/<method>)")
-    ap.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue RUN_DIR with its stored config")
-    ap.add_argument("--overwrite", action="store_true", help="replace the run in the run directory")
-    ap.add_argument("--clustering", type=Path, help="clustering file (default results/clusters.json)")
-    ap.add_argument(
+    env.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
+    env.add_argument("--seed", type=int, help=f"seed (default {d.seed}; --all-clusters: seed + K)")
+    out.add_argument("--run-dir", type=Path, help="run directory (default runs/<method>)")
+    out.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue RUN_DIR with its stored config")
+    out.add_argument("--overwrite", action="store_true", help="replace the run in the run directory")
+    method.add_argument("--clustering", type=Path, help="clustering file (default results/clusters.json)")
+    method.add_argument(
         "--curriculum-threshold",
         type=float,
         metavar="N2",
         help="curriculum: next scenario "
         f"when the mean r_eb <= this [N^2] (default {training.CURRICULUM_THRESHOLD:.3g})",
     )
-    ap.add_argument(
+    method.add_argument(
         "--randomized-joints",
         type=int,
         metavar="N",
         help="--mode single: randomise only the "
         "first N of the 4 pose joints, the rest at 0 (default 4; §IV-D's experiment: 1)",
     )
-    ap.add_argument(
+    budget.add_argument(
         "--curriculum-max-iterations",
         type=int,
         help=f"curriculum: iterations per scenario at most (default {training.CURRICULUM_MAX_ITERATIONS})",
     )
-    ap.add_argument(
+    method.add_argument(
         "--max-learning-rate",
         type=float,
         metavar="LR",
@@ -158,20 +163,20 @@ def build_parser() -> argparse.ArgumentParser:
         f"Adam learning rate (default {d.max_learning_rate:g}, rsl_rl's; at least the initial "
         "1e-3)",
     )
-    ap.add_argument(
+    env.add_argument(
         "--randomize",
         metavar="SPEC",
         help="draw perturbations per episode (warpfall/study/randomize.py): a preset "
         f"({', '.join(PRESETS)}) or name=value / name=low:high, comma-separated, e.g. "
         "mass_scale=0.9:1.1,friction=0.5:1.5,action_latency=0:1 (stored in the run's config)",
     )
-    ap.add_argument(
+    method.add_argument(
         "--variant",
         choices=list(VARIANTS),
         help="learning settings (warpfall/study/variants.py; "
         f"default {d.variant!r}: today's defaults; 'legacy': before the learning fixes)",
     )
-    ap.add_argument(
+    method.add_argument(
         "--variants",
         nargs="+",
         choices=list(VARIANTS),
@@ -179,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --motivating: train these variants side by side (the learning ablation), "
         "in RUN_DIR/<variant>/single_j<N>",
     )
-    ap.add_argument(
+    method.add_argument(
         "--motivating-joints",
         nargs="+",
         type=int,
@@ -188,19 +193,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --motivating: only these settings of the randomised joints "
         f"(default {' '.join(map(str, training.MOTIVATING_JOINTS))})",
     )
-    ap.add_argument(
+    speed.add_argument(
         "--graph-update",
         action=argparse.BooleanOptionalAction,
         help="each PPO mini-batch step as the replay of one captured CUDA graph (RunnerConfig."
         "graph_update; the same update up to float rounding; may change on --resume)",
     )
-    ap.add_argument(
+    out.add_argument(
         "--save-interval",
         type=int,
         metavar="N",
         help=f"checkpoint every N iterations (default {d.save_interval})",
     )
-    ap.add_argument(
+    out.add_argument(
         "--policy-out",
         type=Path,
         help="policy file (default RUN_DIR/policy_file.pt; a "

@@ -47,3 +47,34 @@ def test_warp_starts_without_a_cuda_warning():
     assert r.returncode == 0, r.stderr
     assert "CUDA warning" not in r.stderr and "Could not find or load" not in r.stderr, r.stderr
     assert "Warp" not in r.stdout  # quiet: no initialisation banner
+
+
+def _load(script: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(script[:-3], paths.ROOT / script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("script", ["train.py", "evaluate.py"])
+def test_every_option_has_help(script):
+    parser = _load(script).build_parser()
+    bare = [a.option_strings for a in parser._actions if a.option_strings and not a.help]
+    assert bare == []
+
+
+def test_train_options_come_in_groups():
+    parser = _load("train.py").build_parser()
+    titles = [g.title for g in parser._action_groups]
+    for word in ("method", "budget", "environment", "output", "speed"):
+        assert any(t.startswith(word) for t in titles), titles
+    loose = [a.dest for a in parser._action_groups[1]._group_actions if a.dest != "help"]  # "options"
+    assert loose == []
+
+
+def test_the_onnx_snippet_has_an_extra():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    extras = tomllib.loads((paths.ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert any(d.startswith("onnxruntime") for d in extras["deploy"])
