@@ -7,11 +7,13 @@
     python evaluate.py --replot-heatmap results/table_iv_per_pose.csv   # redraw its heatmap, no simulation
 
 Every method runs the 625 grid poses x 20 episodes with deterministic actions and the free-fall
-perturbations (paired seeds). On a machine without CUDA the default is small and says so: every
-5th pose, 1 episode, written to ``results/cpu/`` so that the committed GPU tables stay as they
-are. Results go to ``results/`` (``--out``): ``table_iv.{md,csv,json}``, ``table_iv_per_pose.csv``,
-``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command, commit, device, hashes), and the
-same for ``table_iii``. ``--asymmetric`` writes ``table_asym.{md,csv,json}``,
+perturbations (paired seeds). On a machine without CUDA the default is small and says so: a
+stratified sample of 125 poses that covers every value of each joint (warpfall/study/cpu_sample.py),
+1 episode, written to ``results/cpu/`` (ignored by git), and printed beside the committed GPU
+table on the same poses; Table III runs its groups' poses x 1 episode. Results go to ``results/``
+(``--out``; a committed file is replaced only with ``--overwrite``): ``table_iv.{md,csv,json}``,
+``table_iv_per_pose.csv``, ``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command,
+commit, device, hashes), and the same for ``table_iii``. ``--asymmetric`` writes ``table_asym.{md,csv,json}``,
 ``table_asym_per_sample.csv`` and ``table_asym.meta.json`` (on the CPU: every 25th sample x 1
 episode, into ``results/cpu/``). ``--replot-heatmap`` redraws ``<stem>_delta_heatmap.png`` from a
 ``<stem>_per_pose.csv`` (after a change to the figure) and updates the heatmap's hash in
@@ -44,6 +46,10 @@ def sample_count(text: str) -> int:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
+
+
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     what = ap.add_mutually_exclusive_group(required=True)
     what.add_argument("--all-poses", action="store_true", help="Table IV: every method on all 625 poses")
@@ -73,7 +79,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="evaluate this actor file / checkpoint / multi-policy folder instead of policies/",
     )
     ap.add_argument("--policies", type=Path, default=POLICIES, help="folder of committed policies")
-    ap.add_argument("--clustering", type=Path, default=RESULTS / "clusters.json")
+    ap.add_argument(
+        "--clustering",
+        type=Path,
+        default=RESULTS / "clusters.json",
+        help="clustering file: the multi-policy's gate, Table III's groups (default results/clusters.json)",
+    )
     ap.add_argument("--episodes", type=int, default=None, help="episodes per pose (20; 1 on the CPU)")
     ap.add_argument(
         "--poses",
@@ -83,7 +94,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="only these pose ids (Table IV; sample ids with --asymmetric)",
     )
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the episodes' perturbations, shared by free fall and every method (default 0)",
+    )
     ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
     ap.add_argument(
         "--out",
@@ -92,8 +108,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="folder for the tables and figures (default results/, results/cpu/ on the CPU)",
     )
     ap.add_argument("--json", type=Path, default=None, help="also write the table rows to this JSON file")
-    ap.add_argument("--no-progress", action="store_true")
-    return ap.parse_args(argv)
+    ap.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace committed results (results/, outside results/cpu/): without it, an output "
+        "that would replace one is refused before any simulation",
+    )
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar (logs, batch jobs)")
+    return ap
 
 
 def main(argv: list[str] | None = None) -> int:

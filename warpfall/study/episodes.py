@@ -13,13 +13,13 @@ from dataclasses import replace
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from warpfall.sim import robot
 from warpfall.sim.config import EPISODE_STATS, EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
 from warpfall.sim.scenarios import grid_pose_boxes
+from warpfall.study.progress import BatchProgress
 
 MEASURE_END_RULE = "rest"
 """How a measured episode ends (free-fall study, evaluation, videos): at rest, or at the time limit."""
@@ -114,7 +114,7 @@ def run_fixed_episodes(
         env.set_cluster_lookup(*cluster_lookup)
     stats = np.zeros((total, EPISODE_COLUMNS), np.float32)
     zero = torch.zeros(batch, env.num_actions, device=env.device)
-    bar = tqdm(total=total, desc=desc, unit="ep", disable=not progress)
+    bar = BatchProgress(total, desc, disable=not progress)  # compilation: its own step
     for start in range(0, total, batch):
         stop = min(start + batch, total)
         idx = padded_batch(start, stop, batch)
@@ -125,6 +125,7 @@ def run_fixed_episodes(
         pose_t = torch.as_tensor(poses_b, device=env.device)
         stats[start:stop] = run_batch(env, cfg, obs, _acting(policy, zero, pose_t))[: stop - start]
         bar.update(stop - start)
+        bar.batch_done()
     bar.close()
     return episode_output(pairs_pose, pairs_ep, stats)
 

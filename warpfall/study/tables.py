@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from warpfall import paths
+from warpfall.committed import refuse_to_replace
 from warpfall.io import check_writable_dir
 from warpfall.ppo import CheckpointError
 from warpfall.provenance import git_commit, provenance
@@ -21,6 +22,7 @@ from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import resolve_device
 from warpfall.sim.poses import PoseError
 from warpfall.sim.scenarios import asymmetric_poses, pose_grid
+from warpfall.study import cpu_sample
 from warpfall.study.asymmetric import CPU_EVERY, STEM, evaluate_asymmetric, write_asymmetric_outputs
 from warpfall.study.clustering import ClusteringFileError, load_clustering
 from warpfall.study.evaluation import (
@@ -110,7 +112,14 @@ def run(args: argparse.Namespace) -> int:
     """``evaluate.py``'s work for parsed ``args``: Table IV, Table III, the asymmetric table or a heatmap
     replot; 2 on bad input."""
     try:
+        overwrite = getattr(args, "overwrite", False)
         if args.replot_heatmap:
+            stems = [csv.with_name(csv.name.removesuffix("_per_pose.csv")) for csv in args.replot_heatmap]
+            refuse_to_replace(
+                [p for stem in stems for p in (f"{stem}_delta_heatmap.png", f"{stem}.meta.json")],
+                overwrite,
+                "replot a copy of the CSV under runs/ (the figure is drawn beside it)",
+            )
             grid, commit = pose_grid(), git_commit()  # before the first figure changes the checkout
             for csv in args.replot_heatmap:
                 print(f"evaluate: wrote {replot_delta_heatmap(csv, grid, commit)}", file=sys.stderr)
@@ -124,19 +133,21 @@ def run(args: argparse.Namespace) -> int:
         if episodes <= 0:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         small = cpu and args.episodes is None and args.poses is None
-        if small:
-            what, full = (
-                (f"every {CPU_EVERY}th sample", f"{asym.num_samples} samples")
-                if asym is not None
-                else ("every 5th pose", "625 poses")
-            )
-            print(
-                f"no CUDA device: a small CPU evaluation, {what} x 1 episode, into results/cpu/ "
-                f"(the full table: {full} x 20 episodes; pass --episodes and --poses to insist)",
-                file=sys.stderr,
-            )
         if args.out is None:
             args.out = RESULTS / "cpu" if cpu else RESULTS
+        if small:
+            if asym is not None:
+                what, full = f"every {CPU_EVERY}th sample", f"{asym.num_samples} samples"
+            elif args.all_poses:
+                what, full = cpu_sample.DESCRIPTION, "625 poses"
+            else:
+                what, full = "the poses of each size's highest-force cluster", "the same poses"
+            insist = "--episodes and --poses" if args.all_poses or asym is not None else "--episodes 20"
+            print(
+                f"no CUDA device: a small CPU evaluation, {what} x 1 episode, into {args.out} "
+                f"(the full table: {full} x 20 episodes; pass {insist} to insist)",
+                file=sys.stderr,
+            )
         if args.batch_worlds is not None and args.batch_worlds <= 0:
             raise ValueError(
                 f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
@@ -146,6 +157,8 @@ def run(args: argparse.Namespace) -> int:
         check_writable_dir(args.out, "--out")  # before any simulation: results are never lost at the end
         if args.json is not None:
             check_writable_dir(args.json.parent, "--json")
+        stem = STEM if asym is not None else ("table_iv" if args.all_poses else "table_iii")
+        refuse_to_replace([*args.out.glob(f"{stem}*"), *([args.json] if args.json else [])], overwrite)
         grid = pose_grid()
         clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)
         cfg = EnvConfig(seed=args.seed)
@@ -157,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
             if args.poses is not None:
                 ids = np.asarray(args.poses, np.int64)
             else:
-                ids = np.arange(0, grid.num_poses, 5 if small else 1)
+                ids = cpu_sample.stratified_pose_ids(grid) if small else np.arange(grid.num_poses)
             if ids.size == 0 or ids.min() < 0 or ids.max() >= grid.num_poses:
                 raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
             methods = table_iv_methods(args, device, clustering)
@@ -169,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
                 episodes=episodes,
                 seed=args.seed,
                 poses=int(ids.size),
+                cpu_default=f"{cpu_sample.DESCRIPTION} x 1 episode" if small else None,
                 wall_s=round(time.perf_counter() - t0, 1),
                 model_id=robot.model_id(),
             )
@@ -176,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
             warn_faults(result)
             rows = {n: r["comparison"] for n, r in result["methods"].items()}
             print(format_table(rows, kind="iv"))
+            if small:
+                print(cpu_sample.gpu_comparison({n: 100 * r.TdM for n, r in rows.items()}, ids, grid))
             print(
                 f"evaluate: wrote {args.out / 'table_iv'}.{{md,csv,json,meta.json}}, table_iv_per_pose.csv "
                 f"and table_iv_delta_heatmap.png in {args.out}",
