@@ -10,8 +10,9 @@ Every method runs the 625 grid poses x 20 episodes with deterministic actions an
 perturbations (paired seeds). On a machine without CUDA the default is small and says so: a
 stratified sample of 125 poses that covers every value of each joint (warpfall/study/cpu_sample.py),
 1 episode, written to ``results/cpu/`` (ignored by git), and printed beside the committed GPU
-table on the same poses; Table III runs its groups' poses x 1 episode. Results go to ``results/``
-(``--out``; a committed file is replaced only with ``--overwrite``): ``table_iv.{md,csv,json}``,
+table on the same poses; Table III runs its groups' poses x 1 episode. On a GPU results go to
+``runs/results/`` (``--out``; ``--out results --overwrite`` regenerates the committed tables, which
+are replaced only so): ``table_iv.{md,csv,json}``, its joint-overload table ``table_iv_overload.*``,
 ``table_iv_per_pose.csv``, ``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command,
 commit, device, hashes), and the same for ``table_iii``. ``--asymmetric`` writes ``table_asym.{md,csv,json}``,
 ``table_asym_per_sample.csv`` and ``table_asym.meta.json`` (on the CPU: every 25th sample x 1
@@ -105,7 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--out",
         type=Path,
         default=None,
-        help="folder for the tables and figures (default results/, results/cpu/ on the CPU)",
+        help="folder for the tables and figures (default runs/results/, results/cpu/ on the CPU; "
+        "--out results --overwrite regenerates the committed tables)",
     )
     ap.add_argument("--json", type=Path, default=None, help="also write the table rows to this JSON file")
     ap.add_argument(

@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         small = cpu and args.episodes is None and args.poses is None
         if args.out is None:
-            args.out = RESULTS / "cpu" if cpu else RESULTS
+            args.out = RESULTS / "cpu" if cpu else paths.ROOT / "runs" / "results"
         if small:
             if asym is not None:
                 what, full = f"every {CPU_EVERY}th sample", f"{asym.num_samples} samples"
