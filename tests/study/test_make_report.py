@@ -109,3 +109,25 @@ def test_cluster_section_by_hand(tmp_path):
         "mean above the multi-policy's in 11 of 12 clusters."
     )
     assert report_clusters.cluster_section(tmp_path / "none", [multi]) == []
+
+
+def test_overload_section_shows_both_tables_or_says_it_is_missing(tmp_path):
+    import numpy as np
+
+    from warpfall.study.overload import summarize_overload, write_overload_tables
+    from warpfall.study.report_overload import overload_section
+
+    assert overload_section(tmp_path)[-1].startswith("Not evaluated yet")
+    peak = np.zeros((2, 20))
+    peak[:, 6] = [3.0, 18.0]  # r_wrist_3: 0.5x and 3x of its 6 N m
+    ep = {"joint_peak": peak, "pose_id": np.array([0, 1]), "fault": np.zeros(2, bool)}
+    write_overload_tables({"Free fall": summarize_overload(ep, bootstrap=20)}, tmp_path / "table_iv_overload")
+    (tmp_path / "old").mkdir()
+    write_overload_tables(
+        {"Old": summarize_overload(ep, bootstrap=20)}, tmp_path / "old" / "table_iv_overload"
+    )
+    text = "\n".join(overload_section(tmp_path, tmp_path / "old" / "table_iv_overload.json"))
+    assert (
+        "| Free fall | 0.00, 0.0 [0.0, 0.0] | 0.00, 0.0 [0.0, 0.0] | 1.75, 50.0 [" in text
+    )  # median (0.5+3)/2
+    assert "| Old |" in text and "earlier policies" in text

@@ -29,10 +29,14 @@ from warpfall.study.report_learning import (
     noise_bound_section,
     oracle_section,
 )
+from warpfall.study.report_overload import overload_section
 from warpfall.study.report_robustness import robustness_section
 from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci, trained_iterations, wall_clock_s
 from warpfall.study.report_sources import replaced_policies_section
 
+LEGACY = "study_s025_legacy"
+"""The folder, under results/ and policies/, of the s = 0.25 study trained before the total joint
+torque and the collision-free start poses (its tables, policies and training records)."""
 PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
     "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
     "Single-policy with cluster information": (11.26, 65.44, 0.39, 0.2193, -0.41, 0.3609),
@@ -331,6 +335,7 @@ def main(argv: list[str] | None = None) -> None:
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
             f"{tdm_ci(r)} | {ratio} | {median} |"
         )
+    lines += overload_section(res, res / LEGACY / "table_iv_overload.json")  # beside Table IV
     lines += cluster_section(res, list(PAPER_IV))  # Table IV's per-pose CSV over the k = 12 clusters
     lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
     lines += robustness_section(res)  # when python -m warpfall.study.robustness has run
