@@ -179,17 +179,34 @@ def fake_run(runs: Path, name: str, iterations: int, checkpoints: list[int], rat
     return folder
 
 
-def fake_policy(path: Path, iterations: int, num_envs: int = 4096) -> None:
+def fake_policy(
+    path: Path, iterations: int, num_envs: int = 4096, joint_torque: str | None = "total"
+) -> None:
+    """A policy file header of a run of ``iterations``; ``joint_torque`` None: a run saved before the
+    total joint torque (its env record has no such key)."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    env = {} if joint_torque is None else {"joint_torque": joint_torque}
     torch.save(
         {
             "format": "warpfall-policy",
             "actor_state_dict": {"actor.0.weight": torch.zeros(2, 2)},
             "iteration": iterations - 1,
-            "run_config": {"train_args": {"num_envs": num_envs, "iterations": iterations}},
+            "run_config": {"train_args": {"num_envs": num_envs, "iterations": iterations}, "env": env},
         },
         path,
     )
+
+
+def test_a_policy_of_the_legacy_damage_term_is_trained_anew(clusters, tmp_path):
+    from warpfall.study.budget.status import run_status
+
+    plan = {r.name: r for r in study_plan(1.0, clusters)}
+    policies = tmp_path / "policies"
+    fake_policy(policies / "single.pt", 5200, joint_torque=None)
+    fake_policy(policies / "curriculum.pt", 5200)
+    old = run_status(plan["single"], tmp_path / "store", policies)
+    assert old.state == "new" and "'drive' joint term" in old.note
+    assert run_status(plan["curriculum"], tmp_path / "store", policies).state == "done"
 
 
 def fake_finished_study(policies: Path) -> None:

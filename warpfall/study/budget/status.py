@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from warpfall.kcache import parts_in
+from warpfall.sim.config import LEGACY_ENV_DEFAULTS, EnvConfig
 from warpfall.study.budget.plan import (
     BASELINES,
     MEMBERS,
@@ -85,6 +86,10 @@ def policy_header(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
+LEGACY_TORQUE = LEGACY_ENV_DEFAULTS["joint_torque"]
+"""The joint term of a policy trained before ``EnvConfig.joint_torque`` existed."""
+
+
 @dataclass
 class RunStatus:
     """One planned run: ``state`` is ``done``, ``stored`` (unfinished, in the store) or ``new``."""
@@ -134,6 +139,16 @@ def run_status(run: PlannedRun, store: Path, policies: Path) -> RunStatus:
     if header is not None:
         reached = int(header.get("iteration", -1)) + 1
         args = header.get("run_config", {}).get("train_args", {})
+        torque = header.get("run_config", {}).get("env", {}).get("joint_torque", LEGACY_TORQUE)
+        if torque != EnvConfig.joint_torque:
+            return RunStatus(
+                run,
+                "new",
+                0,
+                None,
+                f"policies/{run.policy} was trained with the {torque!r} joint term of r_ej, not today's "
+                f"{EnvConfig.joint_torque!r}: trained anew",
+            )
         if reached >= run.iterations and args.get("num_envs") == NUM_ENVS:
             return RunStatus(run, "done", reached, None)
         return RunStatus(
