@@ -11,7 +11,6 @@ The MuJoCo contact records per world are printed too (``nacon``: what narrowphas
 """
 
 import argparse
-import collections
 import time
 
 import torch
@@ -20,6 +19,7 @@ import warp as wp
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import FallEnv, resolve_device
 from warpfall.sim.scenarios import pose_grid, random_pose_box
+from warpfall.study.profiling import kernel_table, kernel_times
 
 
 def main() -> None:
@@ -47,30 +47,13 @@ def main() -> None:
 
     env = warm_env(use_graph=False)
     substeps = args.steps * env.cfg.substeps
-    times, counts = collections.defaultdict(float), collections.Counter()
+
+    def work() -> None:
+        for a in acts[3:]:
+            env.step(a)
+
     t0 = time.perf_counter()
-    if cuda:
-        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
-        for a in acts[3:]:
-            env.step(a)
-        for r in wp.timing_end():
-            times[r.name.removeprefix("forward kernel ")] += r.elapsed / 1000.0
-            counts[r.name.removeprefix("forward kernel ")] += 1
-    else:
-        launch = wp.launch
-
-        def timed(kernel, *a, **k):
-            t = time.perf_counter()
-            out = launch(kernel, *a, **k)
-            key = getattr(kernel, "key", str(kernel))
-            times[key] += time.perf_counter() - t
-            counts[key] += 1
-            return out
-
-        wp.launch = timed
-        for a in acts[3:]:
-            env.step(a)
-        wp.launch = launch
+    times, counts = kernel_times(work, cuda)
     wall = time.perf_counter() - t0
     kernel_s = sum(times.values())
     nacon = int(env.solver.mjw_data.nacon.numpy()[0])
@@ -79,14 +62,9 @@ def main() -> None:
         f"contact gap {args.gap} m: {args.steps} control steps eager {wall:.3f} s, {kernel_s:.3f} s in "
         f"kernels; {nacon / W:.1f} contact records per world"
     )
-    print(f"{'share':>6} {'ms/substep':>10} {'launches/substep':>16}  kernel")
-    for k, v in sorted(times.items(), key=lambda x: -x[1])[: args.top]:
-        print(f"{100 * v / kernel_s:5.1f}% {1000 * v / substeps:10.4f} {counts[k] / substeps:16.2f}  {k}")
-    print(
-        f"kernels per substep: {sum(counts.values()) / substeps:.0f} launches, "
-        f"{1000 * kernel_s / substeps:.3f} ms of kernel time = "
-        f"{W * substeps / kernel_s:,.0f} world-steps/s if launches cost nothing"
-    )
+    lines = kernel_table(times, counts, substeps, args.top)
+    lines[-1] += f" = {W * substeps / kernel_s:,.0f} world-steps/s if launches cost nothing"
+    print("\n".join(lines))
     if cuda:
         graph_env = warm_env(use_graph=True)
         wp.synchronize_device(device)

@@ -35,3 +35,26 @@ def test_recorded_syncs_without_cuda_records_nothing():
         warnings.simplefilter("always")
         warnings.warn(f"called a {SYNC_MESSAGE}", stacklevel=1)  # no CUDA: left to the caller
     assert caught == [] and len(outside) == 1
+
+
+def test_kernel_times_on_the_cpu_count_each_launch():
+    """Three launches of one kernel on the CPU: one row, three launches, a positive time."""
+    import warp as wp
+
+    from warpfall.study.profiling import kernel_table, kernel_times
+
+    @wp.kernel
+    def twice(a: wp.array(dtype=float)):
+        i = wp.tid()
+        a[i] = 2.0 * a[i]
+
+    a = wp.ones(4, dtype=float, device="cpu")
+    times, counts = kernel_times(
+        lambda: [wp.launch(twice, dim=4, inputs=[a], device="cpu") for _ in range(3)], False
+    )
+    assert list(counts.values()) == [3] and list(times.values())[0] > 0
+    assert a.numpy().tolist() == [8.0] * 4
+    lines = kernel_table(times, counts, substeps=3)
+    assert (
+        len(lines) == 3 and lines[1].split()[2] == "1.00" and lines[-1].startswith("kernels per substep: 1 ")
+    )

@@ -1,5 +1,6 @@
-"""Where a training iteration's time goes: :mod:`torch.profiler` operator tables and, on a GPU, the
-torch operations that made the host wait (``python -m warpfall.study.bench --members --profile``).
+"""Where the time goes: a training iteration's :mod:`torch.profiler` operator tables and, on a GPU,
+the torch operations that made the host wait (``python -m warpfall.study.bench --members --profile``);
+and a control step's time per Warp kernel (``scripts/profile_kernels.py``, the census).
 
 Host syncs drain the GPU's queue: in the 12 members' iteration the H100 profile counted 1908
 ``cudaStreamSynchronize`` calls (docs/SPEED.md), and the call sites say which code to change.
@@ -8,8 +9,10 @@ Host syncs drain the GPU's queue: in the 12 members' iteration the H100 profile 
 from __future__ import annotations
 
 import contextlib
+import time
 import warnings
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -81,3 +84,59 @@ def write_profile(work, device, path: Path, rows: int = 40) -> Path:
         sites = sync_sites_table(syncs)
         text += "\n# torch operations that synchronised with the GPU, by call site\n" + sites
     return atomic_write_text(path, text)
+
+
+def kernel_times(work: Callable[[], None], cuda: bool) -> tuple[dict[str, float], Counter]:
+    """Run ``work()`` and return the time [s] summed per Warp kernel and its launch count.
+
+    CUDA: Warp's activity timing (``wp.timing_begin``), each kernel's execution time on the GPU from
+    CUDA events; the caller runs ``work`` eagerly (a graph replay is one activity, not its kernels).
+    CPU: each launch runs synchronously, so the wall time of every ``wp.launch`` is its cost (a
+    proxy, which also counts the launch's Python overhead).
+    """
+    import warp as wp
+
+    times: dict[str, float] = {}
+    counts: Counter = Counter()
+
+    def add(name: str, seconds: float) -> None:
+        times[name] = times.get(name, 0.0) + seconds
+        counts[name] += 1
+
+    if cuda:
+        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+        try:
+            work()
+        finally:
+            results = wp.timing_end()
+        for r in results:
+            add(r.name.removeprefix("forward kernel "), r.elapsed / 1000.0)
+        return times, counts
+    launch = wp.launch
+
+    def timed(kernel, *a, **k):
+        t = time.perf_counter()
+        out = launch(kernel, *a, **k)
+        add(getattr(kernel, "key", str(kernel)), time.perf_counter() - t)
+        return out
+
+    wp.launch = timed
+    try:
+        work()
+    finally:
+        wp.launch = launch
+    return times, counts
+
+
+def kernel_table(times: dict[str, float], counts: Counter, substeps: int, top: int = 25) -> list[str]:
+    """Lines ranking :func:`kernel_times`' kernels by summed time: share, ms and launches per
+    substep (``substeps``: the physics substeps ``work`` ran), then the totals per substep."""
+    total = sum(times.values())
+    lines = [f"{'share':>6} {'ms/substep':>10} {'launches/substep':>16}  kernel"]
+    for k, v in sorted(times.items(), key=lambda x: -x[1])[:top]:
+        lines.append(f"{100 * v / total:5.1f}% {1000 * v / substeps:10.4f} {counts[k] / substeps:16.2f}  {k}")
+    lines.append(
+        f"kernels per substep: {sum(counts.values()) / substeps:.0f} launches, "
+        f"{1000 * total / substeps:.3f} ms of kernel time"
+    )
+    return lines
