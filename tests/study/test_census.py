@@ -54,6 +54,7 @@ def test_count_sample_hand_worked():
         "rows_contact_self": [0, 4],
         "contacts": [1, 3],
         "contacts_solved": [1, 2],
+        "contacts_apart": [0, 1],
         "contacts_ground": [1, 1],
         "contacts_self": [0, 2],
         "contacts_within a hand": [0, 1],

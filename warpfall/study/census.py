@@ -85,19 +85,19 @@ class Sample:
 
 
 def read_sample(env: FallEnv) -> Sample:
-    """The current :class:`Sample` of ``env``'s solver (a device-to-host copy)."""
+    """The current :class:`Sample` of ``env``'s solver (device-to-host copies of the used parts)."""
     d = env.solver.mjw_data
     n = int(d.nacon.numpy()[0])
     c = d.contact
     return Sample(
-        d.nefc.numpy().copy(),
-        d.efc.type.numpy().copy(),
-        d.efc.id.numpy().copy(),
-        c.geom.numpy()[:n].copy(),
-        c.worldid.numpy()[:n].copy(),
-        c.dist.numpy()[:n].copy(),
-        c.efc_address.numpy()[:n, 0].copy(),
-        d.solver_niter.numpy().copy(),
+        d.nefc.numpy(),
+        d.efc.type.numpy(),
+        d.efc.id.numpy(),
+        c.geom[:n].numpy().reshape(n, 2),
+        c.worldid[:n].numpy(),
+        c.dist[:n].numpy(),
+        c.efc_address[:n].numpy()[:, 0],
+        d.solver_niter.numpy(),
     )
 
 
@@ -152,14 +152,15 @@ def geom_table(mj_model) -> GeomTable:
     return GeomTable(tuple(bodies[b] for b in bid), cls)
 
 
-def count_sample(s: Sample, table: GeomTable) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+def count_sample(s: Sample, table: GeomTable) -> tuple[dict[str, np.ndarray], dict[str, tuple]]:
     """Per-world counts of one sample, ``(W,)`` int arrays by name, and per body pair the records of
     each world.
 
     Names: ``rows`` (``nefc``), ``rows_<constraint>`` for every :data:`CONSTRAINTS` kind,
     ``rows_contact_ground``/``rows_contact_self``; ``contacts`` (records), ``contacts_solved``
-    (with rows), ``contacts_self`` and ``contacts_<class>`` for every :data:`CLASSES`;
-    ``iterations``. Pairs: ``"ground / l_hand"`` -> ``(class, (W,) records)``."""
+    (with rows), ``contacts_apart`` (detected at a distance > 0), ``contacts_self`` and
+    ``contacts_<class>`` for every :data:`CLASSES`; ``iterations``. Pairs: ``"ground / l_hand"``
+    -> ``(class, (W,) records)``."""
     W, njmax = s.efc_type.shape
     valid = np.arange(njmax)[None, :] < s.nefc[:, None]
     out = {"rows": s.nefc.astype(np.int64)}
@@ -179,6 +180,7 @@ def count_sample(s: Sample, table: GeomTable) -> tuple[dict[str, np.ndarray], di
 
     out["contacts"] = per_world(np.ones(s.nacon, bool))
     out["contacts_solved"] = per_world(s.contact_efc >= 0)
+    out["contacts_apart"] = per_world(s.contact_dist > 0)
     for k, name in enumerate(CLASSES):
         out[f"contacts_{name}"] = per_world(cls == k)
     out["contacts_self"] = out["contacts"] - out["contacts_ground"]

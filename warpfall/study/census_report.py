@@ -74,7 +74,7 @@ def census_markdown(result: dict, top_pairs: int = 15, top_kernels: int = 25) ->
         k for k in first["rows"] if k != "total" and any(kinds[n]["rows"][k]["max"] > 0 for n in names)
     ]
     out += _table(["rows", *names], [[k, *(_cell(kinds[n]["rows"][k]) for n in names)] for k in row_keys])
-    out += ["", "## Contacts per world (records; solved: with constraint rows)", ""]
+    out += ["", "## Contacts per world (records; solved: with rows; apart: detected at a distance > 0)", ""]
     ckeys = [
         k
         for k in first["contacts"]
