@@ -10,7 +10,9 @@ import importlib
 _WHERE = {
     "algorithm": ("PPO", "adaptive_learning_rate", "gaussian_kl"),
     "checkpoint": ("CheckpointError", "find_latest_checkpoint", "load_policy", "read_checkpoint"),
-    "config": ("PolicyConfig", "PPOConfig", "RunnerConfig", "TrainConfig"),
+    "config": ("DistillConfig", "PolicyConfig", "PPOConfig", "RunnerConfig", "TrainConfig"),
+    "distill": ("DAggerBuffer", "Distillation", "distillation_loss"),
+    "distill_runner": ("DistillRunner",),
     "export": ("export_checkpoint", "export_onnx", "export_torchscript"),
     "model": ("ActorCritic", "DeterministicPolicy", "EmpiricalNormalization"),
     "parallel": ("Collective", "SingleProcess", "TorchDistributed"),

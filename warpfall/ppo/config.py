@@ -157,6 +157,62 @@ class RunnerConfig:
 
 
 @dataclass
+class DistillConfig:
+    """Settings of the distillation of teachers into one student (:mod:`warpfall.ppo.distill`).
+
+    The rollout length, epochs, mini-batch size, γ, λ, value-loss weight and gradient clip are
+    the ``PPOConfig``'s; these are what only the distillation has:
+
+    * ``learning_rate``: Adam's, fixed (a regression on labels, no KL to steer it);
+    * ``beta_start``, ``beta_iterations``: DAgger's mixture, ``β_i = beta_start (1 - i / beta_iterations)``
+      until ``beta_iterations``, then 0: each world and step acts with the teacher with probability
+      ``β_i``, else with the student, so the first rollouts visit the teacher's states;
+    * ``buffer_rollouts``: how many of the latest rollouts the aggregated DAgger buffer keeps;
+    * ``action_noise_std``: Gaussian noise on the student's acted mean (DART-like), 0: none;
+    * ``train_critic``: fit the critic to the student's returns on the same rollouts, so that a
+      PPO fine-tuning starts with a critic of the student's policy.
+    """
+
+    learning_rate: float = 1e-3
+    beta_start: float = 1.0
+    beta_iterations: int = 10
+    buffer_rollouts: int = 4
+    action_noise_std: float = 0.0
+    train_critic: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.learning_rate > 0.0:
+            raise ValueError(f"learning_rate={self.learning_rate} must be > 0")
+        if not 0.0 <= self.beta_start <= 1.0:
+            raise ValueError(f"beta_start={self.beta_start} must be in [0, 1]")
+        if self.beta_iterations < 0 or self.buffer_rollouts < 1:
+            raise ValueError(
+                f"need beta_iterations >= 0 and buffer_rollouts >= 1, got "
+                f"{self.beta_iterations} and {self.buffer_rollouts}"
+            )
+        if not self.action_noise_std >= 0.0:
+            raise ValueError(f"action_noise_std={self.action_noise_std} must be >= 0")
+
+    def beta(self, iteration: int) -> float:
+        """``β_i``: the teacher's share of the actions in iteration ``iteration`` (from 0)."""
+        if iteration >= self.beta_iterations:
+            return 0.0
+        return self.beta_start * (1.0 - iteration / self.beta_iterations)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DistillConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        extra = set(data) - known
+        if extra:
+            raise ValueError(f"unknown keys {sorted(extra)} in the distillation config")
+        return cls(**data)
+
+
+@dataclass
 class TrainConfig:
     """Everything a run needs besides the env."""
 
