@@ -13,6 +13,7 @@
     python train.py --mode single --variant legacy   # the learning settings before the fixes
     python train.py --motivating --variants legacy default --run-dir runs/ablation   # side by side
     python train.py --mode single --randomize robust # perturbations drawn per episode (issue #22)
+    python train.py --distill policies/multi         # one student imitates the members (DAgger)
     python train.py --resume runs/single             # continue a run with its stored config
 
 Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
@@ -82,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         argument_default=argparse.SUPPRESS,
     )
-    method = ap.add_argument_group("method: what to train (one of these five), and its settings")
+    method = ap.add_argument_group("method: what to train (one of these six), and its settings")
     budget = ap.add_argument_group("budget")
     env = ap.add_argument_group("environment")
     out = ap.add_argument_group("output: run directory and policy file")
@@ -106,11 +107,27 @@ def build_parser() -> argparse.ArgumentParser:
         "3 x num_envs worlds, each exactly as when trained alone (runs/<name>; "
         "--policy-out FOLDER puts FOLDER/<name>.pt)",
     )
+    one.add_argument(
+        "--distill",
+        type=Path,
+        metavar="FOLDER",
+        help="distil the multi-policy FOLDER (e.g. policies/multi) into one student with the paper's "
+        "network, DAgger on the single policy's scenario, each world labelled by its start pose's "
+        f"cluster member, {training.DISTILL_ITERATIONS} iterations (runs/student; "
+        "warpfall/study/training/distill.py)",
+    )
     speed.add_argument(
         "--concurrent",
         action="store_true",
         help="with --all-clusters: train every member at "
         "once in one simulation of k x num_envs worlds (warpfall/ppo/concurrent.py)",
+    )
+    method.add_argument(
+        "--beta-iterations",
+        type=int,
+        metavar="N",
+        help=f"with --distill: the teacher's share of the actions falls from 1 to 0 over the first N "
+        f"iterations (DAgger's beta; default {d.beta_iterations}, 0: the student acts from the start)",
     )
     method.add_argument("--k", type=int, help="clustering size (default: the clustering's medium size, 12)")
     budget.add_argument(

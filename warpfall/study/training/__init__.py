@@ -3,7 +3,8 @@
 ``args`` (what to train, its cheap checks), ``resolve`` (the defaults that need the device and the
 clustering), ``scenario`` (configs, pose boxes, env), ``rundir`` (run directories, ``config.json``,
 exports), ``curriculum`` (the curriculum's schedule) and ``run`` (the methods, from parsed flags to
-finished runs; its docstring describes them).
+finished runs; its docstring describes them), ``distill`` and ``teacher`` (``--distill``: a
+student imitating the multi-policy).
 
 The names below are loaded on first use, so that ``train.py --help`` reads ``args`` without
 importing the simulator or torch.
@@ -21,6 +22,7 @@ _WHERE = {
         "CURRICULUM_FILE",
         "CURRICULUM_MAX_ITERATIONS",
         "CURRICULUM_THRESHOLD",
+        "DISTILL_ITERATIONS",
         "MODES",
         "MOTIVATING_ITERATIONS",
         "MOTIVATING_JOINTS",
@@ -43,5 +45,7 @@ _WHERE = {
     "rundir": ("MANIFEST_FILE", "prepare_run_dir", "read_config"),
     "run": ("USER_ERRORS", "args_from_cli", "train"),
     "scenario": ("make_env", "run_configs", "scenario_data"),
+    "distill": ("resolve_distill_args", "train_distill"),
+    "teacher": ("GatedTeacher", "load_teacher"),
 }
 __getattr__, __all__ = lazy_names(__name__, _WHERE)

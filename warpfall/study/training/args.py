@@ -27,6 +27,7 @@ CURRICULUM_MAX_ITERATIONS = 1200  # §IV-D: per scenario
 CURRICULUM_THRESHOLD = 3.0e6  # [N^2]: see Curriculum
 MOTIVATING_ITERATIONS = 500  # §IV-D: "trained a policy for 500 episodes in two settings"
 MOTIVATING_JOINTS = (1, 4)  # §IV-D: only the first joint randomised, and all four
+DISTILL_ITERATIONS = 300  # --distill: DAgger iterations (a member's budget)
 CPU_NUM_ENVS = 16  # default on a machine without CUDA (a smoke-sized run)
 CPU_MINI_BATCH = 96  # 16 envs * 24 steps / 4 mini-batches
 DEFAULT_CLUSTERING = paths.RESULTS / "clusters.json"
@@ -115,9 +116,12 @@ class TrainArgs:
     randomize: str | None = None
     # RunnerConfig.graph_update: the PPO update as CUDA graph replays (float rounding only)
     graph_update: bool = False
+    # --distill: the multi-policy folder whose members a student imitates (training.distill)
+    distill: Path | None = None
+    beta_iterations: int = 10  # --distill: DAgger's teacher share falls from 1 to 0 over these
 
     def __post_init__(self) -> None:
-        for name in ("run_dir", "clustering", "policy_out"):
+        for name in ("run_dir", "clustering", "policy_out", "distill"):
             value = getattr(self, name)
             if value is not None:
                 setattr(self, name, Path(value))
@@ -146,6 +150,8 @@ def method_name(args: TrainArgs) -> str:
     """
     suffix = "" if args.k in (None, PAPER_K) else f"_k{args.k}"
     suffix += randomize_suffix(args.randomize)
+    if args.distill is not None:
+        return f"student{suffix}{variant_suffix(args.variant)}"
     if args.mode == "cluster":
         return f"multi{suffix}{variant_suffix(args.variant)}" + (
             "" if args.cluster is None else f"/cluster_{args.cluster}"
@@ -218,6 +224,19 @@ def check_args(args: TrainArgs) -> None:
             "--baselines trains single-cluster-info, single and curriculum together and resumes by "
             "itself: drop --mode, --randomized-joints, --concurrent, --motivating and --resume"
         )
+    if args.distill is not None and (
+        args.mode != "single"
+        or args.randomized_joints != 4
+        or args.motivating
+        or args.baselines
+        or args.concurrent
+    ):
+        raise TrainError(
+            "--distill trains one student on the single policy's scenario (every joint random): "
+            "drop --mode, --randomized-joints, --motivating, --baselines and --concurrent"
+        )
+    if args.beta_iterations < 0:
+        raise TrainError(f"--beta-iterations must be 0 or more, got {args.beta_iterations}")
     if args.concurrent and not args.all_clusters:
         raise TrainError(
             "--concurrent trains the members of --all-clusters together; add --all-clusters "

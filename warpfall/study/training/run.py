@@ -106,14 +106,14 @@ def args_from_cli(given: dict[str, Any]) -> TrainArgs:
     given = dict(given)
     if given.get("cluster") is not None or given.get("all_clusters"):
         given.setdefault("mode", "cluster")
-    if given.get("motivating") or given.get("baselines"):
+    if given.get("motivating") or given.get("baselines") or given.get("distill") is not None:
         given.setdefault("mode", "single")
     resume_dir = given.pop("resume", None)
     if resume_dir is None:
         if "mode" not in given:
             raise TrainError(
-                "choose a method: --cluster K, --all-clusters or --mode "
-                f"{{{','.join(MODES[1:])}}} (or --resume RUN_DIR)"
+                "choose a method: --cluster K, --all-clusters, --mode "
+                f"{{{','.join(MODES[1:])}}} or --distill FOLDER (or --resume RUN_DIR)"
             )
         return TrainArgs(**given)
     run_dir = given.pop("run_dir", None)
@@ -143,6 +143,10 @@ def train(args: TrainArgs) -> list[Path]:
     Under ``torchrun`` with several processes, ``--all-clusters`` splits the members over the ranks
     and every other method trains data-parallel (see the module docstring).
     """
+    if args.distill is not None:
+        from warpfall.study.training.distill import train_distill  # the DAgger runner only here
+
+        return [train_distill(args)]
     if args.all_clusters or args.motivating or args.baselines:
         try:
             if args.baselines:
