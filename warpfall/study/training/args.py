@@ -235,6 +235,8 @@ def check_args(args: TrainArgs) -> None:
             "--distill trains one student on the single policy's scenario (every joint random): "
             "drop --mode, --randomized-joints, --motivating, --baselines and --concurrent"
         )
+    if args.distill is not None and args.graph_update:
+        raise TrainError("--graph-update captures PPO's update; --distill has none: drop it")
     if args.beta_iterations < 0:
         raise TrainError(f"--beta-iterations must be 0 or more, got {args.beta_iterations}")
     if args.concurrent and not args.all_clusters:
