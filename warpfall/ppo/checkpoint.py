@@ -106,3 +106,28 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
             os.fsync(dir_fd)
         finally:
             os.close(dir_fd)
+
+
+def save_env_state(state: dict[str, Any], env: Any, obs: torch.Tensor | None, episode_stats: Any) -> None:
+    """Add the env's own state (an env with ``state_dict``, e.g. the toy env: FallEnv keeps none)
+    and the runner's carried observation and episode counters to the checkpoint ``state``, so that
+    such a run resumes bit for bit."""
+    if hasattr(env, "state_dict") and obs is not None:
+        state["env_state"] = env.state_dict()
+        state["runner_state"] = {
+            "obs": obs.clone(),
+            "episode_return": episode_stats.episode_return.clone(),
+            "episode_length": episode_stats.episode_length.clone(),
+        }
+
+
+def load_env_state(ckpt: dict[str, Any], env: Any, device: Any, episode_stats: Any) -> torch.Tensor | None:
+    """What :func:`save_env_state` saved, back into ``env`` and ``episode_stats`` where the env takes
+    it and has the checkpoint's world count; the carried observation, or None (start new episodes)."""
+    if "env_state" not in ckpt or not hasattr(env, "load_state_dict") or ckpt["num_envs"] != env.num_envs:
+        return None
+    env.load_state_dict(ckpt["env_state"])
+    runner_state = ckpt["runner_state"]
+    episode_stats.episode_return.copy_(runner_state["episode_return"])
+    episode_stats.episode_length.copy_(runner_state["episode_length"])
+    return runner_state["obs"].to(device)

@@ -30,7 +30,9 @@ from warpfall.ppo.checkpoint import (
     CheckpointError,
     atomic_torch_save,
     find_latest_checkpoint,
+    load_env_state,
     read_checkpoint,
+    save_env_state,
 )
 from warpfall.ppo.config import DistillConfig, TrainConfig
 from warpfall.ppo.distill import Distillation, Teacher
@@ -179,13 +181,7 @@ class DistillRunner(IterationLoop):
             "learning_rate": self.alg.learning_rate,
             "rng_state": get_rng_state(),
         }
-        if hasattr(self.env, "state_dict") and self._obs is not None:
-            state["env_state"] = self.env.state_dict()
-            state["runner_state"] = {
-                "obs": self._obs.clone(),
-                "episode_return": self.episode_stats.episode_return.clone(),
-                "episode_length": self.episode_stats.episode_length.clone(),
-            }
+        save_env_state(state, self.env, self._obs, self.episode_stats)
         path = self.run_dir / f"model_{it}.pt"
         atomic_torch_save(state, path)
         for old in self.run_dir.iterdir():
@@ -219,17 +215,7 @@ class DistillRunner(IterationLoop):
         set_rng_state(ckpt["rng_state"])
         self.iteration = int(ckpt["iteration"]) + 1
         self.episode_stats = EpisodeStats(self.env.num_envs, self.device)
-        self._obs = None
-        if (
-            "env_state" in ckpt
-            and hasattr(self.env, "load_state_dict")
-            and ckpt["num_envs"] == self.env.num_envs
-        ):
-            self.env.load_state_dict(ckpt["env_state"])
-            runner_state = ckpt["runner_state"]
-            self._obs = runner_state["obs"].to(self.device)
-            self.episode_stats.episode_return.copy_(runner_state["episode_return"])
-            self.episode_stats.episode_length.copy_(runner_state["episode_length"])
+        self._obs = load_env_state(ckpt, self.env, self.device, self.episode_stats)
         buffer_path = path.parent / f"dagger_buffer_{ckpt['iteration']}.pt"
         self.buffer_restored = buffer_path.is_file()
         if self.buffer_restored:

@@ -31,7 +31,9 @@ from warpfall.ppo.checkpoint import (
     CheckpointError,
     atomic_torch_save,
     find_latest_checkpoint,
+    load_env_state,
     read_checkpoint,
+    save_env_state,
 )
 from warpfall.ppo.config import TrainConfig
 from warpfall.ppo.loop import IterationLoop, synchronize
@@ -238,13 +240,7 @@ class OnPolicyRunner(IterationLoop):
             "learning_rate": self.alg.learning_rate,
             "rng_state": get_rng_state(),
         }
-        if hasattr(self.env, "state_dict") and self._obs is not None:
-            state["env_state"] = self.env.state_dict()
-            state["runner_state"] = {
-                "obs": self._obs.clone(),
-                "episode_return": self.episode_stats.episode_return.clone(),
-                "episode_length": self.episode_stats.episode_length.clone(),
-            }
+        save_env_state(state, self.env, self._obs, self.episode_stats)
         path = self._checkpoint_path(self.iteration - 1)
         atomic_torch_save(state, path)
         return path
@@ -280,17 +276,8 @@ class OnPolicyRunner(IterationLoop):
         self._decorrelate_rng(self.cfg.runner.seed + self.iteration)  # data-parallel ranks > 0
         self.episode_stats = EpisodeStats(self.env.num_envs, self.device)
         self._obs = None
-        if (
-            "env_state" in ckpt
-            and hasattr(self.env, "load_state_dict")
-            and ckpt["num_envs"] == self.env.num_envs
-            and not self.alg.data_parallel  # rank 0's worlds are not the others'
-        ):
-            self.env.load_state_dict(ckpt["env_state"])
-            runner_state = ckpt["runner_state"]
-            self._obs = runner_state["obs"].to(self.device)
-            self.episode_stats.episode_return.copy_(runner_state["episode_return"])
-            self.episode_stats.episode_length.copy_(runner_state["episode_length"])
+        if not self.alg.data_parallel:  # rank 0's worlds are not the others'
+            self._obs = load_env_state(ckpt, self.env, self.device, self.episode_stats)
         self.close()
         self._purge_step = self.iteration
 

@@ -33,12 +33,12 @@ from warpfall.study.training.args import (
     DISTILL_ITERATIONS,
     TrainArgs,
     TrainError,
-    TrainingInterrupted,
     check_args,
     log,
     method_name,
 )
 from warpfall.study.training.resolve import load_args_clustering, resolve_args, train_device
+from warpfall.study.training.run import learn_to_the_end
 from warpfall.study.training.rundir import continue_run, env_config_from, finish, last_iteration, new_run
 from warpfall.study.training.scenario import make_env
 from warpfall.study.training.teacher import GatedTeacher, Teacher, load_teacher
@@ -101,12 +101,5 @@ def train_distill(args: TrainArgs):
         f"{method_name(args)}: DAgger iterations {runner.iteration}..{args.iterations - 1} of {teacher.k} "
         f"members with {args.num_envs} envs on {args.device} -> {args.run_dir}"
     )
-    try:
-        runner.learn(args.iterations - runner.iteration)
-    except KeyboardInterrupt as exc:
-        if last_iteration(args.run_dir) < 0:
-            raise
-        raise TrainingInterrupted(f"`python train.py --resume {args.run_dir}`") from exc
-    finally:
-        runner.close()
+    learn_to_the_end(runner, args)
     return finish(args, record)

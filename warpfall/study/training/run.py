@@ -300,6 +300,13 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
         f"{method_name(args)}: iterations {runner.iteration}..{args.iterations - 1} with {args.num_envs} "
         f"envs on {args.device} -> {args.run_dir}"
     )
+    learn_to_the_end(runner, args)
+    return distributed.run_on_main(finish, args, record)
+
+
+def learn_to_the_end(runner, args: TrainArgs) -> None:
+    """``runner.learn`` up to ``args.iterations``; Ctrl-C after a checkpoint names the command that
+    continues the run (:class:`TrainingInterrupted`), and the writer is closed whatever happens."""
     try:
         runner.learn(args.iterations - runner.iteration)
     except KeyboardInterrupt as exc:
@@ -308,4 +315,3 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
         raise TrainingInterrupted(f"`python train.py --resume {args.run_dir}`") from exc
     finally:
         runner.close()
-    return distributed.run_on_main(finish, args, record)
