@@ -26,6 +26,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -128,7 +129,8 @@ def check_out(out: Path, overwrite: bool) -> Path:
 
 
 def _warp_pass(env, cfg, grid, pairs, seed, actor):
-    """One Warp pass over the pairs; returns the start states, first observations and stats."""
+    """One Warp pass over the pairs: the start states (MuJoCo coordinates, first observations, arm
+    targets), the episode statistics and the actions of every control step ``(steps, W, 14)``."""
     import torch
 
     from warpfall.sim import mjc
@@ -138,26 +140,40 @@ def _warp_pass(env, cfg, grid, pairs, seed, actor):
     obs0 = obs.cpu().numpy().copy()
     qpos, qvel = mjc.mujoco_start_state(env)
     coords = env.layout.coords_per_world
-    target = env.control.joint_target_q.numpy().reshape(env.world_count, coords)[
-        :, list(env.layout.act_coord)
-    ]
-    start = {"obs": obs0, "qpos": qpos, "qvel": qvel, "target": target.copy()}
-    if actor is None:
-        zero = torch.zeros(env.world_count, env.num_actions, device=env.device)
-        act = lambda o: zero  # noqa: E731
-    else:
-        pose = obs0[:, :4]
-        act = lambda o: torch.as_tensor(actor(o.cpu().numpy(), pose), device=env.device)  # noqa: E731
+    target = env.control.joint_target_q.numpy().reshape(env.world_count, coords)
+    start = {"obs": obs0, "qpos": qpos, "qvel": qvel, "target": target[:, list(env.layout.act_coord)].copy()}
+    log = []
+
+    def act(o):
+        if actor is None:
+            a = np.zeros((env.world_count, env.num_actions), np.float32)
+        else:
+            a = actor(o.cpu().numpy(), obs0[:, :4])
+        log.append(a)
+        return torch.as_tensor(a, device=env.device)
+
     stats = run_batch(env, cfg, obs, act)[:, : len(EPISODE_STATS)]
-    return start, {k: stats[:, i].astype(np.float64) for i, k in enumerate(EPISODE_STATS)}
+    warp = {k: stats[:, i].astype(np.float64) for i, k in enumerate(EPISODE_STATS)}
+    warp["fault"] = ~np.isfinite(np.stack([warp[k] for k in EPISODE_STATS])).all(axis=0)
+    warp["time_limit"] = warp["length"] >= cfg.episode_length_s - 1e-6
+    return start, warp, np.stack(log)
 
 
-def _mjc_pass(sim, start, actor):
-    """The MuJoCo C episodes of every start state, as arrays of :data:`EPISODE_STATS` and ``fault``."""
+def _replayed(actions: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """``act(obs)`` that ignores ``obs`` and returns ``actions[k]`` at its k-th call (then zeros)."""
+    step = iter(range(len(actions)))
+    return lambda obs: actions[next(step, len(actions) - 1)] if len(actions) else np.zeros(14, np.float32)
+
+
+def _mjc_pass(sim, start, actor, replay: np.ndarray | None = None):
+    """The MuJoCo C episodes of every start state, as arrays of :data:`EPISODE_STATS` and ``fault``;
+    ``replay`` ``(steps, W, 14)``: Warp's actions, applied open loop instead of ``actor``'s."""
     rows = []
     for w in range(len(start["obs"])):
         pose = start["obs"][w : w + 1, :4]
         act = None if actor is None else (lambda o, p=pose: actor(o[None], p)[0])
+        if replay is not None:
+            act = _replayed(replay[:, w])
         rows.append(sim.run(start["qpos"][w], start["qvel"][w], start["target"][w], act))
     out = {k: np.array([r[k] for r in rows], np.float64) for k in (*EPISODE_STATS, "fault", "time_limit")}
     out["fault"] = out["fault"].astype(bool)
@@ -191,7 +207,7 @@ def run(args: argparse.Namespace, onnx: Path) -> dict:
     wall = {}
     for name, act in (("free", None), ("policy", actor)):
         t = time.perf_counter()
-        start, warp = _warp_pass(env, cfg, grid, pairs, args.seed, act)
+        start, warp, actions = _warp_pass(env, cfg, grid, pairs, args.seed, act)
         wall[f"warp_{name}"] = time.perf_counter() - t
         print(
             f"sim2sim: Warp {name}: {len(pairs[0])} episodes in {wall[f'warp_{name}']:.0f} s", file=sys.stderr
@@ -200,9 +216,9 @@ def run(args: argparse.Namespace, onnx: Path) -> dict:
         mj = _mjc_pass(sim, start, act)
         wall[f"mjc_{name}"] = time.perf_counter() - t
         print(f"sim2sim: MuJoCo C {name}: {wall[f'mjc_{name}']:.0f} s", file=sys.stderr)
-        warp["fault"] = ~np.isfinite(np.stack([warp[k] for k in EPISODE_STATS])).all(axis=0)
-        warp["time_limit"] = warp["length"] >= cfg.episode_length_s - 1e-6
         result["passes"][name] = {"warp": warp, "mjc": mj}
+    # the policy's Warp actions replayed open loop in MuJoCo C: the simulators' gap without feedback
+    result["replay"] = _mjc_pass(sim, start, None, replay=actions)
     wall["total"] = time.perf_counter() - t0
     result.update(wall_s=wall, device=env.wp_device, mjcf=xml_path, mjcf_sha256=file_sha256(xml_path))
     return result

@@ -96,6 +96,17 @@ def summarise(result: dict) -> dict:
         overall[f"same_impact_body_{k}"] = float(same_body[k][ok].mean())
         overall[f"impact_time_gap_{k}"] = float(np.abs(m["impact_time"][ok] - w["impact_time"][ok]).mean())
         overall[f"pose_mcf_corr_{k}"] = _corr(mean[(k, "warp")][has], mean[(k, "mjc")][has])
+    if "replay" in result:
+        w, r = passes["policy"]["warp"], result["replay"]
+        keep = ok & ~r["fault"]
+        rel = (r["mcf"][keep] - w["mcf"][keep]) / w["mcf"][keep]
+        overall["mcf_rel_gap_replay"] = {
+            "median": float(np.median(rel)),
+            "mean_abs": float(np.abs(rel).mean()),
+            "max_abs": float(np.abs(rel).max()),
+        }
+        overall["same_impact_body_replay"] = float((r["impact_body"] == w["impact_body"])[keep].mean())
+        overall["impact_time_gap_replay"] = float(np.abs(r["impact_time"] - w["impact_time"])[keep].mean())
     return {"rows": rows, "overall": overall}
 
 
@@ -109,6 +120,20 @@ def _mode_name(bodies: np.ndarray, names: tuple[str, ...]) -> str:
     vals, counts = np.unique(bodies.astype(int), return_counts=True)
     b = int(vals[np.argmax(counts)])
     return names[b] if 0 <= b < len(names) else "none"
+
+
+def _replay_lines(o: dict) -> list[str]:
+    """The open-loop row: the policy's Warp actions replayed in MuJoCo C, against Warp's policy run."""
+    if "mcf_rel_gap_replay" not in o:
+        return []
+    g = o["mcf_rel_gap_replay"]
+    return [
+        "",
+        "Policy's Warp actions replayed open loop in MuJoCo C, against Warp's policy episodes: Mcf gap "
+        f"median {g['median']:+.1%}, mean abs {g['mean_abs']:.1%}, max abs {g['max_abs']:.1%}; "
+        f"same impact body {o['same_impact_body_replay']:.0%}; mean abs impact-time gap "
+        f"{o['impact_time_gap_replay']:.3f} s.",
+    ]
 
 
 def _pair_row(o: dict, label: str, key: str, fmt: str) -> str:
@@ -162,6 +187,7 @@ def markdown(summary: dict, meta: dict) -> str:
         _pair_row(o, "same impact body", "same_impact_body", "{:.0%}"),
         _pair_row(o, "mean abs impact-time gap [s]", "impact_time_gap", "{:.3f}"),
         _pair_row(o, "correlation of per-pose mean Mcf", "pose_mcf_corr", "{:.3f}"),
+        *_replay_lines(o),
         "",
         "Solver differences beyond the model: " + "; ".join(meta["solver_differences"]) + ".",
         "",
