@@ -129,8 +129,9 @@ def test_refusals_before_any_simulation(tmp_path, capsys):
     bad = tmp_path / "policy.txt"
     bad.write_text("x")
     assert sim2sim.main(["--policy", str(bad), *base]) == 2
+    assert sim2sim.main(["--out", str(paths.RESULTS / "sim2sim")]) == 2  # the committed table
     err = capsys.readouterr().err
-    assert err.count("error:") == 5 and "--poses must be 1..25" in err
+    assert err.count("error:") == 6 and "--poses must be 1..25" in err and "--overwrite" in err
 
 
 def test_onnx_actor_takes_the_deployed_pose_input():
