@@ -243,6 +243,7 @@ def sample_initial_states(
     dofs_per_world: int,
     grid_values: wp.array2d[wp.float32],
     cluster_table: wp.array[wp.int32],
+    box_pose_id: wp.array[wp.int32],
     # outputs
     joint_q: wp.array[wp.float32],
     joint_qd: wp.array[wp.float32],
@@ -266,6 +267,9 @@ def sample_initial_states(
     4 joints (``grid_values`` ``(4, n)``: equally spaced values, so nearest = inside its midpoint
     interval), or -1 when the table is empty. A table of ``n^8`` entries is indexed by the pair
     ``right id * n^4 + left id`` of the two arms' nearest grid poses (asymmetric poses).
+    ``box_pose_id`` ``(P,)``, when not empty, names the table entry of each box instead (its pose id
+    or pair id, ``-1``: the nearest grid pose as above): a start moved out of its grid pose's
+    interval keeps its pose's cluster.
     """
     env_id = wp.tid()
     if not reset_mask[env_id]:
@@ -331,6 +335,9 @@ def sample_initial_states(
             for j in range(n_joint):
                 left_id = left_id * n_val + nearest_grid_index(grid_values, j, target_q[env_id, half + j])
             pose_id = pose_id * n_pose + left_id
+        if box_pose_id.shape[0] > 0:
+            if box_pose_id[k] >= 0:
+                pose_id = box_pose_id[k]
         cid = cluster_table[pose_id]
     cluster_id[env_id] = cid
 

@@ -736,8 +736,9 @@ class Sampler:
             tilt=(0.01, 0.05),
         )
 
-    def run(self, device, table=None, poison=None, box_range=None, **kw):
-        """``choice`` -1 (a random box of all) or a box; ``box_range = (start, count)`` overrides it."""
+    def run(self, device, table=None, poison=None, box_range=None, box_ids=None, **kw):
+        """``choice`` -1 (a random box of all) or a box; ``box_range = (start, count)`` overrides it;
+        ``box_ids``: the table entry of each box (default: none, the nearest grid pose's)."""
         a = {**self.args, **kw}
         nw = self.nw
         if box_range is None:
@@ -776,6 +777,7 @@ class Sampler:
                 self.dofs,
                 wpa(self.grid, wp.float32, device),
                 wpa(table, wp.int32, device),
+                wpa(np.zeros(0, np.int32) if box_ids is None else box_ids, wp.int32, device),
             ],
             outputs=list(arrs.values()),
         )
@@ -927,6 +929,20 @@ def test_sample_initial_states_cluster_id(device):
         # an empty table: -1
         e = s.run(device, table=np.zeros(0, np.int32), choice=rng.integers(0, 3, 30))
         np.testing.assert_array_equal(e["cluster_id"], -1)
+
+
+def test_sample_initial_states_cluster_id_of_the_box(device):
+    """With box ids, a box's draws take its id's table entry wherever they lie; -1 keeps the
+    nearest grid pose's."""
+    rng = np.random.default_rng(408)
+    s = Sampler(rng, nw=30, n_grid=5)
+    box_ids = np.array([7, -1, 600], np.int32)
+    choice = rng.integers(0, 3, 30)
+    g = s.run(device, choice=choice, box_ids=box_ids)
+    nearest = s.run(device, choice=choice)["cluster_id"]
+    want = np.where(box_ids[choice] >= 0, s.table[np.maximum(box_ids[choice], 0)], nearest)
+    np.testing.assert_array_equal(g["cluster_id"], want)
+    assert {0, 1, 2} <= set(choice.tolist())
 
 
 def test_sample_initial_states_cluster_id_midpoints(device):

@@ -389,6 +389,7 @@ class FallEnv:
         self._rng_key = arr(None, wp.int32, np.arange(W, dtype=np.int32))
         self._grid_values = arr((4, 5))
         self._cluster_table = arr(0, wp.int32)
+        self._box_pose_id = arr(0, wp.int32)
         self._symmetric = 1
         # until set_pose_boxes: the rest pose (arms hanging, every joint at 0)
         rest = np.clip(np.zeros((1, n), np.float32), lay.lower, lay.upper).astype(np.float32)
@@ -430,12 +431,20 @@ class FallEnv:
     # ------------------------------------------------------------------ configuration
 
     def set_pose_boxes(
-        self, lo: np.ndarray, hi: np.ndarray, choice: np.ndarray | None = None, symmetric: bool = True
+        self,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        choice: np.ndarray | None = None,
+        symmetric: bool = True,
+        pose_ids: np.ndarray | None = None,
     ) -> None:
         """Initial arm poses: ``P`` boxes ``lo``/``hi`` ``(P, 14)`` [rad], within the joint limits.
 
         Each reset draws box ``choice[w]`` for world ``w`` (``-1`` or ``None``: a uniform random box),
         then every joint uniformly inside it; ``symmetric`` draws the right arm and mirrors it.
+        ``pose_ids`` ``(P,)``: the grid pose (or pose pair) each box stands for, whose cluster the
+        observation shows (:meth:`set_cluster_lookup`); ``None`` or ``-1``: the grid pose nearest
+        the drawn values.
         """
         lo, hi = self._checked_pose_boxes(lo, hi)
         ch = np.full(self.world_count, -1, np.int32) if choice is None else np.asarray(choice, np.int32)
@@ -444,7 +453,10 @@ class FallEnv:
         # choice -1: uniform over all P boxes (start 0, count P); choice c: box c, no draw
         start = np.where(ch < 0, 0, ch)
         count = np.where(ch < 0, lo.shape[0], 0)
-        self._upload_pose_boxes(lo, hi, start, count, symmetric)
+        ids = np.zeros(0, np.int32) if pose_ids is None else np.asarray(pose_ids, np.int32)
+        if pose_ids is not None and ids.shape != (lo.shape[0],):
+            raise ValueError(f"pose_ids must be ({lo.shape[0]},) ints, one per box; got shape {ids.shape}")
+        self._upload_pose_boxes(lo, hi, start, count, symmetric, ids)
 
     def set_block_pose_boxes(
         self, blocks: list[tuple[np.ndarray, np.ndarray]], symmetric: bool = True
@@ -484,10 +496,18 @@ class FallEnv:
         return lo, hi
 
     def _upload_pose_boxes(
-        self, lo: np.ndarray, hi: np.ndarray, start: np.ndarray, count: np.ndarray, symmetric: bool
+        self,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        start: np.ndarray,
+        count: np.ndarray,
+        symmetric: bool,
+        pose_ids: np.ndarray | None = None,
     ) -> None:
         """Checked boxes, and per world the range ``start + [0, count)`` its resets draw from."""
         d = self.wp_device
+        ids = np.zeros(0, np.int32) if pose_ids is None else pose_ids
+        self._box_pose_id = wp.array(ids, dtype=wp.int32, device=d)
         self._pose_lo = wp.array(lo, dtype=wp.float32, device=d)
         self._pose_hi = wp.array(hi, dtype=wp.float32, device=d)
         self._pose_box_start = wp.array(np.asarray(start, np.int32), dtype=wp.int32, device=d)
@@ -830,6 +850,7 @@ class FallEnv:
                 lay.dofs_per_world,
                 self._grid_values,
                 self._cluster_table,
+                self._box_pose_id,
             ],
             outputs=[
                 self.state_0.joint_q,
