@@ -20,6 +20,7 @@ from warpfall.sim.scenarios import (
     asymmetric_poses,
     pose_grid,
 )
+from warpfall.sim.start_poses import start_poses
 from warpfall.study.clustering import Clustering, load_clustering
 from warpfall.study.clustering.file import ClusterSweep, KMeansResult
 from warpfall.study.clustering.gate import cluster_of_arms, gate_arm, pair_cluster_table
@@ -44,14 +45,16 @@ def test_asymmetric_set_is_reproducible_prefix_stable_and_on_the_grid():
     arms = a.arms(GRID)
     lo, hi = np.tile(GRID.lower, 2), np.tile(GRID.upper, 2)
     assert np.all((arms >= lo) & (arms <= hi))
+    np.testing.assert_array_equal(arms, np.c_[start_poses(GRID)[a.right], start_poses(GRID)[a.left]])
+    grid_arms = np.c_[GRID.poses[a.right], GRID.poses[a.left]]
     for j in range(8):  # every joint of both arms takes each of the 5 grid values
-        assert set(np.round(arms[:, j], 12)) == set(np.round(GRID.values[j % 4], 12)), j
+        assert set(np.round(grid_arms[:, j], 12)) == set(np.round(GRID.values[j % 4], 12)), j
     assert np.mean(a.right == a.left) < 0.01  # asymmetric (1 in 625 pairs is symmetric)
     assert abs(np.corrcoef(a.right, a.left)[0, 1]) < 0.1  # the arms independent
     lo14, hi14 = asymmetric_pose_boxes(GRID, a)
     np.testing.assert_array_equal(lo14, hi14)
-    np.testing.assert_array_equal(lo14[:, 0:4], GRID.poses[a.right].astype(np.float32))
-    np.testing.assert_array_equal(lo14[:, 7:11], GRID.poses[a.left].astype(np.float32))
+    np.testing.assert_array_equal(lo14[:, 0:4], start_poses(GRID)[a.right].astype(np.float32))
+    np.testing.assert_array_equal(lo14[:, 7:11], start_poses(GRID)[a.left].astype(np.float32))
     np.testing.assert_array_equal(lo14[:, [4, 5, 6, 11, 12, 13]], 0.0)  # wrists
 
 
@@ -175,9 +178,8 @@ def test_cli_cpu_default_end_to_end(tmp_path, capsys):
     assert [int(r["sample_id"]) for r in rows] == [0, 25]
     c = load_clustering(paths.RESULTS / "clusters.json")
     s = asymmetric_poses(GRID, 26)
-    np.testing.assert_array_equal(
-        [int(r["cluster_gate_k12"]) for r in rows], cluster_of_arms(c, s.arms(GRID)[[0, 25]], 12)
-    )
+    gate = cluster_of_arms(c, np.c_[GRID.poses[s.right], GRID.poses[s.left]][[0, 25]], 12)  # by grid pose
+    np.testing.assert_array_equal([int(r["cluster_gate_k12"]) for r in rows], gate)
     table = json.loads((out / "table_asym.json").read_text())["rows"]["multi"]
     free = np.array([float(r["mcf_free_fall"]) for r in rows])
     mine = np.array([float(r["mcf[multi]"]) for r in rows])

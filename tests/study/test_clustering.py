@@ -317,7 +317,10 @@ def test_feature_space_figure_colours_clusters_apart_and_names_the_bodies():
     from warpfall.sim.env import RobotLayout, load_robot_builder
     from warpfall.sim.scenarios import pose_grid
 
-    stats = read_freefall_csv(paths.RESULTS / "freefall.csv", grid=pose_grid())
+    # no grid check: the committed study may predate the moved starts (docs/POSES.md), which the
+    # clustering refuses; the figure needs only its statistics
+    stats = read_freefall_csv(paths.RESULTS / "freefall.csv")
+    assert len(stats["mcf_p95"]) == pose_grid().num_poses
     labels = load_clustering(paths.RESULTS / "clusters.json").result(12).labels
     names = RobotLayout.from_builder(load_robot_builder()).body_names
     assert names[:2] == ("base", "ball") and len(names) == 28  # docs/ROBOT.md's order

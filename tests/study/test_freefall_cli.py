@@ -8,6 +8,7 @@ import json
 import numpy as np
 
 from warpfall.sim.scenarios import pose_grid
+from warpfall.sim.start_poses import start_poses
 from warpfall.study import freefall
 
 
@@ -23,7 +24,7 @@ def test_freefall_command_writes_a_well_formed_csv(tmp_path, monkeypatch):
         p = int(r["pose_id"])
         assert [int(r[f"i{j + 1}"]) for j in range(4)] == grid.indices[p].tolist()
         q = [float(r[f"q_{n}"]) for n in grid.joint_names]
-        np.testing.assert_allclose(q, grid.poses[p])
+        np.testing.assert_allclose(q, start_poses(grid)[p])  # pose 3's start is moved off its grid values
         assert int(r["episodes"]) == 1
         assert 0.3 < float(r["impact_time_median"]) < 3.0
         assert 100.0 < float(r["mcf_mean"]) == float(r["mcf_p95"]) < 10000.0  # one episode: equal

@@ -28,6 +28,7 @@ import numpy as np
 
 from warpfall import paths
 from warpfall.sim import robot
+from warpfall.sim.start_poses import start_poses
 
 RESULTS = paths.RESULTS
 POLICIES = paths.POLICIES
@@ -251,7 +252,7 @@ def record_episode(
         "device": env.wp_device,
         "physics_dt": cfg.physics_dt,
         "model_id": robot.model_id(cfg.model_path),
-        "pose": [float(v) for v in grid.poses[int(pose_id)]],
+        "pose": [float(v) for v in start_poses(grid)[int(pose_id)]],  # its start values
         "joint_names": list(grid.joint_names),
     }
     rec = Recording(

@@ -5,6 +5,9 @@ order. The paper's poses are symmetric 4-joint poses (shoulder sagittal, frontal
 elbow; the left arm mirrors the right, the wrists at 0): the boxes hold the right arm's values,
 and the environment mirrors them. Beyond the paper, :func:`asymmetric_poses` sets each arm
 on its own (simulated with ``symmetric=False``).
+
+A grid pose starts from its start values (:func:`~warpfall.sim.start_poses.start_poses`: the grid
+values, or moved where those collide).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import numpy as np
 
 from warpfall.sim import robot
 from warpfall.sim.poses import PoseGrid
+from warpfall.sim.start_poses import start_poses
 
 NUM_ACT = len(robot.ACTUATED_JOINTS)
 
@@ -37,9 +41,10 @@ def _expand(lo4: np.ndarray, hi4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def grid_pose_boxes(grid: PoseGrid, noise: bool) -> tuple[np.ndarray, np.ndarray]:
-    """One box per grid pose ``(P, 14)``: the exact pose, or its midpoint interval with ``noise``."""
+    """One box per grid pose ``(P, 14)``: its start (exact), or with ``noise`` its midpoint interval."""
     if not noise:
-        return _expand(grid.poses, grid.poses)
+        q = start_poses(grid)
+        return _expand(q, q)
     b = grid.interval_bounds  # (4, n, 2)
     idx = grid.indices  # (P, 4)
     lo4 = np.stack([b[j, idx[:, j], 0] for j in range(4)], axis=1)
@@ -112,8 +117,9 @@ class AsymmetricPoses:
         return self.right * self.num_grid_poses + self.left
 
     def arms(self, grid: PoseGrid) -> np.ndarray:
-        """``(N, 8)`` float64 [rad]: the right arm's 4 pose joints, then the left arm's."""
-        return np.concatenate([grid.poses[self.right], grid.poses[self.left]], axis=1)
+        """``(N, 8)`` float64 [rad]: the right arm's 4 start values, then the left arm's."""
+        q = start_poses(grid)
+        return np.concatenate([q[self.right], q[self.left]], axis=1)
 
 
 def asymmetric_poses(
@@ -139,8 +145,10 @@ def asymmetric_poses(
 
 
 def asymmetric_pose_boxes(grid: PoseGrid, poses: AsymmetricPoses) -> tuple[np.ndarray, np.ndarray]:
-    """One exact box per sample ``(N, 14)``: the right arm's grid pose, the left arm's, wrists at 0."""
+    """One exact box per sample ``(N, 14)``: the right arm's grid pose, the left arm's (their start
+    values), wrists at 0."""
+    q = start_poses(grid)
     lo = np.zeros((poses.num_samples, NUM_ACT), np.float32)
-    lo[:, 0:4] = grid.poses[poses.right]
-    lo[:, 7:11] = grid.poses[poses.left]
+    lo[:, 0:4] = q[poses.right]
+    lo[:, 7:11] = q[poses.left]
     return lo, lo.copy()

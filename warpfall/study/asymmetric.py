@@ -4,8 +4,10 @@ arms are set independently, with Table IV's paired protocol (docs/ASYMMETRIC.md)
 Sample ``i`` of :func:`warpfall.sim.scenarios.asymmetric_poses` is simulated with
 ``symmetric=False`` (each arm at its own grid pose), ``episodes`` episodes keyed
 ``i * episodes + e`` as the grid poses are, so that free fall and every method meet the same
-tilts. The multi-policy routes each sample by :func:`warpfall.study.clustering.gate.cluster_of_arms`
-and the single policy with cluster information observes the same gate's cluster.
+tilts. Each arm starts from its grid pose's start values (:mod:`warpfall.sim.start_poses`). The
+multi-policy routes each sample by the gate of its two grid poses
+(:func:`warpfall.study.clustering.gate.pair_cluster_table`, the rule of ``cluster_of_arms``) and
+the single policy with cluster information observes the same gate's cluster.
 ``evaluate.py --asymmetric [N]`` writes ``table_asym.{md,csv,json}``, ``table_asym_per_sample.csv``
 and ``table_asym.meta.json`` (last, with the outputs' hashes).
 """
@@ -23,7 +25,7 @@ from warpfall.sim.config import EnvConfig
 from warpfall.sim.poses import PoseGrid
 from warpfall.sim.scenarios import AsymmetricPoses, asymmetric_pose_boxes
 from warpfall.study.clustering import Clustering
-from warpfall.study.clustering.gate import cluster_of_arms, pair_cluster_table
+from warpfall.study.clustering.gate import harder_cluster, pair_cluster_table
 from warpfall.study.evaluation import (
     Method,
     evaluate_methods,
@@ -56,14 +58,13 @@ def evaluate_asymmetric(
     """Free fall and every method on samples ``sample_ids`` x ``episodes``: per-sample mean Mcf [N]
     and the comparisons (:func:`compare_to_free_fall`), in the layout of ``evaluate_methods``."""
     sample_ids = np.asarray(sample_ids, np.int64)
-    arms = poses.arms(grid)
 
     def inputs(m: Method) -> tuple:
         lookup, on_batch = None, m.on_batch
         if m.num_clusters:  # the one-hot cluster id of the observation: the gate's, by grid-pose pair
             lookup = (grid.values, pair_cluster_table(clustering, m.num_clusters))
         if m.route is not None:
-            gated = cluster_of_arms(clustering, arms, m.route_k)
+            gated = pair_cluster_table(clustering, m.route_k)[poses.pair_ids]
             on_batch = lambda ids, route=m.route, gated=gated: route(gated[ids])  # noqa: E731
         elif m.on_batch is not None:
             raise ValueError(f"method {m.name!r} routes by grid pose id and cannot take asymmetric poses")
@@ -81,21 +82,22 @@ def evaluate_asymmetric(
         progress,
         pose_count=poses.num_samples,
         method_inputs=inputs,
-        boxes=asymmetric_pose_boxes(grid, poses),
+        boxes=(*asymmetric_pose_boxes(grid, poses), poses.pair_ids),
         symmetric=False,
     )
     return {**out, "poses": poses}
 
 
 def write_per_sample_csv(path: Path, grid: PoseGrid, clustering: Clustering, k: int, result: dict) -> Path:
-    """One row per sample: its ids, both arms' grid poses and joint values [rad], each arm's cluster
+    """One row per sample: its ids, both arms' grid poses and start values [rad], each arm's cluster
     and the gate's (``k`` clusters), free-fall and per-method mean Mcf [N], ΔM and success."""
     poses: AsymmetricPoses = result["poses"]
     ids = result["pose_ids"]
     arms = poses.arms(grid)[ids]
-    c_right = clustering.cluster_of(arms[:, :4], k)
-    c_left = clustering.cluster_of(arms[:, 4:], k)
-    c_gate = cluster_of_arms(clustering, arms, k)
+    labels = clustering.result(k).labels
+    c_right = labels[poses.right[ids]]
+    c_left = labels[poses.left[ids]]
+    c_gate = harder_cluster(clustering, k, c_right, c_left)
     names = list(result["methods"])
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

@@ -45,7 +45,7 @@ def start_fixed_episodes(
     episodes: int,
     seed: int,
     on_batch: Callable[[np.ndarray], None] | None = None,
-    boxes: tuple[np.ndarray, np.ndarray] | None = None,
+    boxes: tuple[np.ndarray, ...] | None = None,
     symmetric: bool = True,
 ) -> torch.Tensor:
     """Reset world ``w`` of ``env`` to grid pose ``poses[w]`` (exact values) with the random key
@@ -54,10 +54,17 @@ def start_fixed_episodes(
     The key fixes the episode's tilt whatever the batch and whatever acts on the arms, so free fall
     and every method meet the same perturbations. ``on_batch(poses)`` runs before the reset (e.g. to
     route worlds to the members of a multi-policy). ``boxes`` ``(P, 14)`` replace the grid's
-    (``poses`` then index them, e.g. asymmetric samples with ``symmetric=False``).
+    (``poses`` then index them, e.g. asymmetric samples with ``symmetric=False``); a third member
+    ``(P,)`` names the grid pose or pose pair of each box, whose cluster the observation shows (a
+    grid box is its pose's: a start moved out of its interval keeps its cluster).
     """
-    lo, hi = grid_pose_boxes(grid, noise=False) if boxes is None else boxes
-    env.set_pose_boxes(lo, hi, choice=poses.astype(np.int32), symmetric=symmetric)
+    if boxes is None:
+        lo, hi = grid_pose_boxes(grid, noise=False)
+        ids = np.arange(grid.num_poses)
+    else:
+        lo, hi, *rest = boxes
+        ids = rest[0] if rest else None
+    env.set_pose_boxes(lo, hi, choice=poses.astype(np.int32), symmetric=symmetric, pose_ids=ids)
     env.set_rng_keys((poses * episodes + episode_ids).astype(np.int32))
     if on_batch is not None:
         on_batch(poses)
@@ -78,7 +85,7 @@ def run_fixed_episodes(
     cluster_lookup: tuple[np.ndarray, np.ndarray] | None = None,
     on_batch: Callable[[np.ndarray], None] | None = None,
     end_rule: str = MEASURE_END_RULE,
-    boxes: tuple[np.ndarray, np.ndarray] | None = None,
+    boxes: tuple[np.ndarray, ...] | None = None,
     symmetric: bool = True,
 ) -> dict[str, np.ndarray]:
     """Run ``episodes`` episodes of each grid pose in ``pose_ids`` and return their statistics.

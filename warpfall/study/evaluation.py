@@ -30,6 +30,7 @@ from warpfall.io import atomic_save_figure, atomic_write_text, file_sha256
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.poses import PoseGrid
+from warpfall.sim.start_poses import start_poses
 from warpfall.study.clustering import Clustering
 from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
 from warpfall.study.joint import EpisodePass, run_joint_episodes, share_envs
@@ -266,7 +267,7 @@ def fault_note(result: dict) -> str:
 
 
 def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
-    """One row per pose: grid indices, joint values [rad], free-fall and per-method mean Mcf [N], ΔM."""
+    """One row per pose: grid indices, start values [rad], free-fall and per-method mean Mcf [N], ΔM."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     names = list(result["methods"])
@@ -282,11 +283,12 @@ def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
             *method_columns(names),
         ]
     )
+    starts = start_poses(grid)
     for row, p in enumerate(result["pose_ids"]):
         cells = [
             int(p),
             *grid.indices[p].tolist(),
-            *(repr(float(q)) for q in grid.poses[p]),
+            *(repr(float(q)) for q in starts[p]),
             repr(float(result["free_fall"][row])),
             *method_cells(result, row),
         ]
@@ -394,7 +396,8 @@ def delta_heatmap_figure(
 
 
 def read_per_pose_csv(path: Path, grid: PoseGrid) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, ...]]]:
-    """Pose ids and per method (ΔM, success) of a :func:`write_per_pose_csv` file of ``grid``'s poses."""
+    """Pose ids and per method (ΔM, success) of a :func:`write_per_pose_csv` file of ``grid``'s poses
+    (their start values, or their grid values in a file from before the colliding poses moved)."""
     with Path(path).open(newline="") as f:
         rows = list(csv.DictReader(f))
     if not rows:
@@ -405,7 +408,11 @@ def read_per_pose_csv(path: Path, grid: PoseGrid) -> tuple[np.ndarray, dict[str,
         raise ValueError(f"{path}: joint columns {head[5:9]}, expected {expected} (another pose grid?)")
     ids = np.array([int(r["pose_id"]) for r in rows], dtype=np.int64)
     q = np.array([[float(r[c]) for c in expected] for r in rows])
-    if ids.min() < 0 or ids.max() >= grid.num_poses or not np.allclose(q, grid.poses[ids], atol=1e-9):
+    if (
+        ids.min() < 0
+        or ids.max() >= grid.num_poses
+        or not any(np.allclose(q, values[ids], atol=1e-9) for values in (start_poses(grid), grid.poses))
+    ):
         raise ValueError(f"{path}: its poses are not those of the pose grid ({grid.describe()})")
     names = [c[len("delta[") : -1] for c in head if c.startswith("delta[")]
     return ids, {

@@ -111,7 +111,7 @@ def run_joint_episodes(
     env: FallEnv | None = None,
     cluster_lookup: tuple[np.ndarray, np.ndarray] | None = None,
     end_rule: str = MEASURE_END_RULE,
-    boxes: tuple[np.ndarray, np.ndarray] | None = None,
+    boxes: tuple[np.ndarray, ...] | None = None,
     symmetric: bool = True,
 ) -> list[dict[str, np.ndarray]]:
     """:func:`~warpfall.study.episodes.run_fixed_episodes` of every pass of ``passes``, run as

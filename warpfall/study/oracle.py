@@ -34,6 +34,7 @@ from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import FallEnv, resolve_device
 from warpfall.sim.scenarios import pose_grid, scenario_pose_ids
+from warpfall.sim.start_poses import start_poses
 from warpfall.study.episodes import measure_config, run_fixed_episodes
 
 RESULTS = paths.RESULTS
@@ -187,7 +188,7 @@ def table(res: dict, cfg: OracleConfig, prov: dict) -> str:
         "|---:|---|:---:|---:|---:|---:|",
     ]
     for p, f, o, d in zip(res["pose_ids"], res["mcf_free"], res["mcf_oracle"], res["delta_m"], strict=True):
-        deg = ", ".join(f"{v:.0f}" for v in np.degrees(grid.poses[p, :4]))
+        deg = ", ".join(f"{v:.0f}" for v in np.degrees(start_poses(grid)[p, :4]))
         lines.append(
             f"| {p} | {deg} | {'yes' if p in j1 else ''} | {f / 1e3:.3f} | {o / 1e3:.3f} | {100 * d:+.1f} |"
         )

@@ -12,6 +12,7 @@ import numpy as np
 
 from warpfall.io import atomic_write_text
 from warpfall.sim.poses import NUM_JOINTS, PoseGrid
+from warpfall.sim.start_poses import start_poses
 
 STAT_NAMES = (
     "impact_time_mean",
@@ -119,7 +120,8 @@ def write_freefall_csv(
     """Write per-pose free-fall statistics as CSV, atomically; return the path.
 
     One row per pose (in pose-id order) with columns ``pose_id``, ``i1..i4`` (grid indices),
-    ``q_<joint name>`` x4 (grid joint values, rad), ``episodes`` and the :data:`STAT_NAMES`
+    ``q_<joint name>`` x4 (the pose's start values, rad: its grid values, or where those collide its
+    moved values, :mod:`warpfall.sim.start_poses`), ``episodes`` and the :data:`STAT_NAMES`
     (impact times in s, impact bodies as indices, Mcf in N). Floats are written with full
     precision so that :func:`read_freefall_csv` returns them exactly.
 
@@ -142,12 +144,13 @@ def write_freefall_csv(
     writer.writerow(_csv_header(grid.joint_names))
     episodes = np.asarray(stats["episodes"], dtype=np.int64)
     columns = [np.asarray(stats[name], dtype=np.float64) for name in STAT_NAMES]
+    starts = start_poses(grid)
     for row, p in enumerate(ids):
         writer.writerow(
             [
                 int(p),
                 *(int(i) for i in grid.indices[p]),
-                *(repr(float(q)) for q in grid.poses[p]),
+                *(repr(float(q)) for q in starts[p]),
                 int(episodes[row]),
                 *(repr(float(c[row])) for c in columns),
             ]
@@ -161,7 +164,8 @@ def read_freefall_csv(path: str | os.PathLike[str], grid: PoseGrid | None = None
     Args:
         path: CSV file.
         grid: if given, the file must match it: same joint names (``q_`` columns), same number
-            of poses and the same grid joint values (within 1e-9 rad).
+            of poses and the same start values (within 1e-9 rad): a study of the grid values
+            from before the colliding poses moved is refused.
 
     Returns:
         Dict like :func:`freefall_pose_stats`: ``episodes`` and :data:`STAT_NAMES` arrays of
@@ -224,9 +228,12 @@ def read_freefall_csv(path: str | os.PathLike[str], grid: PoseGrid | None = None
             f"{path}: pose_id and i1..i4 columns must enumerate the grid in pose-id order"
         )
     if grid is not None and not np.allclose(
-        table[:, 1 + NUM_JOINTS : 1 + 2 * NUM_JOINTS], grid.poses, rtol=0.0, atol=1e-9
+        table[:, 1 + NUM_JOINTS : 1 + 2 * NUM_JOINTS], start_poses(grid), rtol=0.0, atol=1e-9
     ):
-        raise FreefallFileError(f"{path}: joint values differ from the expected grid ({grid.describe()})")
+        raise FreefallFileError(
+            f"{path}: joint values differ from the expected grid's start poses ({grid.describe()}); "
+            f"a study from before the colliding poses moved (docs/POSES.md)? Rerun `{FREEFALL_COMMAND}`"
+        )
     episodes = table[:, 1 + 2 * NUM_JOINTS]
     if np.any(episodes < 1) or np.any(episodes != np.round(episodes)):
         raise FreefallFileError(f"{path}: episodes must be positive integers")
