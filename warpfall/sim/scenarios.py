@@ -6,8 +6,9 @@ elbow; the left arm mirrors the right, the wrists at 0): the boxes hold the righ
 and the environment mirrors them. Beyond the paper, :func:`asymmetric_poses` sets each arm
 on its own (simulated with ``symmetric=False``).
 
-A grid pose starts from its start values (:func:`~warpfall.sim.start_poses.start_poses`: the grid
-values, or moved where those collide).
+Every start is physically possible: a grid pose starts from its start values
+(:func:`~warpfall.sim.start_poses.start_poses`: the grid values, or moved where those collide),
+and the training scenarios draw from pools of collision-free starts (:mod:`warpfall.sim.start_pools`).
 """
 
 from __future__ import annotations
@@ -41,7 +42,9 @@ def _expand(lo4: np.ndarray, hi4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def grid_pose_boxes(grid: PoseGrid, noise: bool) -> tuple[np.ndarray, np.ndarray]:
-    """One box per grid pose ``(P, 14)``: its start (exact), or with ``noise`` its midpoint interval."""
+    """One box per grid pose ``(P, 14)``: its start (exact), or with ``noise`` its midpoint interval
+    (the grid's geometry: part of some intervals is in collision, :func:`cluster_pose_boxes` draws
+    the training starts)."""
     if not noise:
         q = start_poses(grid)
         return _expand(q, q)
@@ -52,20 +55,28 @@ def grid_pose_boxes(grid: PoseGrid, noise: bool) -> tuple[np.ndarray, np.ndarray
     return _expand(lo4, hi4)
 
 
-def random_pose_box(grid: PoseGrid, joints: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """One box: the first ``joints`` of the 4 pose joints uniform over their range, the rest at 0.
-
-    ``joints=4`` is the single-policy scenario; 1..4 are the curriculum's scenarios (§IV-D).
-    """
+def random_pose_range(grid: PoseGrid, joints: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """``(4,)`` lo, hi [rad]: the first ``joints`` of the 4 pose joints over their range, the rest at 0."""
     if not 1 <= joints <= 4:
         raise ValueError(f"joints to randomise must be 1..4, got {joints}")
     lo4 = np.zeros(4)
     hi4 = np.zeros(4)
     lo4[:joints] = grid.lower[:joints]
     hi4[:joints] = grid.upper[:joints]
-    lo4 = np.clip(lo4, grid.lower, grid.upper)
-    hi4 = np.clip(hi4, grid.lower, grid.upper)
-    return _expand(lo4, hi4)
+    return np.clip(lo4, grid.lower, grid.upper), np.clip(hi4, grid.lower, grid.upper)
+
+
+def random_pose_box(grid: PoseGrid, joints: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """The starts of the random scenario: the first ``joints`` pose joints uniform over their range
+    (:func:`random_pose_range`), the rest at 0, as a pool of collision-free draws ``(N, 14)`` (exact
+    boxes, :func:`warpfall.sim.start_pools.range_pool`).
+
+    ``joints=4`` is the single-policy scenario; 1..4 are the curriculum's scenarios (§IV-D).
+    """
+    from warpfall.sim.start_pools import range_pool
+
+    q = range_pool(*random_pose_range(grid, joints), key=1000 + joints)
+    return _expand(q, q)
 
 
 def scenario_pose_ids(grid: PoseGrid, joints: int) -> np.ndarray:
@@ -79,9 +90,13 @@ def scenario_pose_ids(grid: PoseGrid, joints: int) -> np.ndarray:
 
 
 def cluster_pose_boxes(grid: PoseGrid, pose_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Boxes of one cluster's grid poses, each its midpoint interval (paper §IV-A)."""
-    lo, hi = grid_pose_boxes(grid, noise=True)
-    return lo[pose_ids], hi[pose_ids]
+    """The training starts of one cluster's grid poses (paper §IV-A: each pose's midpoint interval):
+    as many collision-free draws in each pose's interval as in any other's, exact boxes ``(N, 14)``
+    (:func:`warpfall.sim.start_pools.pose_pool`)."""
+    from warpfall.sim.start_pools import pose_pool
+
+    q = pose_pool(grid, pose_ids)
+    return _expand(q, q)
 
 
 ASYMMETRIC_SEED = 22
