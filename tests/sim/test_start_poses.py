@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
+from warpfall import paths
 from warpfall.sim.pose_search import CLEARANCE, nearest_free_pose
 from warpfall.sim.poses import PoseGrid
 from warpfall.sim.scenarios import cluster_pose_boxes, grid_pose_boxes, pose_grid
@@ -77,6 +80,18 @@ def test_range_pool_rejects_the_collisions_of_a_uniform_box():
     assert self_collision().closest(both).dist.min() >= CLEARANCE
     lo[2:], hi[2:] = 0.0, 0.0
     np.testing.assert_array_equal(range_pool(lo, hi, key=9998, size=50)[:, 2:], 0.0)
+
+
+def test_docs_list_every_moved_pose():
+    """docs/POSES.md's table of moves has one row per moved pose with the code's start values."""
+    text = (paths.DOCS / "POSES.md").read_text()
+    rows = re.findall(r"^\| (\d+) \| ([-\d., ]+) \| ([-\d., ]+) \|", text, flags=re.M)
+    table = {int(p): tuple(float(v) for v in new.split(",")) for p, _, new in rows}
+    assert table == {p: tuple(float(v) for v in q) for p, q in MOVED_POSES_DEG.items()}
+    for p, old, _ in rows:
+        np.testing.assert_allclose(
+            [float(v) for v in old.split(",")], np.degrees(GRID.poses[int(p)]), atol=0.01
+        )
 
 
 def test_a_free_fall_study_of_the_colliding_grid_values_is_refused(tmp_path):
