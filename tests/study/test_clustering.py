@@ -283,7 +283,8 @@ def test_malformed_files_refused(tmp_path, clustering):
     stranger.write_text('{"hello": 1}')
     with pytest.raises(ClusteringFileError, match="missing key 'format'") as error:
         load_clustering(stranger)
-    assert f"git checkout -- {stranger}" in str(error.value) and CLUSTER_COMMAND in str(error.value)
+    # outside the checkout git cannot bring it back: the fix is to re-create it, not `git checkout`
+    assert "git checkout" not in str(error.value) and CLUSTER_COMMAND in str(error.value)
 
     data = clustering.to_json_dict()
     data["clusterings"]["4"]["labels"] = data["clusterings"]["4"]["labels"][:-1]

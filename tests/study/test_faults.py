@@ -236,7 +236,7 @@ def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path):
 def test_freefall_refuses_bad_input_clearly(tmp_path):
     for argv, expected in (
         (["--episodes", "0", "--device", "cpu"], "positive integer"),
-        (["--cluster", "--csv", str(tmp_path / "none.csv")], "none.csv"),
+        (["--cluster", "--csv", str(tmp_path / "none.csv"), "--out", str(tmp_path / "c.json")], "none.csv"),
     ):
         r = subprocess.run(
             [sys.executable, "-m", "warpfall.study.freefall", *argv], cwd=ROOT, capture_output=True, text=True
