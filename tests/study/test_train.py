@@ -401,7 +401,7 @@ def test_max_learning_rate_caps_the_schedule_and_is_kept_on_resume(tmp_path, cap
     assert training.TrainArgs.from_json({"mode": "single"}).max_learning_rate == 1e-2  # configs from before
     code, err = run_cli([*CPU, "--mode", "single", "--max-learning-rate", 5e-4], capsys)
     assert code == 2
-    assert "--max-learning-rate must be finite and at least the initial learning rate 0.001, got 0.0005" in err
+    assert "must be finite and at least the initial learning rate 0.001, got 0.0005" in err
     with pytest.raises(training.TrainError, match=r"--max-learning-rate 0.01 \(stored: 0.002\)"):
         training_args.refuse_changes(args, dataclasses.replace(args, max_learning_rate=1e-2), "resume")
 

@@ -175,6 +175,21 @@ def joint_slot_tables(mj_model, device: str) -> tuple[wp.array, wp.array, wp.arr
     return tuple(wp.array(a, dtype=wp.int32, device=device) for a in (joint_slot, dof_slot, slot_dof))
 
 
+def make_solver(model: newton.Model, cfg: EnvConfig, **options) -> newton.solvers.SolverMuJoCo:
+    """The MuJoCo Warp solver of ``model`` with ``cfg``'s solver settings (iterations, tolerance,
+    Jacobian, buffer sizes); ``options`` go to :class:`~newton.solvers.SolverMuJoCo` besides."""
+    return newton.solvers.SolverMuJoCo(
+        model,
+        iterations=cfg.solver_iterations,
+        ls_iterations=cfg.solver_ls_iterations,
+        tolerance=cfg.solver_tolerance,
+        jacobian=cfg.jacobian,
+        njmax=cfg.njmax,
+        nconmax=cfg.nconmax,
+        **options,
+    )
+
+
 @dataclass(frozen=True)
 class RobotLayout:
     """Indices of one world's robot in the Newton model (stable: derived from the model itself)."""
@@ -321,15 +336,7 @@ class FallEnv:
         builder.add_ground_plane()
         with wp.ScopedDevice(self.wp_device):
             self.model = builder.finalize(device=self.wp_device)
-            self.solver = newton.solvers.SolverMuJoCo(
-                self.model,
-                iterations=cfg.solver_iterations,
-                ls_iterations=cfg.solver_ls_iterations,
-                tolerance=cfg.solver_tolerance,
-                jacobian=cfg.jacobian,
-                njmax=cfg.njmax,
-                nconmax=cfg.nconmax,
-            )
+            self.solver = make_solver(self.model, cfg)
             self.state_0 = self.model.state()
             self.state_1 = self.model.state()
             self.control = self.model.control()

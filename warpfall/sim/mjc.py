@@ -40,28 +40,21 @@ _UNUSED = {"body_iquat", "body_inertia", "jnt_axis", "jnt_range", "jnt_actfrcran
 def build_mjcf(env) -> str:
     """MJCF text of the MuJoCo model that ``env``'s solver simulates (one world).
 
-    Newton's exporter (``SolverMuJoCo(save_to_mjcf=...)``, on ``env.model`` with the options
-    FallEnv passes) writes the spec it compiled; two run-time values are put in: each limited
-    joint's ``solreflimit`` (Newton sets it from its joint-limit gains after compiling, and does
-    not export it) and the physics step ``timestep`` (Newton passes it at each step).
+    Newton's exporter (``SolverMuJoCo(save_to_mjcf=...)``, on ``env.model`` with FallEnv's solver
+    options, :func:`~warpfall.sim.env.make_solver`) writes the spec it compiled; two run-time values
+    are put in: each limited joint's ``solreflimit`` (Newton sets it from its joint-limit gains
+    after compiling, and does not export it) and the physics step ``timestep`` (Newton passes it
+    at each step).
     """
     import mujoco
-    import newton
+
+    from warpfall.sim.env import make_solver
 
     cfg = env.cfg
     with tempfile.TemporaryDirectory() as tmp:
         raw = os.path.join(tmp, "newton.xml")
         with wp.ScopedDevice(env.wp_device):
-            newton.solvers.SolverMuJoCo(
-                env.model,
-                iterations=cfg.solver_iterations,
-                ls_iterations=cfg.solver_ls_iterations,
-                tolerance=cfg.solver_tolerance,
-                jacobian=cfg.jacobian,
-                njmax=cfg.njmax,
-                nconmax=cfg.nconmax,
-                save_to_mjcf=raw,
-            )
+            make_solver(env.model, cfg, save_to_mjcf=raw)
         spec = mujoco.MjSpec.from_file(raw)
     runtime = env.solver.mj_model
     solref = env.solver.mjw_model.jnt_solref.numpy().reshape(-1, runtime.njnt, 2)[0]
