@@ -175,6 +175,35 @@ def joint_slot_tables(mj_model, device: str) -> tuple[wp.array, wp.array, wp.arr
     return tuple(wp.array(a, dtype=wp.int32, device=device) for a in (joint_slot, dof_slot, slot_dof))
 
 
+def launch_accumulate_damage(
+    cfg: EnvConfig, device: str, worlds: int, contacts: list, torques: list, outputs: list
+) -> None:
+    """One substep of :func:`kernels.damage.accumulate_damage` with ``cfg``'s touch threshold, joint
+    term and step: ``contacts`` = (force matrix, body count, damage and touch masks), ``torques`` =
+    (total, drive, active), ``outputs`` its running maxima, in its order (FallEnv and MuJoCo C's
+    replay, :mod:`warpfall.sim.mjc`, measure with the same launch)."""
+    force, bodies, damage, touch = contacts
+    total, drive, active = torques
+    wp.launch(
+        accumulate_damage,
+        dim=worlds,
+        device=device,
+        inputs=[
+            force,
+            bodies,
+            damage,
+            touch,
+            cfg.touch_threshold,
+            total,
+            drive,
+            int(cfg.joint_torque == "total"),
+            active,
+            cfg.physics_dt,
+        ],
+        outputs=outputs,
+    )
+
+
 def make_solver(model: newton.Model, cfg: EnvConfig, **options) -> newton.solvers.SolverMuJoCo:
     """The MuJoCo Warp solver of ``model`` with ``cfg``'s solver settings (iterations, tolerance,
     Jacobian, buffer sizes); ``options`` go to :class:`~newton.solvers.SolverMuJoCo` besides."""
@@ -735,23 +764,13 @@ class FallEnv:
                 outputs=[self._total_torque, self._drive_torque],
             )
             # 5. damage maxima
-            wp.launch(
-                accumulate_damage,
-                dim=W,
-                device=self.wp_device,
-                inputs=[
-                    self.sensor.force_matrix,
-                    self.body_count,
-                    self._damage_body,
-                    self._touch_body,
-                    cfg.touch_threshold,
-                    self._total_torque,
-                    self._drive_torque,
-                    int(cfg.joint_torque == "total"),
-                    self._active,
-                    cfg.physics_dt,
-                ],
-                outputs=[
+            launch_accumulate_damage(
+                cfg,
+                self.wp_device,
+                W,
+                [self.sensor.force_matrix, self.body_count, self._damage_body, self._touch_body],
+                [self._total_torque, self._drive_torque, self._active],
+                [
                     self._r_eb,
                     self._r_ej,
                     self._mcf,

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from kernels.damage import accumulate_damage, compute_joint_torques
+from kernels.damage import compute_joint_torques
 from warpfall.sim import robot
 from warpfall.sim.config import EPISODE_STATS, NUM_BASE_OBS
 
@@ -312,23 +312,15 @@ class MjcFall:
             inputs=[self._nefc, *self._efc, *self._qfrc, *self._slots],
             outputs=[self._total, self._drive],
         )
-        wp.launch(
-            accumulate_damage,
-            dim=1,
-            device="cpu",
-            inputs=[
-                self._force,
-                self.nb,
-                self._damage,
-                self._touch,
-                cfg.touch_threshold,
-                self._total,
-                self._drive,
-                int(cfg.joint_torque == "total"),
-                self._active,
-                cfg.physics_dt,
-            ],
-            outputs=[acc[k] for k in acc],
+        from warpfall.sim.env import launch_accumulate_damage
+
+        launch_accumulate_damage(
+            cfg,
+            "cpu",
+            1,
+            [self._force, self.nb, self._damage, self._touch],
+            [self._total, self._drive, self._active],
+            [acc[k] for k in acc],
         )
 
     def control_step(self, action: np.ndarray) -> None:
