@@ -27,7 +27,7 @@ from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import resolve_device
+from warpfall.sim.device import resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.episodes import run_fixed_episodes
 from warpfall.study.report_learning import short_episodes_table

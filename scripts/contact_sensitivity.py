@@ -24,7 +24,7 @@ from warpfall import paths
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import resolve_device
+from warpfall.sim.device import resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.evaluation import evaluate_methods, load_method
 from warpfall.study.metrics import pose_mean_mcf

@@ -17,7 +17,8 @@ import torch
 import warp as wp
 
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
+from warpfall.sim.device import resolve_device
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid, random_pose_box
 from warpfall.study.profiling import kernel_table, kernel_times
 

@@ -95,7 +95,7 @@ def export_mjcf(path: Path) -> Path:
     """The single-world MJCF that Newton's SolverMuJoCo builds from ``models/miroki.usda``."""
     import newton
 
-    from warpfall.sim.env import load_robot_builder
+    from warpfall.sim.usd_import import load_robot_builder
 
     b = newton.ModelBuilder(up_axis=newton.Axis.Z)
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
@@ -118,7 +118,7 @@ class FallScene:
         import mujoco
         import newton
 
-        from warpfall.sim.env import load_robot_builder
+        from warpfall.sim.usd_import import load_robot_builder, short_names
 
         self.mj = mujoco
         with tempfile.TemporaryDirectory() as tmp:
@@ -171,7 +171,7 @@ class FallScene:
 
         # Newton body / joint order of one robot, and the MuJoCo ids by name
         b = load_robot_builder()
-        self.body_names = tuple(lbl.rsplit("/", 1)[-1] for lbl in b.body_label)
+        self.body_names = tuple(short_names(b.body_label))
         mj_body = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i): i for i in range(m.nbody)}
         self.mj_body_of = np.array([mj_body["_miroki_" + n] for n in self.body_names])
         perm = np.full(m.nq, -1, np.int64)

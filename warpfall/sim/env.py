@@ -1,265 +1,55 @@
-"""The vectorised fall environment: ``world_count`` Miroki worlds on one Warp device."""
+"""The vectorised fall environment: ``world_count`` Miroki worlds on one Warp device (:class:`FallEnv`).
+
+Its parts live beside it, one job each: Warp start-up (:mod:`~warpfall.sim.device`), the robot from
+USD (:mod:`~warpfall.sim.usd_import`), its indices (:mod:`~warpfall.sim.layout`), the replicated
+worlds and their solver (:mod:`~warpfall.sim.worlds`), the damage launches
+(:mod:`~warpfall.sim.damage`), the start-pose boxes (:mod:`~warpfall.sim.pose_boxes`) and the
+kernel launches of a step (:mod:`~warpfall.sim.env_launches`). Their names are re-exported here,
+where callers have always imported them from.
+"""
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
-import math
-import os
-import sys
-import tempfile
-from contextlib import contextmanager
-from dataclasses import dataclass
-from pathlib import Path
 
-import newton
 import numpy as np
 import torch
 import warp as wp
 
-from kernels.control import advance_joint_targets, compute_joint_targets
-from kernels.damage import accumulate_damage, compute_joint_torques, record_episode_peaks
-from kernels.episode import (
-    compute_com_heights,
-    compute_observations,
-    detect_faults,
-    evaluate_episodes,
-    reset_episode_buffers,
-    sample_initial_states,
-    select_resets,
-)
-from kernels.perturb import add_observation_noise
-from warpfall import paths
 from warpfall.sim import robot
 from warpfall.sim.config import (
     END_RULES,
     EPISODE_STATS,
-    NOISY_OBS,
     NUM_BASE_OBS,
     WORLD_OPTIONS,
     EnvConfig,
 )
+from warpfall.sim.damage import body_masks, damage_maxima, joint_slot_tables, launch_accumulate_damage
+from warpfall.sim.device import init_warp, resolve_device
+from warpfall.sim.env_launches import FallEnvLaunches
+from warpfall.sim.layout import RobotLayout
 from warpfall.sim.perturbations import WorldPerturbations
+from warpfall.sim.pose_boxes import PoseBoxes
 from warpfall.sim.robot import ModelFileError
+from warpfall.sim.usd_import import joint_dof, load_robot_builder, set_ball_damping
+from warpfall.sim.worlds import build_worlds, make_solver
 
-NO_HEIGHT_LIMIT = 1e30  # [m] the ground rule's centre-of-mass bound when EnvConfig.ground_com_height is None
-NO_DRIVER_WARNING = b"Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
-_warp_ready = False
-
-
-def _has_cuda_driver() -> bool:
-    for name in ("libcuda.so.1", "libcuda.so", "nvcuda.dll"):
-        try:
-            ctypes.CDLL(name)
-            return True
-        except OSError:
-            pass
-    return False
-
-
-@contextmanager
-def _native_stderr_without(prefix: bytes):
-    """Run the block with file descriptor 2 captured; replay what it wrote, less lines starting with
-    ``prefix`` (Warp's native code writes its warnings straight to the descriptor)."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            tmp.seek(0)
-            kept = [line for line in tmp.read().splitlines(keepends=True) if not line.startswith(prefix)]
-            if kept:
-                os.write(2, b"".join(kept))
+__all__ = [
+    "EnvConfig",
+    "FallEnv",
+    "ModelFileError",
+    "RobotLayout",
+    "init_warp",
+    "joint_slot_tables",
+    "launch_accumulate_damage",
+    "load_robot_builder",
+    "make_solver",
+    "resolve_device",
+    "set_ball_damping",
+]
 
 
-def init_warp() -> None:
-    """Initialise Warp once, quietly: no line per compiled module (unless ``WARPFALL_VERBOSE=1``), and
-    no native "CUDA driver not found" warning on a machine that has no NVIDIA driver (the CPU is
-    then the expected device, not a fault)."""
-    global _warp_ready
-    if _warp_ready:
-        return
-    if os.environ.get("WARPFALL_VERBOSE", "0") == "0":
-        wp.config.quiet = True
-        wp.config.log_level = wp.LOG_WARNING
-    if _has_cuda_driver():
-        wp.init()
-    else:
-        with _native_stderr_without(NO_DRIVER_WARNING):
-            wp.init()
-    _warp_ready = True
-
-
-def resolve_device(device: str | None) -> str:
-    """``None`` -> ``cuda:0`` when CUDA is there, else ``cpu``; an unknown device is refused clearly."""
-    init_warp()
-    if device is None:
-        return "cuda:0" if wp.is_cuda_available() else "cpu"
-    names = ["cpu"] + [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
-    if device == "cuda":
-        device = "cuda:0"
-    if device not in names:
-        raise ValueError(f"device {device!r} does not exist here; available: {', '.join(names)}")
-    return device
-
-
-def load_robot_builder(
-    path: Path = paths.USD_PATH, contact_gap: float = EnvConfig.contact_gap
-) -> newton.ModelBuilder:
-    """One Miroki imported from USD with Newton's importer (MuJoCo attributes registered).
-
-    ``contact_gap`` [m] is the detection distance of its collision shapes (see :class:`EnvConfig`).
-    """
-    from newton.usd import SchemaResolverMjc, SchemaResolverNewton
-
-    robot.check_model_file(path)
-    init_warp()
-    b = newton.ModelBuilder(up_axis=newton.Axis.Z)
-    b.rigid_gap = contact_gap
-    newton.solvers.SolverMuJoCo.register_custom_attributes(b)
-    try:
-        b.add_usd(
-            str(path),
-            collapse_fixed_joints=False,
-            enable_self_collisions=True,
-            schema_resolvers=[SchemaResolverNewton(), SchemaResolverMjc()],
-        )
-    except Exception as exc:  # pxr raises its own error types for malformed layers
-        raise ModelFileError(
-            f"cannot load robot model {path}: {exc}; regenerate it with `python -m warpfall.sim.robot`"
-        ) from exc
-    names = [lbl.rsplit("/", 1)[-1] for lbl in b.body_label]
-    if len(names) != len(robot.LINKS) or set(names) != {lk.name for lk in robot.LINKS}:
-        raise ModelFileError(
-            f"{path} holds {len(names)} bodies, not the {len(robot.LINKS)} of the warpfall robot; "
-            "regenerate it with `python -m warpfall.sim.robot`"
-        )
-    return b
-
-
-def set_ball_damping(b: newton.ModelBuilder, damping: float) -> None:
-    """Set the damping [N m s/rad] of the ball's three spherical-joint DOFs in ``b``: the coupling of
-    ball and body through the back-driven wheels (the model's 0.05 leaves the ball nearly free)."""
-    names = [lbl.rsplit("/", 1)[-1] for lbl in b.joint_label]
-    j = names.index("ball_joint")
-    d0 = b.joint_qd_start[j]
-    for d in range(d0, d0 + 3):
-        b.joint_damping[d] = float(damping)
-
-
-def joint_slot_tables(mj_model, device: str) -> tuple[wp.array, wp.array, wp.array]:
-    """The slot tables of :func:`kernels.damage.compute_joint_torques`: ``joint_slot (njnt,)`` and
-    ``dof_slot (nv,)``, the :data:`~warpfall.sim.robot.LOADED_JOINTS` slot of each MuJoCo joint and
-    DOF (-1: none), and ``slot_dof (slots,)``, each slot's MuJoCo DOF; found by joint name in the
-    solver's MuJoCo model (one world's)."""
-    import mujoco
-
-    names = [mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) or "" for j in range(mj_model.njnt)]
-    joint_slot = np.full(mj_model.njnt, -1, np.int32)
-    dof_slot = np.full(mj_model.nv, -1, np.int32)
-    slot_dof = np.zeros(len(robot.LOADED_JOINTS), np.int32)
-    for s, jn in enumerate(robot.LOADED_JOINTS):
-        found = [j for j, name in enumerate(names) if name == jn or name.endswith("_joints_" + jn)]
-        if len(found) != 1:
-            raise ModelFileError(
-                f"joint {jn!r} is not once in the solver's MuJoCo model ({len(found)} matches)"
-            )
-        j = found[0]
-        joint_slot[j] = s
-        dof_slot[mj_model.jnt_dofadr[j]] = s
-        slot_dof[s] = mj_model.jnt_dofadr[j]
-    return tuple(wp.array(a, dtype=wp.int32, device=device) for a in (joint_slot, dof_slot, slot_dof))
-
-
-def launch_accumulate_damage(
-    cfg: EnvConfig, device: str, worlds: int, contacts: list, torques: list, outputs: list
-) -> None:
-    """One substep of :func:`kernels.damage.accumulate_damage` with ``cfg``'s touch threshold, joint
-    term and step: ``contacts`` = (force matrix, body count, damage and touch masks), ``torques`` =
-    (total, drive, active), ``outputs`` its running maxima, in its order (FallEnv and MuJoCo C's
-    replay, :mod:`warpfall.sim.mjc`, measure with the same launch)."""
-    force, bodies, damage, touch = contacts
-    total, drive, active = torques
-    wp.launch(
-        accumulate_damage,
-        dim=worlds,
-        device=device,
-        inputs=[
-            force,
-            bodies,
-            damage,
-            touch,
-            cfg.touch_threshold,
-            total,
-            drive,
-            int(cfg.joint_torque == "total"),
-            active,
-            cfg.physics_dt,
-        ],
-        outputs=outputs,
-    )
-
-
-def make_solver(model: newton.Model, cfg: EnvConfig, **options) -> newton.solvers.SolverMuJoCo:
-    """The MuJoCo Warp solver of ``model`` with ``cfg``'s solver settings (iterations, tolerance,
-    Jacobian, buffer sizes); ``options`` go to :class:`~newton.solvers.SolverMuJoCo` besides."""
-    return newton.solvers.SolverMuJoCo(
-        model,
-        iterations=cfg.solver_iterations,
-        ls_iterations=cfg.solver_ls_iterations,
-        tolerance=cfg.solver_tolerance,
-        jacobian=cfg.jacobian,
-        njmax=cfg.njmax,
-        nconmax=cfg.nconmax,
-        **options,
-    )
-
-
-@dataclass(frozen=True)
-class RobotLayout:
-    """Indices of one world's robot in the Newton model (stable: derived from the model itself)."""
-
-    body_names: tuple[str, ...]  # Newton body order within a world
-    body_masses: tuple[float, ...]  # [kg]
-    act_coord: tuple[int, ...]  # joint_q index of each actuated joint (ACTUATED_JOINTS order)
-    act_dof: tuple[int, ...]  # joint_qd index of each actuated joint
-    coords_per_world: int
-    dofs_per_world: int
-    lower: tuple[float, ...]  # actuated joint limits [rad]
-    upper: tuple[float, ...]
-
-    @staticmethod
-    def from_builder(b: newton.ModelBuilder) -> RobotLayout:
-        names = tuple(lbl.rsplit("/", 1)[-1] for lbl in b.body_label)
-        jnames = [lbl.rsplit("/", 1)[-1] for lbl in b.joint_label]
-        coord, dof, lo, hi = [], [], [], []
-        for name in robot.ACTUATED_JOINTS:
-            j = jnames.index(name)
-            coord.append(b.joint_q_start[j])
-            d = b.joint_qd_start[j]
-            dof.append(d)
-            lo.append(b.joint_limit_lower[d])
-            hi.append(b.joint_limit_upper[d])
-        return RobotLayout(
-            names,
-            tuple(b.body_mass),
-            tuple(coord),
-            tuple(dof),
-            b.joint_coord_count,
-            b.joint_dof_count,
-            tuple(lo),
-            tuple(hi),
-        )
-
-    def body_index(self, name: str) -> int:
-        return self.body_names.index(name)
-
-
-class FallEnv:
+class FallEnv(FallEnvLaunches):
     """``world_count`` falling Miroki ballbots, stepped at 200 Hz and controlled at 12.5 Hz.
 
     **Solver.** Newton's :class:`~newton.solvers.SolverMuJoCo` on MuJoCo Warp: a reduced-coordinate
@@ -355,40 +145,18 @@ class FallEnv:
         robot_builder = load_robot_builder(cfg.model_path, cfg.contact_gap)
         if cfg.ball_damping is not None and not isinstance(cfg.ball_damping, tuple):
             set_ball_damping(robot_builder, cfg.ball_damping)
-        jnames = [lbl.rsplit("/", 1)[-1] for lbl in robot_builder.joint_label]
-        self._ball_dof = robot_builder.joint_qd_start[jnames.index("ball_joint")]
+        self._ball_dof = joint_dof(robot_builder, "ball_joint")
         self.layout = lay = RobotLayout.from_builder(robot_builder)
-        builder = newton.ModelBuilder(up_axis=newton.Axis.Z)
-        newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
-        builder.replicate(robot_builder, W)
-        builder.rigid_gap = cfg.contact_gap
-        builder.add_ground_plane()
-        with wp.ScopedDevice(self.wp_device):
-            self.model = builder.finalize(device=self.wp_device)
-            self.solver = make_solver(self.model, cfg)
-            self.state_0 = self.model.state()
-            self.state_1 = self.model.state()
-            self.control = self.model.control()
-            self.pipeline = newton.CollisionPipeline(
-                self.model, rigid_contact_max=self.solver.get_max_contact_count(), soft_contact_max=0
-            )
-            self.contacts = self.pipeline.contacts()
-            K = self.solver.ObservableKind
-            self.observables = self.solver.observables(kinds={K.CONTACT_F}, contacts=self.contacts)
-            ground = self.model.shape_count - 1
-            self.body_count = nb = len(lay.body_names)
-            self.sensor = newton.sensors.SensorContact(
-                self.model,
-                sensing_bodies=list(range(W * nb)),
-                counterpart_shapes=[ground],
-                measure_total=False,
-                request_contact_attributes=False,
-            )
+        worlds = build_worlds(robot_builder, cfg, self.wp_device)
+        self.model, self.solver = worlds.model, worlds.solver
+        self.state_0, self.state_1, self.control = worlds.state_0, worlds.state_1, worlds.control
+        self.pipeline, self.contacts = worlds.pipeline, worlds.contacts
+        self.observables, self.sensor = worlds.observables, worlds.sensor
+        self.body_count = nb = len(lay.body_names)
         self.total_mass = float(sum(lay.body_masses))
         self.num_actions = len(robot.ACTUATED_JOINTS)
         self.num_obs = NUM_BASE_OBS + cfg.num_clusters
         self.root_body = lay.body_index("base")
-        ball = lay.body_index("ball")
         self.world_count = self.num_envs = W
 
         d = self.wp_device
@@ -404,11 +172,7 @@ class FallEnv:
         self._lower = arr(None, wp.float32, lay.lower)
         self._upper = arr(None, wp.float32, lay.upper)
         self._action_scale = arr(None, wp.float32, robot.max_joint_speeds())
-        damage = [1] * nb
-        if not cfg.damage_ball:
-            damage[ball] = 0
-        touch = [1] * nb
-        touch[ball] = 0
+        damage, touch = body_masks(lay, cfg.damage_ball)
         self._damage_body = arr(None, wp.int32, damage)
         self._touch_body = arr(None, wp.int32, touch)
 
@@ -418,25 +182,29 @@ class FallEnv:
         self._target_final = arr((W, n))
         self._target_step = arr((W, n))
         self._prev_action = arr((W, n))
-        self._r_eb = arr(W)
-        self._r_ej = arr(W)
+        # the damage measure's running maxima (kernels/damage.py), in its output order
+        self._maxima = damage_maxima(W, nb, d)
+        (
+            self._r_eb,
+            self._r_ej,
+            self._mcf,
+            self._mcf_body,
+            self._mcf_time,
+            self.body_max_fz_wp,
+            self._touched,
+            self._jf_prev,
+            self._joint_peak,
+            self._substeps,
+        ) = self._maxima.values()
         self._r_eb_paid = arr(W)
         self._r_ej_paid = arr(W)
-        self._mcf = arr(W)
-        self._mcf_body = arr(W, wp.int32)
-        self._mcf_time = arr(W)
-        self.body_max_fz_wp = arr((W, nb))
-        self._touched = arr(W, wp.int32)
         self._com_height = arr(W, wp.float32)  # [m] (compute_com_heights, each control step)
-        self._jf_prev = arr((W, n))
         # joint torques [N m] of the substep (compute_joint_torques) and their per-episode maxima
         nl = len(robot.LOADED_JOINTS)
         self._joint_slots = joint_slot_tables(self.solver.mj_model, d)
         self._total_torque = arr((W, nl))
         self._drive_torque = arr((W, n))
-        self._joint_peak = arr((W, nl))
         self.episode_joint_peak_wp = arr((W, nl))
-        self._substeps = arr(W, wp.int32)
         self._rest = arr(W, wp.int32)
         self._active = arr(W, wp.int32)
         self._episode_index = arr(W, wp.int32)
@@ -452,17 +220,12 @@ class FallEnv:
         self.episode_stats_wp = arr((W, len(EPISODE_STATS)))
         self._reset_mask = arr(W, wp.bool)
         self._world_mask = arr(W + 1, wp.bool)
-        self._pose_box_start = arr(W, wp.int32)
-        self._pose_box_count = arr(None, wp.int32, np.ones(W, np.int32))
         self._rng_key = arr(None, wp.int32, np.arange(W, dtype=np.int32))
         self._grid_values = arr((4, 5))
         self._cluster_table = arr(0, wp.int32)
-        self._box_pose_id = arr(0, wp.int32)
-        self._symmetric = 1
         # until set_pose_boxes: the rest pose (arms hanging, every joint at 0)
         rest = np.clip(np.zeros((1, n), np.float32), lay.lower, lay.upper).astype(np.float32)
-        self._pose_lo = arr(None, wp.float32, rest)
-        self._pose_hi = arr(None, wp.float32, rest)
+        self.set_pose_boxes(rest, rest)
 
         # zero-copy torch views
         self.obs = wp.to_torch(self.obs_wp)
@@ -515,17 +278,9 @@ class FallEnv:
         observation shows (:meth:`set_cluster_lookup`); ``None`` or ``-1``: the grid pose nearest
         the drawn values.
         """
-        lo, hi = self._checked_pose_boxes(lo, hi)
-        ch = np.full(self.world_count, -1, np.int32) if choice is None else np.asarray(choice, np.int32)
-        if ch.shape != (self.world_count,) or ch.max() >= lo.shape[0]:
-            raise ValueError(f"pose choice must be ({self.world_count},) ints in [-1, {lo.shape[0] - 1}]")
-        # choice -1: uniform over all P boxes (start 0, count P); choice c: box c, no draw
-        start = np.where(ch < 0, 0, ch)
-        count = np.where(ch < 0, lo.shape[0], 0)
-        ids = np.zeros(0, np.int32) if pose_ids is None else np.asarray(pose_ids, np.int32)
-        if pose_ids is not None and ids.shape != (lo.shape[0],):
-            raise ValueError(f"pose_ids must be ({lo.shape[0]},) ints, one per box; got shape {ids.shape}")
-        self._upload_pose_boxes(lo, hi, start, count, symmetric, ids)
+        self._boxes = PoseBoxes.per_world(
+            self.layout, self.world_count, lo, hi, choice, symmetric, pose_ids, self.wp_device
+        )
 
     def set_block_pose_boxes(
         self, blocks: list[tuple[np.ndarray, np.ndarray]], symmetric: bool = True
@@ -535,53 +290,7 @@ class FallEnv:
         ``blocks[b] = (lo, hi)``, each ``(P_b, 14)`` [rad] (all members of a clustering in one
         simulation, :mod:`warpfall.ppo.concurrent`).
         """
-        B = len(blocks)
-        if B == 0 or self.world_count % B:
-            raise ValueError(f"{self.world_count} worlds do not split into {B} equal blocks")
-        lo, hi = self._checked_pose_boxes(
-            np.concatenate([np.atleast_2d(np.asarray(b[0], np.float32)) for b in blocks]),
-            np.concatenate([np.atleast_2d(np.asarray(b[1], np.float32)) for b in blocks]),
-        )
-        sizes = np.array([np.atleast_2d(b[0]).shape[0] for b in blocks])
-        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        per = self.world_count // B
-        self._upload_pose_boxes(lo, hi, np.repeat(starts, per), np.repeat(sizes, per), symmetric)
-
-    def _checked_pose_boxes(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``lo``/``hi`` as ``(P, 14)`` float32, or a ValueError naming the box and joint out of range."""
-        lo = np.atleast_2d(np.asarray(lo, np.float32))
-        hi = np.atleast_2d(np.asarray(hi, np.float32))
-        if lo.shape != hi.shape or lo.ndim != 2 or lo.shape[1] != self.num_actions:
-            raise ValueError(f"pose boxes must be (P, {self.num_actions}); got {lo.shape} and {hi.shape}")
-        low = np.asarray(self.layout.lower, np.float32) - 1e-6
-        up = np.asarray(self.layout.upper, np.float32) + 1e-6
-        bad = np.argwhere((lo < low) | (hi > up) | (lo > hi))
-        if bad.size:
-            p, j = bad[0]
-            raise ValueError(
-                f"pose box {p}: joint {robot.ACTUATED_JOINTS[j]} = [{lo[p, j]:.4f}, {hi[p, j]:.4f}] rad "
-                f"is outside its range [{low[j] + 1e-6:.4f}, {up[j] - 1e-6:.4f}] rad"
-            )
-        return lo, hi
-
-    def _upload_pose_boxes(
-        self,
-        lo: np.ndarray,
-        hi: np.ndarray,
-        start: np.ndarray,
-        count: np.ndarray,
-        symmetric: bool,
-        pose_ids: np.ndarray | None = None,
-    ) -> None:
-        """Checked boxes, and per world the range ``start + [0, count)`` its resets draw from."""
-        d = self.wp_device
-        ids = np.zeros(0, np.int32) if pose_ids is None else pose_ids
-        self._box_pose_id = wp.array(ids, dtype=wp.int32, device=d)
-        self._pose_lo = wp.array(lo, dtype=wp.float32, device=d)
-        self._pose_hi = wp.array(hi, dtype=wp.float32, device=d)
-        self._pose_box_start = wp.array(np.asarray(start, np.int32), dtype=wp.int32, device=d)
-        self._pose_box_count = wp.array(np.asarray(count, np.int32), dtype=wp.int32, device=d)
-        self._symmetric = int(symmetric)
+        self._boxes = PoseBoxes.per_block(self.layout, self.world_count, blocks, symmetric, self.wp_device)
 
     def set_block_options(self, blocks: list[dict]) -> None:
         """Per-block :data:`WORLD_OPTIONS`: ``world_count`` splits into ``len(blocks)`` equal blocks and
@@ -697,301 +406,6 @@ class FallEnv:
         wp.to_torch(self._world_mask)[: self.world_count].copy_(m)
         self._reset_worlds()
         self._compute_observations()
-
-    def _control_step(self, on_substep=None) -> None:
-        cfg, W, n = self.cfg, self.world_count, self.num_actions
-        lay = self.layout
-        actions = self._perturbations.delay(self.actions_wp)  # one step late, where drawn so
-        # speed actions -> final targets q* and the per-substep increment
-        wp.launch(
-            compute_joint_targets,
-            dim=(W, n),
-            device=self.wp_device,
-            inputs=[
-                actions,
-                self._action_scale,
-                cfg.action_clip,
-                self._lower,
-                self._upper,
-                cfg.control_dt,
-                cfg.substeps,
-                self._target_q,
-            ],
-            outputs=[self._target_final, self._target_step, self._prev_action],
-        )
-        for k in range(cfg.substeps):
-            # 1. one target increment
-            wp.launch(
-                advance_joint_targets,
-                dim=(W, n),
-                device=self.wp_device,
-                inputs=[
-                    self._target_step,
-                    self._target_final,
-                    k,
-                    cfg.substeps,
-                    self._act_coord,
-                    lay.coords_per_world,
-                ],
-                outputs=[self.control.joint_target_q, self._target_q],
-            )
-            # 2. physics (MuJoCo Warp), exporting contact forces and actuator forces
-            self.solver.step(
-                self.state_0,
-                self.state_1,
-                self.control,
-                self.contacts,
-                cfg.physics_dt,
-                observables=self.observables,
-            )
-            # 3. contact force on each body from the ground
-            self.sensor.update(self.state_1, self.contacts, observables=self.observables)
-            # 4. the torque each loaded joint carries: drive, end stop, friction loss, passive
-            mjd = self.solver.mjw_data
-            wp.launch(
-                compute_joint_torques,
-                dim=W,
-                device=self.wp_device,
-                inputs=[
-                    mjd.nefc,
-                    mjd.efc.type,
-                    mjd.efc.id,
-                    mjd.efc.force,
-                    mjd.qfrc_actuator,
-                    mjd.qfrc_passive,
-                    *self._joint_slots,
-                ],
-                outputs=[self._total_torque, self._drive_torque],
-            )
-            # 5. damage maxima
-            launch_accumulate_damage(
-                cfg,
-                self.wp_device,
-                W,
-                [self.sensor.force_matrix, self.body_count, self._damage_body, self._touch_body],
-                [self._total_torque, self._drive_torque, self._active],
-                [
-                    self._r_eb,
-                    self._r_ej,
-                    self._mcf,
-                    self._mcf_body,
-                    self._mcf_time,
-                    self.body_max_fz_wp,
-                    self._touched,
-                    self._jf_prev,
-                    self._joint_peak,
-                    self._substeps,
-                ],
-            )
-            self.state_0, self.state_1 = self.state_1, self.state_0
-            if on_substep is not None:
-                on_substep(self, k)
-
-    def _evaluate_episodes(self) -> None:
-        cfg, lay = self.cfg, self.layout
-        s = cfg.force_unit
-        # the centre of mass height of every world (the ground rule: lying, not propped)
-        wp.launch(
-            compute_com_heights,
-            dim=self.world_count,
-            device=self.wp_device,
-            inputs=[self.state_0.body_q, self.model.body_com, self.model.body_mass, self.body_count],
-            outputs=[self._com_height],
-        )
-        # rewards, the end rule and the finished episodes' statistics
-        wp.launch(
-            evaluate_episodes,
-            dim=self.world_count,
-            device=self.wp_device,
-            inputs=[
-                self.state_0.joint_qd,
-                self._act_dof,
-                lay.dofs_per_world,
-                self.state_0.body_qd,
-                self.body_count,
-                self.root_body,
-                self._touched,
-                self._com_height,
-                self._substeps,
-                cfg.max_substeps,
-                self._end_rule,
-                cfg.rest_lin_speed,
-                cfg.rest_ang_speed,
-                cfg.ground_lin_speed,
-                cfg.ground_ang_speed,
-                NO_HEIGHT_LIMIT if cfg.ground_com_height is None else cfg.ground_com_height,
-                cfg.quiet_time,
-                cfg.rest_steps,
-                cfg.physics_dt,
-                self._dense_reward,
-                self._bootstrap_time_limit,
-                cfg.w_m,
-                cfg.w_eb / (s * s),
-                cfg.w_ej,
-                self._r_eb,
-                self._r_ej,
-                self._mcf,
-                self._mcf_body,
-                self._mcf_time,
-                int(cfg.auto_reset),
-            ],
-            outputs=[
-                self._rest,
-                self._r_eb_paid,
-                self._r_ej_paid,
-                self._active,
-                self.reward_wp,
-                self.reward_terms_wp,
-                self.done_wp,
-                self.timeout_wp,
-                self.time_limit_wp,
-                self.episode_stats_wp,
-            ],
-        )
-        wp.launch(
-            detect_faults,
-            dim=self.world_count,
-            device=self.wp_device,
-            inputs=[
-                self.state_0.joint_q,
-                self.state_0.joint_qd,
-                lay.coords_per_world,
-                lay.dofs_per_world,
-                int(cfg.auto_reset),
-            ],
-            outputs=[
-                self.fault_wp,
-                self._active,
-                self.reward_wp,
-                self.reward_terms_wp,
-                self.done_wp,
-                self.timeout_wp,
-                self.episode_stats_wp,
-            ],
-        )
-        wp.launch(
-            record_episode_peaks,
-            dim=self.world_count,
-            device=self.wp_device,
-            inputs=[self.done_wp, self.fault_wp, self._joint_peak],
-            outputs=[self.episode_joint_peak_wp],
-        )
-        wp.launch(
-            select_resets,
-            dim=self.world_count,
-            device=self.wp_device,
-            inputs=[self.done_wp, int(cfg.auto_reset)],
-            outputs=[self._reset_mask, self._world_mask],
-        )
-
-    def _reset_worlds(self) -> None:
-        cfg, lay = self.cfg, self.layout
-        W = self.world_count
-        wp.launch(
-            reset_episode_buffers,
-            dim=W,
-            device=self.wp_device,
-            inputs=[self._reset_mask],
-            outputs=[
-                self._r_eb,
-                self._r_ej,
-                self._r_eb_paid,
-                self._r_ej_paid,
-                self._mcf,
-                self._mcf_body,
-                self._mcf_time,
-                self.body_max_fz_wp,
-                self._touched,
-                self._jf_prev,
-                self._joint_peak,
-                self._substeps,
-                self._rest,
-                self._prev_action,
-                self._active,
-                self._episode_index,
-            ],
-        )
-        tmin, tmax = (math.radians(a) for a in cfg.tilt_deg)
-        wp.launch(
-            sample_initial_states,
-            dim=W,
-            device=self.wp_device,
-            inputs=[
-                self._reset_mask,
-                int(cfg.seed),
-                self._rng_key,
-                self._episode_index,
-                self._pose_lo,
-                self._pose_hi,
-                self._pose_box_start,
-                self._pose_box_count,
-                self._symmetric,
-                tmin,
-                tmax,
-                self._ball_z + cfg.drop_height,
-                self._root_z + cfg.drop_height,
-                self._act_coord,
-                lay.coords_per_world,
-                lay.dofs_per_world,
-                self._grid_values,
-                self._cluster_table,
-                self._box_pose_id,
-            ],
-            outputs=[
-                self.state_0.joint_q,
-                self.state_0.joint_qd,
-                self.control.joint_target_q,
-                self._target_q,
-                self._cluster_id,
-            ],
-        )
-        if self._perturbations.any:
-            qd = self.state_0.joint_qd
-            self._perturbations.apply(self._reset_mask, self._rng_key, self._episode_index, qd)
-        newton.eval_fk(
-            self.model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._reset_mask
-        )
-        self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
-
-    def _compute_observations(self) -> None:
-        lay = self.layout
-        wp.launch(
-            compute_observations,
-            dim=self.world_count,
-            device=self.wp_device,
-            inputs=[
-                self.state_0.joint_q,
-                self.state_0.joint_qd,
-                self._act_coord,
-                self._act_dof,
-                lay.coords_per_world,
-                lay.dofs_per_world,
-                self.state_0.body_q,
-                self.state_0.body_qd,
-                self.body_count,
-                self.root_body,
-                self._prev_action,
-                self._cluster_id,
-                self.cfg.num_clusters,
-            ],
-            outputs=[self.obs_wp],
-        )
-        if self.cfg.obs_noise_std > 0.0:
-            wp.launch(
-                add_observation_noise,
-                dim=self.world_count,
-                device=self.wp_device,
-                inputs=[
-                    int(self.cfg.seed),
-                    self._rng_key,
-                    self._episode_index,
-                    self._substeps,
-                    self.cfg.substeps,
-                    float(self.cfg.obs_noise_std),
-                    NOISY_OBS,
-                ],
-                outputs=[self.obs_wp],
-            )
 
     # ------------------------------------------------------------------ inspection
 

@@ -22,9 +22,15 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from kernels.damage import compute_joint_torques
 from warpfall.sim import robot
 from warpfall.sim.config import EPISODE_STATS, NUM_BASE_OBS
+from warpfall.sim.damage import (
+    body_masks,
+    damage_maxima,
+    joint_slot_tables,
+    launch_accumulate_damage,
+    launch_joint_torques,
+)
 
 PREFIX = "_miroki_"
 """Newton names MuJoCo bodies ``_miroki_<link>`` and joints ``_miroki_joints_<joint>``."""
@@ -41,14 +47,14 @@ def build_mjcf(env) -> str:
     """MJCF text of the MuJoCo model that ``env``'s solver simulates (one world).
 
     Newton's exporter (``SolverMuJoCo(save_to_mjcf=...)``, on ``env.model`` with FallEnv's solver
-    options, :func:`~warpfall.sim.env.make_solver`) writes the spec it compiled; two run-time values
+    options, :func:`~warpfall.sim.worlds.make_solver`) writes the spec it compiled; two run-time values
     are put in: each limited joint's ``solreflimit`` (Newton sets it from its joint-limit gains
     after compiling, and does not export it) and the physics step ``timestep`` (Newton passes it
     at each step).
     """
     import mujoco
 
-    from warpfall.sim.env import make_solver
+    from warpfall.sim.worlds import make_solver
 
     cfg = env.cfg
     with tempfile.TemporaryDirectory() as tmp:
@@ -174,14 +180,12 @@ class MjcFall:
 
     ``model``: the MuJoCo model of :func:`build_mjcf`; ``cfg``: the :class:`EnvConfig` of the Warp
     run (physics step, substeps, clip, end rule, thresholds); ``layout``: its
-    :class:`~warpfall.sim.env.RobotLayout` (Newton body order, joint limits). Joints, actuators and
+    :class:`~warpfall.sim.layout.RobotLayout` (Newton body order, joint limits). Joints, actuators and
     bodies are found by name, so MuJoCo's own order never matters.
     """
 
     def __init__(self, model, cfg, layout) -> None:
         import mujoco
-
-        from warpfall.sim.env import joint_slot_tables
 
         self.mujoco, self.m, self.cfg = mujoco, model, cfg
         self.d = mujoco.MjData(model)
@@ -205,10 +209,7 @@ class MjcFall:
         self.lower = np.asarray(layout.lower, np.float32)
         self.upper = np.asarray(layout.upper, np.float32)
         self.v_max = np.asarray(robot.max_joint_speeds(), np.float32)
-        ball = layout.body_index("ball")
-        touch = np.ones(nb, np.int32)
-        touch[ball] = 0
-        damage = touch.copy() if not cfg.damage_ball else np.ones(nb, np.int32)
+        damage, touch = body_masks(layout, cfg.damage_ball)
         dev = "cpu"
 
         def arr(values, dtype=wp.float32):
@@ -223,20 +224,7 @@ class MjcFall:
         self._qfrc = [wp.zeros((1, model.nv), dtype=wp.float32, device=dev) for _ in range(2)]
         self._total, self._drive = wp.zeros((1, nl), device=dev), wp.zeros((1, n), device=dev)
         self._active = arr([1], wp.int32)
-        self._acc = {}  # the damage kernel's running maxima, reset per episode
-        for name, shape, dtype in (
-            ("r_eb", 1, wp.float32),
-            ("r_ej", 1, wp.float32),
-            ("mcf", 1, wp.float32),
-            ("mcf_body", 1, wp.int32),
-            ("mcf_time", 1, wp.float32),
-            ("body_max_fz", (1, nb), wp.float32),
-            ("touched", 1, wp.int32),
-            ("jf_prev", (1, n), wp.float32),
-            ("joint_peak", (1, nl), wp.float32),
-            ("substeps", 1, wp.int32),
-        ):
-            self._acc[name] = wp.zeros(shape, dtype=dtype, device=dev)
+        self._acc = damage_maxima(1, nb, dev)  # the damage kernel's running maxima, reset per episode
 
     # ------------------------------------------------------------------ state and observation
 
@@ -305,22 +293,16 @@ class MjcFall:
             buf.numpy()[0, :nefc] = src[:nefc]
         self._qfrc[0].numpy()[0] = d.qfrc_actuator
         self._qfrc[1].numpy()[0] = d.qfrc_passive
-        wp.launch(
-            compute_joint_torques,
-            dim=1,
-            device="cpu",
-            inputs=[self._nefc, *self._efc, *self._qfrc, *self._slots],
-            outputs=[self._total, self._drive],
+        launch_joint_torques(
+            "cpu", 1, self._nefc, self._efc, self._qfrc, self._slots, [self._total, self._drive]
         )
-        from warpfall.sim.env import launch_accumulate_damage
-
         launch_accumulate_damage(
             cfg,
             "cpu",
             1,
             [self._force, self.nb, self._damage, self._touch],
             [self._total, self._drive, self._active],
-            [acc[k] for k in acc],
+            list(acc.values()),
         )
 
     def control_step(self, action: np.ndarray) -> None:

@@ -15,7 +15,7 @@ import newton
 from warpfall import paths
 from warpfall.io import atomic_write_text
 from warpfall.sim import robot
-from warpfall.sim.env import load_robot_builder
+from warpfall.sim.usd_import import load_robot_builder
 
 
 def robot_table(path: Path = paths.USD_PATH) -> str:

@@ -132,13 +132,10 @@ def _mujoco_model(path: Path):
     import newton
     import warp as wp
 
-    from warpfall.sim.env import load_robot_builder
+    from warpfall.sim.usd_import import load_robot_builder
+    from warpfall.sim.worlds import worlds_builder
 
-    robot_builder = load_robot_builder(path)
-    b = newton.ModelBuilder(up_axis=newton.Axis.Z)
-    newton.solvers.SolverMuJoCo.register_custom_attributes(b)
-    b.replicate(robot_builder, 1)
-    b.add_ground_plane()
+    b = worlds_builder(load_robot_builder(path), 1)
     with wp.ScopedDevice("cpu"):
         model = b.finalize(device="cpu")
         solver = newton.solvers.SolverMuJoCo(model, use_mujoco_cpu=True)

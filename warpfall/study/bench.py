@@ -50,7 +50,8 @@ import warp as wp
 from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
+from warpfall.sim.device import resolve_device
+from warpfall.sim.env import FallEnv
 from warpfall.study.profiling import write_profile
 from warpfall.study.training.args import (
     BASELINE_ITERATIONS,

@@ -40,7 +40,8 @@ from warpfall import paths, provenance
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.sim import robot
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
+from warpfall.sim.device import resolve_device
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.bench import moving_action_stream
 from warpfall.study.census_report import added, census_markdown

@@ -23,8 +23,10 @@ from warpfall.committed import refuse_to_replace
 from warpfall.provenance import write_provenance
 from warpfall.sim import robot
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import RobotLayout, load_robot_builder, resolve_device
+from warpfall.sim.device import resolve_device
+from warpfall.sim.layout import RobotLayout
 from warpfall.sim.scenarios import pose_grid
+from warpfall.sim.usd_import import load_robot_builder
 from warpfall.study.clustering import (
     DEFAULT_CHOSEN_SIZES,
     DEFAULT_KS,

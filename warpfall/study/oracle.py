@@ -33,7 +33,8 @@ from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
+from warpfall.sim.device import resolve_device
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid, scenario_pose_ids
 from warpfall.sim.start_poses import start_poses
 from warpfall.study.episodes import measure_config, run_fixed_episodes

@@ -324,7 +324,7 @@ def run(args: argparse.Namespace) -> int:
     from warpfall.provenance import provenance
     from warpfall.sim import robot
     from warpfall.sim.config import EnvConfig
-    from warpfall.sim.env import resolve_device
+    from warpfall.sim.device import resolve_device
     from warpfall.sim.poses import PoseError
     from warpfall.sim.scenarios import pose_grid
     from warpfall.study.clustering import ClusteringFileError, load_clustering

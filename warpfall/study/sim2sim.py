@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             raise InputError(
                 f"--episodes must be 1..{KEY_EPISODES} (the evaluation's episodes), got {args.episodes}"
             )
-        from warpfall.sim.env import resolve_device
+        from warpfall.sim.device import resolve_device
         from warpfall.sim.scenarios import pose_grid
 
         design_poses(pose_grid(), args.poses, args.design_seed)

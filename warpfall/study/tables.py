@@ -19,7 +19,7 @@ from warpfall.ppo import CheckpointError
 from warpfall.provenance import git_commit, provenance
 from warpfall.sim import robot
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import resolve_device
+from warpfall.sim.device import resolve_device
 from warpfall.sim.poses import PoseError
 from warpfall.sim.scenarios import asymmetric_poses, pose_grid
 from warpfall.study import cpu_sample

@@ -10,7 +10,7 @@ import dataclasses
 
 from warpfall.ppo import PPOConfig
 from warpfall.sim import robot
-from warpfall.sim.env import resolve_device
+from warpfall.sim.device import resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import Clustering, load_clustering
 from warpfall.study.training.args import (
