@@ -27,7 +27,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from warpfall import paths
+from warpfall import paper, paths
 
 RESULTS = paths.RESULTS
 POLICIES = paths.POLICIES
@@ -41,7 +41,8 @@ def sample_count(text: str) -> int:
         n = 0
     if n < 1:
         raise argparse.ArgumentTypeError(
-            f"N must be a positive integer (the number of asymmetric samples, default 625), got {text!r}"
+            "N must be a positive integer (the number of asymmetric samples, "
+            f"default {paper.GRID_POSES}), got {text!r}"
         )
     return n
 
@@ -53,17 +54,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     what = ap.add_mutually_exclusive_group(required=True)
-    what.add_argument("--all-poses", action="store_true", help="Table IV: every method on all 625 poses")
+    what.add_argument(
+        "--all-poses", action="store_true", help=f"Table IV: every method on all {paper.GRID_POSES} poses"
+    )
     what.add_argument("--cluster-groups", action="store_true", help="Table III: highest-force clusters")
     what.add_argument(
         "--asymmetric",
         type=sample_count,
         nargs="?",
-        const=625,
+        const=paper.GRID_POSES,
         default=None,
         metavar="N",
-        help="every method on N asymmetric poses (default 625; each arm at its own grid pose, "
-        "docs/ASYMMETRIC.md); --poses then names sample ids",
+        help=f"every method on N asymmetric poses (default {paper.GRID_POSES}; each arm at its own grid "
+        "pose, docs/ASYMMETRIC.md); --poses then names sample ids",
     )
     what.add_argument(
         "--replot-heatmap",
@@ -86,7 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=RESULTS / "clusters.json",
         help="clustering file: the multi-policy's gate, Table III's groups (default results/clusters.json)",
     )
-    ap.add_argument("--episodes", type=int, default=None, help="episodes per pose (20; 1 on the CPU)")
+    ap.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help=f"episodes per pose ({paper.EPISODES_PER_POSE}; 1 on the CPU)",
+    )
     ap.add_argument(
         "--poses",
         type=int,

@@ -37,6 +37,7 @@ import os
 import sys
 from pathlib import Path
 
+from warpfall import paper
 from warpfall.study import training
 from warpfall.study.randomize import PRESETS
 from warpfall.study.training.args import TrainingInterrupted
@@ -97,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="§IV-D's experiment: the single policy "
         "with 1 and with 4 randomised joints (single_j1, single_j4), "
-        f"{training.MOTIVATING_ITERATIONS} iterations each, in one simulation of "
+        f"{paper.MOTIVATING_ITERATIONS} iterations each, in one simulation of "
         "2 x num_envs worlds (runs/motivating, policies/motivating)",
     )
     one.add_argument(
@@ -129,16 +130,20 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"with --distill: the teacher's share of the actions falls from 1 to 0 over the first N "
         f"iterations (DAgger's beta; default {d.beta_iterations}, 0: the student acts from the start)",
     )
-    method.add_argument("--k", type=int, help="clustering size (default: the clustering's medium size, 12)")
+    method.add_argument(
+        "--k", type=int, help=f"clustering size (default: the clustering's medium size, {paper.K})"
+    )
     budget.add_argument(
         "--iterations",
         type=int,
         help="PPO iterations (default: "
-        f"{training.CLUSTER_ITERATIONS} per cluster, {training.BASELINE_ITERATIONS} for a "
+        f"{paper.MEMBER_ITERATIONS} per cluster, {paper.BASELINE_ITERATIONS} for a "
         "baseline); with --resume, the new total",
     )
     env.add_argument(
-        "--num-envs", type=int, help=f"parallel worlds (default 4096; {training.CPU_NUM_ENVS} without CUDA)"
+        "--num-envs",
+        type=int,
+        help=f"parallel worlds (default {paper.WORLD_COUNT}; {training.CPU_NUM_ENVS} without CUDA)",
     )
     env.add_argument(
         "--mini-batch-size",
@@ -170,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     budget.add_argument(
         "--curriculum-max-iterations",
         type=int,
-        help=f"curriculum: iterations per scenario at most (default {training.CURRICULUM_MAX_ITERATIONS})",
+        help=f"curriculum: iterations per scenario at most (default {paper.CURRICULUM_MAX_ITERATIONS})",
     )
     method.add_argument(
         "--max-learning-rate",

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
@@ -70,7 +70,9 @@ def short_episodes(full: dict[str, np.ndarray], ended: dict[str, np.ndarray]) ->
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
-    ap.add_argument("--episodes", type=int, help="episodes per pose (default 20; 1 on the CPU)")
+    ap.add_argument(
+        "--episodes", type=int, help=f"episodes per pose (default {paper.EPISODES_PER_POSE}; 1 on the CPU)"
+    )
     ap.add_argument("--every", type=int, help="every N-th grid pose (default 1; 25 on the CPU)")
     ap.add_argument("--poses", type=int, nargs="+", help="only these grid pose ids (instead of --every)")
     ap.add_argument("--seed", type=int, default=0)
@@ -92,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     cpu = device == "cpu"
-    episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
+    episodes = args.episodes if args.episodes is not None else (1 if cpu else paper.EPISODES_PER_POSE)
     every = args.every if args.every is not None else (25 if cpu else 1)
     if episodes <= 0 or every <= 0 or (args.batch_worlds is not None and args.batch_worlds <= 0):
         print(

@@ -97,8 +97,8 @@ timed() { local l; l=$(left); [ "$l" -ge 20 ] || { echo "deadline: skipped $*"; 
           timeout -s INT -k 60 "$l" "$@"; }
 # N (or M) of the command line, or the stage's default where it was not given (they read 0 then)
 given_or() { if [ "$1" -gt 0 ]; then echo "$1"; else echo "$2"; fi; }
-# NAME=PATH of each Table IV method at its committed place (evaluation.PAPER_METHODS), one per line
-paper_methods() { python -c "from warpfall.study.evaluation import PAPER_METHODS; print('\n'.join(f'{n}=policies/{p}' for n, p in PAPER_METHODS))"; }
+# NAME=PATH of each Table IV method at its committed place (warpfall.paper.METHODS), one per line
+paper_methods() { python -m warpfall.study.budget methods; }
 # the grid pose ids of §IV-D's one-joint scenario (its 5 poses)
 scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
 # §IV-D's evaluation of single_j<J> (the policy file POLICY), E episodes per pose: j1 on scenario 1's
@@ -193,10 +193,7 @@ members)
   ;;
 baselines)
   cmax=$(( (n * 1200 + 2600) / 5200 ))
-  read -r LC SC MC < <(python -c "
-import json; d = json.load(open('results/clusters.json'))
-c = {k: d['clusterings'][str(v)]['highest_force_cluster'] for k, v in d['metadata']['chosen_sizes'].items()}
-print(c['large'], c['small'], c['medium'])")
+  read -r LC SC MC < <(python -m warpfall.study.budget clusters large small medium)
   mkdir -p $P/table_iii runs/logs
   resume() { [ -f "$1/config.json" ] && echo "--resume $1" || echo "--run-dir $1"; }
   run() { name=$1; shift; timed python train.py "$@" --save-interval 10 >> runs/logs/$name.log 2>&1; echo "$name: rc $? at $(( $(date +%s) - t0 )) s"; }

@@ -16,6 +16,7 @@ import time
 import torch
 import warp as wp
 
+from warpfall import paper
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.device import resolve_device
 from warpfall.sim.env import FallEnv
@@ -26,14 +27,16 @@ from warpfall.study.profiling import kernel_table, kernel_times
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default=None, help="cuda:0 (default when there is a GPU) or cpu")
-    ap.add_argument("--worlds", type=int, default=None, help="default: 4096 on CUDA, 256 on the CPU")
+    ap.add_argument(
+        "--worlds", type=int, default=None, help=f"default: {paper.WORLD_COUNT} on CUDA, 256 on the CPU"
+    )
     ap.add_argument("--steps", type=int, default=5, help="control steps timed (16 substeps each)")
     ap.add_argument("--gap", type=float, default=EnvConfig.contact_gap, help="EnvConfig.contact_gap [m]")
     ap.add_argument("--top", type=int, default=25)
     args = ap.parse_args()
     device = resolve_device(args.device)
     cuda = device.startswith("cuda")
-    W = args.worlds or (4096 if cuda else 256)
+    W = args.worlds or (paper.WORLD_COUNT if cuda else 256)
     gen = torch.Generator(device="cuda" if cuda else "cpu").manual_seed(0)
     acts = [torch.rand(W, 14, generator=gen, device=gen.device) * 2 - 1 for _ in range(args.steps + 3)]
 

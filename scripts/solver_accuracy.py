@@ -17,6 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from warpfall import paper
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.episodes import run_fixed_episodes
@@ -53,7 +54,7 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=48)
     ap.add_argument("--moving-steps", type=int, default=40, help="control steps with moving arms")
     args = ap.parse_args()
-    ids = np.arange(0, 625, 13)[: args.poses]
+    ids = np.arange(0, paper.GRID_POSES, 13)[: args.poses]
     ref = None
     for it, ls, jac, tol in SETTINGS:
         cfg = EnvConfig(solver_iterations=it, solver_ls_iterations=ls, jacobian=jac, solver_tolerance=tol)

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 
+from warpfall import paper
 from warpfall.io import atomic_write_text
 from warpfall.ppo import PolicyConfig, PPOConfig
 from warpfall.ppo.algorithm import PPO
@@ -72,7 +73,12 @@ def time_option(options: dict[str, bool], device: torch.device, worlds: int, upd
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
-    ap.add_argument("--worlds", type=int, default=4096, help="worlds per rollout (Table I: 4096)")
+    ap.add_argument(
+        "--worlds",
+        type=int,
+        default=paper.WORLD_COUNT,
+        help=f"worlds per rollout (Table I: {paper.WORLD_COUNT})",
+    )
     ap.add_argument("--updates", type=int, default=5, help="timed updates per option")
     ap.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = ap.parse_args(argv)

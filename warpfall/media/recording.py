@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.sim import robot
 from warpfall.sim.start_poses import start_poses
 
@@ -35,7 +35,9 @@ POLICIES = paths.POLICIES
 FREE_FALL = "free fall"
 
 
-def table_episodes(meta_path: Path = RESULTS / "table_iv.meta.json", default: int = 20) -> int:
+def table_episodes(
+    meta_path: Path = RESULTS / "table_iv.meta.json", default: int = paper.EPISODES_PER_POSE
+) -> int:
     """Episodes per pose of the committed Table IV evaluation (its meta file), else ``default``.
 
     The random key of an episode is ``pose * episodes + episode``: a recording reproduces a fall of

@@ -25,14 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.committed import refuse_to_replace
 from warpfall.media.recording import RESULTS, Recording, record_episode, table_episodes
 from warpfall.media.render import GLUnavailableError, VideoConfig, use_headless_gl, write_video
 from warpfall.media.usd_anim import export_usd
 
 VIDEOS = RESULTS / "videos"
-MULTI = "Multi-policy with clustering"
+MULTI = paper.METHODS[0].name  # Multi-policy with clustering
 
 
 def record_pair(

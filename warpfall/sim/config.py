@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from warpfall import paths
+from warpfall import paper, paths
 
 EPISODE_STATS = ("r_eb", "r_ej", "mcf", "impact_body", "impact_time", "length")
 """Columns of the per-episode statistics returned when a world finishes (see :class:`FallEnv`)."""
@@ -53,7 +53,7 @@ constant is ``2 * physics_dt`` (MuJoCo's safe minimum, below which it would clam
 class EnvConfig:
     """Settings of :class:`FallEnv`; defaults are the paper's (§III-A, Table I, Table II)."""
 
-    world_count: int = 4096
+    world_count: int = paper.WORLD_COUNT
     physics_dt: float = 1.0 / 200.0  # [s]
     substeps: int = 16  # physics steps per control step: 12.5 Hz control
     episode_length_s: float = 5.0  # [s]

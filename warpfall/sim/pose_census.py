@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.sim.self_collision import NUM_ACT, SelfCollision, symmetric_arms
 
 MAX_PENETRATION = 1e-3
@@ -41,7 +41,7 @@ MAX_PENETRATION = 1e-3
 MAX_FIRST_STEP_ENERGY = 0.5
 """[J] The kinetic energy a start may have after its first control step."""
 
-EVAL_EPISODES = 20
+EVAL_EPISODES = paper.EPISODES_PER_POSE
 """Episodes per pose of the evaluation: episode 0's key is ``id * 20`` (its tilt is used here)."""
 
 OUT = paths.RESULTS / "pose_census"

@@ -25,6 +25,8 @@ from functools import cached_property
 
 import numpy as np
 
+from warpfall import paper
+
 __all__ = [
     "ARM_DOF",
     "DEFAULT_JOINT_NAMES",
@@ -127,7 +129,7 @@ class PoseGrid:
 
     lower: tuple[float, ...]
     upper: tuple[float, ...]
-    num_values: int = 5
+    num_values: int = paper.GRID_VALUES
     joint_names: tuple[str, ...] = field(default=DEFAULT_JOINT_NAMES)
 
     def __post_init__(self) -> None:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from warpfall import paper
 from warpfall.sim import robot
 from warpfall.sim.poses import PoseGrid
 from warpfall.sim.start_poses import start_poses
@@ -24,7 +25,7 @@ from warpfall.sim.start_poses import start_poses
 NUM_ACT = len(robot.ACTUATED_JOINTS)
 
 
-def pose_grid(num_values: int = 5) -> PoseGrid:
+def pose_grid(num_values: int = paper.GRID_VALUES) -> PoseGrid:
     """The paper's grid: ``num_values`` equally spaced values over each of the 4 joints' range."""
     lo, hi = robot.actuated_limits_rad()
     return PoseGrid(np.asarray(lo[:4]), np.asarray(hi[:4]), num_values=num_values)
@@ -102,7 +103,7 @@ def cluster_pose_boxes(grid: PoseGrid, pose_ids: np.ndarray) -> tuple[np.ndarray
 ASYMMETRIC_SEED = 22
 """Seed of the asymmetric pose set (``np.random.default_rng``), fixed so that the set is one set."""
 
-ASYMMETRIC_SAMPLES = 625
+ASYMMETRIC_SAMPLES = paper.GRID_POSES
 """Default size of the asymmetric pose set: as many samples as the symmetric grid has poses."""
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from warpfall import paper
 from warpfall.sim import robot
 from warpfall.sim.poses import NUM_JOINTS, PoseGrid
 
@@ -90,8 +91,10 @@ MOVED_POSES_DEG: dict[int, tuple[float, float, float, float]] = {
 def is_paper_grid(grid: PoseGrid) -> bool:
     """Whether ``grid`` is the paper's: 5 values over the ranges of the robot's four pose joints."""
     lo, hi = robot.actuated_limits_rad()
-    paper = PoseGrid(np.asarray(lo[:NUM_JOINTS]), np.asarray(hi[:NUM_JOINTS]), num_values=5)
-    return grid.same_as(paper)
+    grid_of_paper = PoseGrid(
+        np.asarray(lo[:NUM_JOINTS]), np.asarray(hi[:NUM_JOINTS]), num_values=paper.GRID_VALUES
+    )
+    return grid.same_as(grid_of_paper)
 
 
 def moved_poses(grid: PoseGrid) -> dict[int, np.ndarray]:

@@ -47,18 +47,14 @@ from pathlib import Path
 import torch
 import warp as wp
 
+from warpfall import paper
 from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.device import resolve_device
 from warpfall.sim.env import FallEnv
 from warpfall.study.profiling import write_profile
-from warpfall.study.training.args import (
-    BASELINE_ITERATIONS,
-    CLUSTER_ITERATIONS,
-    DEFAULT_CLUSTERING,
-    PAPER_K,
-)
+from warpfall.study.training.args import DEFAULT_CLUSTERING
 
 SETS = ("members", "baselines")
 SPLIT = ("collection_s", "learning_s", "physics_s")
@@ -114,17 +110,17 @@ def study_gpu_hours(
     ppo_iteration_s: float,
     members_iteration_s: float | None = None,
     baselines_iteration_s: float | None = None,
-    members: int = PAPER_K,
+    members: int = paper.K,
 ) -> float:
     """GPU-hours of the paper's study at these rates (the module docstring's formula):
     ``(300 T_members + 5200 T_baselines) / 3600``, ``T_members`` = ``12 / members x
     members_iteration_s`` (default ``12 x ppo_iteration_s``), ``T_baselines`` = ``baselines_iteration_s``
     (default ``3 x ppo_iteration_s``)."""
     t_members = (
-        PAPER_K * ppo_iteration_s if members_iteration_s is None else PAPER_K / members * members_iteration_s
+        paper.K * ppo_iteration_s if members_iteration_s is None else paper.K / members * members_iteration_s
     )
     t_baselines = 3 * ppo_iteration_s if baselines_iteration_s is None else baselines_iteration_s
-    return (CLUSTER_ITERATIONS * t_members + BASELINE_ITERATIONS * t_baselines) / 3600.0
+    return (paper.MEMBER_ITERATIONS * t_members + paper.BASELINE_ITERATIONS * t_baselines) / 3600.0
 
 
 def _mini_batch(batch: int) -> int:
@@ -306,7 +302,7 @@ def split_table(rows: list[dict]) -> list[str]:
                 r["worlds"],
             )
         ]
-        k = r.get("members") or PAPER_K
+        k = r.get("members") or paper.K
         for name, label, n in (("members", f"{k} members", k), ("baselines", "3 baselines", 3)):
             parts.append(
                 (
@@ -348,7 +344,7 @@ def gpu_memory_gb(device: str) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096, 8192])
+    ap.add_argument("--worlds", type=int, nargs="+", default=[1024, paper.WORLD_COUNT, 8192])
     ap.add_argument("--device", default=None)
     ap.add_argument("--steps", type=int, default=20, help="timed control steps per mode")
     ap.add_argument("--ppo-iterations", type=int, default=3, help="timed PPO iterations (0: skip)")
@@ -357,10 +353,10 @@ def main(argv: list[str] | None = None) -> int:
         "--members",
         type=int,
         nargs="?",
-        const=PAPER_K,
+        const=paper.K,
         default=None,
         metavar="K",
-        help=f"also time K (default {PAPER_K}) members in one simulation of K x worlds (big)",
+        help=f"also time K (default {paper.K}) members in one simulation of K x worlds (big)",
     )
     ap.add_argument(
         "--baselines", action="store_true", help="also time the three baselines in one simulation"
@@ -496,7 +492,7 @@ def main(argv: list[str] | None = None) -> int:
                     row["ppo_iteration_s"],
                     row["members_iteration_s"],
                     row["baselines_iteration_s"],
-                    args.members or PAPER_K,
+                    args.members or paper.K,
                 )
             rows.append(row)
             print(_summary(row, args.contact_gap, device), flush=True)

@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 import torch
 
-from warpfall import paths, provenance
+from warpfall import paper, paths, provenance
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.sim import robot
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
@@ -414,7 +414,7 @@ def parse_actions(values: list[str] | None) -> tuple[str, ...]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default=None, help="cuda:0 (default where there is a GPU) or cpu")
-    ap.add_argument("--worlds", type=int, default=4096)
+    ap.add_argument("--worlds", type=int, default=paper.WORLD_COUNT)
     ap.add_argument("--steps", type=int, default=8, help="control steps sampled per action kind")
     ap.add_argument("--every", type=int, default=4, help="sample every N-th control step (spans the fall)")
     ap.add_argument("--substeps", action="store_true", help="sample after each of the 16 substeps")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.sim.poses import PoseGrid
 
 SAMPLE_SEED = 0  # fixed, so that every CPU run and the comparison below use the same poses
@@ -45,9 +45,10 @@ def gpu_comparison(
     row = {int(p): i for i, p in enumerate(gpu_ids)}
     same = [row[int(p)] for p in ids if int(p) in row]
     lines = [
-        f"Against the committed GPU table ({_shown(per_pose)}, 625 poses x 20 episodes): compare the",
+        f"Against the committed GPU table ({_shown(per_pose)}, {paper.GRID_POSES} poses x "
+        f"{paper.EPISODES_PER_POSE} episodes): compare the",
         "CPU TΔM with the GPU's on the same poses; 1 episode a pose makes the CPU's noisier.",
-        "| method | CPU TΔM (%) | GPU TΔM, same poses (%) | GPU TΔM, 625 poses (%) |",
+        f"| method | CPU TΔM (%) | GPU TΔM, same poses (%) | GPU TΔM, {paper.GRID_POSES} poses (%) |",
         "|---|---:|---:|---:|",
     ]
     for name, cpu in tdm.items():

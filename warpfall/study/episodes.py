@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
+from warpfall import paper
 from warpfall.sim import robot
 from warpfall.sim.config import EPISODE_STATS, EnvConfig
 from warpfall.sim.env import FallEnv
@@ -83,7 +84,7 @@ def run_fixed_episodes(
     cfg: EnvConfig,
     device: str | None,
     policy: Policy | None = None,
-    batch_worlds: int = 4096,
+    batch_worlds: int = paper.WORLD_COUNT,
     progress: bool = True,
     desc: str = "episodes",
     env: FallEnv | None = None,

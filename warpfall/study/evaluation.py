@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
+from warpfall import paper
 from warpfall.io import atomic_save_figure, atomic_write_text, file_sha256
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
 from warpfall.sim.env import FallEnv
@@ -37,14 +38,6 @@ from warpfall.study.joint import EpisodePass, run_joint_episodes, share_envs
 from warpfall.study.methods import MultiPolicy, load_actor, read_manifest
 from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 from warpfall.study.overload import format_overload_table, result_overload, write_overload_tables
-
-PAPER_METHODS = (
-    ("Multi-policy with clustering", "multi"),
-    ("Single-policy with cluster information", "single_cluster_info.pt"),
-    ("Single-policy w/o clustering information", "single.pt"),
-    ("Curriculum learning", "curriculum.pt"),
-)
-"""Table IV rows and their default location under ``policies/``."""
 
 
 @dataclass
@@ -104,7 +97,7 @@ def load_method(name: str, path: Path, device: str, clustering: Clustering | Non
 def paper_method_name(path: Path) -> str:
     """The Table IV row name of a committed policy (``policies/multi`` -> "Multi-policy ..."), else the
     file's stem."""
-    return {rel: name for name, rel in PAPER_METHODS}.get(Path(path).name, Path(path).stem)
+    return {m.policy: m.name for m in paper.METHODS}.get(Path(path).name, Path(path).stem)
 
 
 def evaluate_methods(

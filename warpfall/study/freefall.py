@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.committed import refuse_to_replace
 from warpfall.provenance import write_provenance
 from warpfall.sim import robot
@@ -28,7 +28,6 @@ from warpfall.sim.layout import RobotLayout
 from warpfall.sim.scenarios import pose_grid
 from warpfall.sim.usd_import import load_robot_builder
 from warpfall.study.clustering import (
-    DEFAULT_CHOSEN_SIZES,
     DEFAULT_KS,
     Clustering,
     cluster_poses,
@@ -130,7 +129,12 @@ def _sizes(text: str) -> dict[str, int]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cluster", action="store_true", help="cluster an existing free-fall CSV")
-    ap.add_argument("--episodes", type=int, default=None, help="episodes per pose (20; 2 on the CPU)")
+    ap.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help=f"episodes per pose ({paper.EPISODES_PER_POSE}; 2 on the CPU)",
+    )
     ap.add_argument("--poses", type=int, nargs="*", default=None, help="only these pose ids (default: all)")
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, default=0)
@@ -146,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--sizes",
         type=_sizes,
-        default=dict(DEFAULT_CHOSEN_SIZES),
+        default=dict(paper.CLUSTER_SIZES),
         help="large,medium,small cluster counts (default 4,12,52)",
     )
     ap.add_argument("--n-init", type=int, default=10)
@@ -176,11 +180,12 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         device = resolve_device(args.device)
         cpu = device == "cpu"
-        episodes = args.episodes if args.episodes is not None else (2 if cpu else 20)
+        paper_episodes = paper.EPISODES_PER_POSE
+        episodes = args.episodes if args.episodes is not None else (2 if cpu else paper_episodes)
         if args.episodes is None and cpu:
             print(
-                "no CUDA device: running 2 episodes per pose on the CPU (the paper uses 20; "
-                "pass --episodes 20 to insist)"
+                f"no CUDA device: running 2 episodes per pose on the CPU (the paper uses {paper_episodes}; "
+                f"pass --episodes {paper_episodes} to insist)"
             )
         if args.csv is None:
             args.csv = RESULTS / "cpu" / "freefall.csv" if cpu else RESULTS / "freefall.csv"

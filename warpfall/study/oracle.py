@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
@@ -55,7 +55,7 @@ class OracleConfig:
     init_std: float = 0.6
     min_std: float = 0.05
     smoothing: float = 0.8  # weight of the elites' statistics in each refit
-    eval_episodes: int = 20
+    eval_episodes: int = paper.EPISODES_PER_POSE
     seed: int = 0
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
+from warpfall import paper
 from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.study.convergence import convergence_section, draw_trend, robust_columns
 from warpfall.study.report_asym import asymmetric_section
@@ -37,38 +38,6 @@ from warpfall.study.report_sources import replaced_policies_section
 LEGACY = "study_s025_legacy"
 """The folder, under results/ and policies/, of the s = 0.25 study trained before the total joint
 torque and the collision-free start poses (its tables, policies and training records)."""
-PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
-    "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
-    "Single-policy with cluster information": (11.26, 65.44, 0.39, 0.2193, -0.41, 0.3609),
-    "Single-policy w/o clustering information": (5.11, 61.12, 0.38, 0.2133, -0.47, 0.4972),
-    "Curriculum learning": (-23.63, 39.36, 0.25, 0.1713, -0.55, 0.5375),
-}
-PAPER_III = {  # Table III: TΔM %, TS (fraction, as printed), sΔM %, std, fΔM %, std
-    "Large": (-2.69, 0.54, 26.02, 0.1675, -35.87, 0.2778),
-    "Medium": (33.7, 0.92, 38.82, 0.1569, -26.0, 0.2245),
-    "Small": (32.6, 0.94, 35.58, 0.1523, -15.02, float("nan")),
-}
-PAPER_DAYS = {
-    "Multi-policy with clustering": 3.67,
-    "Single-policy with cluster information": 5.48,
-    "Single-policy w/o clustering information": 5.4,
-    "Curriculum learning": 5.6,
-}
-RUN_OF = {
-    "Multi-policy with clustering": "multi",
-    "Single-policy with cluster information": "single_cluster_info",
-    "Single-policy w/o clustering information": "single",
-    "Curriculum learning": "curriculum",
-}
-
-
-PAPER_MOTIVATING = {1: 45.0, 4: 21.0}  # §IV-D: TΔM % after 500 iterations, 1 / all 4 joints randomised
-MOTIVATING_ITERATIONS = 500
-POLICY_OF = {
-    "single_cluster_info": "single_cluster_info.pt",
-    "single": "single.pt",
-    "curriculum": "curriculum.pt",
-}
 
 
 def member_runs(runs: Path) -> list[Path]:
@@ -224,7 +193,7 @@ def plot_curves(runs: Path, out: Path) -> Path:
 def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
     """§IV-D's motivating experiment: ``res/motivating/j<N>/table_iv.json`` beside the paper's TΔM."""
     rows, replaced = [], []
-    for joints, paper in PAPER_MOTIVATING.items():
+    for joints, reported in paper.MOTIVATING_TDM.items():
         table = res / "motivating" / f"j{joints}" / "table_iv.json"
         if not table.is_file():
             continue
@@ -248,8 +217,8 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         ratio, median = robust_columns(table, f"single_j{joints}", table.with_name("table_iv_per_pose.csv"))
         rows.append(
             f"| {joints} | {r['num_poses']} x {meta['episodes']} ({meta.get('device_name', '?')}) | {its} | "
-            f"{MOTIVATING_ITERATIONS} | "
-            f"{tdm} | {paper:+.0f} | {pct(r['TS'], '.1f')} | "
+            f"{paper.MOTIVATING_ITERATIONS} | "
+            f"{tdm} | {reported:+.0f} | {pct(r['TS'], '.1f')} | "
             f"{wall_clock_s(run) / 60:.1f} min ({gpu}) | {ratio} | {median} |"
         )
     if not rows:
@@ -260,7 +229,7 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
         "",
         "The single policy trained with only the first pose joint randomised (the rest at 0) and with "
         "all four, both trained together in one simulation (`python train.py --motivating`), each "
-        "evaluated on its own poses (the 5 grid poses of its scenario, and all 625).",
+        f"evaluated on its own poses (the 5 grid poses of its scenario, and all {paper.GRID_POSES}).",
         "",
         "| randomised joints | poses x episodes (evaluated on) | iterations (ours) | iterations (paper) | "
         "TΔM (%) ours [95% CI] | TΔM (%) paper | TS (%) ours | GPU time, ours (its share of the "
@@ -313,14 +282,14 @@ def main(argv: list[str] | None = None) -> None:
         f"seed {iv_meta['seed']}.",
         *replaced_policies_section(res, args.policies),
         "",
-        "## Table IV: every method on the 625 poses",
+        f"## Table IV: every method on the {paper.GRID_POSES} poses",
         "",
         "| Method | TΔM (%) ours | TΔM (%) paper | TS (%) ours | TS (%) paper | sΔM ± std ours | "
         "sΔM ± std paper | fΔM ± std ours | fΔM ± std paper | TΔM 95% CI ours | "
         "Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
         "|---|---:|---:|---:|---:|---|---|---|---|---|---|---|",
     ]
-    for name, p in PAPER_IV.items():
+    for name, p in paper.TABLE_IV.items():
         r = iv.get(name)
         if r is None:
             lines.append(
@@ -336,7 +305,7 @@ def main(argv: list[str] | None = None) -> None:
             f"{tdm_ci(r)} | {ratio} | {median} |"
         )
     lines += overload_section(res, res / LEGACY / "table_iv_overload.json")  # beside Table IV
-    lines += cluster_section(res, list(PAPER_IV))  # Table IV's per-pose CSV over the k = 12 clusters
+    lines += cluster_section(res, list(paper.TABLE_IV))  # Table IV's per-pose CSV over the k = 12 clusters
     lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
     lines += robustness_section(res)  # when python -m warpfall.study.robustness has run
     if iii:
@@ -350,7 +319,7 @@ def main(argv: list[str] | None = None) -> None:
             "Mcf ratio ours [95% CI] | median ΔM (%) ours [95% CI] |",
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|",
         ]
-        for name, p in PAPER_III.items():
+        for name, p in paper.TABLE_III.items():
             r = iii.get(name)
             if r is None:
                 continue
@@ -367,7 +336,8 @@ def main(argv: list[str] | None = None) -> None:
         "| Method | iterations (ours) | iterations (paper) | worlds | GPU time, ours | paper |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    for name, run in RUN_OF.items():
+    for method in paper.METHODS:
+        name, run = method.name, method.run
         dirs = member_runs(args.runs) if run == "multi" else [args.runs / run]
         dirs = [d for d in dirs if (d / "config.json").is_file()]
         if not dirs:
@@ -376,7 +346,7 @@ def main(argv: list[str] | None = None) -> None:
         files = (
             [args.policies / "multi" / f"{d.name}.pt" for d in dirs]
             if run == "multi"
-            else [args.policies / POLICY_OF[run]]
+            else [args.policies / method.policy]
         )
         trained = [trained_iterations(f) for f in files]
         its = sum(
@@ -387,10 +357,10 @@ def main(argv: list[str] | None = None) -> None:
             worlds += f" each, {cfgs[0]['concurrent']['members']} members in one simulation"
         gpu = cfgs[0].get("provenance", {}).get("device_name", "?")
         wall = sum(wall_clock_s(d) for d in dirs)
-        paper_its = 3600 if run == "multi" else 5200
+        paper_its = paper.K * paper.MEMBER_ITERATIONS if run == "multi" else paper.BASELINE_ITERATIONS
         lines.append(
             f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
-            f"{PAPER_DAYS[name]} days |"
+            f"{paper.TRAINING_DAYS[name]} days |"
         )
     lines += convergence_section(
         [(f"{title}: {label}", run) for title, group in curve_groups(args.runs) for run, label, _ in group],

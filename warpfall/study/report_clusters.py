@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from warpfall import paper
 from warpfall.study.report_runs import pct
 
-MULTI = "Multi-policy with clustering"
+MULTI = paper.METHODS[0].name  # Multi-policy with clustering
 
 
 def per_pose_columns(per_pose_csv: Path, methods: list[str]) -> dict[str, np.ndarray]:

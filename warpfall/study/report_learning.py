@@ -15,11 +15,12 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from warpfall import paper
 from warpfall.io import atomic_save_figure
 from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci
 
 END_RULE_DIRS = ("end_rule", "end_rule_cpu")  # the GPU run first; the CPU one stands in without it
-ISSUE_EPISODES = 625 * 20  # the learning issue's free-fall study for the end rule
+FULL_STUDY_EPISODES = paper.GRID_POSES * paper.EPISODES_PER_POSE  # what the end-rule criterion asks for
 # §IV-D's runs with the settings from before docs/LEARNING.md (the noise-bound study's baseline)
 LEGACY_MOTIVATING = "motivating_legacy"
 POLICY_COLUMNS = (("single_j1", "motivating/j1"), ("single_j4", "motivating/j4"))  # method, evaluation
@@ -66,12 +67,16 @@ def end_rule_section(res: Path) -> list[str]:
             f"{r['off_by_1pct']} of {r['episodes']} | {r['mean_length_s']:.2f} |"
         )
     verdict = "meets" if d["accepted"] else "misses"
-    short = d["poses"] * d["episodes_per_pose"] < ISSUE_EPISODES
+    short = d["poses"] * d["episodes_per_pose"] < FULL_STUDY_EPISODES
     lines += [
         "",
         f"On these episodes the `ground` rule {verdict} the learning issue's criterion (its Mcf equals "
         f"the full one on at least 99 % of the episodes, the others within 1 %)"
-        + (", which asks for 625 poses x 20 episodes (GPU)" if short else "")
+        + (
+            f", which asks for {paper.GRID_POSES} poses x {paper.EPISODES_PER_POSE} episodes (GPU)"
+            if short
+            else ""
+        )
         + f"; {d['faulted']} faulted episodes left out.",
     ]
     shorts = [(name, e) for name, r in d["rules"].items() for e in r.get("short_episodes", [])]

@@ -40,7 +40,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.study.report_runs import pct
 
 ROWS: dict[str, dict] = {
@@ -90,7 +90,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--policies", type=Path, default=paths.POLICIES)
     ap.add_argument("--clustering", type=Path, default=paths.RESULTS / "clusters.json")
     ap.add_argument("--episodes", type=int, default=None, help=f"per pose ({GPU_EPISODES}; 1 on the CPU)")
-    ap.add_argument("--poses", type=int, nargs="*", default=None, help="pose ids (all 625; 5 on the CPU)")
+    ap.add_argument(
+        "--poses", type=int, nargs="*", default=None, help=f"pose ids (all {paper.GRID_POSES}; 5 on the CPU)"
+    )
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
@@ -355,8 +357,8 @@ def run(args: argparse.Namespace) -> int:
         if small:
             print(
                 f"no CUDA device: a small CPU robustness run, {len(ids)} poses x 1 episode, "
-                f"{len(rows)} rows, into {out} (the full table: 625 poses x {GPU_EPISODES} episodes x "
-                f"{len(ROWS)} rows on a GPU; pass --poses/--episodes/--rows to insist)",
+                f"{len(rows)} rows, into {out} (the full table: {paper.GRID_POSES} poses x {GPU_EPISODES} "
+                f"episodes x {len(ROWS)} rows on a GPU; pass --poses/--episodes/--rows to insist)",
                 file=sys.stderr,
             )
         clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)

@@ -31,14 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_text, check_writable_dir, file_sha256
 from warpfall.sim.config import EPISODE_STATS, NUM_BASE_OBS
 from warpfall.study.sim2sim_report import OUTPUTS, summarise, write_outputs
 
 DESIGN_SIZE = 25
-KEY_EPISODES = 20
+KEY_EPISODES = paper.EPISODES_PER_POSE
 """Episodes per pose of the evaluation (Table IV): the start-state key is ``pose * 20 + episode``."""
 SOLVER_DIFFERENCES = (
     "precision: MuJoCo C float64, MuJoCo Warp float32",

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.committed import refuse_to_replace
 from warpfall.io import check_writable_dir
 from warpfall.ppo import CheckpointError
@@ -26,7 +26,6 @@ from warpfall.study import cpu_sample
 from warpfall.study.asymmetric import CPU_EVERY, STEM, evaluate_asymmetric, write_asymmetric_outputs
 from warpfall.study.clustering import ClusteringFileError, load_clustering
 from warpfall.study.evaluation import (
-    PAPER_METHODS,
     Method,
     evaluate_methods,
     fault_note,
@@ -51,12 +50,12 @@ def table_iv_methods(args, device, clustering) -> list[Method]:
             out.append(load_method(name, Path(path), device, clustering))
         return out
     out = []
-    for name, rel in PAPER_METHODS:
-        p = args.policies / rel
+    for m in paper.METHODS:
+        p = args.policies / m.policy
         if p.exists():
-            out.append(load_method(name, p, device, clustering))
+            out.append(load_method(m.name, p, device, clustering))
         else:
-            print(f"note: no {p}, skipping '{name}'", file=sys.stderr)
+            print(f"note: no {p}, skipping '{m.name}'", file=sys.stderr)
     if not out:
         raise FileNotFoundError(
             f"no policies found under {args.policies}; train them with train.py "
@@ -129,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
             asym = asymmetric_poses(pose_grid(), args.asymmetric)
         device = resolve_device(args.device)
         cpu = device == "cpu"
-        episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
+        episodes = args.episodes if args.episodes is not None else (1 if cpu else paper.EPISODES_PER_POSE)
         if episodes <= 0:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         small = cpu and args.episodes is None and args.poses is None
@@ -139,13 +138,17 @@ def run(args: argparse.Namespace) -> int:
             if asym is not None:
                 what, full = f"every {CPU_EVERY}th sample", f"{asym.num_samples} samples"
             elif args.all_poses:
-                what, full = cpu_sample.DESCRIPTION, "625 poses"
+                what, full = cpu_sample.DESCRIPTION, f"{paper.GRID_POSES} poses"
             else:
                 what, full = "the poses of each size's highest-force cluster", "the same poses"
-            insist = "--episodes and --poses" if args.all_poses or asym is not None else "--episodes 20"
+            insist = (
+                "--episodes and --poses"
+                if args.all_poses or asym is not None
+                else f"--episodes {paper.EPISODES_PER_POSE}"
+            )
             print(
                 f"no CUDA device: a small CPU evaluation, {what} x 1 episode, into {args.out} "
-                f"(the full table: {full} x 20 episodes; pass {insist} to insist)",
+                f"(the full table: {full} x {paper.EPISODES_PER_POSE} episodes; pass {insist} to insist)",
                 file=sys.stderr,
             )
         if args.batch_worlds is not None and args.batch_worlds <= 0:

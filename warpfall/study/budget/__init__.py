@@ -6,6 +6,8 @@ committed checkpoint store (:mod:`.store`), and where the study stands (:mod:`.s
     python -m warpfall.study.budget commands [--fraction S] # device: the train.py command of each unit left
     python -m warpfall.study.budget save --out DIR          # device: runs/ -> DIR (the store, done runs)
     python -m warpfall.study.budget unpack DIR              # here: DIR -> checkpoints/, policies/, results/
+    python -m warpfall.study.budget clusters large small    # the highest-force cluster of each size
+    python -m warpfall.study.budget methods                 # NAME=policies/PATH of each Table IV method
 
 docs/BUDGET.md tells how a lease is spent.
 """

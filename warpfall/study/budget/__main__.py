@@ -7,6 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
+from warpfall import paper
 from warpfall.study.budget.plan import (
     BASELINES,
     BudgetError,
@@ -67,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep each policy and training run that this replaces in policies/NAME/ and "
         "results/NAME/training_runs/ (a study that retrains committed runs)",
     )
+    p = sub.add_parser(
+        "clusters", help="the highest-force cluster of each named size, one line (the Table III members)"
+    )
+    p.add_argument("sizes", nargs="+", help="cluster-size names, e.g. large small medium")
+    p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+    sub.add_parser("methods", help="NAME=policies/PATH of each Table IV method, one per line")
     return ap
 
 
@@ -83,6 +90,16 @@ def main(argv: list[str] | None = None) -> int:
                     unpack(args.files, args.repo, medium_cluster=highest["medium"], archive=args.archive)
                 )
             )
+            return 0
+        if args.command == "clusters":
+            _, _, highest = clustering_sizes(args.clustering)
+            unknown = [s for s in args.sizes if s not in highest]
+            if unknown:
+                raise BudgetError(f"{args.clustering}: no chosen size {unknown} (found {sorted(highest)})")
+            print(*(highest[s] for s in args.sizes))
+            return 0
+        if args.command == "methods":
+            print("\n".join(f"{m.name}=policies/{m.policy}" for m in paper.METHODS))
             return 0
         fraction = check_fraction(args.fraction)
         plan = study_plan(fraction, args.clustering)

@@ -21,23 +21,17 @@ takes from where the runs stand (the baselines fall back to one process per run 
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from warpfall import paper
+from warpfall.study.clustering.file import ClusteringFileError, chosen_clusters
 from warpfall.study.training.args import (
-    BASELINE_ITERATIONS,
-    CLUSTER_ITERATIONS,
-    CURRICULUM_MAX_ITERATIONS,
     CURRICULUM_THRESHOLD,
-    MOTIVATING_ITERATIONS,
-    MOTIVATING_JOINTS,
-    PAPER_K,
 )
 
 MIN_FRACTION = 0.25  # the issue's floor: below it the study would not test the paper's claims
-NUM_ENVS = 4096
 SAVE_INTERVAL = 10
 CLUSTERING = "results/clusters.json"  # relative: a run stored on one machine resumes on another
 DEVICE_POLICIES = "runs/policies"  # where the device writes policy files (never policies/)
@@ -102,18 +96,12 @@ def scaled(n: int, fraction: float) -> int:
 
 def clustering_sizes(clusters_json: Path) -> tuple[int, dict[str, int], dict[str, int]]:
     """``(k of the members, {size: k}, {size: highest-force cluster})`` from ``results/clusters.json``
-    (plain JSON, so that the budget tools need neither the simulator nor torch)."""
+    (:func:`~warpfall.study.clustering.file.chosen_clusters`: plain JSON, so that the budget tools
+    need neither the simulator nor torch)."""
     try:
-        data = json.loads(Path(clusters_json).read_text())
-        sizes = {name: int(k) for name, k in data["metadata"]["chosen_sizes"].items()}
-        highest = {
-            name: int(data["clusterings"][str(k)]["highest_force_cluster"]) for name, k in sizes.items()
-        }
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise BudgetError(
-            f"{clusters_json}: cannot read the chosen cluster sizes ({type(exc).__name__}: {exc}); "
-            "make it with `python -m warpfall.study.freefall --cluster`"
-        ) from None
+        sizes, highest = chosen_clusters(clusters_json)
+    except ClusteringFileError as exc:
+        raise BudgetError(str(exc)) from None
     missing = [s for s in ("large", "medium", "small") if s not in sizes]
     if missing:
         raise BudgetError(f"{clusters_json}: no chosen size {missing} (found {sorted(sizes)})")
@@ -124,9 +112,10 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     """Every run of the study at ``fraction`` of the paper's budget, in training order."""
     s = check_fraction(fraction)
     k, sizes, highest = clustering_sizes(clusters_json)
-    members_its, baseline_its = scaled(CLUSTER_ITERATIONS, s), scaled(BASELINE_ITERATIONS, s)
-    motivating_its = scaled(MOTIVATING_ITERATIONS, s)
-    cmax = scaled(CURRICULUM_MAX_ITERATIONS, s)
+    members_its, baseline_its = scaled(paper.MEMBER_ITERATIONS, s), scaled(paper.BASELINE_ITERATIONS, s)
+    motivating_its = scaled(paper.MOTIVATING_ITERATIONS, s)
+    table_iii_its = scaled(paper.TABLE_III_ITERATIONS, s)
+    cmax = scaled(paper.CURRICULUM_MAX_ITERATIONS, s)
     common = ("--save-interval", str(SAVE_INTERVAL), "--clustering", CLUSTERING)
     members = (
         "--all-clusters",
@@ -156,7 +145,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     # Its single-cluster-info run is runs/single_cluster_info only with the paper's k = 12 (else
     # ``_k<k>`` is appended), so with another k they are three units. Every baseline carries the
     # curriculum's cap, which --baselines gives all three: a run started alone can join the others.
-    together = BASELINES if k == PAPER_K else ""
+    together = BASELINES if k == paper.K else ""
     cap = ("--curriculum-max-iterations", str(cmax))
     baselines = (
         "--baselines",
@@ -186,7 +175,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
         runs.append(
             one(
                 f"t3_{size}",
-                members_its,
+                table_iii_its,
                 f"table_iii/{size}.pt",
                 f"Table III {size}: k = {sizes[size]}, cluster {highest[size]}",
                 "--cluster",
@@ -217,7 +206,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
             f"§IV-D: {j} randomised pose joint{'s' if j > 1 else ''}",
             motivating,
         )
-        for j in MOTIVATING_JOINTS
+        for j in paper.MOTIVATING_JOINTS
     ]
     # The baselines last: 80 % of the study's GPU time, so the shorter units' tables come first.
     runs += [

@@ -17,14 +17,13 @@ from typing import Any
 
 import numpy as np
 
+from warpfall import paper
 from warpfall.kcache import parts_in
 from warpfall.sim.config import LEGACY_ENV_DEFAULTS, EnvConfig
 from warpfall.study.budget.plan import (
     BASELINES,
     MEMBERS,
     MOTIVATING,
-    NUM_ENVS,
-    PAPER_K,
     BudgetError,
     PlannedRun,
     Progress,
@@ -38,9 +37,7 @@ from warpfall.study.convergence import MCF_TAG, Trend, trend
 from warpfall.study.report_sources import PAPER_TABLES, committed_path, replaced_sources
 
 CONCURRENT_SPEEDUP = 1.47  # 12 members in one simulation against one by one, H100 (docs/SPEED.md)
-BENCH_WORLDS = 4096
 CALL_TRAINING_S = 540  # the training of one 10-minute device call (DEADLINE = start + 540 s)
-EVAL_EPISODES = 20  # the paper's episodes per pose: Tables IV and III and §IV-D (issue 19)
 
 
 class _Stub:
@@ -149,7 +146,7 @@ def run_status(run: PlannedRun, store: Path, policies: Path) -> RunStatus:
                 f"policies/{run.policy} was trained with the {torque!r} joint term of r_ej, not today's "
                 f"{EnvConfig.joint_torque!r}: trained anew",
             )
-        if reached >= run.iterations and args.get("num_envs") == NUM_ENVS:
+        if reached >= run.iterations and args.get("num_envs") == paper.WORLD_COUNT:
             return RunStatus(run, "done", reached, None)
         return RunStatus(
             run, "new", 0, None, f"policies/{run.policy} is from a run of {reached} iterations: trained anew"
@@ -171,7 +168,7 @@ class BenchRates:
     members_s: float | None = None
 
 
-def bench_rates(bench_json: Path, worlds: int = BENCH_WORLDS) -> BenchRates:
+def bench_rates(bench_json: Path, worlds: int = paper.WORLD_COUNT) -> BenchRates:
     """:class:`BenchRates` of the first row of ``results/bench.json`` at ``worlds`` worlds with a PPO
     iteration time."""
     try:
@@ -179,7 +176,7 @@ def bench_rates(bench_json: Path, worlds: int = BENCH_WORLDS) -> BenchRates:
         row = next(r for r in rows if r["worlds"] == worlds and r["ppo_iteration_s"])
         one = float(row["ppo_iteration_s"])
         together = row.get("baselines_iteration_s")
-        members = row.get("members_iteration_s") if row.get("members") == PAPER_K else None
+        members = row.get("members_iteration_s") if row.get("members") == paper.K else None
     except (OSError, ValueError, KeyError, TypeError, StopIteration, AttributeError):
         raise BudgetError(
             f"{bench_json}: no PPO iteration time at {worlds} worlds; run "
@@ -202,7 +199,7 @@ def unit_estimate(statuses: list[RunStatus], bench: BenchRates) -> tuple[int, fl
     if unit in (MEMBERS, MOTIVATING):  # runs of one simulation: the sum of their shares
         if stored:
             return left, float(sum(measured)), "measured"
-        if unit == MEMBERS and bench.members_s is not None and len(statuses) == PAPER_K:
+        if unit == MEMBERS and bench.members_s is not None and len(statuses) == paper.K:
             return left, bench.members_s, "bench"
         return left, len(statuses) * bench.one_s / CONCURRENT_SPEEDUP, "bench"
     if len(statuses) > 1:  # the baselines together: their shares, if stored by --baselines
@@ -258,7 +255,7 @@ def format_status(
                 )
             if len(group) > 1:
                 lines.append(
-                    f"| {unit} together | {len(group)} x {NUM_ENVS} worlds, one simulation | | | "
+                    f"| {unit} together | {len(group)} x {paper.WORLD_COUNT} worlds, one simulation | | | "
                     f"{rate:.2f} ({source}) | {_hm(left * rate)} |"
                 )
     todo = []
@@ -297,7 +294,7 @@ def format_status(
             meta = json.loads((results / PAPER_TABLES[0][1]).read_text())
             lines += [
                 f"every run is done and evaluated: Tables IV and III and §IV-D of the committed policies at "
-                f"{EVAL_EPISODES} episodes per pose in {results}/ ({meta.get('command', '?')} at "
+                f"{paper.EPISODES_PER_POSE} episodes per pose in {results}/ ({meta.get('command', '?')} at "
                 f"{meta.get('commit', '?')} on {meta.get('device_name', '?')}, {meta.get('date_utc', '?')})",
                 f"  here: python scripts/make_report.py --runs {results}/training_runs --results {results} "
                 f"--policies {policies}",
@@ -337,7 +334,7 @@ def format_status(
         f"GPU time left: {_hm(total_s)} ({total_s / CALL_TRAINING_S:.1f} calls of {CALL_TRAINING_S} s "
         "of training; "
         f"rates: measured on the device where stored, else {bench_json}'s {bench.one_s:.3f} s per "
-        f"{BENCH_WORLDS}-world iteration, members together "
+        f"{paper.WORLD_COUNT}-world iteration, members together "
         + (
             f"{bench.members_s:.3f} s (its members_iteration_s), "
             if bench.members_s is not None
@@ -351,7 +348,7 @@ def format_status(
 
 def unevaluated_tables(results: Path, policies: Path) -> list[str]:
     """The `evaluate` stage's tables under ``results`` that are missing, have fewer than
-    :data:`EVAL_EPISODES` episodes per pose, or were made with policy files that ``policies`` no
+    :data:`paper.EPISODES_PER_POSE` episodes per pose, or were made with policy files that ``policies`` no
     longer holds as they were (report_sources: the recorded SHA-256 differs, or the file is gone)."""
     stale = []
     for label, rel in PAPER_TABLES:
@@ -362,7 +359,7 @@ def unevaluated_tables(results: Path, policies: Path) -> list[str]:
         meta = json.loads(path.read_text())
         sources = [src for files in meta.get("sources", {}).values() for src in files]
         gone = [src for src in sources if (c := committed_path(src, policies)) is None or not c.is_file()]
-        if meta.get("episodes", 0) < EVAL_EPISODES:
+        if meta.get("episodes", 0) < paper.EPISODES_PER_POSE:
             stale.append(f"{label} ({meta.get('episodes')} episodes per pose)")
         elif gone or replaced_sources(meta, policies):
             stale.append(f"{label} (of other policy files)")

@@ -31,7 +31,7 @@ _WHERE = {
     ),
     "file": (
         "CLUSTER_COMMAND",
-        "DEFAULT_CHOSEN_SIZES",
+        "chosen_clusters",
         "ClusterSweep",
         "Clustering",
         "ClusteringFileError",

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from warpfall import paper
 from warpfall.io import atomic_write_text
 from warpfall.sim.poses import NUM_JOINTS, PoseGrid
 from warpfall.sim.start_poses import start_poses
@@ -49,7 +50,7 @@ def freefall_pose_stats(
     impact_time: np.ndarray,
     impact_body: np.ndarray,
     mcf: np.ndarray,
-    num_poses: int = 625,
+    num_poses: int = paper.GRID_POSES,
 ) -> dict[str, np.ndarray]:
     """Per-pose statistics of free-fall episodes.
 

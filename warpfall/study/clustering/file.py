@@ -13,14 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.io import atomic_write_text
 from warpfall.sim.poses import NUM_JOINTS, PoseGrid, from_full_pose
 from warpfall.study.clustering.features import FEATURE_LABELS, FEATURE_NAMES, FREEFALL_COMMAND
-
-DEFAULT_CHOSEN_SIZES = MappingProxyType({"large": 4, "medium": 12, "small": 52})
-"""Chosen cluster counts per cluster-size name (large clusters = few of them)."""
-
 
 CLUSTER_COMMAND = "python -m warpfall.study.freefall --cluster"
 """Command that clusters the free-fall statistics and writes ``results/clusters.json``."""
@@ -123,7 +119,7 @@ class Clustering:
     model_id: str
     grid: PoseGrid
     sweep: ClusterSweep
-    chosen_sizes: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_CHOSEN_SIZES))
+    chosen_sizes: Mapping[str, int] = field(default_factory=lambda: dict(paper.CLUSTER_SIZES))
 
     def __post_init__(self) -> None:
         if not isinstance(self.model_id, str) or not self.model_id:
@@ -393,3 +389,22 @@ def load_clustering(
             f"({expected_grid.describe()}); {rerun}"
         )
     return clustering
+
+
+def chosen_clusters(path: str | os.PathLike[str]) -> tuple[dict[str, int], dict[str, int]]:
+    """``({size: k}, {size: highest-force cluster})`` of a clustering file's chosen sizes, read as
+    plain JSON without the rest of the file: what a plan of runs needs (the Table III members train
+    on each size's highest-force cluster), cheaply. :class:`ClusteringFileError` names what is wrong.
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+        sizes = {name: int(k) for name, k in data["metadata"]["chosen_sizes"].items()}
+        highest = {
+            name: int(data["clusterings"][str(k)]["highest_force_cluster"]) for name, k in sizes.items()
+        }
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ClusteringFileError(
+            f"{path}: cannot read the chosen cluster sizes ({type(exc).__name__}: {exc}); "
+            f"make it with `{CLUSTER_COMMAND}`"
+        ) from None
+    return sizes, highest

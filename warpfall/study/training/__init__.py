@@ -14,17 +14,13 @@ from warpfall.lazy import lazy_names
 
 _WHERE = {
     "args": (
-        "BASELINE_ITERATIONS",
-        "CLUSTER_ITERATIONS",
         "CONFIG_FILE",
         "CPU_MINI_BATCH",
         "CPU_NUM_ENVS",
         "CURRICULUM_FILE",
-        "CURRICULUM_MAX_ITERATIONS",
         "CURRICULUM_THRESHOLD",
         "DISTILL_ITERATIONS",
         "MODES",
-        "MOTIVATING_ITERATIONS",
         "MOTIVATING_JOINTS",
         "POLICIES",
         "POLICY_FILE",

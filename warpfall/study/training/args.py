@@ -11,23 +11,17 @@ from typing import Any
 
 from tqdm import tqdm
 
-from warpfall import paths
+from warpfall import paper, paths
+from warpfall.paper import CURRICULUM_MAX_ITERATIONS, MEMBER_ITERATIONS, MOTIVATING_JOINTS
 from warpfall.ppo.config import PPOConfig
-from warpfall.study.clustering.file import DEFAULT_CHOSEN_SIZES
 from warpfall.study.randomize import parse_randomize, randomize_suffix
 from warpfall.study.variants import DEFAULT as DEFAULT_VARIANT
 from warpfall.study.variants import check_variant
 
-MODES = ("cluster", "single-cluster-info", "single", "curriculum")
+MODES = tuple(m.mode for m in paper.METHODS)  # cluster, single-cluster-info, single, curriculum
 BASELINE_MODES = MODES[1:]  # --baselines: the three trained together
-PAPER_K = DEFAULT_CHOSEN_SIZES["medium"]  # 12: the paper's clustering (§III-C)
-CLUSTER_ITERATIONS = 300  # §III-C / §IV-A: per cluster member
-BASELINE_ITERATIONS = 5200  # §IV-B, C, D
-CURRICULUM_MAX_ITERATIONS = 1200  # §IV-D: per scenario
 CURRICULUM_THRESHOLD = 3.0e6  # [N^2]: see Curriculum
-MOTIVATING_ITERATIONS = 500  # §IV-D: "trained a policy for 500 episodes in two settings"
-MOTIVATING_JOINTS = (1, 4)  # §IV-D: only the first joint randomised, and all four
-DISTILL_ITERATIONS = 300  # --distill: DAgger iterations (a member's budget)
+DISTILL_ITERATIONS = MEMBER_ITERATIONS  # --distill: DAgger iterations, a member's budget
 CPU_NUM_ENVS = 16  # default on a machine without CUDA (a smoke-sized run)
 CPU_MINI_BATCH = 96  # 16 envs * 24 steps / 4 mini-batches
 DEFAULT_CLUSTERING = paths.RESULTS / "clusters.json"
@@ -148,7 +142,7 @@ def method_name(args: TrainArgs) -> str:
     These are the names ``evaluate.py`` looks for under ``policies/``; with another ``k`` than the
     paper's 12, ``_k<k>`` is appended (``multi_k4/cluster_3``), so that runs do not collide.
     """
-    suffix = "" if args.k in (None, PAPER_K) else f"_k{args.k}"
+    suffix = "" if args.k in (None, paper.K) else f"_k{args.k}"
     suffix += randomize_suffix(args.randomize)
     if args.distill is not None:
         return f"student{suffix}{variant_suffix(args.variant)}"

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from warpfall import distributed
+from warpfall import distributed, paper
 from warpfall.io import atomic_write_text
 from warpfall.ppo import (
     OnPolicyRunner,
@@ -20,7 +20,6 @@ from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid, random_pose_box
 from warpfall.study.training.args import (
     CURRICULUM_FILE,
-    CURRICULUM_MAX_ITERATIONS,
     CURRICULUM_THRESHOLD,
     TrainError,
     log,
@@ -54,7 +53,7 @@ class Curriculum:
     """
 
     threshold: float = CURRICULUM_THRESHOLD
-    max_iterations: int = CURRICULUM_MAX_ITERATIONS
+    max_iterations: int = paper.CURRICULUM_MAX_ITERATIONS
     settle_iterations: int = 3
     transitions: list[dict[str, Any]] = field(default_factory=lambda: [{"iteration": -1, "scenario": 1}])
 

@@ -8,17 +8,15 @@ from __future__ import annotations
 
 import dataclasses
 
+from warpfall import paper
 from warpfall.ppo import PPOConfig
 from warpfall.sim import robot
 from warpfall.sim.device import resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import Clustering, load_clustering
 from warpfall.study.training.args import (
-    BASELINE_ITERATIONS,
-    CLUSTER_ITERATIONS,
     CPU_MINI_BATCH,
     CPU_NUM_ENVS,
-    PAPER_K,
     POLICY_FILE,
     RUNS,
     TrainArgs,
@@ -44,20 +42,21 @@ def resolve_args(args: TrainArgs, clustering: Clustering | None = None) -> Train
     out = dataclasses.replace(args, device=train_device(args.device))
     if uses_clustering(args.mode):
         clustering = clustering or load_args_clustering(args)
-        out.k = args.k if args.k is not None else clustering.chosen_sizes.get("medium", PAPER_K)
+        out.k = args.k if args.k is not None else clustering.chosen_sizes.get("medium", paper.K)
         clustering.result(out.k)  # UnknownClusterError names the accepted values of k
         if args.cluster is not None:
             clustering.poses_of(out.k, args.cluster)  # UnknownClusterError names the accepted ids
     if out.iterations is None:
-        out.iterations = CLUSTER_ITERATIONS if args.mode == "cluster" else BASELINE_ITERATIONS
+        out.iterations = paper.MEMBER_ITERATIONS if args.mode == "cluster" else paper.BASELINE_ITERATIONS
     if out.num_envs is None:
         cpu = out.device == "cpu"
-        out.num_envs = CPU_NUM_ENVS if cpu else 4096
+        out.num_envs = CPU_NUM_ENVS if cpu else paper.WORLD_COUNT
         if cpu and args.mini_batch_size is None:
             out.mini_batch_size = CPU_MINI_BATCH
             log(
                 f"no CUDA device: a small CPU run with {CPU_NUM_ENVS} envs and mini-batches of "
-                f"{CPU_MINI_BATCH} (the paper: 4096 envs, 16384; pass --num-envs and --mini-batch-size)"
+                f"{CPU_MINI_BATCH} (the paper: {paper.WORLD_COUNT} envs, 16384; "
+                "pass --num-envs and --mini-batch-size)"
             )
     if out.mini_batch_size is None:
         out.mini_batch_size = default_mini_batch(out.num_envs)
@@ -94,5 +93,5 @@ def _check_mini_batch(args: TrainArgs) -> None:
         example = batch // 4 if batch % 4 == 0 else batch
         raise TrainError(
             f"{exc}. On the command line: --mini-batch-size {example} (any divisor of "
-            f"{batch}; the paper's 16384 fits --num-envs 4096)"
+            f"{batch}; the paper's 16384 fits --num-envs {paper.WORLD_COUNT})"
         ) from None

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from warpfall import distributed
+from warpfall import distributed, paper
 from warpfall.ppo import TrainConfig
 from warpfall.ppo.concurrent import ConcurrentRunner
 from warpfall.sim.config import NUM_BASE_OBS, WORLD_OPTIONS
@@ -31,7 +31,6 @@ from warpfall.sim.scenarios import pose_grid, random_pose_box
 from warpfall.study.training.args import (
     BASELINE_MODES,
     CONFIG_FILE,
-    MOTIVATING_ITERATIONS,
     POLICY_FILE,
     RUNS,
     TrainArgs,
@@ -104,7 +103,7 @@ def train_motivating(args: TrainArgs) -> list[Path]:
                 randomized_joints=joints,
                 variant=variant,
                 variants=None,
-                iterations=args.iterations or MOTIVATING_ITERATIONS,
+                iterations=args.iterations or paper.MOTIVATING_ITERATIONS,
                 run_dir=base / f"{sub}single_j{joints}",
                 policy_out=folder / f"{sub}single_j{joints}.pt",
             )
