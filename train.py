@@ -12,7 +12,7 @@
     python train.py --mode single --max-learning-rate 1e-3   # cap the adaptive KL schedule's lr
     python train.py --mode single --variant legacy   # the learning settings before the fixes
     python train.py --motivating --variants legacy default --run-dir runs/ablation   # side by side
-    python train.py --mode single --randomize robust # perturbations drawn per episode (issue #22)
+    python train.py --mode single --randomize robust # perturbations drawn per episode
     python train.py --distill policies/multi         # one student imitates the members (DAgger)
     python train.py --resume runs/single             # continue a run with its stored config
 

@@ -1,4 +1,4 @@
-"""Warp kernels of the perturbations (issue #22): per-episode model parameters, latency, noise, push.
+"""Warp kernels of the perturbations (docs/ROBUSTNESS.md): per-episode model parameters, latency, noise, push.
 
 Every draw comes from a stream of its own, a function of ``(seed, rng_key[world], episode_index[world])``
 like the pose and tilt of :func:`kernels.episode.sample_initial_states`, but apart from it: a

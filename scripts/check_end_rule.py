@@ -6,7 +6,7 @@
 The same paired free falls (zero actions, the study's seeds) run three times: to the 5 s time limit
 (``end_rule="time"``, the reference), with training's ``"ground"`` rule and with the evaluation's
 ``"rest"`` rule. Per episode it compares Mcf measured up to each rule's end with the full 5 s one.
-Acceptance (the learning issue): the ground rule's Mcf equals the full Mcf on at least 99 % of the
+Acceptance (docs/LEARNING.md): the ground rule's Mcf equals the full Mcf on at least 99 % of the
 episodes and is within 1 % on the others. Writes ``<out>/end_rule.{md,json}`` (default
 ``runs/end_rule``, ignored by git; a committed folder such as ``results/end_rule_cpu`` is replaced
 only with ``--overwrite``).

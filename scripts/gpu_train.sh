@@ -8,7 +8,7 @@
 #   update       : the first call of a lease, before the bundle is booted (needs no Warp): the CUDA
 #                  test of the captured PPO update and scripts/time_update.py (the update alone per
 #                  speed option, 4096 and 12288 worlds); writes $OUT/update*.json
-#   speed        : issue #18's before/after: the CUDA test of the captured PPO update, then the
+#   speed        : the captured update's before/after: the CUDA test of the captured PPO update, then the
 #                  4096-world bench (PPO, --members, --baselines) with the default update and the
 #                  members' torch profile, and with --graph-update; writes $OUT/speed.tgz
 #   members N    : the 12 members concurrently (one simulation of 12 x 4096 worlds), N iterations
@@ -30,7 +30,7 @@
 #   promote E    : the latest checkpoint of each runs/ablation/${VARIANT:-default}/single_j<N> as §IV-D's
 #                  policy $P/motivating/single_j<N>.pt, evaluated as `motivating` does (j1: 5 x 20,
 #                  j4: 625 x E); writes $OUT/motivating.tgz
-#   randomized N : issue #22's training with randomisation: §IV-D's four-joint policy trained as the
+#   randomized N : the training with randomisation: §IV-D's four-joint policy trained as the
 #                  committed policies/motivating/single_j4.pt was (default settings, seed 1, 4096
 #                  worlds) but with `--randomize robust`, N iterations (111: the committed one's, up to
 #                  its model_110.pt; resumed from its checkpoint),
@@ -172,7 +172,7 @@ update)
   python scripts/time_update.py --worlds 12288 --updates 3 --out "$OUT/update_12288.json"; stamp "update 12288"
   ;;
 speed)
-  # issue #18's before/after in one call: the captured update's CUDA test, then the 4096-world row
+  # the captured update's before/after in one call: its CUDA test, then the 4096-world row
   # (PPO, 12 members, 3 baselines) with the default update (+ the members' torch profile) and with
   # --graph-update; each bench is cut at DEADLINE (it writes its files only at its end)
   python -m pytest -q -p no:cacheprovider tests/ppo/test_graphed_update.py 2>&1 | tail -3; stamp "graph test"

@@ -1,4 +1,4 @@
-"""Seconds per PPO update with each speed option of the learning step, no simulator (issue 18).
+"""Seconds per PPO update with each speed option of the learning step, no simulator.
 
 The update of Table I's settings: 4096 worlds x 24 steps = 98304 samples, 5 epochs of 6 mini-batches
 of 16384, the [512, 256, 128] ELU actor and critic on FallEnv's 52 observations and 14 actions. The

@@ -1,4 +1,4 @@
-"""Several processes / GPUs through ``torchrun`` and ``torch.distributed`` (issue 7).
+"""Several processes / GPUs through ``torchrun`` and ``torch.distributed``.
 
 ``torchrun --nproc-per-node N train.py ...`` starts ``N`` copies of ``train.py`` with the
 environment variables ``RANK``, ``WORLD_SIZE`` and ``LOCAL_RANK`` (and ``MASTER_ADDR`` /

@@ -1,4 +1,4 @@
-"""K independent PPO learners trained together in one simulation of K x N worlds (issue 9).
+"""K independent PPO learners trained together in one simulation of K x N worlds.
 
 The members of a multi-policy set are independent trainings that differ only in their initial poses
 (and so are §IV-D's two single policies, ``train.py --motivating``).

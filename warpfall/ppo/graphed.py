@@ -1,4 +1,4 @@
-"""PPO's mini-batch step as one captured CUDA graph, replayed for every mini-batch (issue 18).
+"""PPO's mini-batch step as one captured CUDA graph, replayed for every mini-batch.
 
 An update is ``num_learning_epochs x num_mini_batches`` (5 x 6 = 30) steps of the same shape: the
 losses of both MLPs, their backward pass, gradient clipping, Adam and the σ projection, about 150

@@ -111,7 +111,7 @@ class EnvConfig:
     # ball and body in a fall. None keeps the model's 0.05, a nearly free ball (docs/ROBOT.md).
     # A (low, high) pair draws it per episode and world (see PERTURBATIONS below)
     ball_damping: float | tuple[float, float] | None = None
-    # --- perturbations of the model and of the episode (issue #22; PERTURBATIONS). Each takes a
+    # --- perturbations of the model and of the episode (PERTURBATIONS, docs/ROBUSTNESS.md). Each takes a
     # number (fixed) or a (low, high) pair drawn uniformly per episode, from the episode's own seeded
     # stream (seed, rng key, episode index), apart from the pose and tilt stream. Unset, the physics
     # is the model's, bit for bit.

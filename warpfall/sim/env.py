@@ -56,7 +56,7 @@ class FallEnv(FallEnvLaunches):
     solver with soft, convex-optimised contacts (Newton solver, implicit-fast integration). At the
     paper's 200 Hz it gives stable resting contact (summed ground force = m·g to 0.1 %) and
     impact-force peaks that converge with step size, while Featherstone needs ~2 kHz and XPBD's
-    contact forces are noisy (``shared/notes/newton-1.8-notes.md``); its per-contact forces are
+    contact forces are noisy; its per-contact forces are
     the solver's constraint forces, not a penalty estimate, which is what a damage measure needs.
     Contacts are detected at touching distance (``contact_gap`` 0): Newton's default 0.1 m gap
     only recorded pairs that MuJoCo never solves, and cost 80 % of the step rate (docs/SPEED.md).
@@ -117,7 +117,7 @@ class FallEnv(FallEnvLaunches):
     The episode rules (:data:`WORLD_OPTIONS`) may differ between blocks of worlds
     (:meth:`set_block_options`).
 
-    **Perturbations** (issue #22, :data:`~warpfall.sim.config.PERTURBATIONS`): body masses, contact
+    **Perturbations** (:data:`~warpfall.sim.config.PERTURBATIONS`, docs/ROBUSTNESS.md): body masses, contact
     solref and friction, ball damping, one step of action latency, observation noise and an initial
     push, each fixed or drawn per episode and world from a stream of its own (pose and tilt draws
     stay the same); :meth:`perturbations` returns the drawn values. None is set by default, and then

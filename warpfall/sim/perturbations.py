@@ -1,4 +1,4 @@
-"""The perturbations of issue #22 on a :class:`~warpfall.sim.env.FallEnv`: their per-world buffers
+"""The perturbations of a :class:`~warpfall.sim.env.FallEnv` (docs/ROBUSTNESS.md): their per-world buffers
 and the launches that draw and apply them when worlds reset (kernels in :mod:`kernels.perturb`).
 
 :class:`WorldPerturbations` owns what the env needs only when a knob of
@@ -39,7 +39,7 @@ class WorldPerturbations:
         ball_dof: int,
         wp_device: str,
     ):
-        """Buffers and ranges of the :data:`~warpfall.sim.config.PERTURBATIONS` (issue #22).
+        """Buffers and ranges of the :data:`~warpfall.sim.config.PERTURBATIONS`.
 
         Model parameters live in per-world arrays: masses and inertias in Newton's model (published
         to MuJoCo Warp by ``notify_model_changed``), contact solref and friction in MuJoCo Warp's

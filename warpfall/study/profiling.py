@@ -2,8 +2,8 @@
 the torch operations that made the host wait (``python -m warpfall.study.bench --members --profile``);
 and a control step's time per Warp kernel (``scripts/profile_kernels.py``, the census).
 
-Host syncs drain the GPU's queue: in the 12 members' iteration the H100 profile counted 1908
-``cudaStreamSynchronize`` calls (docs/SPEED.md), and the call sites say which code to change.
+Host syncs drain the GPU's queue, and their call sites say which code to change (docs/SPEED.md
+counts them in the members' iteration).
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The report's Table IV by cluster: each method's mean ΔM and Mcf over the poses of each cluster
 of the multi-policy's clustering (the medium size, k = 12), from ``table_iv_per_pose.csv``.
 
-It says where the multi-policy's members stand against the single policies, cluster by cluster
-(issue 19). The section is empty without the per-pose CSV or ``clusters.json``.
+It says where the multi-policy's members stand against the single policies, cluster by cluster.
+The section is empty without the per-pose CSV or ``clusters.json``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The learning issue's sections of the report: the action-noise bound, the learning ablation, the
+"""The report's learning sections (docs/LEARNING.md): the action-noise bound, the learning ablation, the
 end rule on free falls, and the open-loop oracle per pose beside the trained policies' ΔM.
 
 Both read what their scripts wrote (``scripts/check_end_rule.py``: ``end_rule/end_rule.json``;
@@ -163,9 +163,7 @@ def trailing_means(curve: dict[int, float], n: int = 10) -> dict[int, float]:
 
 def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
     """The single policy with all four joints random (seed 1, 4096 worlds), without and with the σ
-    bound: (label, run directory, colour, line style) of those present. The unbounded Table IV
-    single run of 2026-12-13 (208 iterations) is kept in ``res/noise_bound/single_unbounded_208``
-    since the study's baseline replaced ``runs/single``."""
+    bound: (label, run directory, colour, line style) of those present (which runs: docs/LEARNING.md)."""
     unbounded_single = res / "noise_bound" / "single_unbounded_208"
     cands = [
         ("unbounded, §IV-D run", runs / LEGACY_MOTIVATING / "single_j4", "tab:brown", "-"),
@@ -178,7 +176,7 @@ def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
 
 def noise_bound_section(runs: Path, res: Path) -> list[str]:
     """The single policy with all four joints random, without (the §IV-D run under ``runs`` and
-    the 12-13 Table IV single baseline) and with the σ bound (``res/noise_bound/capped_j4`` and
+    the unbounded Table IV single baseline) and with the σ bound (``res/noise_bound/capped_j4`` and
     ``res/noise_bound/single_208``), and the evaluations ``res/noise_bound/<NOISE_BOUND_EVALS>``;
     writes ``res/noise_bound.png`` (Mcf, σ and learning rate against the iteration).
     """

@@ -1,4 +1,4 @@
-"""The report's robustness section: ``robustness/robustness.json`` (issue #22, docs/ROBUSTNESS.md).
+"""The report's robustness section: ``robustness/robustness.json`` (docs/ROBUSTNESS.md).
 
 Kept apart from :mod:`warpfall.study.report`, as the asymmetric section is, so that the report reads
 the document without loading the simulator; the tables are :mod:`warpfall.study.robustness`'s own.

@@ -6,7 +6,7 @@
     python -m warpfall.study.robustness --continue     # the rows an earlier call left undone
 
 Each row changes one thing of the simulated robot or its start (:data:`ROWS`, the EnvConfig
-perturbations of issue #22) and runs Table IV's paired protocol under it
+perturbations) and runs Table IV's paired protocol under it
 (:func:`warpfall.study.evaluation.evaluate_methods`): free fall and every method on the same poses,
 with the same seeds, so that under a perturbation drawn per episode free fall and the policy meet
 the same perturbed robot. Free fall and the methods of a row run side by side in one simulation

@@ -1,4 +1,4 @@
-"""The study at the paper's budget across GPU leases (issue 19): the plan of runs (:mod:`.plan`), the
+"""The study at the paper's budget across GPU leases: the plan of runs (:mod:`.plan`), the
 committed checkpoint store (:mod:`.store`), and where the study stands (:mod:`.status`).
 
     python -m warpfall.study.budget status [--fraction S]   # here: done / reached / next, GPU time left

@@ -1,4 +1,4 @@
-"""The study at the paper's budget (issue 19), or a fraction ``s`` of it: which runs, how long, and
+"""The study at the paper's budget, or a fraction ``s`` of it: which runs, how long, and
 the ``train.py`` command that starts or continues each.
 
 Budget at ``s = 1`` (§III-C, §IV): 12 members x 300 iterations (trained together), 5200 iterations
@@ -12,11 +12,10 @@ Runs are named by their folder under ``runs/`` (``multi/cluster_3``, ``single``,
 the *units* are what one ``train.py`` process trains: ``members`` (all 12 in one simulation),
 ``motivating`` (§IV-D's two in one simulation, ``train.py --motivating``),
 ``baselines`` (the three baselines in one simulation of 3 x 4096 worlds, ``train.py --baselines``,
-each bit for bit as alone: 2.30 s per iteration against 3 x 1.04 s one by one on an H100,
-results/speed/h100_5839338/bench.md) or one run. The order of :func:`study_plan` is the order in
-which the ``study`` stage trains them; :func:`processes` says which ``train.py`` processes that
-takes from where the runs stand (the baselines fall back to one process per run where
-``--baselines`` cannot continue the three together, :func:`baselines_apart`).
+each bit for bit as alone and faster than one by one: docs/BUDGET.md) or one run. The order of
+:func:`study_plan` is the order in which the ``study`` stage trains them; :func:`processes` says
+which ``train.py`` processes that takes from where the runs stand (the baselines fall back to one
+process per run where ``--baselines`` cannot continue the three together, :func:`baselines_apart`).
 """
 
 from __future__ import annotations
@@ -27,11 +26,9 @@ from pathlib import Path
 
 from warpfall import paper
 from warpfall.study.clustering.file import ClusteringFileError, chosen_clusters
-from warpfall.study.training.args import (
-    CURRICULUM_THRESHOLD,
-)
+from warpfall.study.training.args import CURRICULUM_THRESHOLD
 
-MIN_FRACTION = 0.25  # the issue's floor: below it the study would not test the paper's claims
+MIN_FRACTION = 0.25  # the floor: below it the study would not test the paper's claims
 SAVE_INTERVAL = 10
 CLUSTERING = "results/clusters.json"  # relative: a run stored on one machine resumes on another
 DEVICE_POLICIES = "runs/policies"  # where the device writes policy files (never policies/)
@@ -83,7 +80,7 @@ def check_fraction(fraction: float) -> float:
         raise BudgetError(f"--fraction must be a number in [{MIN_FRACTION}, 1], got {fraction!r}")
     if not MIN_FRACTION <= fraction <= 1.0:
         raise BudgetError(
-            f"--fraction {fraction:g} is outside [{MIN_FRACTION}, 1]: the issue allows a fraction "
+            f"--fraction {fraction:g} is outside [{MIN_FRACTION}, 1]: the study takes a fraction "
             f"s >= {MIN_FRACTION} of every budget alike (1 is the paper's); pass e.g. --fraction 0.5"
         )
     return float(fraction)

@@ -36,7 +36,7 @@ from warpfall.study.budget.store import PACKED_SUFFIX, checkpoint_iterations, de
 from warpfall.study.convergence import MCF_TAG, Trend, trend
 from warpfall.study.report_sources import PAPER_TABLES, committed_path, replaced_sources
 
-CONCURRENT_SPEEDUP = 1.47  # 12 members in one simulation against one by one, H100 (docs/SPEED.md)
+CONCURRENT_SPEEDUP = 1.47  # 12 members in one simulation against one by one, measured (docs/SPEED.md)
 CALL_TRAINING_S = 540  # the training of one 10-minute device call (DEADLINE = start + 540 s)
 
 

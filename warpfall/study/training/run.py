@@ -263,7 +263,7 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
     the run directory and the policy file, rank ``r`` simulating with ``seed + r * RANK_SEED_STRIDE``.
     """
     info = info or distributed.DistInfo()
-    dp = info.distributed  # --- data-parallel (issue 7)
+    dp = info.distributed  # --- data-parallel
     record = distributed.run_on_main(new_run if fresh else continue_run, args, info.world_size)
     if last_iteration(args.run_dir) == args.iterations - 1:
         log(f"{args.run_dir} has finished its {args.iterations} iterations")
