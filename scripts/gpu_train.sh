@@ -8,7 +8,7 @@
 #   update       : the first call of a lease, before the bundle is booted (needs no Warp): the CUDA
 #                  test of the captured PPO update and scripts/time_update.py (the update alone per
 #                  speed option, 4096 and 12288 worlds); writes $OUT/update*.json
-#   speed        : issue #18's before/after: the CUDA test of the captured PPO update, then the
+#   speed        : the captured update's before/after: the CUDA test of the captured PPO update, then the
 #                  4096-world bench (PPO, --members, --baselines) with the default update and the
 #                  members' torch profile, and with --graph-update; writes $OUT/speed.tgz
 #   members N    : the 12 members concurrently (one simulation of 12 x 4096 worlds), N iterations
@@ -30,7 +30,7 @@
 #   promote E    : the latest checkpoint of each runs/ablation/${VARIANT:-default}/single_j<N> as §IV-D's
 #                  policy $P/motivating/single_j<N>.pt, evaluated as `motivating` does (j1: 5 x 20,
 #                  j4: 625 x E); writes $OUT/motivating.tgz
-#   randomized N : issue #22's training with randomisation: §IV-D's four-joint policy trained as the
+#   randomized N : the training with randomisation: §IV-D's four-joint policy trained as the
 #                  committed policies/motivating/single_j4.pt was (default settings, seed 1, 4096
 #                  worlds) but with `--randomize robust`, N iterations (111: the committed one's, up to
 #                  its model_110.pt; resumed from its checkpoint),
@@ -97,8 +97,8 @@ timed() { local l; l=$(left); [ "$l" -ge 20 ] || { echo "deadline: skipped $*"; 
           timeout -s INT -k 60 "$l" "$@"; }
 # N (or M) of the command line, or the stage's default where it was not given (they read 0 then)
 given_or() { if [ "$1" -gt 0 ]; then echo "$1"; else echo "$2"; fi; }
-# NAME=PATH of each Table IV method at its committed place (evaluation.PAPER_METHODS), one per line
-paper_methods() { python -c "from warpfall.study.evaluation import PAPER_METHODS; print('\n'.join(f'{n}=policies/{p}' for n, p in PAPER_METHODS))"; }
+# NAME=PATH of each Table IV method at its committed place (warpfall.paper.METHODS), one per line
+paper_methods() { python -m warpfall.study.budget methods; }
 # the grid pose ids of §IV-D's one-joint scenario (its 5 poses)
 scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
 # §IV-D's evaluation of single_j<J> (the policy file POLICY), E episodes per pose: j1 on scenario 1's
@@ -172,7 +172,7 @@ update)
   python scripts/time_update.py --worlds 12288 --updates 3 --out "$OUT/update_12288.json"; stamp "update 12288"
   ;;
 speed)
-  # issue #18's before/after in one call: the captured update's CUDA test, then the 4096-world row
+  # the captured update's before/after in one call: its CUDA test, then the 4096-world row
   # (PPO, 12 members, 3 baselines) with the default update (+ the members' torch profile) and with
   # --graph-update; each bench is cut at DEADLINE (it writes its files only at its end)
   python -m pytest -q -p no:cacheprovider tests/ppo/test_graphed_update.py 2>&1 | tail -3; stamp "graph test"
@@ -193,10 +193,7 @@ members)
   ;;
 baselines)
   cmax=$(( (n * 1200 + 2600) / 5200 ))
-  read -r LC SC MC < <(python -c "
-import json; d = json.load(open('results/clusters.json'))
-c = {k: d['clusterings'][str(v)]['highest_force_cluster'] for k, v in d['metadata']['chosen_sizes'].items()}
-print(c['large'], c['small'], c['medium'])")
+  read -r LC SC MC < <(python -m warpfall.study.budget clusters large small medium)
   mkdir -p $P/table_iii runs/logs
   resume() { [ -f "$1/config.json" ] && echo "--resume $1" || echo "--run-dir $1"; }
   run() { name=$1; shift; timed python train.py "$@" --save-interval 10 >> runs/logs/$name.log 2>&1; echo "$name: rc $? at $(( $(date +%s) - t0 )) s"; }

@@ -28,12 +28,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from warpfall import paths
+from warpfall import paper, paths
 from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
+from warpfall.sim.device import resolve_device
+from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid, scenario_pose_ids
 from warpfall.sim.start_poses import start_poses
 from warpfall.study.episodes import measure_config, run_fixed_episodes
@@ -54,7 +55,7 @@ class OracleConfig:
     init_std: float = 0.6
     min_std: float = 0.05
     smoothing: float = 0.8  # weight of the elites' statistics in each refit
-    eval_episodes: int = 20
+    eval_episodes: int = paper.EPISODES_PER_POSE
     seed: int = 0
 
 

@@ -1,4 +1,4 @@
-"""The learning issue's sections of the report: the action-noise bound, the learning ablation, the
+"""The report's learning sections (docs/LEARNING.md): the action-noise bound, the learning ablation, the
 end rule on free falls, and the open-loop oracle per pose beside the trained policies' ΔM.
 
 Both read what their scripts wrote (``scripts/check_end_rule.py``: ``end_rule/end_rule.json``;
@@ -15,11 +15,12 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from warpfall import paper
 from warpfall.io import atomic_save_figure
 from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci
 
 END_RULE_DIRS = ("end_rule", "end_rule_cpu")  # the GPU run first; the CPU one stands in without it
-ISSUE_EPISODES = 625 * 20  # the learning issue's free-fall study for the end rule
+FULL_STUDY_EPISODES = paper.GRID_POSES * paper.EPISODES_PER_POSE  # what the end-rule criterion asks for
 # §IV-D's runs with the settings from before docs/LEARNING.md (the noise-bound study's baseline)
 LEGACY_MOTIVATING = "motivating_legacy"
 POLICY_COLUMNS = (("single_j1", "motivating/j1"), ("single_j4", "motivating/j4"))  # method, evaluation
@@ -66,12 +67,16 @@ def end_rule_section(res: Path) -> list[str]:
             f"{r['off_by_1pct']} of {r['episodes']} | {r['mean_length_s']:.2f} |"
         )
     verdict = "meets" if d["accepted"] else "misses"
-    short = d["poses"] * d["episodes_per_pose"] < ISSUE_EPISODES
+    short = d["poses"] * d["episodes_per_pose"] < FULL_STUDY_EPISODES
     lines += [
         "",
         f"On these episodes the `ground` rule {verdict} the learning issue's criterion (its Mcf equals "
         f"the full one on at least 99 % of the episodes, the others within 1 %)"
-        + (", which asks for 625 poses x 20 episodes (GPU)" if short else "")
+        + (
+            f", which asks for {paper.GRID_POSES} poses x {paper.EPISODES_PER_POSE} episodes (GPU)"
+            if short
+            else ""
+        )
         + f"; {d['faulted']} faulted episodes left out.",
     ]
     shorts = [(name, e) for name, r in d["rules"].items() for e in r.get("short_episodes", [])]
@@ -158,9 +163,7 @@ def trailing_means(curve: dict[int, float], n: int = 10) -> dict[int, float]:
 
 def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
     """The single policy with all four joints random (seed 1, 4096 worlds), without and with the σ
-    bound: (label, run directory, colour, line style) of those present. The unbounded Table IV
-    single run of 2026-12-13 (208 iterations) is kept in ``res/noise_bound/single_unbounded_208``
-    since the study's baseline replaced ``runs/single``."""
+    bound: (label, run directory, colour, line style) of those present (which runs: docs/LEARNING.md)."""
     unbounded_single = res / "noise_bound" / "single_unbounded_208"
     cands = [
         ("unbounded, §IV-D run", runs / LEGACY_MOTIVATING / "single_j4", "tab:brown", "-"),
@@ -173,7 +176,7 @@ def noise_bound_runs(runs: Path, res: Path) -> list[tuple[str, Path, str, str]]:
 
 def noise_bound_section(runs: Path, res: Path) -> list[str]:
     """The single policy with all four joints random, without (the §IV-D run under ``runs`` and
-    the 12-13 Table IV single baseline) and with the σ bound (``res/noise_bound/capped_j4`` and
+    the unbounded Table IV single baseline) and with the σ bound (``res/noise_bound/capped_j4`` and
     ``res/noise_bound/single_208``), and the evaluations ``res/noise_bound/<NOISE_BOUND_EVALS>``;
     writes ``res/noise_bound.png`` (Mcf, σ and learning rate against the iteration).
     """

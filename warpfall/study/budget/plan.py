@@ -1,4 +1,4 @@
-"""The study at the paper's budget (issue 19), or a fraction ``s`` of it: which runs, how long, and
+"""The study at the paper's budget, or a fraction ``s`` of it: which runs, how long, and
 the ``train.py`` command that starts or continues each.
 
 Budget at ``s = 1`` (§III-C, §IV): 12 members x 300 iterations (trained together), 5200 iterations
@@ -12,32 +12,23 @@ Runs are named by their folder under ``runs/`` (``multi/cluster_3``, ``single``,
 the *units* are what one ``train.py`` process trains: ``members`` (all 12 in one simulation),
 ``motivating`` (§IV-D's two in one simulation, ``train.py --motivating``),
 ``baselines`` (the three baselines in one simulation of 3 x 4096 worlds, ``train.py --baselines``,
-each bit for bit as alone: 2.30 s per iteration against 3 x 1.04 s one by one on an H100,
-results/speed/h100_5839338/bench.md) or one run. The order of :func:`study_plan` is the order in
-which the ``study`` stage trains them; :func:`processes` says which ``train.py`` processes that
-takes from where the runs stand (the baselines fall back to one process per run where
-``--baselines`` cannot continue the three together, :func:`baselines_apart`).
+each bit for bit as alone and faster than one by one: docs/BUDGET.md) or one run. The order of
+:func:`study_plan` is the order in which the ``study`` stage trains them; :func:`processes` says
+which ``train.py`` processes that takes from where the runs stand (the baselines fall back to one
+process per run where ``--baselines`` cannot continue the three together, :func:`baselines_apart`).
 """
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from warpfall.study.training.args import (
-    BASELINE_ITERATIONS,
-    CLUSTER_ITERATIONS,
-    CURRICULUM_MAX_ITERATIONS,
-    CURRICULUM_THRESHOLD,
-    MOTIVATING_ITERATIONS,
-    MOTIVATING_JOINTS,
-    PAPER_K,
-)
+from warpfall import paper
+from warpfall.study.clustering.file import ClusteringFileError, chosen_clusters
+from warpfall.study.training.args import CURRICULUM_THRESHOLD
 
-MIN_FRACTION = 0.25  # the issue's floor: below it the study would not test the paper's claims
-NUM_ENVS = 4096
+MIN_FRACTION = 0.25  # the floor: below it the study would not test the paper's claims
 SAVE_INTERVAL = 10
 CLUSTERING = "results/clusters.json"  # relative: a run stored on one machine resumes on another
 DEVICE_POLICIES = "runs/policies"  # where the device writes policy files (never policies/)
@@ -89,7 +80,7 @@ def check_fraction(fraction: float) -> float:
         raise BudgetError(f"--fraction must be a number in [{MIN_FRACTION}, 1], got {fraction!r}")
     if not MIN_FRACTION <= fraction <= 1.0:
         raise BudgetError(
-            f"--fraction {fraction:g} is outside [{MIN_FRACTION}, 1]: the issue allows a fraction "
+            f"--fraction {fraction:g} is outside [{MIN_FRACTION}, 1]: the study takes a fraction "
             f"s >= {MIN_FRACTION} of every budget alike (1 is the paper's); pass e.g. --fraction 0.5"
         )
     return float(fraction)
@@ -102,18 +93,12 @@ def scaled(n: int, fraction: float) -> int:
 
 def clustering_sizes(clusters_json: Path) -> tuple[int, dict[str, int], dict[str, int]]:
     """``(k of the members, {size: k}, {size: highest-force cluster})`` from ``results/clusters.json``
-    (plain JSON, so that the budget tools need neither the simulator nor torch)."""
+    (:func:`~warpfall.study.clustering.file.chosen_clusters`: plain JSON, so that the budget tools
+    need neither the simulator nor torch)."""
     try:
-        data = json.loads(Path(clusters_json).read_text())
-        sizes = {name: int(k) for name, k in data["metadata"]["chosen_sizes"].items()}
-        highest = {
-            name: int(data["clusterings"][str(k)]["highest_force_cluster"]) for name, k in sizes.items()
-        }
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise BudgetError(
-            f"{clusters_json}: cannot read the chosen cluster sizes ({type(exc).__name__}: {exc}); "
-            "make it with `python -m warpfall.study.freefall --cluster`"
-        ) from None
+        sizes, highest = chosen_clusters(clusters_json)
+    except ClusteringFileError as exc:
+        raise BudgetError(str(exc)) from None
     missing = [s for s in ("large", "medium", "small") if s not in sizes]
     if missing:
         raise BudgetError(f"{clusters_json}: no chosen size {missing} (found {sorted(sizes)})")
@@ -124,9 +109,10 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     """Every run of the study at ``fraction`` of the paper's budget, in training order."""
     s = check_fraction(fraction)
     k, sizes, highest = clustering_sizes(clusters_json)
-    members_its, baseline_its = scaled(CLUSTER_ITERATIONS, s), scaled(BASELINE_ITERATIONS, s)
-    motivating_its = scaled(MOTIVATING_ITERATIONS, s)
-    cmax = scaled(CURRICULUM_MAX_ITERATIONS, s)
+    members_its, baseline_its = scaled(paper.MEMBER_ITERATIONS, s), scaled(paper.BASELINE_ITERATIONS, s)
+    motivating_its = scaled(paper.MOTIVATING_ITERATIONS, s)
+    table_iii_its = scaled(paper.TABLE_III_ITERATIONS, s)
+    cmax = scaled(paper.CURRICULUM_MAX_ITERATIONS, s)
     common = ("--save-interval", str(SAVE_INTERVAL), "--clustering", CLUSTERING)
     members = (
         "--all-clusters",
@@ -156,7 +142,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     # Its single-cluster-info run is runs/single_cluster_info only with the paper's k = 12 (else
     # ``_k<k>`` is appended), so with another k they are three units. Every baseline carries the
     # curriculum's cap, which --baselines gives all three: a run started alone can join the others.
-    together = BASELINES if k == PAPER_K else ""
+    together = BASELINES if k == paper.K else ""
     cap = ("--curriculum-max-iterations", str(cmax))
     baselines = (
         "--baselines",
@@ -186,7 +172,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
         runs.append(
             one(
                 f"t3_{size}",
-                members_its,
+                table_iii_its,
                 f"table_iii/{size}.pt",
                 f"Table III {size}: k = {sizes[size]}, cluster {highest[size]}",
                 "--cluster",
@@ -217,7 +203,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
             f"§IV-D: {j} randomised pose joint{'s' if j > 1 else ''}",
             motivating,
         )
-        for j in MOTIVATING_JOINTS
+        for j in paper.MOTIVATING_JOINTS
     ]
     # The baselines last: 80 % of the study's GPU time, so the shorter units' tables come first.
     runs += [
