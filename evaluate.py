@@ -120,9 +120,34 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def check_values(args: argparse.Namespace) -> str | None:
+    """The message for a value that no device makes right (``--episodes``, ``--batch-worlds``, a Table
+    IV ``--poses`` id), checked before torch and the simulator load; ``None`` when all are fine."""
+    if args.replot_heatmap:  # no simulation: the simulation's options do not apply
+        return None
+    if args.episodes is not None and args.episodes <= 0:
+        return f"--episodes must be a positive integer, got {args.episodes}"
+    if args.batch_worlds is not None and args.batch_worlds <= 0:
+        return (
+            f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
+            "64 on the CPU, 12500 on a GPU)"
+        )
+    if args.all_poses and args.poses is not None:
+        from warpfall.sim.scenarios import pose_grid
+
+        n = pose_grid().num_poses
+        if not args.poses or min(args.poses) < 0 or max(args.poses) >= n:
+            return f"--poses must be pose ids in [0, {n - 1}]"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    from warpfall.study.tables import run  # after parsing: --help and flag errors answer at once
+    error = check_values(args)
+    if error is not None:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    from warpfall.study.tables import run  # after the checks: --help and bad values answer at once
 
     return run(args)
 

@@ -39,7 +39,7 @@ from pathlib import Path
 
 from warpfall.study import training
 from warpfall.study.randomize import PRESETS
-from warpfall.study.training.args import TrainingInterrupted
+from warpfall.study.training.args import TrainError, TrainingInterrupted, check_cli
 from warpfall.study.variants import VARIANTS
 
 
@@ -52,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     given = vars(build_parser().parse_args(argv))
     main_rank = os.environ.get("RANK", "0") == "0"  # torchrun: every rank raises it, rank 0 tells
     try:
+        check_cli(given)  # the flags' own checks, before torch and the simulator load
         args = training.args_from_cli(given)
         training.train(args)
     except TrainingInterrupted as exc:
@@ -66,6 +67,10 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
         return 130
+    except TrainError as exc:  # a name loaded already: the flags' checks raise it before the modules
+        if main_rank:
+            print(f"error: {exc}", file=sys.stderr)
+        return 2
     except Exception as exc:
         if not isinstance(exc, training.USER_ERRORS):
             raise

@@ -9,7 +9,7 @@ The same paired free falls (zero actions, the study's seeds) run three times: to
 Acceptance (the learning issue): the ground rule's Mcf equals the full Mcf on at least 99 % of the
 episodes and is within 1 % on the others. Writes ``<out>/end_rule.{md,json}`` (default
 ``runs/end_rule``, ignored by git; a committed folder such as ``results/end_rule_cpu`` is replaced
-only with ``--overwrite``).
+only with ``--overwrite``). The options are checked before the simulator loads.
 """
 
 from __future__ import annotations
@@ -27,10 +27,7 @@ from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import resolve_device
 from warpfall.sim.scenarios import pose_grid
-from warpfall.study.episodes import run_fixed_episodes
-from warpfall.study.report_learning import short_episodes_table
 
 RULES = ("time", "ground", "rest")
 EXACT = 1e-6  # relative: the same float, up to the device's summation order
@@ -84,6 +81,22 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     args = ap.parse_args(argv)
+    given = [v for v in (args.episodes, args.every, args.batch_worlds) if v is not None]
+    if any(v <= 0 for v in given):  # told before the simulator loads
+        print(
+            "error: --episodes, --every and --batch-worlds must be positive integers, got "
+            f"{args.episodes}, {args.every} and {args.batch_worlds}",
+            file=sys.stderr,
+        )
+        return 2
+    n_poses = pose_grid().num_poses
+    if args.poses is not None and (min(args.poses) < 0 or max(args.poses) >= n_poses):
+        print(f"error: --poses must be grid pose ids 0..{n_poses - 1}, got {args.poses}", file=sys.stderr)
+        return 2
+    from warpfall.sim.env import resolve_device
+    from warpfall.study import episodes as measured
+    from warpfall.study.report_learning import short_episodes_table
+
     try:
         device = resolve_device(args.device)
         check_writable_dir(args.out, "--out")  # before the falls, not after them
@@ -94,23 +107,12 @@ def main(argv: list[str] | None = None) -> int:
     cpu = device == "cpu"
     episodes = args.episodes if args.episodes is not None else (1 if cpu else 20)
     every = args.every if args.every is not None else (25 if cpu else 1)
-    if episodes <= 0 or every <= 0 or (args.batch_worlds is not None and args.batch_worlds <= 0):
-        print(
-            "error: --episodes, --every and --batch-worlds must be positive integers, got "
-            f"{episodes}, {every} and {args.batch_worlds}",
-            file=sys.stderr,
-        )
-        return 2
-    n_poses = pose_grid().num_poses
     ids = np.arange(0, n_poses, every) if args.poses is None else np.unique(args.poses)
-    if ids.min() < 0 or ids.max() >= n_poses:
-        print(f"error: --poses must be grid pose ids 0..{n_poses - 1}, got {args.poses}", file=sys.stderr)
-        return 2
     cfg = EnvConfig(seed=args.seed)
     runs, wall = {}, {}
     for rule in RULES:
         t0 = time.perf_counter()
-        runs[rule] = run_fixed_episodes(
+        runs[rule] = measured.run_fixed_episodes(
             pose_grid(),
             ids,
             episodes,

@@ -24,9 +24,7 @@ from warpfall import paths
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import resolve_device
 from warpfall.sim.scenarios import pose_grid
-from warpfall.study.evaluation import evaluate_methods, load_method
 from warpfall.study.metrics import pose_mean_mcf
 
 POLICY = paths.RESULTS / "ablation" / "gpu_h200" / "runs" / "default" / "single_j4" / "model_110.pt"
@@ -61,6 +59,17 @@ def pose_mean(ep: dict, key: str, grid, ids: np.ndarray) -> np.ndarray:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    n = pose_grid().num_poses
+    if args.episodes <= 0 or min(args.poses) < 0 or max(args.poses) >= n:  # before the simulator loads
+        print(
+            f"error: --episodes must be a positive integer and --poses grid pose ids in [0, {n - 1}], "
+            f"got --episodes {args.episodes} --poses {' '.join(map(str, args.poses))}",
+            file=sys.stderr,
+        )
+        return 2
+    from warpfall.sim.env import resolve_device
+    from warpfall.study.evaluation import evaluate_methods, load_method
+
     device = resolve_device(args.device)
     check_writable_dir(args.out.parent, "--out")
     grid = pose_grid()

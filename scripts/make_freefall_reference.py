@@ -18,7 +18,6 @@ from warpfall.io import atomic_write_text
 from warpfall.sim import robot
 from warpfall.sim.config import EPISODE_STATS, EnvConfig
 from warpfall.sim.scenarios import pose_grid
-from warpfall.study.episodes import run_fixed_episodes
 
 POSES, EPISODES, SEED = (0, 312, 624), 2, 0
 
@@ -29,6 +28,8 @@ TOLERANCES = {"impact_time": ("atol", 0.0051), "mcf": ("rtol", 0.02), "length": 
 
 
 def compute(device: str = "cpu") -> dict:
+    from warpfall.study.episodes import run_fixed_episodes  # here: --help answers before it loads
+
     ep = run_fixed_episodes(
         pose_grid(),
         np.array(POSES),

@@ -13,13 +13,8 @@ The MuJoCo contact records per world are printed too (``nacon``: what narrowphas
 import argparse
 import time
 
-import torch
-import warp as wp
-
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
 from warpfall.sim.scenarios import pose_grid, random_pose_box
-from warpfall.study.profiling import kernel_table, kernel_times
 
 
 def main() -> None:
@@ -30,6 +25,14 @@ def main() -> None:
     ap.add_argument("--gap", type=float, default=EnvConfig.contact_gap, help="EnvConfig.contact_gap [m]")
     ap.add_argument("--top", type=int, default=25)
     args = ap.parse_args()
+    if args.steps <= 0 or (args.worlds is not None and args.worlds <= 0):
+        ap.error(f"--steps and --worlds must be positive integers, got {args.steps}, {args.worlds}")
+    import torch  # after the checks: --help and a bad value answer before torch and Warp load
+    import warp as wp
+
+    from warpfall.sim.env import FallEnv, resolve_device
+    from warpfall.study.profiling import kernel_table, kernel_times
+
     device = resolve_device(args.device)
     cuda = device.startswith("cuda")
     W = args.worlds or (4096 if cuda else 256)

@@ -19,7 +19,6 @@ import numpy as np
 
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.scenarios import pose_grid
-from warpfall.study.episodes import run_fixed_episodes
 
 SETTINGS = (  # (iterations, line-search iterations, Jacobian, tolerance; None: MuJoCo's 1e-8)
     (100, 50, None, None),
@@ -53,6 +52,10 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=48)
     ap.add_argument("--moving-steps", type=int, default=40, help="control steps with moving arms")
     args = ap.parse_args()
+    if args.poses <= 0 or args.moving_steps <= 0:
+        ap.error(f"--poses and --moving-steps must be positive, got {args.poses}, {args.moving_steps}")
+    from warpfall.study.episodes import run_fixed_episodes  # after the checks: --help answers at once
+
     ids = np.arange(0, 625, 13)[: args.poses]
     ref = None
     for it, ls, jac, tol in SETTINGS:

@@ -20,14 +20,14 @@ import json
 import statistics
 import time
 from pathlib import Path
-
-import torch
+from typing import TYPE_CHECKING
 
 from warpfall.io import atomic_write_text
-from warpfall.ppo import PolicyConfig, PPOConfig
-from warpfall.ppo.algorithm import PPO
-from warpfall.ppo.loop import synchronize
-from warpfall.ppo.model import ActorCritic
+
+if TYPE_CHECKING:  # torch loads after the options are parsed
+    import torch
+
+    from warpfall.ppo.algorithm import PPO
 
 NUM_OBS, NUM_ACTIONS = 52, 14  # FallEnv's sizes without a cluster id
 OPTIONS = {
@@ -40,6 +40,8 @@ OPTIONS = {
 
 def fill_rollout(alg: PPO, worlds: int, seed: int) -> None:
     """One synthetic rollout into ``alg``'s storage, then its returns (seeded: the same for every option)."""
+    import torch
+
     torch.manual_seed(seed)
     device = alg.device
     with torch.inference_mode():
@@ -52,6 +54,13 @@ def fill_rollout(alg: PPO, worlds: int, seed: int) -> None:
 
 
 def time_option(options: dict[str, bool], device: torch.device, worlds: int, updates: int):
+    import torch
+
+    from warpfall.ppo import PolicyConfig, PPOConfig
+    from warpfall.ppo.algorithm import PPO
+    from warpfall.ppo.loop import synchronize
+    from warpfall.ppo.model import ActorCritic
+
     torch.manual_seed(0)
     policy = ActorCritic(NUM_OBS, NUM_ACTIONS, PolicyConfig()).to(device)
     # Table I's 4 x 16384 of 4096 worlds; other world counts keep the 6 mini-batches
@@ -71,12 +80,16 @@ def time_option(options: dict[str, bool], device: torch.device, worlds: int, upd
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
+    ap.add_argument("--device", default=None, help="default: cuda:0 if present, else cpu")
     ap.add_argument("--worlds", type=int, default=4096, help="worlds per rollout (Table I: 4096)")
     ap.add_argument("--updates", type=int, default=5, help="timed updates per option")
     ap.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = ap.parse_args(argv)
-    device = torch.device(args.device)
+    if args.worlds <= 0 or args.updates <= 0:
+        ap.error(f"--worlds and --updates must be positive integers, got {args.worlds}, {args.updates}")
+    import torch
+
+    device = torch.device(args.device or ("cuda:0" if torch.cuda.is_available() else "cpu"))
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "CPU"
     rows, reference = [], None
     for label, options in OPTIONS.items():

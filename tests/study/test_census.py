@@ -18,6 +18,14 @@ from warpfall.study import census as cs
 STEPS = 2
 
 
+def test_constraint_names_are_mujocos():
+    """The written-out ``efc.type`` names (the module loads without MuJoCo) are mjtConstraint's."""
+    expected = {
+        int(v): k.removeprefix("mjCNSTR_").lower() for k, v in mujoco.mjtConstraint.__members__.items()
+    }
+    assert cs.CONSTRAINTS == expected
+
+
 def test_count_sample_hand_worked():
     """Two worlds, five geoms (ground, ball, l_hand, l_finger_0, torso). World 0: two friction
     rows, a limit row, the ball's 4 pyramid rows, then two stale rows past nefc (ignored). World 1:

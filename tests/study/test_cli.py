@@ -1,5 +1,7 @@
-"""The command lines answer at once: --help and flag errors load neither torch nor the simulator,
-and Warp says nothing about a missing CUDA driver on a machine that has none."""
+"""The command lines answer at once: --help and bad values of every documented command load
+neither torch nor the simulator (nor MuJoCo, scikit-learn, matplotlib), and Warp says nothing about
+a missing CUDA driver on a machine that has none. What is measured is the modules a refusal loads,
+not its time."""
 
 from __future__ import annotations
 
@@ -10,28 +12,111 @@ import pytest
 
 from warpfall import paths
 
-HEAVY = ("torch", "warp", "newton", "mujoco", "sklearn", "matplotlib")
+HEAVY = ("torch", "warp", "newton", "mujoco", "mujoco_warp", "sklearn", "matplotlib")
 PROBE = """
 import runpy, sys
-sys.argv = [{script!r}, *{argv!r}]
+sys.argv = [{target!r}, *{argv!r}]
 try:
-    runpy.run_path({script!r}, run_name="__main__")
+    if {target!r}.endswith(".py"):
+        runpy.run_path({target!r}, run_name="__main__")
+    else:
+        runpy.run_module({target!r}, run_name="__main__", alter_sys=True)
 except SystemExit as exc:
     print("exit", exc.code)
 print("loaded", sorted(m for m in {heavy!r} if m in sys.modules))
 """
 
+SCRIPTS = (
+    "train.py",
+    "evaluate.py",
+    *(
+        f"scripts/{n}"
+        for n in (
+            "check_end_rule.py",
+            "contact_sensitivity.py",
+            "device_tree.py",
+            "kernel_cache.py",
+            "make_freefall_reference.py",
+            "make_report.py",
+            "profile_kernels.py",
+            "solver_accuracy.py",
+            "time_update.py",
+        )
+    ),
+)
+MODULES = (
+    "warpfall.media.video",
+    "warpfall.sim.pose_census",
+    "warpfall.sim.robot",
+    "warpfall.sim.robot_docs",
+    "warpfall.study.bench",
+    "warpfall.study.budget",
+    "warpfall.study.census",
+    "warpfall.study.deploy",
+    "warpfall.study.freefall",
+    "warpfall.study.oracle",
+    "warpfall.study.robustness",
+    "warpfall.study.sim2sim",
+    "warpfall.study.training.rundir",
+)
+BAD_VALUES = [  # (command, argv, a part of the message): each exits with 2 before any simulation
+    ("train.py", ["--no-such-flag"], "unrecognized arguments"),
+    ("train.py", ["--iterations", "x"], "invalid int value: 'x'"),
+    ("train.py", ["--num-envs", "8"], "choose a method"),
+    ("train.py", ["--mode", "single", "--iterations", "0"], "--iterations must be a positive integer"),
+    ("train.py", ["--mode", "single", "--num-envs", "-3"], "--num-envs must be a positive integer"),
+    ("train.py", ["--mode", "curriculum", "--curriculum-threshold", "nan"], "positive finite"),
+    ("train.py", ["--mode", "single", "--randomized-joints", "7"], "must be 1..4"),
+    ("evaluate.py", ["--all-poses", "--no-such-flag"], "unrecognized arguments"),
+    ("evaluate.py", ["--all-poses", "--episodes", "0"], "--episodes must be a positive integer, got 0"),
+    ("evaluate.py", ["--all-poses", "--batch-worlds", "0"], "--batch-worlds must be a positive integer"),
+    ("evaluate.py", ["--all-poses", "--poses", "700"], "--poses must be pose ids in [0, 624]"),
+    ("evaluate.py", ["--asymmetric", "0"], "N must be a positive integer"),
+    ("scripts/check_end_rule.py", ["--every", "0"], "must be positive integers"),
+    ("scripts/check_end_rule.py", ["--poses", "900"], "--poses must be grid pose ids 0..624"),
+    ("scripts/contact_sensitivity.py", ["--episodes", "0"], "--episodes must be a positive integer"),
+    ("scripts/profile_kernels.py", ["--steps", "0"], "must be positive integers"),
+    ("scripts/solver_accuracy.py", ["--poses", "0"], "must be positive"),
+    ("scripts/time_update.py", ["--updates", "0"], "must be positive integers"),
+    ("warpfall.media.video", ["--pose", "9999"], "pose id must be in [0, 624], got 9999"),
+    ("warpfall.media.video", ["--pose", "3", "--fps", "0"], "--fps must be a positive number"),
+    ("warpfall.study.bench", ["--steps", "0"], "--steps must be a positive integer"),
+    ("warpfall.study.bench", ["--worlds", "0"], "--worlds takes positive world counts"),
+    ("warpfall.study.budget", ["status", "--fraction", "2"], "outside [0.25, 1]"),
+    ("warpfall.study.census", ["--worlds", "0"], "--worlds must be >= 1"),
+    ("warpfall.study.census", ["--every", "0"], "--every must be >= 1"),
+    ("warpfall.study.deploy", [], "this would replace the committed policies/multi_deployed"),
+    ("warpfall.study.deploy", ["--overwrite", "--policies", "no/such/folder"], "not found"),
+    ("warpfall.study.freefall", ["--episodes", "0"], "--episodes must be a positive integer, got 0"),
+    ("warpfall.study.freefall", ["--episodes", "x"], "invalid int value: 'x'"),
+    ("warpfall.study.oracle", ["--candidates", "0"], "--candidates must be a positive integer"),
+    ("warpfall.study.oracle", ["--poses", "700"], "--poses must be grid pose ids in [0, 624]"),
+    ("warpfall.study.robustness", ["--episodes", "0"], "--episodes must be a positive integer"),
+    ("warpfall.study.robustness", ["--poses", "9999"], "--poses must be pose ids in [0, 624]"),
+    ("warpfall.study.sim2sim", ["--poses", "0"], "--poses must be 1..25"),
+    ("warpfall.study.sim2sim", ["--episodes", "0"], "--episodes must be 1..20"),
+    ("warpfall.study.training.rundir", ["no/such/model_1.pt", "p.pt"], "does not exist"),
+]
 
-def _probe(script: str, argv: list[str]) -> subprocess.CompletedProcess:
-    code = PROBE.format(script=str(paths.ROOT / script), argv=argv, heavy=HEAVY)
+
+def _probe(target: str, argv: list[str]) -> subprocess.CompletedProcess:
+    script = str(paths.ROOT / target) if target.endswith(".py") else target
+    code = PROBE.format(target=script, argv=argv, heavy=HEAVY)
     return subprocess.run([sys.executable, "-c", code], cwd=paths.ROOT, capture_output=True, text=True)
 
 
-@pytest.mark.parametrize("script", ["train.py", "evaluate.py"])
-@pytest.mark.parametrize(("argv", "status"), [(["--help"], 0), (["--no-such-flag"], 2)])
-def test_help_and_flag_errors_load_nothing_heavy(script, argv, status):
-    r = _probe(script, argv)
-    assert f"exit {status}" in r.stdout, r.stdout + r.stderr
+@pytest.mark.parametrize("target", [*SCRIPTS, *MODULES])
+def test_help_loads_nothing_heavy(target):
+    r = _probe(target, ["--help"])
+    assert "exit 0" in r.stdout and "usage:" in r.stdout, r.stdout + r.stderr
+    assert "loaded []" in r.stdout, r.stdout
+
+
+@pytest.mark.parametrize(("target", "argv", "message"), BAD_VALUES)
+def test_bad_values_are_refused_before_anything_heavy_loads(target, argv, message):
+    r = _probe(target, argv)
+    assert "exit 2" in r.stdout, r.stdout + r.stderr
+    assert message in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert "loaded []" in r.stdout, r.stdout
 
 

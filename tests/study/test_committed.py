@@ -79,7 +79,7 @@ def test_the_end_rule_check_writes_to_runs_by_default(tmp_path, monkeypatch):
         raise RuntimeError("simulation reached")
 
     monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr(check_end_rule, "run_fixed_episodes", reached)
+    monkeypatch.setattr("warpfall.study.episodes.run_fixed_episodes", reached)
     with pytest.raises(RuntimeError, match="simulation reached"):
         check_end_rule.main([*CPU, "--poses", "0"])
     assert (tmp_path / "runs" / "end_rule").is_dir()

@@ -186,8 +186,34 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
+def check_values(args: argparse.Namespace) -> None:
+    """A ValueError for a pose, episode or rate that cannot be recorded, before the simulator loads."""
+    from warpfall.sim.scenarios import pose_grid
+
+    n = pose_grid().num_poses
+    if args.pose is not None and not 0 <= args.pose < n:
+        raise ValueError(f"pose id must be in [0, {n - 1}], got {args.pose}")
+    if args.episodes is not None and args.episodes <= 0:
+        raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
+    episodes = table_episodes() if args.episodes is None else args.episodes
+    if not 0 <= args.episode < episodes:
+        raise ValueError(f"episode must be in [0, {episodes - 1}] (episodes per pose: {episodes})")
+    defaults = vars(parse_args([]))
+    for name in ("fps", "slow", "usd_rate", "max_time"):
+        value = getattr(args, name)
+        if value is not None and not (np.isfinite(value) and value > 0):
+            usual = "none: the whole episode" if defaults[name] is None else defaults[name]
+            flag = "--" + name.replace("_", "-")
+            raise ValueError(f"{flag} must be a positive number, got {value} (default {usual})")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    try:
+        check_values(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     use_headless_gl()  # before anything imports MuJoCo
     cfg = VideoConfig(fps=args.fps, slow=args.slow)
     try:

@@ -2,6 +2,8 @@
 
 python -m warpfall.sim.robot_docs            # rewrite docs/ROBOT.md
 python -m warpfall.sim.robot_docs --table    # print the table only
+
+Newton loads inside :func:`robot_table`, so that ``--help`` answers before it does.
 """
 
 from __future__ import annotations
@@ -10,12 +12,9 @@ import argparse
 import math
 from pathlib import Path
 
-import newton
-
 from warpfall import paths
 from warpfall.io import atomic_write_text
 from warpfall.sim import robot
-from warpfall.sim.env import load_robot_builder
 
 
 def robot_table(path: Path = paths.USD_PATH) -> str:
@@ -23,6 +22,10 @@ def robot_table(path: Path = paths.USD_PATH) -> str:
 
     Body indices are Newton's (depth-first joint order), the ones every statistic reports.
     """
+    import newton
+
+    from warpfall.sim.env import load_robot_builder
+
     b = load_robot_builder(path)
     lines = ["| body | name | mass [kg] |", "|---:|---|---:|"]
     for i, (lbl, m) in enumerate(zip(b.body_label, b.body_mass, strict=True)):

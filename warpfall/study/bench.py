@@ -31,6 +31,9 @@ exports are not counted.
 
 It prints a table and, with ``--out``, writes ``bench.json`` (one row per world count and mode) and
 ``bench.md`` with the GPU, commit and command. Figures are measured, never stored.
+
+Torch and the simulator are imported inside the functions that time, so that ``--help`` and a bad
+value answer before either loads.
 """
 
 from __future__ import annotations
@@ -43,21 +46,22 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
-
-import torch
-import warp as wp
+from typing import TYPE_CHECKING
 
 from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
-from warpfall.study.profiling import write_profile
 from warpfall.study.training.args import (
     BASELINE_ITERATIONS,
     CLUSTER_ITERATIONS,
     DEFAULT_CLUSTERING,
     PAPER_K,
 )
+
+if TYPE_CHECKING:
+    import torch
+
+    from warpfall.sim.env import FallEnv
 
 SETS = ("members", "baselines")
 SPLIT = ("collection_s", "learning_s", "physics_s")
@@ -67,6 +71,9 @@ alone (its control steps with moving arms), which bounds the collection from bel
 
 
 def _sync(device: str) -> None:
+    import torch
+    import warp as wp
+
     if device.startswith("cuda"):
         wp.synchronize_device(device)
         torch.cuda.synchronize(device)
@@ -89,6 +96,8 @@ def time_action_stream(env: FallEnv, stream: list[torch.Tensor]) -> float:
 
 def time_control_steps(env: FallEnv, steps: int) -> float:
     """Seconds per control step with zero actions (the arms hold their targets), over ``steps`` steps."""
+    import torch
+
     zero = torch.zeros(env.world_count, env.num_actions, device=env.device)
     return time_action_stream(env, [zero] * (steps + 1))
 
@@ -96,6 +105,8 @@ def time_control_steps(env: FallEnv, steps: int) -> float:
 def moving_action_stream(env: FallEnv, steps: int, seed: int = 0) -> list[torch.Tensor]:
     """``steps`` control steps of actions that keep the arms moving: uniform random in ``[-1, 1]``,
     ``(world_count, num_actions)`` each, from a ``seed``-ed CPU generator (the same on any device)."""
+    import torch
+
     gen = torch.Generator().manual_seed(seed)
     return [
         (2.0 * torch.rand(env.world_count, env.num_actions, generator=gen) - 1.0).to(env.device)
@@ -140,6 +151,8 @@ def _concurrent_iteration_s(
     arms, timed before the training starts, which resets the env). With ``profile``, one more
     iteration runs under :mod:`torch.profiler` and its table of operators (by CPU time, then by
     CUDA time) is written there: what the rest of the collection and the updates are made of."""
+    from warpfall.study.profiling import write_profile
+
     physics_s = steps_per_env * time_moving_steps(runner.env, 3)
     history = runner.learn(iterations + 1)  # [member][iteration]; the first iteration warms up
     if profile is not None:
@@ -172,6 +185,7 @@ def time_members(
     no such k), split as :func:`_concurrent_iteration_s` splits it."""
     from warpfall.ppo import TrainConfig
     from warpfall.ppo.concurrent import ConcurrentRunner
+    from warpfall.sim.env import FallEnv
     from warpfall.sim.scenarios import cluster_pose_boxes, pose_grid, random_pose_box
     from warpfall.study.clustering import load_clustering
 
@@ -341,6 +355,8 @@ def split_table(rows: list[dict]) -> list[str]:
 def gpu_memory_gb(device: str) -> float:
     if not device.startswith("cuda"):
         return float("nan")
+    import torch
+
     free, total = torch.cuda.mem_get_info(torch.device(device))
     return (total - free) / 2**30
 
@@ -407,6 +423,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("steps", "rollout_steps"):
         if getattr(args, name) <= 0:
             ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}")
+    if min(args.worlds) <= 0:
+        ap.error(f"--worlds takes positive world counts (e.g. --worlds 1024 4096), got {args.worlds}")
     if args.members is not None and args.members <= 0:
         ap.error(f"--members must be a positive number of members, got {args.members}")
     if (args.members or args.baselines) and args.ppo_iterations <= 0:
@@ -417,6 +435,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--profile profiles a members iteration into --out: give --members and --out too")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
+    import torch
+
+    from warpfall.sim.env import FallEnv, resolve_device
+
     device = resolve_device(args.device)
     if args.tf32:
         torch.backends.cuda.matmul.allow_tf32 = True

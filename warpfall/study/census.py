@@ -31,28 +31,39 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
-import torch
 
 from warpfall import paths, provenance
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.sim import robot
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.bench import moving_action_stream
 from warpfall.study.census_report import added, census_markdown
-from warpfall.study.episodes import measure_config, start_fixed_episodes
-from warpfall.study.profiling import kernel_times
+
+if TYPE_CHECKING:
+    from warpfall.sim.env import FallEnv
 
 KINDS = ("still", "random", "policy")
 STATS = ("mean", "p50", "p90", "p99", "max")
-CONSTRAINTS = {
-    int(v): k.removeprefix("mjCNSTR_").lower() for k, v in mujoco.mjtConstraint.__members__.items()
-}
-"""``efc.type`` code -> name (equality, friction_dof, limit_joint, contact_pyramidal, ...)."""
+CONSTRAINTS = dict(
+    enumerate(
+        (
+            "equality",
+            "friction_dof",
+            "friction_tendon",
+            "limit_joint",
+            "limit_tendon",
+            "contact_frictionless",
+            "contact_pyramidal",
+            "contact_elliptic",
+        )
+    )
+)
+"""``efc.type`` code -> name: ``mujoco.mjtConstraint`` written out, so that the command line answers
+before MuJoCo loads (``tests/study/test_census.py`` holds it equal to MuJoCo's)."""
 CONTACT_TYPES = tuple(c for c, n in CONSTRAINTS.items() if n.startswith("contact_"))
 SELF_CLASSES = ("within a hand", "adjacent links", "left-right", "same arm", "arm-trunk", "trunk")
 """Self-collision pair classes, the first that fits: a hand and its fingers; parent and child
@@ -135,6 +146,8 @@ def _self_class(a: str, b: str, adjacent: bool) -> str:
 
 def geom_table(mj_model) -> GeomTable:
     """:class:`GeomTable` of the solver's MuJoCo model (one world), from ``geom_bodyid`` and names."""
+    import mujoco
+
     bodies = [
         _link_name(mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_BODY, b)) for b in range(mj_model.nbody)
     ]
@@ -300,6 +313,8 @@ def episode_worlds(world_count: int, num_poses: int) -> tuple[np.ndarray, np.nda
 
 
 def _sync(env: FallEnv) -> None:
+    import torch
+
     if env.device.type == "cuda":
         torch.cuda.synchronize(env.device)
 
@@ -308,6 +323,11 @@ def run_kind(env: FallEnv, act, steps: int, every: int, substeps: bool, profile:
     """One action kind from the episodes' start: ``steps * every`` control steps, of which every
     ``every``-th is sampled (eagerly), the others timed; then, with ``profile``, one eager step under
     :func:`kernel_times`. ``act(obs, i)`` gives the actions of control step ``i``."""
+    import torch
+
+    from warpfall.study.episodes import start_fixed_episodes
+    from warpfall.study.profiling import kernel_times
+
     grid = pose_grid()
     poses, episodes, per_pose = episode_worlds(env.world_count, grid.num_poses)
     obs = start_fixed_episodes(env, grid, poses, episodes, per_pose, env.cfg.seed)
@@ -354,6 +374,8 @@ def run_kind(env: FallEnv, act, steps: int, every: int, substeps: bool, profile:
 
 def actions_of(kind: str, env: FallEnv, n: int, actor=None, seed: int = 0):
     """``act(obs, i)`` for ``kind``: zeros, the bench's random stream (``n`` steps), or ``actor(obs)``."""
+    import torch
+
     if kind == "still":
         zero = torch.zeros(env.world_count, env.num_actions, device=env.device)
         return lambda obs, i: zero
@@ -378,6 +400,8 @@ def run_census(
     """The census of ``kinds`` on ``env`` (built with :func:`census_env`): ``{"kinds": ...,
     "added": ...}``. ``profile`` defaults to CUDA only. A first eager and a first graph step compile
     the kernels and capture the graph before anything is timed."""
+    import torch
+
     if steps < 1 or every < 1:
         raise ValueError(f"steps and every must be >= 1, got {steps}, {every}")
     cuda = env.device.type == "cuda"
@@ -396,6 +420,9 @@ def run_census(
 def census_env(world_count: int, device: str | None) -> FallEnv:
     """The evaluation's environment (:func:`~warpfall.study.episodes.measure_config` of the
     default config) with ``world_count`` worlds."""
+    from warpfall.sim.env import FallEnv
+    from warpfall.study.episodes import measure_config
+
     return FallEnv(measure_config(EnvConfig(), world_count), device=device)
 
 
@@ -427,7 +454,12 @@ def main(argv: list[str] | None = None) -> int:
         kinds = parse_actions(args.actions)
         if args.worlds < 1:
             raise ValueError(f"--worlds must be >= 1, got {args.worlds}")
+        for name in ("steps", "every"):
+            if getattr(args, name) < 1:
+                raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
         check_writable_dir(args.out, "--out")
+        from warpfall.sim.env import resolve_device
+
         device = resolve_device(args.device)
         actor = None
         if "policy" in kinds:

@@ -34,7 +34,8 @@ from warpfall.sim.start_poses import start_poses
 from warpfall.study.clustering import Clustering
 from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
 from warpfall.study.joint import EpisodePass, run_joint_episodes, share_envs
-from warpfall.study.methods import MultiPolicy, load_actor, read_manifest
+from warpfall.study.manifest import read_manifest
+from warpfall.study.methods import MultiPolicy, load_actor
 from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 from warpfall.study.overload import format_overload_table, result_overload, write_overload_tables
 

@@ -7,6 +7,9 @@ Study (no policy: the arm targets are held), then clustering of its CSV::
 
 On a machine without CUDA the study defaults to 2 episodes per pose, writes
 results/cpu/freefall.csv (the committed GPU study stays as it is) and says so.
+
+The simulator, scikit-learn and matplotlib are imported inside the functions that use them, so that
+``--help`` and a bad value answer before any of them loads.
 """
 
 from __future__ import annotations
@@ -23,20 +26,9 @@ from warpfall.committed import refuse_to_replace
 from warpfall.provenance import write_provenance
 from warpfall.sim import robot
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import RobotLayout, load_robot_builder, resolve_device
 from warpfall.sim.scenarios import pose_grid
-from warpfall.study.clustering import (
-    DEFAULT_CHOSEN_SIZES,
-    DEFAULT_KS,
-    Clustering,
-    cluster_poses,
-    freefall_pose_stats,
-    plot_feature_space,
-    plot_silhouette,
-    read_freefall_csv,
-    write_freefall_csv,
-)
-from warpfall.study.episodes import drop_faulted, run_fixed_episodes
+from warpfall.study.clustering.features import freefall_pose_stats, read_freefall_csv, write_freefall_csv
+from warpfall.study.clustering.file import DEFAULT_CHOSEN_SIZES, Clustering
 
 RESULTS = paths.RESULTS
 
@@ -51,6 +43,8 @@ def run_study(
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
     """Free-fall episodes of the grid poses; writes the per-pose CSV and returns the statistics."""
+    from warpfall.study.episodes import drop_faulted, run_fixed_episodes
+
     grid = pose_grid()
     ids = np.arange(grid.num_poses) if pose_ids is None else np.asarray(pose_ids)
     t0 = time.perf_counter()
@@ -97,9 +91,15 @@ def run_study(
 
 
 def run_clustering(
-    csv: Path, out: Path, sizes: dict[str, int], seed: int, n_init: int, ks=DEFAULT_KS
+    csv: Path, out: Path, sizes: dict[str, int], seed: int, n_init: int, ks=None
 ) -> Clustering:
-    """K-means sweep over the study's features; writes the clustering JSON and its figures."""
+    """K-means sweep over the study's features (``ks``: default the even k of 2..68); writes the
+    clustering JSON and its figures."""
+    from warpfall.sim.env import RobotLayout, load_robot_builder
+    from warpfall.study.clustering.kmeans import DEFAULT_KS, cluster_poses
+    from warpfall.study.clustering.plots import plot_feature_space, plot_silhouette
+
+    ks = DEFAULT_KS if ks is None else ks
     grid = pose_grid()
     stats = read_freefall_csv(csv, grid=grid)
     sweep = cluster_poses(stats, ks=ks, seed=seed, n_init=n_init)
@@ -172,6 +172,10 @@ def main(argv: list[str] | None = None) -> int:
                     f"(mean p95 Mcf {r.cluster_mcf_p95[r.highest_force_cluster]:.0f} N)"
                 )
             return 0
+        if args.episodes is not None and args.episodes <= 0:  # before the simulator loads
+            raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
+        from warpfall.sim.env import resolve_device
+
         device = resolve_device(args.device)
         cpu = device == "cpu"
         episodes = args.episodes if args.episodes is not None else (2 if cpu else 20)
@@ -182,8 +186,6 @@ def main(argv: list[str] | None = None) -> int:
             )
         if args.csv is None:
             args.csv = RESULTS / "cpu" / "freefall.csv" if cpu else RESULTS / "freefall.csv"
-        if episodes <= 0:
-            raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         refuse_to_replace(
             [args.csv, args.csv.with_suffix(".meta.json")],
             args.overwrite,

@@ -12,7 +12,8 @@ of the pose (every candidate of a pose meets the same falls) and refits mean and
 so the search never loses free fall. The best plan is then measured on ``eval_episodes`` fresh
 perturbations against free fall: its ΔM bounds what a closed-loop policy is shown to be able to
 reach in this model (a lower bound on the best: the oracle is open loop and its search is finite).
-Writes ``<out>/oracle.{md,json}`` and the plans ``<out>/oracle_plans.npz``.
+Writes ``<out>/oracle.{md,json}`` and the plans ``<out>/oracle_plans.npz``. Torch and the
+simulator load inside the functions that search, after the options are checked.
 """
 
 from __future__ import annotations
@@ -24,19 +25,22 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from warpfall import paths
 from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_bytes, atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.env import FallEnv, resolve_device
 from warpfall.sim.scenarios import pose_grid, scenario_pose_ids
 from warpfall.sim.start_poses import start_poses
-from warpfall.study.episodes import measure_config, run_fixed_episodes
+
+if TYPE_CHECKING:
+    import torch
+
+    from warpfall.sim.env import FallEnv
 
 RESULTS = paths.RESULTS
 
@@ -80,6 +84,8 @@ class PlanPolicy:
         self.step = 0
 
     def __call__(self, obs: torch.Tensor, _pose: torch.Tensor) -> torch.Tensor:
+        import torch
+
         seg = self.step // self.segment_steps
         self.step += 1
         world_plan = torch.arange(obs.shape[0], device=obs.device) // self.per_plan
@@ -99,6 +105,8 @@ def run_plans(
 ) -> np.ndarray:
     """Mean Mcf [N] of each plan ``(P, C, segments, 14)`` over ``episodes`` paired falls of its pose:
     ``(P, C)``. Plan ``c`` of pose ``p`` meets the falls keyed ``pose_ids[p] * episodes + e``."""
+    from warpfall.study.episodes import run_fixed_episodes
+
     P, C = plans.shape[:2]
     ids = np.repeat(np.asarray(pose_ids, np.int64), C)
     policy = PlanPolicy(plans.reshape(P * C, *plans.shape[2:]).to(device), episodes, segment_steps)
@@ -120,6 +128,11 @@ def run_plans(
 
 def search(pose_ids: np.ndarray, device: str, cfg: OracleConfig, log=print) -> dict:
     """The cross-entropy search and the final measurement (see the module docstring)."""
+    import torch
+
+    from warpfall.sim.env import FallEnv
+    from warpfall.study.episodes import measure_config
+
     P, C, E = len(pose_ids), cfg.candidates, cfg.episodes
     gen = torch.Generator().manual_seed(cfg.seed)
     mean = torch.zeros(P, cfg.segments, 14)
@@ -223,6 +236,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     args = ap.parse_args(argv)
+    sizes = ("candidates", "episodes", "generations", "eval_episodes")
+    for name in sizes:  # the values first: a mistake is told before torch and the simulator load
+        value = getattr(args, name)
+        if value is not None and value <= 0:
+            print(
+                f"error: --{name.replace('_', '-')} must be a positive integer, got {value}", file=sys.stderr
+            )
+            return 2
+    n = pose_grid().num_poses
+    if args.poses and (min(args.poses) < 0 or max(args.poses) >= n):
+        print(f"error: --poses must be grid pose ids in [0, {n - 1}], got {args.poses}", file=sys.stderr)
+        return 2
+    from warpfall.sim.env import resolve_device
+
     try:
         device = resolve_device(args.device)
     except ValueError as exc:
@@ -232,21 +259,10 @@ def main(argv: list[str] | None = None) -> int:
     cfg = OracleConfig(
         **({"candidates": 8, "episodes": 1, "generations": 2, "eval_episodes": 2} if cpu else {})
     )
-    for name in ("candidates", "episodes", "generations", "eval_episodes"):
-        value = getattr(args, name)
-        if value is not None:
-            if value <= 0:
-                print(
-                    f"error: --{name.replace('_', '-')} must be a positive integer, got {value}",
-                    file=sys.stderr,
-                )
-                return 2
-            setattr(cfg, name, value)
+    for name in sizes:
+        if getattr(args, name) is not None:
+            setattr(cfg, name, getattr(args, name))
     poses = np.asarray(args.poses) if args.poses else (np.array([10, 312]) if cpu else default_poses())
-    n = pose_grid().num_poses
-    if poses.min() < 0 or poses.max() >= n:
-        print(f"error: --poses must be grid pose ids in [0, {n - 1}], got {poses.tolist()}", file=sys.stderr)
-        return 2
     out = args.out or (RESULTS / "cpu" / "oracle" if cpu else RESULTS / "oracle")
     try:
         check_writable_dir(out, "--out")  # before the search, not after it

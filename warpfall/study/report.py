@@ -15,8 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-
-from matplotlib.figure import Figure
+from typing import TYPE_CHECKING
 
 from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.study.convergence import convergence_section, draw_trend, robust_columns
@@ -33,6 +32,9 @@ from warpfall.study.report_overload import overload_section
 from warpfall.study.report_robustness import robustness_section
 from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci, trained_iterations, wall_clock_s
 from warpfall.study.report_sources import replaced_policies_section
+
+if TYPE_CHECKING:  # matplotlib loads where a figure is drawn: --help answers before it
+    from matplotlib.figure import Figure
 
 LEGACY = "study_s025_legacy"
 """The folder, under results/ and policies/, of the s = 0.25 study trained before the total joint
@@ -155,6 +157,8 @@ def curve_groups(runs: Path) -> list[tuple[str, list[tuple[Path, str, dict]]]]:
 def curves_figure(runs: Path) -> Figure:
     """Training Mcf (top) and return (bottom) per PPO iteration, one column per :func:`curve_groups`
     group with its own x range; the curriculum's scenario switches as labelled vertical lines."""
+    from matplotlib.figure import Figure
+
     groups = curve_groups(runs)
     fig = Figure(figsize=(3.6 * len(groups) + 0.8, 7.0), layout="constrained")
     axes = fig.subplots(2, len(groups), sharey="row", squeeze=False)

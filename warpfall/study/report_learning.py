@@ -13,7 +13,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure
 from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci
@@ -181,6 +180,8 @@ def noise_bound_section(runs: Path, res: Path) -> list[str]:
     if not any("σ ≤ 1" in label for label, *_ in present):
         return []
     tags = ("Episode/mcf", "Policy/mean_std", "Policy/lr")
+    from matplotlib.figure import Figure  # here: the text sections need no matplotlib
+
     fig = Figure(figsize=(15, 4.4), layout="constrained")
     axes = fig.subplots(1, 3)
     curves = {}
@@ -337,6 +338,8 @@ def ablation_section(res: Path) -> list[str]:
             "TΔM (%) [95% CI] | TS (%) |",
             "|---|---:|---:|---:|---:|---:|---:|---|---|---|---:|",
         ]
+        from matplotlib.figure import Figure
+
         fig = Figure(figsize=(11, 4), layout="constrained")
         ax1, ax2 = fig.subplots(1, 2)
         for name, run in runs.items():

@@ -125,6 +125,22 @@ def check_rows(names: list[str]) -> list[str]:
     return sorted(dict.fromkeys(names), key=lambda n: n != "nominal")  # nominal first: the reference
 
 
+def check_values(args: argparse.Namespace) -> None:
+    """A ValueError for a given ``--episodes``, ``--batch-worlds``, ``--poses`` or ``--rows`` that no
+    device makes right, before torch and the simulator load (:func:`run` checks them again)."""
+    from warpfall.sim.scenarios import pose_grid
+
+    if args.episodes is not None and args.episodes <= 0:
+        raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
+    if args.rows is not None:
+        check_rows(args.rows)
+    n = pose_grid().num_poses
+    if args.poses is not None and (not args.poses or min(args.poses) < 0 or max(args.poses) >= n):
+        raise ValueError(f"--poses must be pose ids in [0, {n - 1}], got {args.poses}")
+    if args.batch_worlds is not None and args.batch_worlds <= 0:
+        raise ValueError(f"--batch-worlds must be a positive integer, got {args.batch_worlds}")
+
+
 def paired_ratio(free: np.ndarray, nominal: np.ndarray) -> float:
     """Mean over poses of a free fall's pose-mean Mcf over the nominal free fall's on the same poses."""
     return float(np.mean(np.asarray(free) / nominal))
@@ -318,6 +334,11 @@ def run(args: argparse.Namespace) -> int:
         for name, settings in ROWS.items():
             print(f"{name!r}: {settings or 'the model as it is'}")
         return 0
+    try:
+        check_values(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     from warpfall.committed import refuse_to_replace
     from warpfall.io import check_writable_dir, file_sha256
     from warpfall.ppo import CheckpointError

@@ -245,10 +245,11 @@ def main(argv: list[str] | None = None) -> int:
             raise InputError(
                 f"--episodes must be 1..{KEY_EPISODES} (the evaluation's episodes), got {args.episodes}"
             )
-        from warpfall.sim.env import resolve_device
         from warpfall.sim.scenarios import pose_grid
 
-        design_poses(pose_grid(), args.poses, args.design_seed)
+        design_poses(pose_grid(), args.poses, args.design_seed)  # before the simulator loads
+        from warpfall.sim.env import resolve_device
+
         args.device = resolve_device(args.device)
         args.out = check_out(args.out, args.overwrite)
         onnx = prepare_policy(args.policy, args.out)

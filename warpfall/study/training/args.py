@@ -263,6 +263,30 @@ def check_args(args: TrainArgs) -> None:
             raise TrainError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
 
 
+def new_args_from_cli(given: dict[str, Any]) -> TrainArgs:
+    """:class:`TrainArgs` of a new run from the flags given on the command line (absent flags are not
+    keys, ``resume`` is not one): the method implied by ``--cluster``, ``--all-clusters``,
+    ``--motivating``, ``--baselines`` or ``--distill``, else a :class:`TrainError` naming the six."""
+    given = dict(given)
+    if given.get("cluster") is not None or given.get("all_clusters"):
+        given.setdefault("mode", "cluster")
+    if given.get("motivating") or given.get("baselines") or given.get("distill") is not None:
+        given.setdefault("mode", "single")
+    if "mode" not in given:
+        raise TrainError(
+            "choose a method: --cluster K, --all-clusters, --mode "
+            f"{{{','.join(MODES[1:])}}} or --distill FOLDER (or --resume RUN_DIR)"
+        )
+    return TrainArgs(**given)
+
+
+def check_cli(given: dict[str, Any]) -> None:
+    """The checks of :func:`check_args` on the flags of a new run, before torch or the simulator
+    loads (a resumed run's settings come from its ``config.json``, read later)."""
+    if given.get("resume") is None:
+        check_args(new_args_from_cli(given))
+
+
 def refuse_changes(stored: TrainArgs, wanted: TrainArgs, context: str) -> None:
     """:class:`TrainError` naming every setting of ``wanted`` that a resumed run cannot change."""
     old, new = stored.to_json(), wanted.to_json()

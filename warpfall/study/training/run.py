@@ -64,7 +64,6 @@ from warpfall.ppo.parallel import RANK_SEED_STRIDE
 from warpfall.sim.robot import ModelFileError
 from warpfall.study.clustering import Clustering, ClusteringFileError, UnknownClusterError
 from warpfall.study.training.args import (
-    MODES,
     RUNS,
     TrainArgs,
     TrainError,
@@ -72,6 +71,7 @@ from warpfall.study.training.args import (
     check_args,
     log,
     method_name,
+    new_args_from_cli,
     refuse_changes,
 )
 from warpfall.study.training.curriculum import (
@@ -104,18 +104,13 @@ def args_from_cli(given: dict[str, Any]) -> TrainArgs:
     ``resume`` holds the run directory to resume; the stored config is used, see :func:`resume_args`.
     """
     given = dict(given)
+    resume_dir = given.pop("resume", None)
+    if resume_dir is None:
+        return new_args_from_cli(given)
     if given.get("cluster") is not None or given.get("all_clusters"):
         given.setdefault("mode", "cluster")
     if given.get("motivating") or given.get("baselines") or given.get("distill") is not None:
         given.setdefault("mode", "single")
-    resume_dir = given.pop("resume", None)
-    if resume_dir is None:
-        if "mode" not in given:
-            raise TrainError(
-                "choose a method: --cluster K, --all-clusters, --mode "
-                f"{{{','.join(MODES[1:])}}} or --distill FOLDER (or --resume RUN_DIR)"
-            )
-        return TrainArgs(**given)
     run_dir = given.pop("run_dir", None)
     if run_dir is not None and Path(run_dir) != Path(resume_dir):
         raise TrainError(f"--run-dir {run_dir} contradicts --resume {resume_dir}; give only --resume")

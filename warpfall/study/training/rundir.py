@@ -1,5 +1,8 @@
 """Run directories: creating and clearing them, ``config.json`` (a new run's, a resumed run's), and what a
-finished run exports."""
+finished run exports.
+
+Torch, the simulator and the clustering load inside the functions that need them, so that the
+command line (:func:`main`) answers ``--help`` and a wrong path at once."""
 
 from __future__ import annotations
 
@@ -11,17 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from warpfall.io import atomic_write_text, check_writable_dir, check_writable_file
-from warpfall.ppo import (
-    TrainConfig,
-    export_checkpoint,
-    find_latest_checkpoint,
-    read_checkpoint,
-)
-from warpfall.ppo.checkpoint import CHECKPOINT_PATTERN
+from warpfall.ppo.config import TrainConfig
 from warpfall.provenance import provenance
 from warpfall.sim import robot
 from warpfall.sim.config import LEGACY_ENV_DEFAULTS, EnvConfig
-from warpfall.study.methods import save_policy_file
 from warpfall.study.training.args import (
     CONFIG_FILE,
     CURRICULUM_FILE,
@@ -34,8 +30,6 @@ from warpfall.study.training.args import (
     method_name,
     uses_clustering,
 )
-from warpfall.study.training.resolve import load_args_clustering
-from warpfall.study.training.scenario import run_configs, scenario_data
 
 MANIFEST_FILE = "manifest.json"  # of a multi-policy folder (read by warpfall.study.evaluation.multi_method)
 
@@ -44,6 +38,8 @@ MANIFEST_FILE = "manifest.json"  # of a multi-policy folder (read by warpfall.st
 
 
 def _is_run_file(name: str) -> bool:
+    from warpfall.ppo.checkpoint import CHECKPOINT_PATTERN
+
     return (
         name in (CONFIG_FILE, CURRICULUM_FILE, POLICY_FILE, "policy.pt", "policy.onnx")
         or CHECKPOINT_PATTERN.fullmatch(name) is not None
@@ -95,6 +91,8 @@ def check_policy_out(args: TrainArgs) -> None:
 
 def last_iteration(run_dir: Path) -> int:
     """Iteration of the latest ``model_<it>.pt`` in ``run_dir``; -1 if there is none."""
+    from warpfall.ppo.checkpoint import CHECKPOINT_PATTERN
+
     found = [int(m.group(1)) for p in run_dir.iterdir() if (m := CHECKPOINT_PATTERN.fullmatch(p.name))]
     return max(found, default=-1)
 
@@ -153,6 +151,8 @@ def write_policy_file(checkpoint: Path, out: Path, record: dict[str, Any]) -> Pa
     """:func:`warpfall.study.methods.save_policy_file` (actor + normaliser + TrainConfig, no critic, no
     optimiser) with the run's ``config.json`` record as ``run_config``; read with
     :func:`warpfall.study.methods.load_actor`."""
+    from warpfall.study.methods import save_policy_file
+
     return save_policy_file(checkpoint, out, run_config={k: v for k, v in record.items() if k != "resumes"})
 
 
@@ -164,6 +164,8 @@ def write_manifest(folder: Path, k: int) -> Path:
 
 def finish(args: TrainArgs, record: dict[str, Any]) -> Path:
     """Export the final actor (TorchScript + ONNX) into the run dir and write the policy file."""
+    from warpfall.ppo.export import export_checkpoint
+
     checkpoint = final_checkpoint(args)
     scripted, onnx = export_checkpoint(checkpoint, args.run_dir)
     policy = write_policy_file(checkpoint, args.policy_out, record)
@@ -180,6 +182,9 @@ def new_run(args: TrainArgs, world_size: int = 1, extra: Mapping[str, Any] | Non
     ``world_size`` > 1 (data-parallel ranks) is recorded as ``world_size``; ``extra`` entries are
     added to the record (a concurrent run's ``concurrent``).
     """
+    from warpfall.study.training.resolve import load_args_clustering
+    from warpfall.study.training.scenario import run_configs, scenario_data
+
     clustering = load_args_clustering(args) if uses_clustering(args.mode) else None
     scenario = scenario_data(args, clustering)
     record = config_record(args, scenario, *run_configs(args))
@@ -203,6 +208,8 @@ def continue_run(
     record = read_config(args.run_dir)
     check_policy_out(args)
     if last_iteration(args.run_dir) >= 0:  # a bad checkpoint is refused before config.json changes
+        from warpfall.ppo.checkpoint import find_latest_checkpoint, read_checkpoint
+
         read_checkpoint(find_latest_checkpoint(args.run_dir))
     stored_ranks = record.get("world_size", 1)
     if stored_ranks != world_size:

@@ -25,7 +25,8 @@ from warpfall.io import file_sha256
 from warpfall.ppo import DeterministicPolicy
 from warpfall.sim.config import NUM_BASE_OBS
 from warpfall.study.clustering import Clustering
-from warpfall.study.methods import MultiPolicy, load_actor, read_manifest
+from warpfall.study.manifest import read_manifest
+from warpfall.study.methods import MultiPolicy, load_actor
 from warpfall.study.training.args import TrainError
 
 

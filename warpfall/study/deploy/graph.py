@@ -1,24 +1,14 @@
-"""One deployable file for the multi-policy: the cluster gate and every member in one network.
+"""The deployable multi-policy as a torch module, and its ONNX and TorchScript export.
 
-:class:`DeployedMultiPolicy` maps the base observation and the initial arm pose to the action of
-the member that the clustering assigns to that pose, without host-side routing, so that it exports
-as one ONNX or TorchScript graph (``python -m warpfall.study.deploy`` writes
-``policies/multi_deployed.onnx`` and ``policies/multi_deployed.pt``).
-
-The gate is :meth:`Clustering.cluster_of` as tensors: each of the 4 pose joints goes to the grid
-value whose interval holds it (:meth:`PoseGrid.discretize`: index = number of interval midpoints
-``<=`` the value), the grid indices give the pose id, and a 625-entry table its cluster label.
-Every member acts on every row and the routed member's action is kept: 12 times the arithmetic of
-one actor (~2.3 M multiply-adds a row, nothing for one robot), but no data-dependent shapes.
+:class:`DeployedMultiPolicy` is the gate and every member in one network (the package docstring
+says how the gate works); :func:`export_deployed` writes both files with their provenance.
 """
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 import os
-import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -28,23 +18,21 @@ import torch
 from torch import nn
 
 from warpfall import paths
-from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_bytes, check_writable_dir, file_sha256
-from warpfall.ppo import CheckpointError, DeterministicPolicy
+from warpfall.ppo import DeterministicPolicy
 from warpfall.ppo.export import ONNX_INPUT, ONNX_OUTPUT
 from warpfall.sim.config import NUM_BASE_OBS
 from warpfall.sim.poses import NUM_JOINTS, RANGE_TOLERANCE, PoseError, PoseGrid
-from warpfall.study.methods import MultiPolicy, load_actor, read_manifest
-
-POSE_INPUT = "pose"
-"""Name of the ONNX input with the initial arm pose (the observation is ``obs``, the output ``actions``)."""
-
-DEPLOY_FORMAT = "warpfall-multi-policy-deployed"
-METADATA_KEY = "warpfall"
-"""ONNX ``metadata_props`` key holding the provenance JSON (TorchScript: extra file ``warpfall.json``)."""
-
-TORCHSCRIPT_EXTRA_FILE = "warpfall.json"
-STEM = "multi_deployed"
+from warpfall.study import deploy
+from warpfall.study.deploy import (
+    DEPLOY_FORMAT,
+    METADATA_KEY,
+    POSE_INPUT,
+    STEM,
+    TORCHSCRIPT_EXTRA_FILE,
+)
+from warpfall.study.manifest import read_manifest
+from warpfall.study.methods import MultiPolicy, load_actor
 
 
 def float32_thresholds(midpoints: np.ndarray) -> np.ndarray:
@@ -211,7 +199,7 @@ def onnx_bytes(module: DeployedMultiPolicy, metadata: dict, opset_version: int =
             dynamic_axes={ONNX_INPUT: {0: "batch"}, POSE_INPUT: {0: "batch"}, ONNX_OUTPUT: {0: "batch"}},
         )
     model = onnx.load_from_string(buffer.getvalue())
-    model.doc_string = (__doc__ or "").split("\n")[0]
+    model.doc_string = (deploy.__doc__ or "").split("\n")[0]  # the package's first line
     model.metadata_props.add(key=METADATA_KEY, value=json.dumps(metadata, sort_keys=True))
     return model.SerializeToString()
 
@@ -275,36 +263,3 @@ def export_deployed(
     onnx_path = atomic_write_bytes(out_dir / f"{stem}.onnx", onnx_bytes(module, meta))
     ts_path = atomic_write_bytes(out_dir / f"{stem}.pt", torchscript_bytes(module, meta))
     return onnx_path, ts_path
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        description="Export the multi-policy and its cluster gate as one ONNX and one TorchScript file: "
-        "(obs (N, 52), initial arm pose (N, 4) rad) -> actions (N, 14)."
-    )
-    ap.add_argument("--policies", type=Path, default=paths.POLICIES / "multi", help="multi-policy folder")
-    ap.add_argument("--clustering", type=Path, default=paths.RESULTS / "clusters.json")
-    ap.add_argument(
-        "--out",
-        type=Path,
-        default=paths.POLICIES,
-        help=f"folder for {STEM}.onnx and {STEM}.pt (default policies/: the committed files, replaced "
-        "only with --overwrite)",
-    )
-    ap.add_argument("--overwrite", action="store_true", help="replace the committed files in --out")
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = ap.parse_args(argv)
-    command = " ".join(["python -m warpfall.study.deploy", *argv])
-    try:
-        refuse_to_replace([args.out / f"{STEM}.onnx", args.out / f"{STEM}.pt"], args.overwrite)
-        written = export_deployed(args.policies, args.clustering, args.out, command=command)
-    except (ValueError, FileNotFoundError, CheckpointError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    for path in written:
-        print(f"deploy: wrote {path} ({path.stat().st_size / 1e6:.1f} MB)", file=sys.stderr)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
