@@ -82,6 +82,7 @@ BAD_VALUES = [  # (command, argv, a part of the message): each exits with 2 befo
     ("warpfall.media.video", ["--pose", "3", "--fps", "0"], "--fps must be a positive number"),
     ("warpfall.study.bench", ["--steps", "0"], "--steps must be a positive integer"),
     ("warpfall.study.bench", ["--worlds", "0"], "--worlds takes positive world counts"),
+    ("warpfall.study.bench", ["--out", "results"], "this would replace the committed results/bench"),
     ("warpfall.study.budget", ["status", "--fraction", "2"], "outside [0.25, 1]"),
     ("warpfall.study.census", ["--worlds", "0"], "--worlds must be >= 1"),
     ("warpfall.study.census", ["--every", "0"], "--every must be >= 1"),

@@ -72,6 +72,16 @@ def test_a_replot_of_a_copy_is_free(tmp_path, capsys):
     assert (tmp_path / "table_iv_delta_heatmap.png").is_file()
 
 
+def test_the_documented_replot_of_the_committed_heatmap_changes_no_file(tmp_path, capsys):
+    """`evaluate.py --replot-heatmap results/table_iv_per_pose.csv --overwrite` draws the committed
+    figure again and leaves its meta file as it is, so git sees no change (here on a copy)."""
+    for name in ("table_iv_per_pose.csv", "table_iv.meta.json"):
+        shutil.copy(R / name, tmp_path / name)
+    assert evaluate.main(["--replot-heatmap", str(tmp_path / "table_iv_per_pose.csv"), "--overwrite"]) == 0
+    for name in ("table_iv_delta_heatmap.png", "table_iv.meta.json"):
+        assert (tmp_path / name).read_bytes() == (R / name).read_bytes(), name
+
+
 def test_the_end_rule_check_writes_to_runs_by_default(tmp_path, monkeypatch):
     """Its default folder is under runs/ (here a stand-in), so it passes the check and starts."""
 

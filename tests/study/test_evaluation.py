@@ -210,7 +210,8 @@ def test_heatmap_title_gives_the_tables_figures():
 
 def test_heatmap_is_replotted_from_its_per_pose_csv(tmp_path):
     """evaluate.py --replot-heatmap: the per-pose CSV carries everything the heatmap shows (the
-    same PNG as the evaluation drew), and the meta's hash follows the new figure."""
+    same PNG as the evaluation drew), and the meta's hash follows a new figure; the figure the meta
+    lists already leaves the meta as it is (a replot of the committed one changes no file)."""
     grid = pose_grid()
     ids = np.array([3, 100, 624])
     free = np.array([1000.0, 2000.0, 1500.0])
@@ -234,8 +235,15 @@ def test_heatmap_is_replotted_from_its_per_pose_csv(tmp_path):
     drawn = png.read_bytes()
     png.write_bytes(b"an older figure")
     assert not outputs_complete(meta)
+    listed = meta.read_text()
     assert replot_delta_heatmap(csv, grid) == png
     assert png.read_bytes() == drawn
+    assert outputs_complete(meta)
+    assert meta.read_text() == listed  # the figure it lists: nothing to record
+    older = json.loads(listed)
+    older["sha256"]["heatmap"] = "0" * 64  # the meta of a figure that older code drew
+    meta.write_text(json.dumps(older))
+    assert replot_delta_heatmap(csv, grid) == png
     assert outputs_complete(meta)
     assert "heatmap_replotted" in json.loads(meta.read_text())
     csv.write_bytes(csv.read_bytes().replace(b"\n", b"\r\n"))  # not the CSV the evaluation wrote: refused

@@ -48,6 +48,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
 from warpfall.sim.config import EnvConfig
@@ -412,7 +413,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
     ap.add_argument("--nconmax", type=int, default=None, help="contacts per world (default: MuJoCo Warp's)")
-    ap.add_argument("--out", type=Path, default=None, help="folder for bench.json and bench.md")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for bench.json and bench.md (--out results --overwrite replaces the committed ones)",
+    )
+    ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     ap.add_argument(
         "--profile",
         action="store_true",
@@ -434,6 +441,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.profile and not (args.members and args.out):
         ap.error("--profile profiles a members iteration into --out: give --members and --out too")
     if args.out is not None:
+        try:
+            refuse_to_replace([args.out / "bench.json", args.out / "bench.md"], args.overwrite)
+        except ValueError as exc:
+            ap.error(str(exc))
         args.out.mkdir(parents=True, exist_ok=True)
     import torch
 

@@ -431,7 +431,8 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
 
     When ``<stem>.meta.json`` exists, the CSV must be the one it lists (its sha256), and the
     heatmap's hash is updated there, so that :func:`outputs_complete` still holds; the replot's
-    command and ``commit`` (default: the checkout's) are recorded under ``heatmap_replotted``.
+    command and ``commit`` (default: the checkout's) are recorded under ``heatmap_replotted``. A
+    figure equal to the one the meta lists leaves the meta as it is: nothing changed to record.
     """
     from warpfall.provenance import command_line, git_commit
 
@@ -450,7 +451,7 @@ def replot_delta_heatmap(per_pose_csv: Path, grid: PoseGrid, commit: str | None 
     pose_ids, methods = read_per_pose_csv(per_pose_csv, grid)
     out = per_pose_csv.with_name(f"{stem}_delta_heatmap.png")
     atomic_save_figure(delta_heatmap_figure(grid, pose_ids, methods), out, dpi=110)
-    if meta is not None:
+    if meta is not None and meta.get("sha256", {}).get("heatmap") != file_sha256(out):
         meta.setdefault("outputs", {}).setdefault("heatmap", str(out))
         meta.setdefault("sha256", {})["heatmap"] = file_sha256(out)
         meta["heatmap_replotted"] = {
