@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 
 from warpfall.io import atomic_save_figure, atomic_write_text
 from warpfall.study.convergence import convergence_section, draw_trend, robust_columns
+from warpfall.study.paper import PAPER_DAYS, PAPER_III, PAPER_IV, PAPER_MOTIVATING
 from warpfall.study.report_asym import asymmetric_section
 from warpfall.study.report_clusters import cluster_section
 from warpfall.study.report_learning import (
@@ -32,6 +33,7 @@ from warpfall.study.report_overload import overload_section
 from warpfall.study.report_robustness import robustness_section
 from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci, trained_iterations, wall_clock_s
 from warpfall.study.report_sources import replaced_policies_section
+from warpfall.study.report_summary import summary_section
 
 if TYPE_CHECKING:  # matplotlib loads where a figure is drawn: --help answers before it
     from matplotlib.figure import Figure
@@ -39,23 +41,6 @@ if TYPE_CHECKING:  # matplotlib loads where a figure is drawn: --help answers be
 LEGACY = "study_s025_legacy"
 """The folder, under results/ and policies/, of the s = 0.25 study trained before the total joint
 torque and the collision-free start poses (its tables, policies and training records)."""
-PAPER_IV = {  # Table IV: TΔM %, TS %, sΔM, std, fΔM, std
-    "Multi-policy with clustering": (13.79, 72.00, 0.34, 0.1804, -0.37, 0.4124),
-    "Single-policy with cluster information": (11.26, 65.44, 0.39, 0.2193, -0.41, 0.3609),
-    "Single-policy w/o clustering information": (5.11, 61.12, 0.38, 0.2133, -0.47, 0.4972),
-    "Curriculum learning": (-23.63, 39.36, 0.25, 0.1713, -0.55, 0.5375),
-}
-PAPER_III = {  # Table III: TΔM %, TS (fraction, as printed), sΔM %, std, fΔM %, std
-    "Large": (-2.69, 0.54, 26.02, 0.1675, -35.87, 0.2778),
-    "Medium": (33.7, 0.92, 38.82, 0.1569, -26.0, 0.2245),
-    "Small": (32.6, 0.94, 35.58, 0.1523, -15.02, float("nan")),
-}
-PAPER_DAYS = {
-    "Multi-policy with clustering": 3.67,
-    "Single-policy with cluster information": 5.48,
-    "Single-policy w/o clustering information": 5.4,
-    "Curriculum learning": 5.6,
-}
 RUN_OF = {
     "Multi-policy with clustering": "multi",
     "Single-policy with cluster information": "single_cluster_info",
@@ -64,7 +49,6 @@ RUN_OF = {
 }
 
 
-PAPER_MOTIVATING = {1: 45.0, 4: 21.0}  # §IV-D: TΔM % after 500 iterations, 1 / all 4 joints randomised
 MOTIVATING_ITERATIONS = 500
 POLICY_OF = {
     "single_cluster_info": "single_cluster_info.pt",
@@ -283,6 +267,30 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
     ]
 
 
+def budget_rows(runs: Path, policies: Path) -> dict[str, dict]:
+    """Per Table IV method with training runs under ``runs``: its run directories, the iterations
+    behind its evaluated policy files (``policies``; a member's sum for the multi-policy) and the
+    paper's iterations."""
+    out = {}
+    for name, run in RUN_OF.items():
+        dirs = member_runs(runs) if run == "multi" else [runs / run]
+        dirs = [d for d in dirs if (d / "config.json").is_file()]
+        if not dirs:
+            continue
+        cfgs = [json.loads((d / "config.json").read_text()) for d in dirs]
+        files = (
+            [policies / "multi" / f"{d.name}.pt" for d in dirs]
+            if run == "multi"
+            else [policies / POLICY_OF[run]]
+        )
+        trained = [trained_iterations(f) for f in files]
+        its = sum(
+            t if t is not None else c["train_args"]["iterations"] for t, c in zip(trained, cfgs, strict=True)
+        )
+        out[name] = {"runs": dirs, "iterations": its, "paper_iterations": 3600 if run == "multi" else 5200}
+    return out
+
+
 def evaluated_file(res: Path, meta: dict, method: str) -> Path | None:
     """The one file an evaluation ran for ``method``, where this checkout has it (its ``sources``
     are relative to the checkout's root, the parent of ``res``), else None."""
@@ -371,30 +379,17 @@ def main(argv: list[str] | None = None) -> None:
         "| Method | iterations (ours) | iterations (paper) | worlds | GPU time, ours | paper |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    for name, run in RUN_OF.items():
-        dirs = member_runs(args.runs) if run == "multi" else [args.runs / run]
-        dirs = [d for d in dirs if (d / "config.json").is_file()]
-        if not dirs:
-            continue
-        cfgs = [json.loads((d / "config.json").read_text()) for d in dirs]
-        files = (
-            [args.policies / "multi" / f"{d.name}.pt" for d in dirs]
-            if run == "multi"
-            else [args.policies / POLICY_OF[run]]
-        )
-        trained = [trained_iterations(f) for f in files]
-        its = sum(
-            t if t is not None else c["train_args"]["iterations"] for t, c in zip(trained, cfgs, strict=True)
-        )
-        worlds = str(cfgs[0]["train_args"]["num_envs"])
-        if "concurrent" in cfgs[0]:  # all members in one simulation of members x num_envs worlds
-            worlds += f" each, {cfgs[0]['concurrent']['members']} members in one simulation"
-        gpu = cfgs[0].get("provenance", {}).get("device_name", "?")
-        wall = sum(wall_clock_s(d) for d in dirs)
-        paper_its = 3600 if run == "multi" else 5200
+    budget = budget_rows(args.runs, args.policies)
+    for name, b in budget.items():
+        cfg = json.loads((b["runs"][0] / "config.json").read_text())
+        worlds = str(cfg["train_args"]["num_envs"])
+        if "concurrent" in cfg:  # all members in one simulation of members x num_envs worlds
+            worlds += f" each, {cfg['concurrent']['members']} members in one simulation"
+        gpu = cfg.get("provenance", {}).get("device_name", "?")
+        wall = sum(wall_clock_s(d) for d in b["runs"])
         lines.append(
-            f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
-            f"{PAPER_DAYS[name]} days |"
+            f"| {name} | {b['iterations']} | {b['paper_iterations']} | {worlds} | "
+            f"{wall / 60:.1f} min ({gpu}) | {PAPER_DAYS[name]} days |"
         )
     lines += convergence_section(
         [(f"{title}: {label}", run) for title, group in curve_groups(args.runs) for run, label, _ in group],
@@ -409,6 +404,8 @@ def main(argv: list[str] | None = None) -> None:
     notes = res / "REPORT_notes.md"  # the hand-written reading of the numbers above
     if notes.is_file():
         lines += [notes.read_text().rstrip(), ""]
+    headings = [h for h in "\n".join(lines).splitlines() if h.startswith("## ")]
+    lines[2:2] = [*summary_section(res, headings, budget), ""]  # after the title
     atomic_write_text(res / "REPORT.md", "\n".join(lines) + "\n")
     print(f"wrote {res / 'REPORT.md'} and {curves}")
 
