@@ -31,6 +31,9 @@ exports are not counted.
 
 It prints a table and, with ``--out``, writes ``bench.json`` (one row per world count and mode) and
 ``bench.md`` with the GPU, commit and command. Figures are measured, never stored.
+
+Torch and the simulator are imported inside the functions that time, so that ``--help`` and a bad
+value answer before either loads.
 """
 
 from __future__ import annotations
@@ -43,18 +46,21 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
-
-import torch
-import warp as wp
+from typing import TYPE_CHECKING
 
 from warpfall import paper
+from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
 from warpfall.sim.config import EnvConfig
-from warpfall.sim.device import resolve_device
-from warpfall.sim.env import FallEnv
-from warpfall.study.profiling import write_profile
-from warpfall.study.training.args import DEFAULT_CLUSTERING
+from warpfall.study.training.args import (
+    DEFAULT_CLUSTERING,
+)
+
+if TYPE_CHECKING:
+    import torch
+
+    from warpfall.sim.env import FallEnv
 
 SETS = ("members", "baselines")
 SPLIT = ("collection_s", "learning_s", "physics_s")
@@ -64,6 +70,9 @@ alone (its control steps with moving arms), which bounds the collection from bel
 
 
 def _sync(device: str) -> None:
+    import torch
+    import warp as wp
+
     if device.startswith("cuda"):
         wp.synchronize_device(device)
         torch.cuda.synchronize(device)
@@ -86,6 +95,8 @@ def time_action_stream(env: FallEnv, stream: list[torch.Tensor]) -> float:
 
 def time_control_steps(env: FallEnv, steps: int) -> float:
     """Seconds per control step with zero actions (the arms hold their targets), over ``steps`` steps."""
+    import torch
+
     zero = torch.zeros(env.world_count, env.num_actions, device=env.device)
     return time_action_stream(env, [zero] * (steps + 1))
 
@@ -93,6 +104,8 @@ def time_control_steps(env: FallEnv, steps: int) -> float:
 def moving_action_stream(env: FallEnv, steps: int, seed: int = 0) -> list[torch.Tensor]:
     """``steps`` control steps of actions that keep the arms moving: uniform random in ``[-1, 1]``,
     ``(world_count, num_actions)`` each, from a ``seed``-ed CPU generator (the same on any device)."""
+    import torch
+
     gen = torch.Generator().manual_seed(seed)
     return [
         (2.0 * torch.rand(env.world_count, env.num_actions, generator=gen) - 1.0).to(env.device)
@@ -137,6 +150,8 @@ def _concurrent_iteration_s(
     arms, timed before the training starts, which resets the env). With ``profile``, one more
     iteration runs under :mod:`torch.profiler` and its table of operators (by CPU time, then by
     CUDA time) is written there: what the rest of the collection and the updates are made of."""
+    from warpfall.study.profiling import write_profile
+
     physics_s = steps_per_env * time_moving_steps(runner.env, 3)
     history = runner.learn(iterations + 1)  # [member][iteration]; the first iteration warms up
     if profile is not None:
@@ -169,6 +184,7 @@ def time_members(
     no such k), split as :func:`_concurrent_iteration_s` splits it."""
     from warpfall.ppo import TrainConfig
     from warpfall.ppo.concurrent import ConcurrentRunner
+    from warpfall.sim.env import FallEnv
     from warpfall.sim.scenarios import cluster_pose_boxes, pose_grid, random_pose_box
     from warpfall.study.clustering import load_clustering
 
@@ -338,6 +354,8 @@ def split_table(rows: list[dict]) -> list[str]:
 def gpu_memory_gb(device: str) -> float:
     if not device.startswith("cuda"):
         return float("nan")
+    import torch
+
     free, total = torch.cuda.mem_get_info(torch.device(device))
     return (total - free) / 2**30
 
@@ -393,7 +411,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--njmax", type=int, default=EnvConfig.njmax, help="constraint rows per world")
     ap.add_argument("--nconmax", type=int, default=None, help="contacts per world (default: MuJoCo Warp's)")
-    ap.add_argument("--out", type=Path, default=None, help="folder for bench.json and bench.md")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for bench.json and bench.md (--out results --overwrite replaces the committed ones)",
+    )
+    ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     ap.add_argument(
         "--profile",
         action="store_true",
@@ -404,6 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("steps", "rollout_steps"):
         if getattr(args, name) <= 0:
             ap.error(f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}")
+    if min(args.worlds) <= 0:
+        ap.error(f"--worlds takes positive world counts (e.g. --worlds 1024 4096), got {args.worlds}")
     if args.members is not None and args.members <= 0:
         ap.error(f"--members must be a positive number of members, got {args.members}")
     if (args.members or args.baselines) and args.ppo_iterations <= 0:
@@ -413,7 +439,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.profile and not (args.members and args.out):
         ap.error("--profile profiles a members iteration into --out: give --members and --out too")
     if args.out is not None:
+        try:
+            refuse_to_replace([args.out / "bench.json", args.out / "bench.md"], args.overwrite)
+        except ValueError as exc:
+            ap.error(str(exc))
         args.out.mkdir(parents=True, exist_ok=True)
+    import torch
+
+    from warpfall.sim.env import FallEnv, resolve_device
+
     device = resolve_device(args.device)
     if args.tf32:
         torch.backends.cuda.matmul.allow_tf32 = True

@@ -15,8 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-
-from matplotlib.figure import Figure
+from typing import TYPE_CHECKING
 
 from warpfall import paper
 from warpfall.io import atomic_save_figure, atomic_write_text
@@ -34,6 +33,10 @@ from warpfall.study.report_overload import overload_section
 from warpfall.study.report_robustness import robustness_section
 from warpfall.study.report_runs import fmt, pct, scalars, tdm_ci, trained_iterations, wall_clock_s
 from warpfall.study.report_sources import replaced_policies_section
+from warpfall.study.report_summary import summary_section
+
+if TYPE_CHECKING:  # matplotlib loads where a figure is drawn: --help answers before it
+    from matplotlib.figure import Figure
 
 LEGACY = "study_s025_legacy"
 """The folder, under results/ and policies/, of the s = 0.25 study trained before the total joint
@@ -124,6 +127,8 @@ def curve_groups(runs: Path) -> list[tuple[str, list[tuple[Path, str, dict]]]]:
 def curves_figure(runs: Path) -> Figure:
     """Training Mcf (top) and return (bottom) per PPO iteration, one column per :func:`curve_groups`
     group with its own x range; the curriculum's scenario switches as labelled vertical lines."""
+    from matplotlib.figure import Figure
+
     groups = curve_groups(runs)
     fig = Figure(figsize=(3.6 * len(groups) + 0.8, 7.0), layout="constrained")
     axes = fig.subplots(2, len(groups), sharey="row", squeeze=False)
@@ -248,6 +253,37 @@ def motivating_section(runs: Path, res: Path, policies: Path) -> list[str]:
     ]
 
 
+def budget_rows(runs: Path, policies: Path) -> dict[str, dict]:
+    """Per Table IV method with training runs under ``runs``: its run directories, the iterations
+    behind its evaluated policy files (``policies``; a member's sum for the multi-policy) and the
+    paper's iterations."""
+    out = {}
+    for method in paper.METHODS:
+        name, run = method.name, method.run
+        dirs = member_runs(runs) if run == "multi" else [runs / run]
+        dirs = [d for d in dirs if (d / "config.json").is_file()]
+        if not dirs:
+            continue
+        cfgs = [json.loads((d / "config.json").read_text()) for d in dirs]
+        files = (
+            [policies / "multi" / f"{d.name}.pt" for d in dirs]
+            if run == "multi"
+            else [policies / method.policy]
+        )
+        trained = [trained_iterations(f) for f in files]
+        its = sum(
+            t if t is not None else c["train_args"]["iterations"] for t, c in zip(trained, cfgs, strict=True)
+        )
+        out[name] = {
+            "runs": dirs,
+            "iterations": its,
+            "paper_iterations": paper.K * paper.MEMBER_ITERATIONS
+            if run == "multi"
+            else paper.BASELINE_ITERATIONS,
+        }
+    return out
+
+
 def evaluated_file(res: Path, meta: dict, method: str) -> Path | None:
     """The one file an evaluation ran for ``method``, where this checkout has it (its ``sources``
     are relative to the checkout's root, the parent of ``res``), else None."""
@@ -336,31 +372,17 @@ def main(argv: list[str] | None = None) -> None:
         "| Method | iterations (ours) | iterations (paper) | worlds | GPU time, ours | paper |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    for method in paper.METHODS:
-        name, run = method.name, method.run
-        dirs = member_runs(args.runs) if run == "multi" else [args.runs / run]
-        dirs = [d for d in dirs if (d / "config.json").is_file()]
-        if not dirs:
-            continue
-        cfgs = [json.loads((d / "config.json").read_text()) for d in dirs]
-        files = (
-            [args.policies / "multi" / f"{d.name}.pt" for d in dirs]
-            if run == "multi"
-            else [args.policies / method.policy]
-        )
-        trained = [trained_iterations(f) for f in files]
-        its = sum(
-            t if t is not None else c["train_args"]["iterations"] for t, c in zip(trained, cfgs, strict=True)
-        )
-        worlds = str(cfgs[0]["train_args"]["num_envs"])
-        if "concurrent" in cfgs[0]:  # all members in one simulation of members x num_envs worlds
-            worlds += f" each, {cfgs[0]['concurrent']['members']} members in one simulation"
-        gpu = cfgs[0].get("provenance", {}).get("device_name", "?")
-        wall = sum(wall_clock_s(d) for d in dirs)
-        paper_its = paper.K * paper.MEMBER_ITERATIONS if run == "multi" else paper.BASELINE_ITERATIONS
+    budget = budget_rows(args.runs, args.policies)
+    for name, b in budget.items():
+        cfg = json.loads((b["runs"][0] / "config.json").read_text())
+        worlds = str(cfg["train_args"]["num_envs"])
+        if "concurrent" in cfg:  # all members in one simulation of members x num_envs worlds
+            worlds += f" each, {cfg['concurrent']['members']} members in one simulation"
+        gpu = cfg.get("provenance", {}).get("device_name", "?")
+        wall = sum(wall_clock_s(d) for d in b["runs"])
         lines.append(
-            f"| {name} | {its} | {paper_its} | {worlds} | {wall / 60:.1f} min ({gpu}) | "
-            f"{paper.TRAINING_DAYS[name]} days |"
+            f"| {name} | {b['iterations']} | {b['paper_iterations']} | {worlds} | "
+            f"{wall / 60:.1f} min ({gpu}) | {paper.TRAINING_DAYS[name]} days |"
         )
     lines += convergence_section(
         [(f"{title}: {label}", run) for title, group in curve_groups(args.runs) for run, label, _ in group],
@@ -375,6 +397,8 @@ def main(argv: list[str] | None = None) -> None:
     notes = res / "REPORT_notes.md"  # the hand-written reading of the numbers above
     if notes.is_file():
         lines += [notes.read_text().rstrip(), ""]
+    headings = [h for h in "\n".join(lines).splitlines() if h.startswith("## ")]
+    lines[2:2] = [*summary_section(res, headings, budget), ""]  # after the title
     atomic_write_text(res / "REPORT.md", "\n".join(lines) + "\n")
     print(f"wrote {res / 'REPORT.md'} and {curves}")
 
