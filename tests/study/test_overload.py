@@ -7,6 +7,7 @@ import pytest
 
 from warpfall.sim import robot
 from warpfall.study.overload import (
+    body_kind,
     format_overload_table,
     group_ratios,
     read_overload_json,
@@ -70,3 +71,31 @@ def test_tables_are_written_and_read_back(tmp_path):
     md = format_overload_table(rows)
     assert "| Free fall | 0.00, 0.0 [0.0, 0.0] | 0.00, 0.0 [0.0, 0.0] | 2.17, 100.0 [100.0, 100.0] |" in md
     assert (tmp_path / "t_overload.csv").read_text().count("\n") == 1 + 4  # header + one row per group
+
+
+def test_body_kind_drops_side_and_index():
+    assert [body_kind(n) for n in ("r_forearm", "l_finger_2", "r_wrist_1_link", "torso", "head")] == [
+        "forearm",
+        "finger",
+        "wrist",
+        "torso",
+        "head",
+    ]
+    assert body_kind("l_shoulder_frontal_link") == "shoulder" and body_kind("neck_link") == "neck"
+
+
+def test_impact_bodies_are_counted_by_kind_without_faults():
+    names = ("base", "torso", "l_hand", "r_hand", "r_forearm")
+    # 5 episodes: both hands count as "hand" (2), forearm 1, torso 1, one without contact (NaN);
+    # a sixth, faulted episode on the torso is left out
+    ep = {
+        "joint_peak": peaks([{}] * 6),
+        "pose_id": np.arange(6),
+        "fault": np.array([0, 0, 0, 0, 0, 1], bool),
+        "impact_body": np.array([2, 3, 4, 1, np.nan, 1]),
+    }
+    s = summarize_overload(ep, bootstrap=10, body_names=names)
+    assert s["impact_bodies"] == {"hand": 0.4, "forearm": 0.2, "none": 0.2, "torso": 0.2}
+    assert "impact_bodies" not in summarize_overload(ep, bootstrap=10)
+    md = format_overload_table({"Free fall": s})
+    assert "| Free fall | hand 40 %, forearm 20 %, none 20 %, torso 20 % |" in md

@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 
 from warpfall.io import atomic_save_figure, atomic_write_text, file_sha256
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
-from warpfall.sim.env import FallEnv
+from warpfall.sim.env import FallEnv, RobotLayout, load_robot_builder
 from warpfall.sim.poses import PoseGrid
 from warpfall.sim.start_poses import start_poses
 from warpfall.study.clustering import Clustering
@@ -107,6 +107,11 @@ def paper_method_name(path: Path) -> str:
     return {rel: name for name, rel in PAPER_METHODS}.get(Path(path).name, Path(path).stem)
 
 
+def robot_body_names(cfg: EnvConfig) -> tuple[str, ...]:
+    """The names of one world's bodies in the order of an episode's ``impact_body`` index."""
+    return RobotLayout.from_builder(load_robot_builder(cfg.model_path, cfg.contact_gap)).body_names
+
+
 def evaluate_methods(
     methods: list[Method],
     grid: PoseGrid,
@@ -153,6 +158,7 @@ def evaluate_methods(
     free_pose, free_faults = _pose_means("free fall", free, pose_count, pose_ids)
     out = {
         "pose_ids": pose_ids,
+        "body_names": robot_body_names(cfg),
         "free_fall": free_pose,
         "free_episodes": free,
         "methods": {},

@@ -8,7 +8,9 @@ assumed 1.5 N m) that is its overload ratio. Per joint group (shoulder, elbow, w
 arms) an episode's ratio is the largest of its joints'. A pass (free fall or a method) is summed up
 by, per group, the median ratio over episodes and the share of episodes over 1x and over 2x the
 rating (the last with a 95 % percentile-bootstrap interval over poses, whose episodes share a
-start), and by the mean number of joints over twice their rating per episode.
+start), and by the mean number of joints over twice their rating per episode. Beside it, which
+body lands: the share of episodes whose impact body (the body of the largest contact force, Mcf)
+is each body kind, both arms and every finger counted together.
 
 No momentary factor is applied: a ratio of 2 means twice the continuous rating. A drive alone can
 exceed its effort limit; at its clamp the joint's friction loss adds up to 1 % (wrist: 6.05 of
@@ -51,14 +53,44 @@ def group_ratios(joint_peak: np.ndarray) -> dict[str, np.ndarray]:
     return {g: ratio[:, slots].max(axis=1) for g, slots in robot.joint_group_slots().items()}
 
 
+def body_kind(name: str) -> str:
+    """A robot body's kind without its side or index: ``r_forearm`` -> ``forearm``, ``l_finger_2``
+    -> ``finger``, ``r_wrist_1_link`` -> ``wrist``, ``torso`` -> ``torso``."""
+    kind = name.removeprefix("l_").removeprefix("r_") if name[:2] in ("l_", "r_") else name
+    for prefix in ("finger", "wrist", "shoulder", "omniwheel"):
+        if kind.startswith(prefix):
+            return prefix
+    return kind.removesuffix("_link")
+
+
+def impact_body_shares(impact_body: np.ndarray, body_names: tuple[str, ...] | list[str]) -> dict[str, float]:
+    """Share of episodes per impact body kind (:func:`body_kind`), largest first; an index outside
+    ``body_names`` (no contact) counts as ``"none"``."""
+    b = np.asarray(impact_body, np.float64)
+    if len(b) == 0:
+        return {}
+    kinds = [
+        body_kind(body_names[int(i)]) if np.isfinite(i) and 0 <= i < len(body_names) else "none" for i in b
+    ]
+    names, counts = np.unique(np.asarray(kinds), return_counts=True)
+    order = np.argsort(-counts, kind="stable")
+    return {str(names[i]): float(counts[i] / len(kinds)) for i in order}
+
+
 def summarize_overload(
-    episodes: Mapping[str, np.ndarray], bootstrap: int = 2000, seed: int = 0, confidence: float = 0.95
+    episodes: Mapping[str, np.ndarray],
+    bootstrap: int = 2000,
+    seed: int = 0,
+    confidence: float = 0.95,
+    body_names: tuple[str, ...] | list[str] | None = None,
 ) -> dict[str, Any]:
     """The overload summary of one pass from its episodes (:func:`~warpfall.study.episodes.run_fixed_episodes`
-    output: ``joint_peak``, ``pose_id``, ``fault``); faulted episodes are left out.
+    output: ``joint_peak``, ``pose_id``, ``fault``, ``impact_body``); faulted episodes are left out.
 
     Returns ``{"episodes": n, "joints_over_2x": mean count, "groups": {group: {"median": ratio,
-    "over_1x": share, "over_2x": share, "over_2x_ci": [low, high]}}}`` (shares as fractions).
+    "over_1x": share, "over_2x": share, "over_2x_ci": [low, high]}}}`` (shares as fractions), and
+    with ``body_names`` (the env's ``layout.body_names``) ``"impact_bodies"``:
+    :func:`impact_body_shares`.
     """
     ok = ~np.asarray(episodes["fault"], bool)
     peak = np.asarray(episodes["joint_peak"])[ok]
@@ -82,19 +114,24 @@ def summarize_overload(
             "over_2x": float(np.mean(r > 2.0)),
             "over_2x_ci": [float(v) for v in np.percentile(shares, [tail, 100.0 - tail])],
         }
-    return {
+    out = {
         "episodes": int(len(peak)),
         "joints_over_2x": float(np.mean((overload_ratios(peak) > 2.0).sum(axis=1))),
         "groups": groups,
     }
+    if body_names is not None:
+        out["impact_bodies"] = impact_body_shares(np.asarray(episodes["impact_body"])[ok], body_names)
+    return out
 
 
 def result_overload(result: dict) -> dict[str, dict[str, Any]]:
     """Free fall's and every method's summary from an evaluation result
-    (:func:`warpfall.study.evaluation.evaluate_methods`), in table order."""
-    rows = {"Free fall": summarize_overload(result["free_episodes"])}
+    (:func:`warpfall.study.evaluation.evaluate_methods`), in table order; with the impact bodies
+    where the result names its bodies (``result["body_names"]``)."""
+    names = result.get("body_names")
+    rows = {"Free fall": summarize_overload(result["free_episodes"], body_names=names)}
     for name, r in result["methods"].items():
-        rows[name] = summarize_overload(r["episodes"])
+        rows[name] = summarize_overload(r["episodes"], body_names=names)
     return rows
 
 
@@ -119,6 +156,26 @@ def format_overload_table(rows: Mapping[str, Mapping[str, Any]]) -> str:
             cells.append(f"{s['median']:.2f}, {100 * s['over_2x']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]")
         cells.append(f"{row['joints_over_2x']:.2f}")
         lines.append("| " + " | ".join(cells) + " |")
+    landing = format_landing_table(rows)
+    return "\n".join(lines) + "\n" + (f"\n{landing}" if landing else "")
+
+
+def format_landing_table(rows: Mapping[str, Mapping[str, Any]], top: int = 4) -> str:
+    """Markdown: per pass, the ``top`` body kinds that most often carry the largest contact force,
+    with their shares of episodes; empty when no row has its impact bodies."""
+    rows = {k: v for k, v in rows.items() if "impact_bodies" in v}
+    if not rows:
+        return ""
+    lines = [
+        "Which body lands: the body kind of each episode's largest contact force (Mcf), both arms "
+        "together, share of episodes.",
+        "",
+        "| Pass | impact bodies (share of episodes) |",
+        "|---|---|",
+    ]
+    for name, row in rows.items():
+        shares = list(row["impact_bodies"].items())[:top]
+        lines.append(f"| {name} | " + ", ".join(f"{b} {100 * s:.0f} %" for b, s in shares) + " |")
     return "\n".join(lines) + "\n"
 
 
