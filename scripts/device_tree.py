@@ -30,12 +30,11 @@ STASH = ".device_stash"
 CALL_LIMIT = 64 * 2**20  # bytes a device call carries: working tree + carry
 MOVABLE = ("policies", "results", "checkpoints")
 # What each stage reads of MOVABLE (path prefixes); everything else there stays here.
-# results/retrain: the free-fall study and clustering a study that trains again uses (docs/BUDGET.md)
 KEEP = {
-    "boot": ("results/clusters.json", "results/retrain"),
-    "study": ("results/clusters.json", "results/retrain", "checkpoints"),
+    "boot": ("results/clusters.json",),
+    "study": ("results/clusters.json", "checkpoints"),
     "evaluate": ("results/clusters.json", "policies"),
-    "study-evaluate": ("results/clusters.json", "results/retrain", "checkpoints", "policies"),  # EVALUATE=<E>
+    "study-evaluate": ("results/clusters.json", "checkpoints", "policies"),  # EVALUATE=<E>
 }
 
 

@@ -324,11 +324,6 @@ save)
 study)
   f=${FRACTION:-1}
   mkdir -p runs/logs
-  # a study that trains again (docs/BUDGET.md) trains on the corrected free-fall study and clustering
-  # of results/retrain/; the committed results/clusters.json stays the committed policies' meanwhile
-  if [ -f results/retrain/clusters.json ]; then
-    cp results/retrain/freefall.csv results/retrain/freefall.meta.json results/retrain/clusters.json results/
-  fi
   python -m warpfall.study.budget restore || exit 1
   stamp "restored"
   python -m warpfall.study.budget commands --fraction "$f" > runs/study_units.txt || exit 1
