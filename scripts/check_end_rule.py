@@ -83,11 +83,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     args = ap.parse_args(argv)
-    given = [v for v in (args.episodes, args.every, args.batch_worlds) if v is not None]
-    if any(v <= 0 for v in given):  # told before the simulator loads
+    counts = {"--episodes": args.episodes, "--every": args.every, "--batch-worlds": args.batch_worlds}
+    bad = {k: v for k, v in counts.items() if v is not None and v <= 0}
+    if bad:  # told before the simulator loads
+        got = ", ".join(f"{k} {v}" for k, v in bad.items())
         print(
-            "error: --episodes, --every and --batch-worlds must be positive integers, got "
-            f"{args.episodes}, {args.every} and {args.batch_worlds}",
+            f"error: --episodes, --every and --batch-worlds must be positive integers, got {got}",
             file=sys.stderr,
         )
         return 2

@@ -104,9 +104,9 @@ def test_end_rule_check_refuses_bad_input_before_any_fall(tmp_path, capsys):
     blocker = tmp_path / "afile"
     blocker.write_text("not a folder")
     for argv, expected in (
-        (["--episodes", "0"], "must be positive integers, got 0"),
+        (["--episodes", "0"], "must be positive integers, got --episodes 0"),
         (["--every", "-1"], "must be positive integers"),
-        (["--batch-worlds", "0"], "--batch-worlds must be positive integers, got 1, 25 and 0"),
+        (["--batch-worlds", "0"], "--batch-worlds must be positive integers, got --batch-worlds 0"),
         (["--out", str(blocker / "x")], "cannot write there (Not a directory)"),
         (["--device", "cuda:9"], "cuda:9"),
     ):

@@ -131,3 +131,25 @@ def test_overload_section_shows_both_tables_or_says_it_is_missing(tmp_path):
         "| Free fall | 0.00, 0.0 [0.0, 0.0] | 0.00, 0.0 [0.0, 0.0] | 1.75, 50.0 [" in text
     )  # median (0.5+3)/2
     assert "| Old |" in text and "earlier policies" in text
+
+
+def test_catch_change_compares_the_wrist_and_the_landing_of_passes_in_both():
+    import numpy as np
+
+    from warpfall.study.overload import summarize_overload
+    from warpfall.study.report_overload import catch_change_lines
+
+    names = ("torso", "r_hand", "r_forearm")
+    peak = np.zeros((4, 20))
+    peak[:, 6] = [3.0, 18.0, 18.0, 18.0]  # r_wrist_3: one episode of 4 under 2x its 6 N m
+    ep = {"joint_peak": peak, "pose_id": np.arange(4), "fault": np.zeros(4, bool)}
+    before = {
+        "multi": summarize_overload({**ep, "impact_body": np.array([1, 1, 1, 2])}, 10, body_names=names),
+        "only before": summarize_overload({**ep, "impact_body": np.zeros(4)}, 10, body_names=names),
+    }
+    calm = {**ep, "joint_peak": np.zeros((4, 20)), "impact_body": np.array([2, 2, 0, 1])}
+    now = {"multi": summarize_overload(calm, 10, body_names=names)}
+    lines = catch_change_lines(now, before)
+    assert lines[-1] == "| multi | 75.0 % | 0.0 % | hand 75 % | forearm 50 % |"
+    assert not any("only before" in line for line in lines)
+    assert catch_change_lines({}, before) == []

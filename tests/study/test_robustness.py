@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from warpfall import paths
+from warpfall.sim import robot
 from warpfall.sim.config import PERTURBATIONS, EnvConfig
 from warpfall.study import robustness
 from warpfall.study.metrics import compare_to_free_fall
@@ -71,6 +72,13 @@ def test_a_latency_row_pairs_free_fall_and_the_policy(tmp_path, monkeypatch):
     assert np.isfinite(d0) and np.isfinite(d1) and d0 != d1
     md = (tmp_path / "robustness.md").read_text()
     assert "| latency 1 step | single |" in md and "Incomplete" not in md
+    # the joint overload of every pass under every row: free fall's is the same under latency
+    for r in (nominal, late):
+        for o in (r["free_fall"]["overload"], r["methods"]["single"]["overload"]):
+            assert o["episodes"] == 1 and set(o["groups"]) == set(robot.JOINT_GROUPS)
+            assert o["groups"]["wrist"]["median"] > 0
+    assert late["free_fall"]["overload"] == nominal["free_fall"]["overload"]
+    assert "## Joint overload" in md and md.count("| latency 1 step | ") == 2
 
 
 # --continue: a table finished over two calls, without physics. The fake evaluation draws every
@@ -103,15 +111,27 @@ class FakeEvaluation:
         rng = np.random.default_rng(zlib.crc32(repr(cfg).encode()))
         free = 2000.0 + 1000.0 * rng.random(ids.size)
         n = ids.size * episodes
+
+        def episodes_of(peak_scale: float) -> dict:
+            return {
+                "fault": np.zeros(n, bool),
+                "impact_time": np.full(n, 0.85),
+                "pose_id": np.repeat(ids, episodes),
+                "joint_peak": peak_scale * rng.random((n, len(robot.LOADED_JOINTS))),
+            }
+
         res = {
             "free_fall": free,
-            "free_episodes": {"fault": np.zeros(n, bool), "impact_time": np.full(n, 0.85)},
+            "free_episodes": episodes_of(10.0),
             "faults": {"free fall": [], **{m.name: [] for m in methods}},
             "methods": {},
         }
         for m in methods:
             policy = free * (0.8 + 0.3 * rng.random(ids.size))
-            res["methods"][m.name] = {"comparison": compare_to_free_fall(free, policy, bootstrap=200)}
+            res["methods"][m.name] = {
+                "comparison": compare_to_free_fall(free, policy, bootstrap=200),
+                "episodes": episodes_of(20.0),
+            }
         return res
 
 
@@ -279,3 +299,19 @@ def test_a_document_of_one_call_before_continue_existed_is_continued(fake, tmp_p
 def test_a_long_pose_list_is_named_short_in_an_error():
     assert robustness._short(list(range(625))) == "625 ids [0, 1, 2, ..., 623, 624]"
     assert robustness._short([10, 135]) == "[10, 135]"
+
+
+def test_overload_table_gives_each_pass_its_wrist_share_and_na_for_older_rows():
+    wrist = {"median": 1.5, "over_1x": 0.5, "over_2x": 0.25, "over_2x_ci": [0.1, 0.4]}
+    summary = {"groups": {"wrist": wrist}}
+    doc = {
+        "methods": ["single"],
+        "rows": [
+            {"name": "nominal", "free_fall": {"overload": summary}, "methods": {"single": {}}},
+            {"name": "push 0.3 m/s", "free_fall": {}, "methods": {"single": {"overload": summary}}},
+        ],
+    }
+    lines = robustness.overload_table(doc)
+    assert lines[2] == "| perturbation | Free fall | single |"
+    assert lines[4] == "| nominal | 25.0 [10.0, 40.0], 1.50x | n/a |"
+    assert lines[5] == "| push 0.3 m/s | n/a | 25.0 [10.0, 40.0], 1.50x |"

@@ -26,8 +26,43 @@ def overload_section(res: Path, legacy: Path | None = None) -> list[str]:
     path = Path(res) / "table_iv_overload.json"
     if not path.is_file():
         return [*lines, "Not evaluated yet: `evaluate.py --all-poses` writes `table_iv_overload.*`."]
-    lines.append(format_overload_table(read_overload_json(path)).rstrip())
+    now = read_overload_json(path)
+    lines.append(format_overload_table(now).rstrip())
     if legacy is not None and Path(legacy).is_file():
+        before = read_overload_json(legacy)
         lines += ["", f"The same measure for the earlier policies (`{legacy}`):", ""]
-        lines.append(format_overload_table(read_overload_json(legacy)).rstrip())
+        lines.append(format_overload_table(before).rstrip())
+        lines += catch_change_lines(now, before)
+    return lines
+
+
+def _top_body(row: dict) -> str:
+    bodies = row.get("impact_bodies") or {}
+    if not bodies:
+        return "n/a"
+    body, share = next(iter(bodies.items()))
+    return f"{body} {100 * share:.0f} %"
+
+
+def catch_change_lines(now: dict, before: dict) -> list[str]:
+    """Markdown lines: how the catch changed, per pass that both summaries hold: the share of
+    episodes with a wrist over 2x its rating and the most frequent impact body, before and now."""
+    common = [name for name in now if name in before]
+    if not common:
+        return []
+    lines = [
+        "",
+        "How the catch changed (the earlier policies, trained with the drive torque alone, against "
+        "today's, both under today's measure): wrist over 2x its rating (share of episodes) and the "
+        "body that most often takes the largest contact force.",
+        "",
+        "| Pass | wrist > 2x, before | wrist > 2x, now | impact body, before | impact body, now |",
+        "|---|---:|---:|---|---|",
+    ]
+    for name in common:
+        w0, w1 = (r["groups"]["wrist"]["over_2x"] for r in (before[name], now[name]))
+        lines.append(
+            f"| {name} | {100 * w0:.1f} % | {100 * w1:.1f} % | {_top_body(before[name])} | "
+            f"{_top_body(now[name])} |"
+        )
     return lines

@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from warpfall.study.report_runs import pct
-from warpfall.study.robustness import free_fall_table, provenance_line
+from warpfall.study.robustness import free_fall_table, overload_table, provenance_line
 
 
 def method_cell(m: dict | None) -> str:
@@ -49,6 +49,8 @@ def robustness_section(res: Path) -> list[str]:
         "poses).",
         "",
         *row_table(methods, doc["rows"], lambda r, m: method_cell(r["methods"].get(m)), "---|"),
+        "",
+        *overload_table(doc),
     ]
     return lines + change_table(doc)
 

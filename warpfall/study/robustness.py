@@ -247,7 +247,37 @@ def format_markdown(doc: dict) -> str:
                 f"{pct(m['TdM_ci_high'], '+.1f')}] | {pct(m['TS'], '.1f')} | [{pct(m['TS_ci_low'], '.1f')}, "
                 f"{pct(m['TS_ci_high'], '.1f')}] | {m['faults']} |"
             )
+    lines += ["", "## Joint overload", "", *overload_table(doc)]
     return "\n".join(lines) + "\n"
+
+
+def overload_cell(summary: dict | None, group: str = "wrist") -> str:
+    """One pass's ``group`` overload under one row: its share of episodes over 2x the rating [95 %
+    CI] and the median ratio; ``n/a`` for a row run before the overload was recorded."""
+    if summary is None:
+        return "n/a"
+    g = summary["groups"][group]
+    lo, hi = g["over_2x_ci"]
+    return f"{100 * g['over_2x']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}], {g['median']:.2f}x"
+
+
+def overload_table(doc: dict, group: str = "wrist") -> list[str]:
+    """Markdown lines: per row, free fall's and each method's ``group`` overload (:func:`overload_cell`)."""
+    passes = ["Free fall", *doc["methods"]]
+
+    def cell(r: dict, name: str) -> str:
+        src = r["free_fall"] if name == "Free fall" else r["methods"].get(name, {})
+        return overload_cell(src.get("overload"), group)
+
+    return [
+        f"{group.capitalize()} overload (warpfall.study.overload): share of episodes whose {group} joints "
+        "peak over 2x their rating, in percent [95 % CI, bootstrap over poses], and the median peak over "
+        "the rating.",
+        "",
+        "| perturbation | " + " | ".join(passes) + " |",
+        "|---|" + "---|" * len(passes),
+        *(f"| {r['name']} | " + " | ".join(cell(r, n) for n in passes) + " |" for r in doc["rows"]),
+    ]
 
 
 def write_document(out: Path, doc: dict) -> dict[str, Path]:
@@ -352,6 +382,7 @@ def run(args: argparse.Namespace) -> int:
     from warpfall.sim.scenarios import pose_grid
     from warpfall.study.clustering import ClusteringFileError, load_clustering
     from warpfall.study.evaluation import evaluate_methods
+    from warpfall.study.overload import result_overload
     from warpfall.study.tables import table_iv_methods
 
     try:
@@ -451,6 +482,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             joint=not args.separate_passes,
         )
+        overload = result_overload(res)
         if name == "nominal":
             nominal = res["free_fall"]
             for r in done.values():  # kept rows run before their reference: the same paired ratio
@@ -464,12 +496,14 @@ def run(args: argparse.Namespace) -> int:
                 **free_fall_summary(res["free_fall"], nominal, res["free_episodes"]),
                 "faults": len(res["faults"]["free fall"]),
                 "pose_mcf_N": res["free_fall"].tolist(),
+                "overload": overload["Free fall"],
             },
             "methods": {
                 m: {
                     **{k: _jsonable(v) for k, v in r["comparison"].summary().items()},
                     "faults": len(res["faults"][m]),
                     "delta": r["comparison"].delta.tolist(),
+                    "overload": overload[m],
                 }
                 for m, r in res["methods"].items()
             },
