@@ -249,3 +249,18 @@ def test_heatmap_is_replotted_from_its_per_pose_csv(tmp_path):
     csv.write_bytes(csv.read_bytes().replace(b"\n", b"\r\n"))  # not the CSV the evaluation wrote: refused
     with pytest.raises(ValueError, match="not the per-pose CSV"):
         replot_delta_heatmap(csv, grid)
+
+
+def test_a_multi_policy_is_refused_with_a_clustering_it_was_not_trained_on():
+    """The committed set routes by results/clusters.json; the legacy set by its own clustering.
+    Either with the other's clustering would send poses to members that never trained on them."""
+    from warpfall.study.clustering import load_clustering
+    from warpfall.study.evaluation import multi_method
+
+    now = load_clustering(paths.RESULTS / "clusters.json")
+    legacy = load_clustering(paths.RESULTS / "study_s025_legacy" / "clusters.json")
+    assert multi_method("m", paths.POLICIES / "multi", "cpu", now).route_k == 12
+    with pytest.raises(ValueError, match=r"member 0 .* pass the clustering the set was trained with"):
+        multi_method("m", paths.POLICIES / "multi", "cpu", legacy)
+    with pytest.raises(ValueError, match="trained on 50 poses that are not cluster 0"):
+        multi_method("m", paths.POLICIES / "study_s025_legacy" / "multi", "cpu", now)

@@ -36,7 +36,7 @@ from warpfall.study.clustering import Clustering
 from warpfall.study.episodes import drop_faulted, measure_config, run_fixed_episodes
 from warpfall.study.joint import EpisodePass, run_joint_episodes, share_envs
 from warpfall.study.manifest import read_manifest
-from warpfall.study.methods import MultiPolicy, load_actor
+from warpfall.study.methods import MultiPolicy, load_actor, member_pose_mismatch
 from warpfall.study.metrics import FallComparison, compare_to_free_fall, pose_mean_mcf, write_tables
 from warpfall.study.overload import format_overload_table, result_overload, write_overload_tables
 
@@ -73,8 +73,18 @@ def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -
     manifest, files = read_manifest(folder)
     k = int(manifest["k"])
     labels = clustering.result(k).labels
-    actors = [load_actor(f, device, num_obs=NUM_BASE_OBS)[0] for f in files]
-    net = MultiPolicy(actors).to(device)
+    loaded = [load_actor(f, device, num_obs=NUM_BASE_OBS) for f in files]
+    for c, (f, (_, meta)) in enumerate(zip(files, loaded, strict=True)):
+        expected = clustering.poses_of(k, c).tolist()
+        trained = member_pose_mismatch(meta, expected)
+        if trained is not None:
+            raise ValueError(
+                f"{folder}: member {c} ({f}) was trained on {trained} poses that are not cluster {c} "
+                f"of k={k} in the clustering given ({len(expected)} poses): it would route poses to "
+                "members that did not learn them; pass the clustering the set was trained with "
+                "(--clustering, e.g. results/study_s025_legacy/clusters.json for the legacy set)"
+            )
+    net = MultiPolicy([actor for actor, _ in loaded]).to(device)
     return Method(
         name,
         lambda obs, pose: net(obs),

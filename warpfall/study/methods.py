@@ -66,6 +66,16 @@ def _exported_format(path: Path) -> str | None:
     return None
 
 
+def member_pose_mismatch(meta: dict, expected: list[int]) -> int | None:
+    """The number of poses a multi-policy member was trained on, where its policy file's
+    ``run_config`` records them and they are not ``expected`` (its cluster's poses in the clustering
+    that is to route it); ``None`` where they match or the file records none."""
+    pose_ids = (meta.get("run_config") or {}).get("scenario", {}).get("pose_ids")
+    if pose_ids is None or list(pose_ids) == list(expected):
+        return None
+    return len(pose_ids)
+
+
 def load_actor(
     path: str | os.PathLike[str], device: str | torch.device = "cpu", num_obs: int | None = None
 ) -> tuple[DeterministicPolicy, dict]:

@@ -26,7 +26,7 @@ from warpfall.ppo import DeterministicPolicy
 from warpfall.sim.config import NUM_BASE_OBS
 from warpfall.study.clustering import Clustering
 from warpfall.study.manifest import read_manifest
-from warpfall.study.methods import MultiPolicy, load_actor
+from warpfall.study.methods import MultiPolicy, load_actor, member_pose_mismatch
 from warpfall.study.training.args import TrainError
 
 
@@ -103,11 +103,11 @@ def load_teacher(folder: Path, clustering: Clustering, clustering_path: Path) ->
     members = []
     for c, path in enumerate(files):
         actor, meta = load_actor(path, "cpu", num_obs=NUM_BASE_OBS)
-        pose_ids = (meta.get("run_config") or {}).get("scenario", {}).get("pose_ids")
         expected = clustering.poses_of(k, c).tolist()
-        if pose_ids is not None and list(pose_ids) != expected:
+        trained = member_pose_mismatch(meta, expected)
+        if trained is not None:
             raise TrainError(
-                f"--distill: member {c} ({path}) was trained on {len(pose_ids)} poses that are not "
+                f"--distill: member {c} ({path}) was trained on {trained} poses that are not "
                 f"cluster {c} of k={k} in {clustering_path} ({len(expected)} poses): the clustering "
                 "does not match the multi-policy; pass the clustering it was trained with (--clustering)"
             )
