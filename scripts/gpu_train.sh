@@ -49,7 +49,8 @@
 #   oracle       : the open-loop oracle (python -m warpfall.study.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV, Table III and §IV-D (E episodes per pose) of policies/ (the committed
-#                  ones, e.g. the study's once unpacked; EVAL_POLICIES=<dir> for others); writes
+#                  ones, e.g. the study's once unpacked; EVAL_POLICIES=<dir> for others, with
+#                  EVAL_CLUSTERING=<file> for a set trained on another clustering); writes
 #                  $OUT/results.tgz (runs/results/ holds what goes into results/ here: table_iv.*,
 #                  table_iii.*, motivating/j1/ and motivating/j4/, as scripts/make_report.py reads)
 #   study        : the study at the paper's budget, resumable across leases (docs/BUDGET.md): restores
@@ -110,13 +111,15 @@ evaluate_iv_d() {
     --out "runs/results/motivating/j$1" --no-progress 2>&1 | grep -E "^\||error|warning|faulted"
 }
 # Tables IV and III and §IV-D of the policy folder DIR, E episodes per pose, into runs/results and
-# $OUT/results.tgz (the `evaluate` stage). Usage: evaluate_all E DIR
+# $OUT/results.tgz (the `evaluate` stage); EVAL_CLUSTERING=<clusters.json> routes the folder's
+# multi-policy and gives its cluster ids (the legacy set's: results/study_s025_legacy/clusters.json).
+# Usage: evaluate_all E DIR
 evaluate_all() {
-  local e=$1 d=$2
+  local e=$1 d=$2 c=(); [ -n "${EVAL_CLUSTERING:-}" ] && c=(--clustering "$EVAL_CLUSTERING")
   mkdir -p runs/results
-  python evaluate.py --all-poses --episodes "$e" --policies "$d" --out runs/results --no-progress 2>&1 | quiet | tail -12
+  python evaluate.py --all-poses --episodes "$e" --policies "$d" "${c[@]}" --out runs/results --no-progress 2>&1 | quiet | tail -12
   stamp "table iv"
-  python evaluate.py --cluster-groups --episodes "$e" --policies "$d" --out runs/results --no-progress 2>&1 | quiet | tail -8
+  python evaluate.py --cluster-groups --episodes "$e" --policies "$d" "${c[@]}" --out runs/results --no-progress 2>&1 | quiet | tail -8
   stamp "table iii"
   if [ -f "$d/motivating/single_j1.pt" ] && [ -f "$d/motivating/single_j4.pt" ]; then  # §IV-D, as `motivating`
     for j in 1 4; do evaluate_iv_d $j "$d/motivating/single_j$j.pt" "$e"; done
