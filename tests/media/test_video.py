@@ -139,3 +139,25 @@ def test_usd_time_samples_match_the_recording(pair, tmp_path):
     np.testing.assert_array_equal(codes50, np.arange(len(rec.body_q[::4])))
     with pytest.raises(ValueError, match="divide"):
         usd_anim.export_usd(rec, tmp_path / "bad.usda", rate=30.0)
+
+
+def test_a_comparison_shows_free_fall_then_both_policies_each_titled_by_its_path(gl, tmp_path):
+    """``--against``: three recordings of the same episode, free fall first; the two policies keep
+    their own clustering and each gets its own USD file."""
+    recs = video.record_pair(
+        POSE,
+        0,
+        0,
+        "policies/single.pt",
+        "cpu",
+        episodes=EPISODES,
+        max_time=MAX_TIME,
+        against="policies/curriculum.pt",
+    )
+    assert [r.label for r in recs] == ["free fall", "curriculum.pt", "single.pt"]
+    assert recs[0].meta["method"] is None and recs[1].meta["method"] == "policies/curriculum.pt"
+    np.testing.assert_array_equal(recs[0].body_q[0], recs[2].body_q[0])  # the same start
+    cfg = render.VideoConfig(panel_w=96, panel_h=64, plot_h=64, fps=25.0, slow=1.0, hold_s=0.0)
+    res = video.make_video(recs, tmp_path, "cmp", cfg, gif=False, usd_rate=50.0)
+    assert res["size"] == (3 * 96, 128)
+    assert [p.name for p in res["usd"]] == ["cmp_free_fall.usdc", "cmp_policy1.usdc", "cmp_policy2.usdc"]

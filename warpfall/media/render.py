@@ -19,7 +19,7 @@ import os
 import sys
 import tempfile
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,11 +54,12 @@ class VideoConfig:
     crf: int = 24  # H.264 quality (lower: better, larger)
     gif_scale: float = 0.5
     gif_every: int = 2  # every n-th video frame goes into the GIF
+    panels: int = 2  # views side by side: free fall and one policy (write_video sets it per video)
 
     @property
     def size(self) -> tuple[int, int]:
         """Frame (width, height) in pixels."""
-        return 2 * self.panel_w, self.panel_h + self.plot_h
+        return self.panels * self.panel_w, self.panel_h + self.plot_h
 
 
 def frame_times(duration: float, cfg: VideoConfig) -> np.ndarray:
@@ -412,7 +413,7 @@ def write_video(
     import imageio.v2 as imageio
     from PIL import Image
 
-    cfg = cfg or VideoConfig()
+    cfg = replace(cfg or VideoConfig(), panels=len(recs))
     mp4 = Path(mp4)
     mp4.parent.mkdir(parents=True, exist_ok=True)
     impacts = sorted({round(float(r.stats["impact_time"]), 3) for r in recs if r.stats.get("mcf", 0) > 0})

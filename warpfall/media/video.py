@@ -43,12 +43,22 @@ def record_pair(
     device: str,
     episodes: int | None = None,
     max_time: float | None = None,
+    against: str | None = None,
+    against_clustering: Path | None = None,
 ) -> list[Recording]:
-    """Free fall and ``method`` on the same (pose, episode, seed): the paired perturbation."""
-    return [
-        record_episode(pose, episode, seed, None, device, episodes, max_time),
-        record_episode(pose, episode, seed, method, device, episodes, max_time),
-    ]
+    """Free fall and ``method`` on the same (pose, episode, seed): the paired perturbation; with
+    ``against`` (another policy, routed by ``against_clustering`` where given) shown between them,
+    labelled by its path, e.g. the legacy policies beside today's."""
+    recs = [record_episode(pose, episode, seed, None, device, episodes, max_time)]
+    if against is not None:
+        recs.append(
+            record_episode(pose, episode, seed, against, device, episodes, max_time, against_clustering)
+        )
+    recs.append(record_episode(pose, episode, seed, method, device, episodes, max_time))
+    if against is not None:  # two policies of one kind: each titled by its path
+        for rec, path in zip(recs[1:], (against, method), strict=True):
+            rec.meta["method_name"] = str(path).removeprefix("policies/")
+    return recs
 
 
 def make_video(
@@ -66,8 +76,14 @@ def make_video(
         recs, titles, out / f"{stem}.mp4", cfg, out / f"{stem}.gif" if gif else None, frames_dir
     )
     res["usd"] = []
+    several = sum(r.meta.get("method") is not None for r in recs) > 1
+    n = 0
     for r in recs:
-        tag = "free_fall" if r.meta.get("method") is None else "policy"
+        if r.meta.get("method") is None:
+            tag = "free_fall"
+        else:  # several policies: each by its place, left to right
+            n += 1
+            tag = f"policy{n}" if several else "policy"
         res["usd"].append(export_usd(r, out / f"{stem}_{tag}.{usd_ext}", rate=usd_rate))
     return res
 
@@ -155,6 +171,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="policy file or multi-policy folder shown beside free fall (default policies/multi)",
     )
     ap.add_argument(
+        "--against",
+        default=None,
+        help="another policy file or multi-policy folder, shown between free fall and --method "
+        "(e.g. policies/study_s025_legacy/multi beside policies/multi)",
+    )
+    ap.add_argument(
+        "--against-clustering",
+        type=Path,
+        default=None,
+        help="the clustering that routes --against (default results/clusters.json; the legacy set's: "
+        "results/study_s025_legacy/clusters.json)",
+    )
+    ap.add_argument(
         "--episodes",
         type=int,
         default=None,
@@ -229,9 +258,19 @@ def main(argv: list[str] | None = None) -> int:
         if args.pose is None:
             raise ValueError("give --pose (or --examples)")
         recs = record_pair(
-            args.pose, args.episode, args.seed, args.method, args.device, args.episodes, args.max_time
+            args.pose,
+            args.episode,
+            args.seed,
+            args.method,
+            args.device,
+            args.episodes,
+            args.max_time,
+            args.against,
+            args.against_clustering,
         )
         stem = f"pose{args.pose}_ep{args.episode}_seed{args.seed}_{Path(args.method).stem}"
+        if args.against is not None:
+            stem += f"_vs_{Path(args.against).parent.name}_{Path(args.against).stem}"
         res = make_video(
             recs, args.out, stem, cfg, args.gif, args.usd_rate, "usda" if args.usda else "usdc", args.frames
         )
