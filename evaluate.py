@@ -8,13 +8,14 @@
 
 Every method runs the 625 grid poses x 20 episodes with deterministic actions and the free-fall
 perturbations (paired seeds). On a machine without CUDA the default is small and says so: a
-stratified sample of 125 poses that covers every value of each joint (warpfall/study/cpu_sample.py),
-1 episode, written to ``results/cpu/`` (ignored by git), and printed beside the committed GPU
-table on the same poses; Table III runs its groups' poses x 1 episode. On a GPU results go to
-``runs/results/`` (``--out``; ``--out results --overwrite`` regenerates the committed tables, which
-are replaced only so): ``table_iv.{md,csv,json}``, its joint-overload table ``table_iv_overload.*``,
-``table_iv_per_pose.csv``, ``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command,
-commit, device, hashes), and the same for ``table_iii``. ``--asymmetric`` writes ``table_asym.{md,csv,json}``,
+stratified sample of 125 poses that covers every value of each joint
+(warpfall/study/evaluation/cpu_sample.py), 1 episode, written to ``results/cpu/`` (ignored by git),
+and printed beside the committed GPU table on the same poses; Table III runs its groups' poses x 1
+episode. On a GPU results go to ``runs/results/`` (``--out``; ``--out results --overwrite``
+regenerates the committed tables, which are replaced only so): ``table_iv.{md,csv,json}``, its
+joint-overload table ``table_iv_overload.*``, ``table_iv_per_pose.csv``,
+``table_iv_delta_heatmap.png``, ``table_iv.meta.json`` (command, commit, device, hashes), and the
+same for ``table_iii``. ``--asymmetric`` writes ``table_asym.{md,csv,json}``,
 ``table_asym_per_sample.csv`` and ``table_asym.meta.json`` (on the CPU: every 25th sample x 1
 episode, into ``results/cpu/``). ``--replot-heatmap`` redraws ``<stem>_delta_heatmap.png`` from a
 ``<stem>_per_pose.csv`` (after a change to the figure) and updates the heatmap's hash in
@@ -155,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     if error is not None:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    from warpfall.study.tables import run  # after the checks: --help and bad values answer at once
+    from warpfall.study.evaluation.cli import run  # after the checks: --help and bad values answer at once
 
     return run(args)
 

@@ -26,8 +26,9 @@ policy file runs/<name>/policy_file.pt (a set: runs/<name>/policies/). The commi
 evaluate.py looks (multi/cluster_<K> plus multi/manifest.json, single_cluster_info, single,
 curriculum), are replaced only by an explicit --policy-out policies/<name>.pt (a folder for a set),
 or evaluated beside them with `evaluate.py --method NAME=runs/<name>/policy_file.pt`. The clustering
-comes from results/clusters.json (`python -m warpfall.study.freefall`, then `python -m warpfall.study.freefall
---cluster`). Without CUDA the default is a small CPU run (16 envs). Details: warpfall/study/training/.
+comes from results/clusters.json (`python -m warpfall.study.clustering.freefall`, then
+`python -m warpfall.study.clustering.freefall --cluster`). Without CUDA the default is a small CPU
+run (16 envs). Details: warpfall/study/training/.
 """
 
 from __future__ import annotations
@@ -39,9 +40,9 @@ from pathlib import Path
 
 from warpfall import paper
 from warpfall.study import training
-from warpfall.study.randomize import PRESETS
 from warpfall.study.training.args import TrainError, TrainingInterrupted, check_cli
-from warpfall.study.variants import VARIANTS
+from warpfall.study.training.randomize import PRESETS
+from warpfall.study.training.variants import VARIANTS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -193,14 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     env.add_argument(
         "--randomize",
         metavar="SPEC",
-        help="draw perturbations per episode (warpfall/study/randomize.py): a preset "
+        help="draw perturbations per episode (warpfall/study/training/randomize.py): a preset "
         f"({', '.join(PRESETS)}) or name=value / name=low:high, comma-separated, e.g. "
         "mass_scale=0.9:1.1,friction=0.5:1.5,action_latency=0:1 (stored in the run's config)",
     )
     method.add_argument(
         "--variant",
         choices=list(VARIANTS),
-        help="learning settings (warpfall/study/variants.py; "
+        help="learning settings (warpfall/study/training/variants.py; "
         f"default {d.variant!r}: today's defaults; 'legacy': before the learning fixes)",
     )
     method.add_argument(

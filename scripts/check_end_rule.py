@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --poses must be grid pose ids 0..{n_poses - 1}, got {args.poses}", file=sys.stderr)
         return 2
     from warpfall.sim.env import resolve_device
-    from warpfall.study import episodes as measured
-    from warpfall.study.report_learning import short_episodes_table
+    from warpfall.study.protocol import episodes as measured
+    from warpfall.study.report.learning import short_episodes_table
 
     try:
         device = resolve_device(args.device)

@@ -25,7 +25,7 @@ from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.provenance import provenance
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.scenarios import pose_grid
-from warpfall.study.metrics import pose_mean_mcf
+from warpfall.study.protocol.metrics import pose_mean_mcf
 
 POLICY = paths.RESULTS / "ablation" / "gpu_h200" / "runs" / "default" / "single_j4" / "model_110.pt"
 """The committed policy that beats free fall by most (TΔM +70.8 % on 625 x 5, README)."""
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         )
         return 2
     from warpfall.sim.env import resolve_device
-    from warpfall.study.evaluation import evaluate_methods, load_method
+    from warpfall.study.evaluation.run import evaluate_methods, load_method
 
     device = resolve_device(args.device)
     check_writable_dir(args.out.parent, "--out")

@@ -35,7 +35,7 @@
 #                  worlds) but with `--randomize robust`, N iterations (111: the committed one's, up to
 #                  its model_110.pt; resumed from its checkpoint),
 #                  then its policy file $P/randomized/single_j4.pt; writes $OUT/randomized.tgz
-#   robustness E : the robustness table (python -m warpfall.study.robustness, 625 poses x E episodes,
+#   robustness E : the robustness table (python -m warpfall.study.evaluation.robustness, 625 poses x E episodes,
 #                  default 4: its 7 passes share 2 batches of one simulation, docs/SPEED.md; every
 #                  row) of the Table IV methods, §IV-D's four-joint policy and the randomised one
 #                  (when trained); continues an unfinished table; writes $OUT/robustness.tgz
@@ -46,7 +46,7 @@
 #                  silhouette and k = 12 figures); with INSTALL=1 also copied over results/ on this
 #                  machine, so that a `study` in the same call trains on the new clusters; writes
 #                  $OUT/freefall.tgz
-#   oracle       : the open-loop oracle (python -m warpfall.study.oracle); writes $OUT/oracle.tgz
+#   oracle       : the open-loop oracle (python -m warpfall.study.evaluation.oracle); writes $OUT/oracle.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV, Table III and §IV-D (E episodes per pose) of policies/ (the committed
 #                  ones, e.g. the study's once unpacked; EVAL_POLICIES=<dir> for others); writes
@@ -65,7 +65,7 @@
 #                  TRAIN_FLAGS= for none), then
 #                  writes $OUT/study.json, $OUT/store_<i>.tar (the latest checkpoint of each
 #                  unfinished run) and $OUT/done.tgz (finished runs): `python -m
-#                  warpfall.study.budget unpack DIR` here; EVALUATE=<E> then runs `evaluate E`
+#                  lease.budget unpack DIR` here; EVALUATE=<E> then runs `evaluate E`
 #                  in the same call once every run is done, if EVAL_NEEDS (240) s are left before
 #                  DEADLINE, on the carried policies/ (`device_tree.py slim study-evaluate`) with
 #                  the ones this machine trained over them
@@ -81,7 +81,7 @@
 # (git-ignored) and carried, they spare the next machine its ~3 minutes of compilation.
 set -uo pipefail
 if [ "${1:-}" = status ]; then  # where the study stands: JSON and policy headers only, no GPU, no Warp
-  exec python -m warpfall.study.budget status --fraction "${FRACTION:-1}" \
+  exec python -m lease.budget status --fraction "${FRACTION:-1}" \
     --commit "$(git rev-parse --short HEAD 2>/dev/null || echo COMMIT)"
 fi
 export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1 PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
@@ -98,7 +98,7 @@ timed() { local l; l=$(left); [ "$l" -ge 20 ] || { echo "deadline: skipped $*"; 
 # N (or M) of the command line, or the stage's default where it was not given (they read 0 then)
 given_or() { if [ "$1" -gt 0 ]; then echo "$1"; else echo "$2"; fi; }
 # NAME=PATH of each Table IV method at its committed place (warpfall.paper.METHODS), one per line
-paper_methods() { python -m warpfall.study.budget methods; }
+paper_methods() { python -m lease.budget methods; }
 # the grid pose ids of §IV-D's one-joint scenario (its 5 poses)
 scenario1_poses() { python -c "from warpfall.sim.scenarios import pose_grid, scenario_pose_ids; print(*scenario_pose_ids(pose_grid(), 1))"; }
 # §IV-D's evaluation of single_j<J> (the policy file POLICY), E episodes per pose: j1 on scenario 1's
@@ -126,16 +126,16 @@ evaluate_all() {
 }
 # the iteration of a run directory's latest model_<it>.pt (empty when it has none)
 latest() { ls "$1" 2>/dev/null | sed -n 's/^model_\([0-9]*\)\.pt$/\1/p' | sort -n | tail -1; }
-# Warp's compiled kernels (scripts/kernel_cache.py): a cache packed by an earlier lease and carried
+# Warp's compiled kernels (lease/kernel_cache.py): a cache packed by an earlier lease and carried
 # in .kcache/ goes back before anything compiles (once per machine), and KCACHE_OUT=1 packs this
 # machine's cache into $OUT when the stage ends, in the files $OUT has left of the device's 8
 if [ "$stage" != update ]; then
   if [ -f .kcache/kcache.tgz.part0 ] && [ ! -f runs/.kcache_restored ]; then
-    python scripts/kernel_cache.py unpack .kcache && mkdir -p runs && touch runs/.kcache_restored
+    python -m lease.kernel_cache unpack .kcache && mkdir -p runs && touch runs/.kcache_restored
     stamp "kernel cache"
   fi
   if [ "${KCACHE_OUT:-0}" = 1 ]; then
-    trap 'python scripts/kernel_cache.py pack "$OUT" --max-files $(( 8 - $(find "$OUT" -type f | wc -l) ))' EXIT
+    trap 'python -m lease.kernel_cache pack "$OUT" --max-files $(( 8 - $(find "$OUT" -type f | wc -l) ))' EXIT
   fi
 fi
 case "$stage" in
@@ -154,13 +154,13 @@ probe)
   ;;
 bench)
   mkdir -p runs/bench
-  python -m warpfall.study.bench --worlds 1024 4096 8192 --no-eager --steps 10 --ppo-iterations 2 --out runs/bench/results 2>&1 | quiet
+  python -m warpfall.study.evaluation.bench --worlds 1024 4096 8192 --no-eager --steps 10 --ppo-iterations 2 --out runs/bench/results 2>&1 | quiet
   stamp "bench"
-  python -m warpfall.study.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 2 --contact-gap 0.1 --out runs/bench/gap0.1 2>&1 | quiet
-  python -m warpfall.study.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --jacobian dense --out runs/bench/dense 2>&1 | quiet
-  python -m warpfall.study.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --njmax 160 --nconmax 32 --out runs/bench/small_buffers 2>&1 | quiet
+  python -m warpfall.study.evaluation.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 2 --contact-gap 0.1 --out runs/bench/gap0.1 2>&1 | quiet
+  python -m warpfall.study.evaluation.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --jacobian dense --out runs/bench/dense 2>&1 | quiet
+  python -m warpfall.study.evaluation.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 0 --njmax 160 --nconmax 32 --out runs/bench/small_buffers 2>&1 | quiet
   stamp "variants"
-  python -m warpfall.study.bench --worlds 16384 49152 --no-eager --steps 4 --ppo-iterations 0 --out runs/bench/large 2>&1 | quiet
+  python -m warpfall.study.evaluation.bench --worlds 16384 49152 --no-eager --steps 4 --ppo-iterations 0 --out runs/bench/large 2>&1 | quiet
   stamp "large"
   tar czf "$OUT/bench.tgz" runs/bench
   ;;
@@ -176,7 +176,7 @@ speed)
   # (PPO, 12 members, 3 baselines) with the default update (+ the members' torch profile) and with
   # --graph-update; each bench is cut at DEADLINE (it writes its files only at its end)
   python -m pytest -q -p no:cacheprovider tests/ppo/test_graphed_update.py 2>&1 | tail -3; stamp "graph test"
-  b=(python -m warpfall.study.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 2 --members --baselines)
+  b=(python -m warpfall.study.evaluation.bench --worlds 4096 --no-eager --steps 10 --ppo-iterations 2 --members --baselines)
   mkdir -p runs/speed
   timed "${b[@]}" --profile --out runs/speed/default 2>&1 | quiet | tail -2; stamp "bench default"
   timed "${b[@]}" --graph-update --out runs/speed/graph 2>&1 | quiet | tail -2; stamp "bench graph"
@@ -193,7 +193,7 @@ members)
   ;;
 baselines)
   cmax=$(( (n * 1200 + 2600) / 5200 ))
-  read -r LC SC MC < <(python -m warpfall.study.budget clusters large small medium)
+  read -r LC SC MC < <(python -m lease.budget clusters large small medium)
   mkdir -p $P/table_iii runs/logs
   resume() { [ -f "$1/config.json" ] && echo "--resume $1" || echo "--run-dir $1"; }
   run() { name=$1; shift; timed python train.py "$@" --save-interval 10 >> runs/logs/$name.log 2>&1; echo "$name: rc $? at $(( $(date +%s) - t0 )) s"; }
@@ -281,7 +281,7 @@ robustness|asymmetric)
   mkdir -p runs/results
   if [ "$stage" = robustness ]; then
     again=(); [ -f runs/robustness/robustness.json ] && again=(--continue)
-    timed python -m warpfall.study.robustness "${methods[@]}" --episodes "$(given_or "$n" 4)" --out runs/robustness \
+    timed python -m warpfall.study.evaluation.robustness "${methods[@]}" --episodes "$(given_or "$n" 4)" --out runs/robustness \
       "${again[@]}" --no-progress 2>&1 | grep -v "^$" | grep -v "^|" ; stamp "robustness"
     tar czf "$OUT/robustness.tgz" runs/robustness
   else
@@ -291,7 +291,7 @@ robustness|asymmetric)
   fi
   ;;
 oracle)
-  python -m warpfall.study.oracle --out runs/oracle --generations "${GEN:-10}" 2>&1 | grep -v "^$"
+  python -m warpfall.study.evaluation.oracle --out runs/oracle --generations "${GEN:-10}" 2>&1 | grep -v "^$"
   stamp "oracle"
   tar czf "$OUT/oracle.tgz" runs/oracle
   ;;
@@ -303,9 +303,9 @@ pack)
 freefall)
   e=$(given_or "$n" 20)
   mkdir -p runs/freefall
-  python -m warpfall.study.freefall --episodes "$e" --csv runs/freefall/freefall.csv 2>&1 | quiet | tail -4
+  python -m warpfall.study.clustering.freefall --episodes "$e" --csv runs/freefall/freefall.csv 2>&1 | quiet | tail -4
   stamp "free-fall study, $e episodes per pose"
-  python -m warpfall.study.freefall --cluster --csv runs/freefall/freefall.csv --out runs/freefall/clusters.json 2>&1 | tail -4
+  python -m warpfall.study.clustering.freefall --cluster --csv runs/freefall/freefall.csv --out runs/freefall/clusters.json 2>&1 | tail -4
   stamp "clustering"
   tar czf "$OUT/freefall.tgz" runs/freefall
   if [ "${INSTALL:-0}" = 1 ]; then
@@ -316,10 +316,10 @@ evaluate)
   evaluate_all "$n" "${EVAL_POLICIES:-policies}"  # the committed policies: the study's, once unpacked here
   ;;
 restore)
-  python -m warpfall.study.budget restore
+  python -m lease.budget restore
   ;;
 save)
-  python -m warpfall.study.budget save --fraction "${FRACTION:-1}" --out "$OUT"
+  python -m lease.budget save --fraction "${FRACTION:-1}" --out "$OUT"
   ;;
 study)
   f=${FRACTION:-1}
@@ -329,21 +329,21 @@ study)
   if [ -f results/retrain/clusters.json ]; then
     cp results/retrain/freefall.csv results/retrain/freefall.meta.json results/retrain/clusters.json results/
   fi
-  python -m warpfall.study.budget restore || exit 1
+  python -m lease.budget restore || exit 1
   stamp "restored"
-  python -m warpfall.study.budget commands --fraction "$f" > runs/study_units.txt || exit 1
+  python -m lease.budget commands --fraction "$f" > runs/study_units.txt || exit 1
   while read -r unit cmd; do
     [ "$(left)" -ge 120 ] || { echo "deadline: $unit and the rest wait for the next call"; break; }
     eval "timed $cmd ${TRAIN_FLAGS---graph-update}" < /dev/null 2>&1 | quiet >> "runs/logs/$unit.log"; rc=$?
     echo "$unit: rc $rc at $(( $(date +%s) - t0 )) s"; grep -v "^PPO" "runs/logs/$unit.log" | tail -2
     [ "$rc" = 0 ] || break  # stopped at DEADLINE (130) or failed: the next call continues it
   done < runs/study_units.txt
-  python -m warpfall.study.budget save --fraction "$f" --out "$OUT"
+  python -m lease.budget save --fraction "$f" --out "$OUT"
   stamp "saved"
   # EVALUATE=<E>: once every run is done, the evaluation in the same call when it still fits before
   # DEADLINE; the committed policies/ (carried: `slim study-evaluate`) with this machine's new ones
   if [ "${EVALUATE:-0}" -gt 0 ]; then
-    python -m warpfall.study.budget commands --fraction "$f" > runs/study_units_left.txt || exit 1
+    python -m lease.budget commands --fraction "$f" > runs/study_units_left.txt || exit 1
     if [ -s runs/study_units_left.txt ]; then
       echo "evaluate: the study is not done yet ($(cut -d' ' -f1 runs/study_units_left.txt | paste -sd' '))"
     elif [ ! -d policies/multi ]; then

@@ -28,7 +28,7 @@ TOLERANCES = {"impact_time": ("atol", 0.0051), "mcf": ("rtol", 0.02), "length": 
 
 
 def compute(device: str = "cpu") -> dict:
-    from warpfall.study.episodes import run_fixed_episodes  # here: --help answers before it loads
+    from warpfall.study.protocol.episodes import run_fixed_episodes  # here: --help answers before it loads
 
     ep = run_fixed_episodes(
         pose_grid(),

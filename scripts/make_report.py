@@ -2,10 +2,10 @@
 
     python scripts/make_report.py [--runs runs] [--results results] [--policies policies]
 
-The work is :mod:`warpfall.study.report`; this file is its command.
+The work is :mod:`warpfall.study.report.build`; this file is its command.
 """
 
-from warpfall.study.report import main
+from warpfall.study.report.build import main
 
 if __name__ == "__main__":
     main()

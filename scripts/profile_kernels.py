@@ -34,7 +34,7 @@ def main() -> None:
     import warp as wp
 
     from warpfall.sim.env import FallEnv, resolve_device
-    from warpfall.study.profiling import kernel_table, kernel_times
+    from warpfall.study.evaluation.profiling import kernel_table, kernel_times
 
     device = resolve_device(args.device)
     cuda = device.startswith("cuda")

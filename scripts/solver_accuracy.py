@@ -34,9 +34,10 @@ SETTINGS = (  # (iterations, line-search iterations, Jacobian, tolerance; None: 
 
 def moving_iterations(cfg: EnvConfig, worlds: int, steps: int, device: str) -> float:
     """Mean solver iterations (the last substep of each control step) over ``steps`` control steps
-    of ``worlds`` worlds with the bench's moving arms (:func:`warpfall.study.bench.moving_action_stream`)."""
+    of ``worlds`` worlds with the bench's moving arms
+    (:func:`warpfall.study.evaluation.bench.moving_action_stream`)."""
     from warpfall.sim.env import FallEnv
-    from warpfall.study.bench import moving_action_stream
+    from warpfall.study.evaluation.bench import moving_action_stream
 
     env = FallEnv(replace(cfg, world_count=worlds), device=device)
     env.reset()
@@ -55,7 +56,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.poses <= 0 or args.moving_steps <= 0:
         ap.error(f"--poses and --moving-steps must be positive, got {args.poses}, {args.moving_steps}")
-    from warpfall.study.episodes import run_fixed_episodes  # after the checks: --help answers at once
+    from warpfall.study.protocol.episodes import (
+        run_fixed_episodes,  # after the checks: --help answers at once
+    )
 
     ids = np.arange(0, paper.GRID_POSES, 13)[: args.poses]
     ref = None

@@ -87,7 +87,7 @@ def test_empirical_normalization_matches_batch_statistics():
 def test_exported_files_passed_as_policies_say_which_file_to_pass(tmp_path):
     """evaluate.py --method with a run's policy.pt (TorchScript) or policy.onnx: not "corrupt", but
     which file to pass; random bytes: corrupt, without torch's advice to unpickle arbitrary code."""
-    from warpfall.study.methods import load_actor, save_policy_file
+    from warpfall.study.protocol.methods import load_actor, save_policy_file
 
     _, ckpt = trained_checkpoint(tmp_path)
     scripted, onnx = export_checkpoint(ckpt, tmp_path)

@@ -120,7 +120,7 @@ def test_the_legacy_drive_term_is_a_named_option():
     """Runs saved before the total torque resume with the drive term; new runs count the total."""
     from warpfall.ppo import TrainConfig
     from warpfall.study.training.rundir import env_config_from
-    from warpfall.study.variants import LEGACY_TORQUE, apply_variant
+    from warpfall.study.training.variants import LEGACY_TORQUE, apply_variant
 
     assert EnvConfig().joint_torque == "total"
     old = {"env": {k: v for k, v in vars(EnvConfig()).items() if k != "joint_torque"}}

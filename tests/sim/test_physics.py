@@ -9,7 +9,7 @@ import torch
 from warpfall.sim.config import EPISODE_STATS, EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import grid_pose_boxes, pose_grid
-from warpfall.study.episodes import run_fixed_episodes
+from warpfall.study.protocol.episodes import run_fixed_episodes
 
 G = 9.81
 MCF = EPISODE_STATS.index("mcf")

@@ -24,10 +24,11 @@ from warpfall.sim.start_poses import start_poses
 from warpfall.study.clustering import Clustering, load_clustering
 from warpfall.study.clustering.file import ClusterSweep, KMeansResult
 from warpfall.study.clustering.gate import cluster_of_arms, gate_arm, pair_cluster_table
-from warpfall.study.episodes import measure_config, run_fixed_episodes
-from warpfall.study.evaluation import outputs_complete
-from warpfall.study.metrics import compare_to_free_fall, write_tables
-from warpfall.study.report_asym import asymmetric_section
+from warpfall.study.evaluation.outputs import outputs_complete
+from warpfall.study.evaluation.tables import write_tables
+from warpfall.study.protocol.episodes import measure_config, run_fixed_episodes
+from warpfall.study.protocol.metrics import compare_to_free_fall
+from warpfall.study.report.asymmetric import asymmetric_section
 
 GRID = pose_grid()
 _spec = importlib.util.spec_from_file_location("evaluate", paths.ROOT / "evaluate.py")

@@ -1,4 +1,4 @@
-"""The benchmark (warpfall.study.bench): the study's GPU-hours formula by hand, and a tiny CPU run
+"""The benchmark (warpfall.study.evaluation.bench): the study's GPU-hours formula by hand, and a tiny CPU run
 that writes every key of results/bench.json plus issue 18's."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import json
 import pytest
 
 from warpfall import paths
-from warpfall.study import bench
+from warpfall.study.evaluation import bench
 
 NEW_KEYS = (
     "ppo_iteration_s",

@@ -1,4 +1,4 @@
-"""warpfall.study.census: per-world counts of MuJoCo Warp's rows and contacts, checked by hand and
+"""warpfall.study.evaluation.census: per-world counts of MuJoCo Warp's rows and contacts, checked by hand and
 against a direct count of the same arrays, and physical facts of the first control steps (CPU)."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 from warpfall import paths
 from warpfall.sim import robot
 from warpfall.sim.config import NUM_BASE_OBS
-from warpfall.study import census as cs
+from warpfall.study.evaluation import census as cs
 
 STEPS = 2
 
@@ -110,7 +110,7 @@ def test_main_refuses_bad_options(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def run():
     """3 worlds (poses 0, 312, 624), every kind for 2 sampled control steps, nothing in between."""
-    from warpfall.study.methods import load_actor
+    from warpfall.study.protocol.methods import load_actor
 
     env = cs.census_env(3, "cpu")
     actor = load_actor(paths.POLICIES / "single.pt", "cpu", num_obs=NUM_BASE_OBS)[0]

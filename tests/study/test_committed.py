@@ -10,7 +10,8 @@ import shutil
 import pytest
 
 from warpfall import committed, paths
-from warpfall.study import deploy, freefall, oracle, robustness
+from warpfall.study.clustering import freefall
+from warpfall.study.evaluation import deploy, oracle, robustness
 
 _spec = importlib.util.spec_from_file_location("evaluate", paths.ROOT / "evaluate.py")
 evaluate = importlib.util.module_from_spec(_spec)
@@ -89,7 +90,7 @@ def test_the_end_rule_check_writes_to_runs_by_default(tmp_path, monkeypatch):
         raise RuntimeError("simulation reached")
 
     monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
-    monkeypatch.setattr("warpfall.study.episodes.run_fixed_episodes", reached)
+    monkeypatch.setattr("warpfall.study.protocol.episodes.run_fixed_episodes", reached)
     with pytest.raises(RuntimeError, match="simulation reached"):
         check_end_rule.main([*CPU, "--poses", "0"])
     assert (tmp_path / "runs" / "end_rule").is_dir()

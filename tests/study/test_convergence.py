@@ -1,4 +1,4 @@
-"""warpfall.study.convergence: the last-iterations trend and the report's robust columns, by hand."""
+"""warpfall.study.report.convergence: the last-iterations trend and the report's robust columns, by hand."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from warpfall.study.convergence import robust_columns, trend
+from warpfall.study.report.convergence import robust_columns, trend
 
 
 def test_trend_slope_and_interval_by_hand():

@@ -12,9 +12,10 @@ import pytest
 
 from warpfall import paths
 from warpfall.sim.scenarios import pose_grid
-from warpfall.study import cpu_sample, tables
-from warpfall.study.evaluation import read_per_pose_csv
-from warpfall.study.progress import BatchProgress
+from warpfall.study.evaluation import cli as tables
+from warpfall.study.evaluation import cpu_sample
+from warpfall.study.evaluation.outputs import read_per_pose_csv
+from warpfall.study.protocol.progress import BatchProgress
 
 _spec = importlib.util.spec_from_file_location("evaluate", paths.ROOT / "evaluate.py")
 evaluate = importlib.util.module_from_spec(_spec)

@@ -1,4 +1,4 @@
-"""The deployable multi-policy (warpfall.study.deploy): its gate against Clustering.cluster_of, its
+"""The deployable multi-policy (warpfall.study.evaluation.deploy): its gate against Clustering.cluster_of, its
 actions against the evaluation's routed MultiPolicy, the ONNX and TorchScript exports against the
 torch module, and the committed policies/multi_deployed.{onnx,pt} against the committed policies."""
 
@@ -15,7 +15,7 @@ from warpfall.sim import robot
 from warpfall.sim.poses import RANGE_TOLERANCE, PoseError
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import load_clustering
-from warpfall.study.deploy import STEM, build_deployed, main, read_metadata
+from warpfall.study.evaluation.deploy import STEM, build_deployed, main, read_metadata
 
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
 
@@ -93,7 +93,7 @@ def test_gate_is_cluster_of_on_every_pose(deployed, clustering, poses):
 
 
 def test_actions_are_the_evaluations_multi_policy(deployed, clustering, poses, obs):
-    from warpfall.study.evaluation import multi_method
+    from warpfall.study.evaluation.run import multi_method
 
     method = multi_method("multi", FOLDER, "cpu", clustering)
     grid = clustering.grid
@@ -138,7 +138,7 @@ def test_metadata_records_the_sources(exported):
         assert meta["policies"]["manifest"]["k"] == 12 and len(meta["policies"]["sha256"]) == 12
         assert meta["clustering"]["model_id"] == robot.model_id()
         assert meta["clustering"]["file"] == "results/clusters.json"
-        assert meta["provenance"]["command"].startswith("python -m warpfall.study.deploy")
+        assert meta["provenance"]["command"].startswith("python -m warpfall.study.evaluation.deploy")
         assert set(meta["inputs"]) == {"obs", "pose"} and set(meta["outputs"]) == {"actions"}
 
 
@@ -199,9 +199,10 @@ def test_cli_refuses_bad_input(tmp_path, capsys):
 
 def test_committed_files_are_what_the_code_makes(deployed, poses, obs):
     """policies/multi_deployed.{onnx,pt} act as the committed policies do; regenerate them with
-    `python -m warpfall.study.deploy` after a change to policies/multi, the clustering or this code."""
+    `python -m warpfall.study.evaluation.deploy` after a change to policies/multi, the clustering or
+    this code."""
     onnx_path, ts_path = paths.POLICIES / f"{STEM}.onnx", paths.POLICIES / f"{STEM}.pt"
-    regenerate = "stale: regenerate with `python -m warpfall.study.deploy`"
+    regenerate = "stale: regenerate with `python -m warpfall.study.evaluation.deploy`"
     for path in (onnx_path, ts_path):
         meta = read_metadata(path)
         files = {f.name: f for f in FOLDER.glob("cluster_*.pt")}

@@ -20,7 +20,7 @@ from warpfall.ppo import PolicyConfig, TrainConfig
 from warpfall.ppo.model import EmpiricalNormalization, mlp
 from warpfall.study import training
 from warpfall.study.clustering import load_clustering
-from warpfall.study.methods import POLICY_FORMAT, load_actor
+from warpfall.study.protocol.methods import POLICY_FORMAT, load_actor
 from warpfall.study.training import distill as training_distill
 from warpfall.study.training.teacher import GatedTeacher
 

@@ -16,18 +16,17 @@ from warpfall.ppo.model import EmpiricalNormalization, mlp
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import load_clustering
-from warpfall.study.evaluation import (
+from warpfall.study.evaluation.outputs import (
     DELTA_SCALE_PCT,
     NOT_EVALUATED,
     delta_heatmap_figure,
-    evaluate_methods,
     outputs_complete,
     replot_delta_heatmap,
-    single_method,
     write_outputs,
 )
-from warpfall.study.methods import MultiPolicy
-from warpfall.study.metrics import compare_to_free_fall
+from warpfall.study.evaluation.run import evaluate_methods, single_method
+from warpfall.study.protocol.methods import MultiPolicy
+from warpfall.study.protocol.metrics import compare_to_free_fall
 
 
 def constant_policy(value: float, num_obs: int = 52) -> DeterministicPolicy:
@@ -114,7 +113,7 @@ def test_interrupted_output_set_is_detected(tmp_path):
 def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypatch):
     """The env ends a world whose state went non-finite with NaN statistics (tests/study/test_faults.py);
     the evaluation averages the pose over its other episodes and lists the faulted one."""
-    import warpfall.study.evaluation as evaluation
+    import warpfall.study.evaluation.run as evaluation
 
     grid = pose_grid()
     clustering = load_clustering(paths.RESULTS / "clusters.json")

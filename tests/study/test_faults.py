@@ -186,7 +186,7 @@ def _evaluate(*argv):
         (["--all-poses", "--episodes", "0"], "--episodes must be a positive integer"),
         (["--all-poses", "--device", "cuda:9"], "cuda:9"),
         (["--all-poses", "--poses", "625"], "pose ids in [0, 624]"),
-        (["--all-poses", "--clustering", "missing.json"], "python -m warpfall.study.freefall"),
+        (["--all-poses", "--clustering", "missing.json"], "python -m warpfall.study.clustering.freefall"),
         (["--all-poses", "--method", "broken"], "NAME=PATH"),
         (["--all-poses", "--batch-worlds", "0"], "--batch-worlds must be a positive integer, got 0"),
         (["--all-poses", "--batch-worlds", "-5"], "--batch-worlds must be a positive integer, got -5"),
@@ -239,7 +239,10 @@ def test_freefall_refuses_bad_input_clearly(tmp_path):
         (["--cluster", "--csv", str(tmp_path / "none.csv"), "--out", str(tmp_path / "c.json")], "none.csv"),
     ):
         r = subprocess.run(
-            [sys.executable, "-m", "warpfall.study.freefall", *argv], cwd=ROOT, capture_output=True, text=True
+            [sys.executable, "-m", "warpfall.study.clustering.freefall", *argv],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
         )
         assert r.returncode == 2 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
 
@@ -258,7 +261,7 @@ def test_pose_outside_the_limits_or_of_the_wrong_length_is_refused():
 
 
 def test_drop_faulted_keeps_the_other_episodes_and_names_a_pose_left_empty():
-    from warpfall.study.episodes import drop_faulted
+    from warpfall.study.protocol.episodes import drop_faulted
 
     nan = np.nan
     ep = {

@@ -9,7 +9,7 @@ import numpy as np
 
 from warpfall.sim.scenarios import pose_grid
 from warpfall.sim.start_poses import start_poses
-from warpfall.study import freefall
+from warpfall.study.clustering import freefall
 
 
 def test_freefall_command_writes_a_well_formed_csv(tmp_path, monkeypatch):

@@ -18,7 +18,7 @@ import pytest
 from test_budget import BASELINES, MEMBERS, MOTIVATING, clusters_json
 
 from warpfall import paths
-from warpfall.study.report_sources import committed_path
+from warpfall.study.report.sources import committed_path
 
 # A stand-in for `python`: `python evaluate.py ...` logs its arguments and writes a marker in
 # --out; anything else goes to this interpreter.

@@ -1,10 +1,10 @@
-"""Free fall and the methods as blocks of one simulation (:mod:`warpfall.study.joint`): the same
+"""Free fall and the methods as blocks of one simulation (:mod:`warpfall.study.protocol.passes`): the same
 results as one pass each, bit for bit on the CPU.
 
 The equality is exact, not to float rounding: a method acts on exactly the batches it acts on alone
-(:func:`~warpfall.study.joint.joint_layout`'s chunks), so its actor's forward pass rounds the same
+(:func:`~warpfall.study.protocol.passes.joint_layout`'s chunks), so its actor's forward pass rounds the same
 way, and a CPU world does not depend on its neighbours. It does depend on the world count below 4
-(the solver's note in :mod:`warpfall.study.joint`), so every pass here has at least 4 worlds.
+(the solver's note in :mod:`warpfall.study.protocol.passes`), so every pass here has at least 4 worlds.
 """
 
 from __future__ import annotations
@@ -20,8 +20,9 @@ from warpfall.ppo.model import mlp
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.clustering import load_clustering
-from warpfall.study.evaluation import Method, evaluate_methods, load_method
-from warpfall.study.joint import joint_layout, share_envs
+from warpfall.study.evaluation.run import evaluate_methods, load_method
+from warpfall.study.protocol.methods import Method
+from warpfall.study.protocol.passes import joint_layout, share_envs
 
 GRID = pose_grid()
 

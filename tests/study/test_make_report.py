@@ -1,4 +1,4 @@
-"""warpfall.study.report (scripts/make_report.py): the report, its means and its figures."""
+"""warpfall.study.report.build (scripts/make_report.py): the report, its means and its figures."""
 
 from __future__ import annotations
 
@@ -7,8 +7,11 @@ import shutil
 import pytest
 
 from warpfall import paths
-from warpfall.study import report, report_clusters, report_learning, report_runs
 from warpfall.study.clustering import load_clustering
+from warpfall.study.evaluation.tables import pct
+from warpfall.study.report import build as report
+from warpfall.study.report import clusters as report_clusters
+from warpfall.study.report import learning as report_learning
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +31,10 @@ def test_trailing_means_by_hand():
 def test_percent_cells_by_hand():
     """A fraction in percent, and "n/a" where a group has no such pose (Table III's groups at
     s = 0.25 have no failed pose: their fΔM is None in table_iii.json)."""
-    assert report_runs.pct(0.70237) == "+70.24"
-    assert report_runs.pct(0.9968, ".1f") == "99.7"
-    assert report_runs.pct(None) == "n/a"
-    assert report_runs.pct(float("nan")) == "n/a"
+    assert pct(0.70237) == "+70.24"
+    assert pct(0.9968, ".1f") == "99.7"
+    assert pct(None) == "n/a"
+    assert pct(float("nan")) == "n/a"
 
 
 def test_committed_report_is_what_the_script_makes_of_the_committed_results(make_report, tmp_path):
@@ -114,8 +117,8 @@ def test_cluster_section_by_hand(tmp_path):
 def test_overload_section_shows_both_tables_or_says_it_is_missing(tmp_path):
     import numpy as np
 
-    from warpfall.study.overload import summarize_overload, write_overload_tables
-    from warpfall.study.report_overload import overload_section
+    from warpfall.study.evaluation.overload import summarize_overload, write_overload_tables
+    from warpfall.study.report.overload import overload_section
 
     assert overload_section(tmp_path)[-1].startswith("Not evaluated yet")
     peak = np.zeros((2, 20))

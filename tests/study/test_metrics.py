@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from warpfall.study.metrics import compare_to_free_fall, format_table, pose_mean_mcf, write_tables
+from warpfall.study.evaluation.tables import format_table, write_tables
+from warpfall.study.protocol.metrics import compare_to_free_fall, pose_mean_mcf
 
 
 def test_pose_mean_mcf():

@@ -1,4 +1,4 @@
-"""Joint overload summaries, hand-worked (warpfall.study.overload)."""
+"""Joint overload summaries, hand-worked (warpfall.study.evaluation.overload)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from warpfall.sim import robot
-from warpfall.study.overload import (
+from warpfall.study.evaluation.overload import (
     body_kind,
     format_overload_table,
     group_ratios,

@@ -1,11 +1,11 @@
-"""warpfall.study.profiling: the host-sync call sites of a profiled iteration, counted by hand."""
+"""warpfall.study.evaluation.profiling: the host-sync call sites of a profiled iteration, counted by hand."""
 
 from __future__ import annotations
 
 import warnings
 
 from warpfall import paths
-from warpfall.study.profiling import SYNC_MESSAGE, recorded_syncs, sync_sites_table
+from warpfall.study.evaluation.profiling import SYNC_MESSAGE, recorded_syncs, sync_sites_table
 
 
 def warning(message: str, filename: str, lineno: int) -> warnings.WarningMessage:
@@ -41,7 +41,7 @@ def test_kernel_times_on_the_cpu_count_each_launch():
     """Three launches of one kernel on the CPU: one row, three launches, a positive time."""
     import warp as wp
 
-    from warpfall.study.profiling import kernel_table, kernel_times
+    from warpfall.study.evaluation.profiling import kernel_table, kernel_times
 
     @wp.kernel
     def twice(a: wp.array(dtype=float)):

@@ -9,16 +9,19 @@ from warpfall import provenance
 
 
 def test_a_module_run_is_recorded_as_python_m(monkeypatch):
-    # `python -m warpfall.study.robustness --rows nominal`: argv[0] is the module file's absolute path
+    # `python -m warpfall.study.evaluation.robustness --rows nominal`: argv[0] is the module file's
+    # absolute path
     main = types.ModuleType("__main__")
-    main.__spec__ = types.SimpleNamespace(name="warpfall.study.robustness")
+    main.__spec__ = types.SimpleNamespace(name="warpfall.study.evaluation.robustness")
     monkeypatch.setitem(sys.modules, "__main__", main)
-    monkeypatch.setattr(sys, "argv", ["/abs/path/warpfall/study/robustness.py", "--rows", "nominal"])
-    assert provenance.command_line() == "python -m warpfall.study.robustness --rows nominal"
-    # a package's __main__ (`python -m warpfall.study.budget status`) is named by its package
-    main.__spec__ = types.SimpleNamespace(name="warpfall.study.budget.__main__")
-    monkeypatch.setattr(sys, "argv", ["/abs/warpfall/study/budget/__main__.py", "status"])
-    assert provenance.command_line() == "python -m warpfall.study.budget status"
+    monkeypatch.setattr(
+        sys, "argv", ["/abs/path/warpfall/study/evaluation/robustness.py", "--rows", "nominal"]
+    )
+    assert provenance.command_line() == "python -m warpfall.study.evaluation.robustness --rows nominal"
+    # a package's __main__ (`python -m lease.budget status`) is named by its package
+    main.__spec__ = types.SimpleNamespace(name="lease.budget.__main__")
+    monkeypatch.setattr(sys, "argv", ["/abs/lease/budget/__main__.py", "status"])
+    assert provenance.command_line() == "python -m lease.budget status"
 
 
 def test_a_script_run_keeps_its_path(monkeypatch):

@@ -11,8 +11,8 @@ import pytest
 from warpfall import paths
 from warpfall.sim.config import EnvConfig
 from warpfall.study import training
-from warpfall.study.randomize import PRESETS, parse_randomize
 from warpfall.study.training import args as training_args
+from warpfall.study.training.randomize import PRESETS, parse_randomize
 from warpfall.study.training.rundir import env_config_from, read_config
 
 _spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")

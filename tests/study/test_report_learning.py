@@ -1,10 +1,10 @@
-"""warpfall.study.report_learning: the end-rule and oracle sections, on hand-made files."""
+"""warpfall.study.report.learning: the end-rule and oracle sections, on hand-made files."""
 
 from __future__ import annotations
 
 import json
 
-from warpfall.study import report_learning as rl
+from warpfall.study.report import learning as rl
 
 PROV = {"command": "cmd", "commit": "0123456789abcdef", "device_name": "GPU X"}
 

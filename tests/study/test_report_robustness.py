@@ -1,10 +1,10 @@
-"""The report's robustness section (warpfall.study.report_robustness), on hand-made documents."""
+"""The report's robustness section (warpfall.study.report.robustness), on hand-made documents."""
 
 from __future__ import annotations
 
 import json
 
-from warpfall.study.report_robustness import change_cell, change_table, method_cell, robustness_section
+from warpfall.study.report.robustness import change_cell, change_table, method_cell, robustness_section
 
 
 def method(tdm, lo, hi, ts, faults=0) -> dict:
@@ -19,7 +19,11 @@ def document(**over) -> dict:
     """Two poses x 3 episodes, two rows of two methods. Nominal free fall 2000 and 3000 N per pose
     (mean 2.50 kN); under the stiffer contact 4000 and 6300 N: mean 5.15 kN, paired ratio
     (4000 / 2000 + 6300 / 3000) / 2 = (2 + 2.1) / 2 = 2.050."""
-    call = {"command": "python -m warpfall.study.robustness", "commit": "abc1234", "device": "cuda:0"}
+    call = {
+        "command": "python -m warpfall.study.evaluation.robustness",
+        "commit": "abc1234",
+        "device": "cuda:0",
+    }
     call |= {"device_name": "NVIDIA H100 80GB HBM3", "rows": ["nominal", "contact 0.01 s"], "wall_s": 500.0}
     doc = {
         "provenance": {
@@ -88,7 +92,7 @@ def test_section_has_provenance_free_fall_and_one_column_per_method(tmp_path):
     text = "\n".join(lines)
     assert (
         "Device NVIDIA H100 80GB HBM3 (cuda:0), 2 poses x 3 episodes, seed 0, commit abc1234; "
-        "command `python -m warpfall.study.robustness`." in text
+        "command `python -m warpfall.study.evaluation.robustness`." in text
     )
     assert "Incomplete" not in text and "Continued" not in text
     i = lines.index("| perturbation | mean Mcf (kN) | Mcf / nominal | impact time (s) |")
@@ -111,7 +115,10 @@ def test_section_has_provenance_free_fall_and_one_column_per_method(tmp_path):
 
 def test_an_incomplete_table_of_two_calls_says_so(tmp_path):
     doc = document(complete=False, planned_rows=["nominal", "contact 0.01 s", "latency 1 step"])
-    second = {**doc["provenance"]["calls"][0], "command": "python -m warpfall.study.robustness --continue"}
+    second = {
+        **doc["provenance"]["calls"][0],
+        "command": "python -m warpfall.study.evaluation.robustness --continue",
+    }
     second |= {"commit": "def5678", "device_name": "NVIDIA H200", "rows": ["contact 0.01 s"], "wall_s": 120.5}
     doc["provenance"]["calls"][0]["rows"] = ["nominal"]
     doc["provenance"]["calls"].append(second)
@@ -119,7 +126,7 @@ def test_an_incomplete_table_of_two_calls_says_so(tmp_path):
     write(tmp_path, doc)
     text = "\n".join(robustness_section(tmp_path))
     assert (
-        "Continued by `python -m warpfall.study.robustness --continue` (commit def5678, NVIDIA H200, "
-        "1 row, 120.5 s); 620.5 s in all." in text
+        "Continued by `python -m warpfall.study.evaluation.robustness --continue` (commit def5678, "
+        "NVIDIA H200, 1 row, 120.5 s); 620.5 s in all." in text
     )
     assert "**Incomplete (2 of 3 rows): the run stopped before its last row" in text

@@ -1,4 +1,4 @@
-"""warpfall.study.report_sources: the report names the tables whose policy files were replaced."""
+"""warpfall.study.report.sources: the report names the tables whose policy files were replaced."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import hashlib
 import json
 from pathlib import Path
 
-from warpfall.study import report_sources
-from warpfall.study.report_sources import committed_path, replaced_policies_section, replaced_sources
+from warpfall.study.report import sources as report_sources
+from warpfall.study.report.sources import committed_path, replaced_policies_section, replaced_sources
 
 
 def sha(data: bytes) -> str:

@@ -10,8 +10,9 @@ import pytest
 
 from warpfall import paths
 from warpfall.paper import TABLE_IV as PAPER_IV
-from warpfall.study import report, report_summary
-from warpfall.study.report_runs import pct, tdm_ci
+from warpfall.study.evaluation.tables import pct, tdm_ci
+from warpfall.study.report import build as report
+from warpfall.study.report import summary as report_summary
 
 R = paths.RESULTS
 REPORT = (R / "REPORT.md").read_text().splitlines()

@@ -12,8 +12,8 @@ import pytest
 
 from warpfall import paths
 from warpfall.sim.config import PERTURBATIONS, EnvConfig
-from warpfall.study import robustness
-from warpfall.study.metrics import compare_to_free_fall
+from warpfall.study.evaluation import robustness
+from warpfall.study.protocol.metrics import compare_to_free_fall
 
 
 def test_every_row_is_a_valid_perturbation():
@@ -120,7 +120,8 @@ def fake(monkeypatch, tmp_path):
     """A :class:`FakeEvaluation` in place of the simulator; two policy files A and B; each call's
     command line taken from ``fake.command``."""
     from warpfall import provenance as prov
-    from warpfall.study import evaluation, tables
+    from warpfall.study.evaluation import cli as tables
+    from warpfall.study.evaluation import run as evaluation
 
     f = FakeEvaluation()
     monkeypatch.setattr(tables, "table_iv_methods", f.methods)

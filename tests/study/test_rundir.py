@@ -8,7 +8,7 @@ import torch
 
 from warpfall import paths
 from warpfall.sim.config import EnvConfig
-from warpfall.study.methods import load_actor
+from warpfall.study.protocol.methods import load_actor
 from warpfall.study.training import rundir
 
 RUN = paths.RESULTS / "ablation" / "gpu_h200" / "runs" / "default" / "single_j4"

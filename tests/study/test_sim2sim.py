@@ -14,8 +14,8 @@ from warpfall.sim import mjc, robot
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid
-from warpfall.study import sim2sim
-from warpfall.study.episodes import measure_config, run_batch, start_fixed_episodes
+from warpfall.study.evaluation import sim2sim
+from warpfall.study.protocol.episodes import measure_config, run_batch, start_fixed_episodes
 
 WEIGHT = robot.TOTAL_MASS * 9.81  # [N], ~294
 

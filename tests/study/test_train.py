@@ -24,8 +24,8 @@ from warpfall.sim.env import FallEnv
 from warpfall.sim.scenarios import pose_grid, random_pose_box, scenario_pose_ids
 from warpfall.study import training
 from warpfall.study.clustering import Clustering, cluster_poses, load_clustering
-from warpfall.study.evaluation import multi_method, single_method
-from warpfall.study.methods import load_actor
+from warpfall.study.evaluation.run import multi_method, single_method
+from warpfall.study.protocol.methods import load_actor
 from warpfall.study.training import args as training_args
 from warpfall.study.training import together as training_together
 
@@ -153,7 +153,10 @@ def test_overwrite_clears_run_files_only(tmp_path):
             ["--mode", "single", "--num-envs", 8, "--mini-batch-size", 50, "--device", "cpu"],
             "--mini-batch-size 48",
         ),
-        (["--cluster", 1, "--clustering", "missing.json"], "python -m warpfall.study.freefall --cluster"),
+        (
+            ["--cluster", 1, "--clustering", "missing.json"],
+            "python -m warpfall.study.clustering.freefall --cluster",
+        ),
     ],
 )
 def test_user_errors_exit_2_with_a_message(argv, expected, tmp_path, capsys):

@@ -12,7 +12,7 @@ from warpfall import paths
 from warpfall.ppo import CheckpointError
 from warpfall.study import training
 from warpfall.study.clustering import ClusteringFileError, load_clustering
-from warpfall.study.methods import load_actor
+from warpfall.study.protocol.methods import load_actor
 from warpfall.study.training import run as training_run
 from warpfall.study.training import rundir as training_rundir
 
@@ -118,7 +118,9 @@ def test_a_clustering_outside_the_checkout_is_not_sent_to_git(tmp_path):
     bad.write_text("{broken")
     with pytest.raises(ClusteringFileError) as info:
         load_clustering(bad)
-    assert "git checkout" not in str(info.value) and "python -m warpfall.study.freefall" in str(info.value)
+    assert "git checkout" not in str(info.value) and "python -m warpfall.study.clustering.freefall" in str(
+        info.value
+    )
 
 
 def test_a_renamed_onnx_file_is_named_as_onnx(tmp_path):

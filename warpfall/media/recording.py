@@ -1,9 +1,9 @@
 """Record one evaluation episode at physics rate: body poses, joint coordinates and contact forces.
 
 :func:`record_episode` replays exactly one (pose, episode) pair of the evaluation protocol
-(:mod:`warpfall.study.episodes`): one world, the grid pose as the only box, the random stream keyed
+(:mod:`warpfall.study.protocol.episodes`): one world, the grid pose as the only box, the random stream keyed
 ``pose * episodes + episode`` with the evaluation's seed, and the same actor (free fall, a policy
-file, or the multi-policy folder routed by cluster label, built by :mod:`warpfall.study.evaluation`).
+file, or the multi-policy folder routed by cluster label, built by :mod:`warpfall.study.evaluation.run`).
 Every physics substep (200 Hz) it keeps
 
 * ``body_q``: each body's world transform, Newton/Warp layout ``(px, py, pz, qx, qy, qz, qw)``,
@@ -141,7 +141,7 @@ class Recording:
 
 
 def find_method(method: str | os.PathLike[str] | None, device: str, clustering_path: Path | None = None):
-    """The evaluation's :class:`~warpfall.study.evaluation.Method` for a policy file or multi-policy
+    """The evaluation's :class:`~warpfall.study.protocol.methods.Method` for a policy file or multi-policy
     folder, and the clustering it was built with: ``(method, clustering)``.
 
     ``None`` (or ``"free"``) is free fall: ``(None, None)``. Relative paths are also looked up
@@ -152,7 +152,7 @@ def find_method(method: str | os.PathLike[str] | None, device: str, clustering_p
         return None, None
     from warpfall.sim.scenarios import pose_grid
     from warpfall.study.clustering import load_clustering
-    from warpfall.study.evaluation import load_method, paper_method_name
+    from warpfall.study.evaluation.run import load_method, paper_method_name
 
     path = Path(method)
     for base in (POLICIES, paths.ROOT):  # "multi", "policies/multi" from anywhere
@@ -190,7 +190,7 @@ def record_episode(
     from warpfall.sim.config import EPISODE_STATS, EnvConfig
     from warpfall.sim.env import FallEnv
     from warpfall.sim.scenarios import pose_grid
-    from warpfall.study.episodes import measure_config, start_fixed_episodes, step_limit
+    from warpfall.study.protocol.episodes import measure_config, start_fixed_episodes, step_limit
 
     grid = pose_grid()
     if not 0 <= int(pose_id) < grid.num_poses:

@@ -86,7 +86,7 @@ def first_step_energy(q14: np.ndarray, symmetric: bool, device: str = "cpu", cfg
     from warpfall.sim.config import EnvConfig
     from warpfall.sim.env import FallEnv
     from warpfall.sim.scenarios import pose_grid
-    from warpfall.study.episodes import measure_config, start_fixed_episodes
+    from warpfall.study.protocol.episodes import measure_config, start_fixed_episodes
 
     q = np.asarray(q14, np.float32)
     n = len(q)

@@ -34,7 +34,7 @@ FEATURE_LABELS = ("median impact time (s)", "median impact body (index)", "p95 m
 """Axis labels of the clustering features, with units."""
 
 
-FREEFALL_COMMAND = "python -m warpfall.study.freefall"
+FREEFALL_COMMAND = "python -m warpfall.study.clustering.freefall"
 """Command that runs the free-fall sweep and writes the per-pose statistics."""
 
 

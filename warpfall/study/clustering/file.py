@@ -18,7 +18,7 @@ from warpfall.io import atomic_write_text
 from warpfall.sim.poses import NUM_JOINTS, PoseGrid, from_full_pose
 from warpfall.study.clustering.features import FEATURE_LABELS, FEATURE_NAMES, FREEFALL_COMMAND
 
-CLUSTER_COMMAND = "python -m warpfall.study.freefall --cluster"
+CLUSTER_COMMAND = "python -m warpfall.study.clustering.freefall --cluster"
 """Command that clusters the free-fall statistics and writes ``results/clusters.json``."""
 
 

@@ -14,9 +14,9 @@ from tqdm import tqdm
 from warpfall import paper, paths
 from warpfall.paper import CURRICULUM_MAX_ITERATIONS, MEMBER_ITERATIONS, MOTIVATING_JOINTS
 from warpfall.ppo.config import PPOConfig
-from warpfall.study.randomize import parse_randomize, randomize_suffix
-from warpfall.study.variants import DEFAULT as DEFAULT_VARIANT
-from warpfall.study.variants import check_variant
+from warpfall.study.training.randomize import parse_randomize, randomize_suffix
+from warpfall.study.training.variants import DEFAULT as DEFAULT_VARIANT
+from warpfall.study.training.variants import check_variant
 
 MODES = tuple(m.mode for m in paper.METHODS)  # cluster, single-cluster-info, single, curriculum
 BASELINE_MODES = MODES[1:]  # --baselines: the three trained together
@@ -103,10 +103,10 @@ class TrainArgs:
     motivating: bool = False  # §IV-D's experiment: single_j1 and single_j4 in one simulation
     baselines: bool = False  # the three baselines in one simulation, each as alone (training.together)
     motivating_joints: tuple[int, ...] = MOTIVATING_JOINTS  # --motivating: its settings of N
-    variant: str = DEFAULT_VARIANT  # learning settings (warpfall/study/variants.py)
+    variant: str = DEFAULT_VARIANT  # learning settings (warpfall/study/training/variants.py)
     variants: tuple[str, ...] | None = None  # --motivating: train each of these variants side by side
     max_learning_rate: float = PPOConfig.max_learning_rate  # cap of the adaptive KL schedule
-    # perturbations drawn per episode (warpfall/study/randomize.py): a preset name or a knob list
+    # perturbations drawn per episode (warpfall/study/training/randomize.py): a preset name or a knob list
     randomize: str | None = None
     # RunnerConfig.graph_update: the PPO update as CUDA graph replays (float rounding only)
     graph_update: bool = False

@@ -31,7 +31,9 @@ from warpfall.study.training.args import (
     uses_clustering,
 )
 
-MANIFEST_FILE = "manifest.json"  # of a multi-policy folder (read by warpfall.study.evaluation.multi_method)
+MANIFEST_FILE = (
+    "manifest.json"  # of a multi-policy folder (read by warpfall.study.evaluation.run.multi_method)
+)
 
 
 # ---------------------------------------------------------------------------- run directory
@@ -148,10 +150,10 @@ def env_config_from(record: dict[str, Any]) -> EnvConfig:
 
 
 def write_policy_file(checkpoint: Path, out: Path, record: dict[str, Any]) -> Path:
-    """:func:`warpfall.study.methods.save_policy_file` (actor + normaliser + TrainConfig, no critic, no
-    optimiser) with the run's ``config.json`` record as ``run_config``; read with
-    :func:`warpfall.study.methods.load_actor`."""
-    from warpfall.study.methods import save_policy_file
+    """:func:`warpfall.study.protocol.methods.save_policy_file` (actor + normaliser + TrainConfig, no
+    critic, no optimiser) with the run's ``config.json`` record as ``run_config``; read with
+    :func:`warpfall.study.protocol.methods.load_actor`."""
+    from warpfall.study.protocol.methods import save_policy_file
 
     return save_policy_file(checkpoint, out, run_config={k: v for k, v in record.items() if k != "resumes"})
 

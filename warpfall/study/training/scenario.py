@@ -18,9 +18,9 @@ from warpfall.sim.scenarios import cluster_pose_boxes, pose_grid, random_pose_bo
 from warpfall.study.clustering import (
     Clustering,
 )
-from warpfall.study.randomize import parse_randomize
 from warpfall.study.training.args import TrainArgs
-from warpfall.study.variants import apply_variant
+from warpfall.study.training.randomize import parse_randomize
+from warpfall.study.training.variants import apply_variant
 
 # ---------------------------------------------------------------------------- configs and scenario
 

@@ -1,11 +1,11 @@
 """The multi-policy as a DAgger teacher: each world labelled by the member of its start pose's cluster.
 
 The evaluation routes a world to the member of its grid pose's cluster
-(:func:`warpfall.study.evaluation.multi_method`); a training world starts from a random pose, so
+(:func:`warpfall.study.evaluation.run.multi_method`); a training world starts from a random pose, so
 the env's cluster lookup (:meth:`~warpfall.sim.env.FallEnv.set_cluster_lookup`) gives the cluster of
 the grid pose nearest to it at every reset (``FallEnv.cluster_id``), the same rule as
 :meth:`~warpfall.study.clustering.Clustering.cluster_of`. :class:`GatedTeacher` evaluates all
-``M`` members on all worlds in one batched pass (:class:`~warpfall.study.methods.MultiPolicy`'s
+``M`` members on all worlds in one batched pass (:class:`~warpfall.study.protocol.methods.MultiPolicy`'s
 stacked weights, each member with its own observation normaliser) and keeps the routed member's
 action: no host synchronisation per step, ``M`` times the arithmetic of one member, which a GPU
 does not notice next to the simulation.
@@ -25,8 +25,8 @@ from warpfall.io import file_sha256
 from warpfall.ppo import DeterministicPolicy
 from warpfall.sim.config import NUM_BASE_OBS
 from warpfall.study.clustering import Clustering
-from warpfall.study.manifest import read_manifest
-from warpfall.study.methods import MultiPolicy, load_actor
+from warpfall.study.protocol.manifest import read_manifest
+from warpfall.study.protocol.methods import MultiPolicy, load_actor
 from warpfall.study.training.args import TrainError
 
 

@@ -85,7 +85,8 @@ def train_motivating(args: TrainArgs) -> list[Path]:
     policies/motivating`` replaces the committed ones). Running it again continues both runs from
     their checkpoints.
     ``motivating_joints`` picks some of the two settings. ``variants`` (the learning ablation,
-    :mod:`warpfall.study.variants`) trains every setting in each of these variants, all side by side, in
+    :mod:`warpfall.study.training.variants`) trains every setting in each of these variants, all side by
+    side, in
     ``<run_dir>/<variant>/single_j<N>`` with policy files ``<policy_out>/<variant>/single_j<N>.pt``.
     """
     if distributed.dist_info(args.device).distributed:
@@ -150,7 +151,7 @@ def baselines_runner(
     args: TrainArgs, num_steps_per_env: int | None = None, runner_options: dict[str, bool] | None = None
 ) -> ConcurrentRunner:
     """The fresh runner of ``--baselines`` in ``args.run_dir`` (overwritten), as training builds it:
-    what the benchmark times (:mod:`warpfall.study.bench`). ``num_steps_per_env``: another rollout
+    what the benchmark times (:mod:`warpfall.study.evaluation.bench`). ``num_steps_per_env``: another rollout
     length than Table I's 24 (a quick look on the CPU); ``runner_options``: ``RunnerConfig``'s speed
     options (``fused_adam``, ``graph_update``)."""
     runs, _ = baseline_runs(dataclasses.replace(args, overwrite=True))

@@ -1,0 +1,133 @@
+"""``python -m lease.budget``: see the package docstring and docs/BUDGET.md."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+from lease.budget.plan import (
+    BASELINES,
+    BudgetError,
+    baselines_apart,
+    check_fraction,
+    clustering_sizes,
+    processes,
+    study_plan,
+    train_command,
+    units,
+)
+from lease.budget.store import STORE, device_progress, restore, save, unpack
+from warpfall import paper
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m lease.budget",
+        description=__import__("lease.budget", fromlist=["_"]).__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--fraction", type=float, default=1.0, help="of every budget alike, 0.25..1 (default 1)"
+        )
+        p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+
+    p = sub.add_parser("status", help="done / iterations reached / next per run, and the GPU time left")
+    common(p)
+    p.add_argument("--store", type=Path, default=Path(STORE))
+    p.add_argument("--policies", type=Path, default=Path("policies"))
+    p.add_argument("--bench", type=Path, default=Path("results/bench.json"))
+    p.add_argument("--commit", default="COMMIT", help="the commit to name in the next call's command")
+    p.add_argument("--kcache", type=Path, default=Path(".kcache"), help="the kernel cache to carry")
+    p.add_argument("--results", type=Path, default=Path("results"), help="where the evaluation's tables are")
+    p = sub.add_parser("restore", help="the store's runs into runs/ (device, start of a call)")
+    p.add_argument("--store", type=Path, default=Path(STORE))
+    p.add_argument("--runs", type=Path, default=Path("runs"))
+    p = sub.add_parser(
+        "commands", help="one line per train.py process left (a unit, or a baseline alone): NAME, command"
+    )
+    common(p)
+    p.add_argument("--runs", type=Path, default=Path("runs"))
+    p = sub.add_parser("save", help="the store of the unfinished runs and the finished runs into --out")
+    common(p)
+    p.add_argument("--runs", type=Path, default=Path("runs"))
+    p.add_argument("--out", type=Path, required=True)
+    p = sub.add_parser(
+        "unpack", help="what `save` wrote into this repository (checkpoints/, policies/, results/)"
+    )
+    p.add_argument("files", type=Path, help="the folder with study.json, store_<i>.tar and done.tgz")
+    p.add_argument("--repo", type=Path, default=Path("."))
+    p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+    p.add_argument(
+        "--archive",
+        metavar="NAME",
+        help="keep each policy and training run that this replaces in policies/NAME/ and "
+        "results/NAME/training_runs/ (a study that retrains committed runs)",
+    )
+    p = sub.add_parser(
+        "clusters", help="the highest-force cluster of each named size, one line (the Table III members)"
+    )
+    p.add_argument("sizes", nargs="+", help="cluster-size names, e.g. large small medium")
+    p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+    sub.add_parser("methods", help="NAME=policies/PATH of each Table IV method, one per line")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "restore":
+            print("\n".join(restore(args.store, args.runs)) or f"restore: {args.store} holds no run")
+            return 0
+        if args.command == "unpack":
+            _, _, highest = clustering_sizes(args.clustering)
+            print(
+                "\n".join(
+                    unpack(args.files, args.repo, medium_cluster=highest["medium"], archive=args.archive)
+                )
+            )
+            return 0
+        if args.command == "clusters":
+            _, _, highest = clustering_sizes(args.clustering)
+            unknown = [s for s in args.sizes if s not in highest]
+            if unknown:
+                raise BudgetError(f"{args.clustering}: no chosen size {unknown} (found {sorted(highest)})")
+            print(*(highest[s] for s in args.sizes))
+            return 0
+        if args.command == "methods":
+            print("\n".join(f"{m.name}=policies/{m.policy}" for m in paper.METHODS))
+            return 0
+        fraction = check_fraction(args.fraction)
+        plan = study_plan(fraction, args.clustering)
+        if args.command == "status":
+            from lease.budget.status import format_status
+
+            text = format_status(
+                plan, args.store, args.policies, args.bench, fraction, args.commit, args.kcache, args.results
+            )
+            print(text, end="")
+        elif args.command == "commands":
+            progress = device_progress(plan, args.runs)
+            for unit, runs in units(plan):
+                why = baselines_apart(runs, [progress[r.name] for r in runs]) if unit == BASELINES else ""
+                if why:
+                    print(f"commands: the baselines one by one: {why}", file=sys.stderr)
+            for name, runs, started in processes(plan, progress):
+                print(name.replace("/", "_"), shlex.join(train_command(runs, started)))
+        elif args.command == "save":
+            manifest = save(plan, args.runs, args.out, fraction)
+            for name, info in manifest["runs"].items():
+                print(f"{name}: {info['state']}, iteration {info['iteration']} of {info['iterations']}")
+            print(f"save: {manifest['bytes'] / 2**20:.1f} MiB in {args.out}")
+    except BudgetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

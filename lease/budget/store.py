@@ -1,0 +1,392 @@
+"""The checkpoint store ``checkpoints/<run>/``: the latest full checkpoint of each unfinished run,
+committed, so that the next GPU lease continues it (``checkpoints/README.md``).
+
+A stored run holds ``config.json`` (and ``curriculum.json``), ``progress.json`` (iteration reached,
+measured seconds per iteration), its TensorBoard events as ``events.out.tfevents.*.xz`` and one
+checkpoint ``model_<it>.pt.bsz``: the runner's ``model_<it>.pt`` byte-shuffled (the 4 bytes of every
+float32 side by side, so that the exponents compress) and zlib-compressed, with its length and
+SHA-256 (3.9 MB for a 4.65 MB checkpoint). :func:`restore` writes back the very bytes.
+``finished.json`` names the runs that finished in earlier leases (their folders have left the store,
+their policies are in ``policies/``, which the device does not get), so that the device does not
+train them again.
+
+Three steps move it (``python -m lease.budget ...``): ``restore`` (device, start of a call:
+store -> ``runs/``), ``save`` (device, end of a call: ``runs/`` -> ``$OUT``: ``study.json``, the
+store in ``store_<i>.tar`` parts, finished runs in ``done.tgz``) and ``unpack`` (here: ``$OUT`` ->
+``checkpoints/``, ``policies/``, ``results/training_runs/``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import lzma
+import shutil
+import struct
+import tarfile
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lease.budget.plan import MEMBERS, BudgetError, PlannedRun, Progress
+from warpfall.io import atomic_write_bytes, atomic_write_text
+
+STORE = "checkpoints"
+FINISHED = "finished.json"  # in the store: {run: {"iterations": n, "fraction": s}} of the finished runs
+DEVICE_FINISHED = "study_finished.json"  # its copy in runs/, made by restore (a warm machine keeps it)
+MAGIC = b"WFBSZ1"
+PACKED_SUFFIX = ".bsz"
+RUN_FILES = ("config.json", "curriculum.json")
+PART_BYTES = 15 * 2**20  # a file from $OUT may have 16 MiB
+OUT_FILES, OUT_BYTES = 8, 64 * 2**20  # what one device call returns at most
+RATE_WINDOW = 20  # iterations whose logged time gives the measured rate
+
+
+# ---------------------------------------------------------------------------- one checkpoint
+
+
+def pack_bytes(data: bytes) -> bytes:
+    """``data`` byte-shuffled in 4 planes and zlib-compressed, behind a header (length, SHA-256)."""
+    padded = data + b"\0" * (-len(data) % 4)
+    planes = np.frombuffer(padded, np.uint8).reshape(-1, 4).T.tobytes()
+    header = MAGIC + struct.pack(">Q", len(data)) + hashlib.sha256(data).digest()
+    return header + zlib.compress(planes, 6)
+
+
+def unpack_bytes(packed: bytes, name: str = "packed checkpoint") -> bytes:
+    """The bytes :func:`pack_bytes` packed; :class:`BudgetError` if they are not exactly those."""
+    head = len(MAGIC) + 8 + 32
+    if len(packed) < head or not packed.startswith(MAGIC):
+        raise BudgetError(f"{name}: not a packed checkpoint (no {MAGIC!r} header); re-save the store")
+    (length,) = struct.unpack(">Q", packed[len(MAGIC) : len(MAGIC) + 8])
+    digest = packed[len(MAGIC) + 8 : head]
+    try:
+        planes = np.frombuffer(zlib.decompress(packed[head:]), np.uint8)
+    except zlib.error as exc:
+        raise BudgetError(f"{name}: truncated or corrupt ({exc}); take it again from git") from None
+    data = planes.reshape(4, -1).T.tobytes()[:length]
+    if hashlib.sha256(data).digest() != digest:
+        raise BudgetError(f"{name}: SHA-256 differs from the stored one; take it again from git")
+    return data
+
+
+def checkpoint_iterations(folder: Path, suffix: str = "") -> list[int]:
+    """The ``it`` of every ``model_<it>.pt<suffix>`` in ``folder``, ascending."""
+    found = []
+    for p in folder.glob(f"model_*.pt{suffix}") if folder.is_dir() else []:
+        stem = p.name[len("model_") : len(p.name) - len(".pt" + suffix)]
+        if stem.isdigit():
+            found.append(int(stem))
+    return sorted(found)
+
+
+def stored_runs(store: Path) -> dict[str, Path]:
+    """``{run name: folder}`` of every run in the store (a folder with a ``config.json``)."""
+    store = Path(store)
+    return {str(c.parent.relative_to(store)): c.parent for c in sorted(store.glob("**/config.json"))}
+
+
+def read_progress(folder: Path) -> dict[str, Any]:
+    path = folder / "progress.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def read_finished(path: Path) -> dict[str, dict[str, Any]]:
+    """``finished.json``: ``{run: {"iterations": n, "fraction": s}}``; {} where there is none."""
+    path = Path(path)
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+# ---------------------------------------------------------------------------- restore (device)
+
+
+def decompress_events(folder: Path, target: Path) -> bool:
+    """Write a stored run's ``events.out.tfevents.*.xz`` (every lease's file) decompressed into
+    ``target``; False when it has none."""
+    files = sorted(Path(folder).glob("events.out.tfevents.*.xz"))
+    for ev in files:
+        atomic_write_bytes(Path(target) / ev.name[: -len(".xz")], lzma.decompress(ev.read_bytes()))
+    return bool(files)
+
+
+def restore(store: Path, runs: Path) -> list[str]:
+    """Copy every stored run into ``runs/<name>/`` (its checkpoint unpacked, its events decompressed);
+    a run that ``runs/`` holds at a later or the same checkpoint (a warm machine) is kept. Returns
+    one line per run. The store's ``finished.json`` becomes ``runs/study_finished.json``."""
+    lines = []
+    finished = Path(store) / FINISHED
+    if finished.is_file():
+        Path(runs).mkdir(parents=True, exist_ok=True)
+        shutil.copy2(finished, Path(runs) / DEVICE_FINISHED)
+        lines.append(f"{FINISHED}: {len(read_finished(finished))} finished in earlier leases")
+    for name, folder in stored_runs(store).items():
+        its = checkpoint_iterations(folder, PACKED_SUFFIX)
+        if len(its) != 1:
+            raise BudgetError(f"{folder}: expected one model_<it>.pt{PACKED_SUFFIX}, found {len(its)}")
+        target = Path(runs) / name
+        have = checkpoint_iterations(target)
+        if have and have[-1] >= its[0]:
+            lines.append(f"{name}: runs/ holds iteration {have[-1]} already (store: {its[0]}), kept")
+            continue
+        if target.exists():
+            shutil.rmtree(target)
+        target.mkdir(parents=True)
+        for f in RUN_FILES:
+            if (folder / f).is_file():
+                shutil.copy2(folder / f, target / f)
+        decompress_events(folder, target)
+        packed = folder / f"model_{its[0]}.pt{PACKED_SUFFIX}"
+        atomic_write_bytes(target / f"model_{its[0]}.pt", unpack_bytes(packed.read_bytes(), str(packed)))
+        lines.append(f"{name}: restored at iteration {its[0]}")
+    return lines
+
+
+# ---------------------------------------------------------------------------- save (device)
+
+
+def measured_rate(run_dir: Path) -> float | None:
+    """Seconds per iteration of a run, from its last :data:`RATE_WINDOW` logged iterations
+    (``Perf/collection_s + Perf/learning_s``; a concurrent member's collection is its 1/K share)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    tags = ("Perf/collection_s", "Perf/learning_s")
+    if not all(t in acc.Tags()["scalars"] for t in tags):
+        return None
+    per_step: dict[int, float] = {}
+    for tag in tags:
+        for e in acc.Scalars(tag):
+            per_step[e.step] = per_step.get(e.step, 0.0) + e.value
+    last = [per_step[s] for s in sorted(per_step)[-RATE_WINDOW:]]
+    return float(np.mean(last)) if last else None
+
+
+def run_state(run: PlannedRun, runs: Path) -> tuple[str, int]:
+    """``("finished" | "unfinished" | "absent", last checkpoint iteration or -1)`` of a run in
+    ``runs/``; finished: the plan's last checkpoint and the policy file are there."""
+    folder = Path(runs) / run.name
+    if not (folder / "config.json").is_file():
+        return "absent", -1
+    its = checkpoint_iterations(folder)
+    last = its[-1] if its else -1
+    policy = Path(runs) / "policies" / run.policy
+    if last >= run.iterations - 1 and policy.is_file():
+        return "finished", last
+    return "unfinished", last
+
+
+def device_progress(plan: list[PlannedRun], runs: Path) -> dict[str, Progress]:
+    """Where each run of the plan stands on the device, for :func:`~.plan.processes`: from ``runs/``
+    (:func:`run_state`) and, for a run that is not there, ``runs/study_finished.json`` (a run
+    finished in an earlier lease with at least the plan's iterations is done)."""
+    finished = read_finished(Path(runs) / DEVICE_FINISHED)
+    out = {}
+    for run in plan:
+        state, last = run_state(run, runs)
+        if state == "finished":
+            out[run.name] = Progress("done", last)
+        elif state == "unfinished":
+            stored = json.loads((Path(runs) / run.name / "config.json").read_text()).get("train_args", {})
+            out[run.name] = Progress("started", last, stored.get("curriculum_max_iterations"))
+        elif finished.get(run.name, {}).get("iterations", 0) >= run.iterations:
+            out[run.name] = Progress("done")
+        else:
+            out[run.name] = Progress("new")
+    return out
+
+
+def _tar_add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
+    info = tarfile.TarInfo(name)
+    info.size, info.mtime = len(data), int(time.time())
+    tar.addfile(info, io.BytesIO(data))
+
+
+def _stored_files(run: PlannedRun, folder: Path, last: int, fraction: float) -> dict[str, bytes]:
+    """The store's files of one unfinished run (names relative to the store)."""
+    files = {f"{run.name}/{f}": (folder / f).read_bytes() for f in RUN_FILES if (folder / f).is_file()}
+    for ev in sorted(folder.glob("events.out.tfevents.*")):
+        files[f"{run.name}/{ev.name}.xz"] = lzma.compress(ev.read_bytes(), preset=6)
+    packed = pack_bytes((folder / f"model_{last}.pt").read_bytes())
+    files[f"{run.name}/model_{last}.pt{PACKED_SUFFIX}"] = packed
+    config = json.loads((folder / "config.json").read_text())
+    progress = {
+        "iteration": last,
+        "iterations_reached": last + 1,
+        "iterations": run.iterations,
+        "fraction": fraction,
+        "seconds_per_iteration": measured_rate(folder),
+        "device": config.get("provenance", {}).get("device_name"),
+        "saved": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
+    files[f"{run.name}/progress.json"] = (json.dumps(progress, indent=1) + "\n").encode()
+    return files
+
+
+def save(plan: list[PlannedRun], runs: Path, out: Path, fraction: float) -> dict[str, Any]:
+    """Write ``out/study.json``, the store of the unfinished runs in ``out/store_<i>.tar`` parts and
+    the finished runs (policy files, configs, events, logs) in ``out/done.tgz``; returns the manifest.
+
+    Only the latest checkpoint of a run is taken. A run without a checkpoint yet is left out (it
+    starts again). Warns when the files exceed what one device call returns (8 files, 64 MiB).
+    """
+    runs, out = Path(runs), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest: dict[str, Any] = {"fraction": fraction, "runs": {}, "parts": []}
+    stored: list[tuple[str, dict[str, bytes]]] = []
+    done = io.BytesIO()
+    with tarfile.open(fileobj=done, mode="w:gz") as tar:
+        for run in plan:
+            state, last = run_state(run, runs)
+            folder = runs / run.name
+            manifest["runs"][run.name] = {"state": state, "iteration": last, "iterations": run.iterations}
+            if state == "finished":
+                _tar_add(tar, f"policies/{run.policy}", (runs / "policies" / run.policy).read_bytes())
+                for f in sorted(folder.iterdir()):
+                    if f.name in RUN_FILES or f.name.startswith("events.out.tfevents."):
+                        _tar_add(tar, f"training_runs/{run.name}/{f.name}", f.read_bytes())
+            elif state == "unfinished" and last >= 0:
+                manifest["runs"][run.name]["state"] = "stored"
+                stored.append((run.name, _stored_files(run, folder, last, fraction)))
+        multi = runs / "policies" / "multi" / "manifest.json"
+        members = [r for r in plan if r.unit == MEMBERS]
+        if multi.is_file() and all(manifest["runs"][r.name]["state"] == "finished" for r in members):
+            _tar_add(tar, "policies/multi/manifest.json", multi.read_bytes())
+        for log in sorted((runs / "logs").glob("*.log")):
+            _tar_add(tar, f"logs/{log.name}", log.read_bytes())
+    atomic_write_bytes(out / "done.tgz", done.getvalue())
+    part: list[tuple[str, dict[str, bytes]]] = []
+
+    def flush() -> None:
+        if not part:
+            return
+        name = f"store_{len(manifest['parts'])}.tar"
+        buf = io.BytesIO()
+        with tarfile.open(fileobj=buf, mode="w") as tar:
+            for _, files in part:
+                for fname, data in files.items():
+                    _tar_add(tar, fname, data)
+        atomic_write_bytes(out / name, buf.getvalue())
+        manifest["parts"].append({"file": name, "runs": [n for n, _ in part]})
+        part.clear()
+
+    for entry in stored:
+        size = sum(len(d) for d in entry[1].values())
+        if part and sum(len(d) for _, fs in part for d in fs.values()) + size > PART_BYTES:
+            flush()
+        part.append(entry)
+    flush()
+    atomic_write_text(out / "study.json", json.dumps(manifest, indent=1) + "\n")
+    written = [out / "study.json", out / "done.tgz", *(out / p["file"] for p in manifest["parts"])]
+    total = sum(p.stat().st_size for p in written)
+    manifest["bytes"] = total
+    if len(written) > OUT_FILES or total > OUT_BYTES:
+        print(
+            f"warning: {len(written)} files, {total / 2**20:.1f} MiB in {out}: a device call returns "
+            f"{OUT_FILES} files and {OUT_BYTES // 2**20} MiB at most; the last parts will not come back"
+        )
+    return manifest
+
+
+# ---------------------------------------------------------------------------- unpack (here)
+
+
+def _extract(archive: Path, dest: Path) -> None:
+    with tarfile.open(archive) as tar:
+        tar.extractall(dest, filter="data")
+
+
+def unpack(
+    files: Path, repo: Path, medium_cluster: int | None = None, archive: str | None = None
+) -> list[str]:
+    """Put what ``save`` wrote (in ``files``) into the repository ``repo``: each stored run replaces
+    ``checkpoints/<run>/``; each finished run's folder leaves the store, its policy goes to
+    ``policies/`` and its config and events to ``results/training_runs/<run>/`` and it is named in
+    ``checkpoints/finished.json``; logs to ``results/training_runs/logs/``. With every member
+    finished, ``policies/table_iii/medium.pt`` is a copy of member ``medium_cluster`` (Table III's
+    medium group is the multi-policy's member).
+
+    ``archive`` (a name): a study that retrains committed runs keeps what it replaces. A policy file
+    or training-run folder about to be replaced first moves to ``policies/<archive>/`` or
+    ``results/<archive>/training_runs/`` (same relative path), unless that already holds it (the
+    first replaced version is the one kept)."""
+    files, repo = Path(files), Path(repo)
+    manifest_path = files / "study.json"
+    if not manifest_path.is_file():
+        raise BudgetError(f"{manifest_path} not found: pass the folder that holds the study stage's files")
+    manifest = json.loads(manifest_path.read_text())
+    store, lines = repo / STORE, []
+    finished = read_finished(store / FINISHED)
+    for part in manifest["parts"]:
+        for name in part["runs"]:
+            if (store / name).exists():
+                shutil.rmtree(store / name)
+        _extract(files / part["file"], store)
+        lines += [f"{n}: stored ({manifest['runs'][n]['iteration'] + 1} iterations)" for n in part["runs"]]
+        for name in part["runs"]:
+            finished.pop(name, None)
+    with tempfile_dir(repo) as tmp:
+        _extract(files / "done.tgz", tmp)
+        for name, info in manifest["runs"].items():
+            if info["state"] != "finished":
+                continue
+            if (store / name).exists():
+                shutil.rmtree(store / name)
+            dest = repo / "results" / "training_runs" / name
+            if archive:
+                lines += _archive(dest, repo / "results" / archive / "training_runs" / name, repo)
+            if dest.exists():
+                shutil.rmtree(dest)
+            shutil.copytree(tmp / "training_runs" / name, dest)
+            finished[name] = {"iterations": info["iterations"], "fraction": manifest["fraction"]}
+            lines.append(f"{name}: finished ({info['iterations']} iterations)")
+        if (tmp / "policies").is_dir():
+            if archive:
+                for new in sorted(f for f in (tmp / "policies").rglob("*") if f.is_file()):
+                    rel = new.relative_to(tmp / "policies")
+                    lines += _archive(repo / "policies" / rel, repo / "policies" / archive / rel, repo)
+            shutil.copytree(tmp / "policies", repo / "policies", dirs_exist_ok=True)
+        if (tmp / "logs").is_dir():
+            shutil.copytree(tmp / "logs", repo / "results" / "training_runs" / "logs", dirs_exist_ok=True)
+        if (tmp / "policies" / "multi" / "manifest.json").is_file() and medium_cluster is not None:
+            medium = repo / "policies" / "table_iii" / "medium.pt"
+            shutil.copy2(repo / "policies" / "multi" / f"cluster_{medium_cluster}.pt", medium)
+            lines.append(f"table_iii/medium.pt: member {medium_cluster} of the multi-policy")
+    if finished:
+        store.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(store / FINISHED, json.dumps(dict(sorted(finished.items())), indent=1) + "\n")
+    elif (store / FINISHED).is_file():
+        (store / FINISHED).unlink()
+    for empty in sorted((p for p in store.glob("**/") if p != store), reverse=True):
+        if not any(empty.iterdir()):
+            empty.rmdir()
+    return lines
+
+
+def _archive(path: Path, to: Path, repo: Path) -> list[str]:
+    """Move ``path`` (a file or folder) to ``to`` unless ``to`` exists or ``path`` does not; the line
+    that says so."""
+    if not path.exists() or to.exists():
+        return []
+    to.parent.mkdir(parents=True, exist_ok=True)
+    shutil.move(str(path), str(to))
+    return [f"{path.relative_to(repo)}: kept as {to.relative_to(repo)}"]
+
+
+class tempfile_dir:
+    """A temporary folder beside ``repo`` (same file system), removed at the end."""
+
+    def __init__(self, repo: Path) -> None:
+        import tempfile
+
+        self._tmp = tempfile.TemporaryDirectory(prefix=".budget_unpack_", dir=repo)
+
+    def __enter__(self) -> Path:
+        return Path(self._tmp.name)
+
+    def __exit__(self, *exc: object) -> None:
+        self._tmp.cleanup()

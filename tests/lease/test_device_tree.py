@@ -1,0 +1,100 @@
+"""lease/device_tree.py on a small git repository: ``slim`` leaves exactly what a stage reads,
+``restore`` brings back every byte and keeps a file written meanwhile, dirty trees are refused."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from lease import device_tree as dt
+
+FILES = {
+    "warpfall/core.py": b"x = 1\n",
+    "results/clusters.json": b"{}",
+    "results/table_iv.csv": b"a" * 1000,
+    "results/videos/fall.mp4": b"v" * 3000,
+    "policies/single.pt": b"p" * 2000,
+    "policies/multi/cluster_0.pt": b"m" * 500,
+    "checkpoints/single/model_10.pt.bsz": b"c" * 700,
+}
+
+
+def _git(repo: Path, *args: str) -> None:
+    subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True)
+
+
+@pytest.fixture
+def repo(tmp_path: Path) -> Path:
+    _git(tmp_path, "init", "-q")
+    (tmp_path / ".gitignore").write_text(f"/{dt.STASH}/\n/runs/\n")
+    for name, data in FILES.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(data)
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "ignored.bin").write_bytes(b"i" * 9999)  # ignored: never carried
+    _git(tmp_path, "add", "-A")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "files")
+    return tmp_path
+
+
+def test_size_counts_tree_and_carry_not_ignored(repo: Path) -> None:
+    tree = sum(len(d) for d in FILES.values()) + len((repo / ".gitignore").read_bytes())
+    assert dt.call_size(repo, []) == tree
+    assert dt.call_size(repo, ["runs"]) == tree + 9999  # a carried ignored folder counts
+    with pytest.raises(dt.TreeError, match="nope"):
+        dt.call_size(repo, ["nope"])
+
+
+def test_slim_study_keeps_what_it_reads_and_restore_brings_all_back(repo: Path) -> None:
+    moved = dt.slim(repo, "study")
+    assert sorted(moved) == sorted(
+        [
+            "results/table_iv.csv",
+            "results/videos/fall.mp4",
+            "policies/single.pt",
+            "policies/multi/cluster_0.pt",
+        ]
+    )
+    assert (repo / "results/clusters.json").is_file() and (repo / "checkpoints/single").is_dir()
+    assert not (repo / "policies").exists()  # emptied folders go too
+    assert dt.call_size(repo, []) == 6 + 2 + 700 + len((repo / ".gitignore").read_bytes())
+    restored, superseded = dt.restore(repo)
+    assert sorted(restored) == sorted(moved) and superseded == []
+    assert {n: (repo / n).read_bytes() for n in FILES} == FILES
+    assert not (repo / dt.STASH).exists()
+
+
+def test_slim_boot_leaves_checkpoints_too(repo: Path) -> None:
+    moved = dt.slim(repo, "boot")
+    assert "checkpoints/single/model_10.pt.bsz" in moved and "results/clusters.json" not in moved
+
+
+def test_slim_study_evaluate_keeps_the_store_and_the_policies(repo: Path) -> None:
+    """The study call that evaluates once the study is done (``EVALUATE=<E>``) reads both."""
+    moved = dt.slim(repo, "study-evaluate")
+    assert sorted(moved) == ["results/table_iv.csv", "results/videos/fall.mp4"]
+    assert (repo / "policies/multi/cluster_0.pt").is_file() and (repo / "checkpoints/single").is_dir()
+
+
+def test_restore_keeps_a_file_written_meanwhile(repo: Path) -> None:
+    dt.slim(repo, "study")
+    (repo / "policies/multi").mkdir(parents=True)
+    (repo / "policies/multi/cluster_0.pt").write_bytes(b"new")  # e.g. written by budget unpack
+    restored, superseded = dt.restore(repo)
+    assert superseded == ["policies/multi/cluster_0.pt"]
+    assert (repo / "policies/multi/cluster_0.pt").read_bytes() == b"new"
+    assert (repo / "policies/single.pt").read_bytes() == FILES["policies/single.pt"]
+
+
+def test_refusals(repo: Path) -> None:
+    with pytest.raises(dt.TreeError, match="unknown"):
+        dt.slim(repo, "train")
+    (repo / "policies/single.pt").write_bytes(b"changed")
+    with pytest.raises(dt.TreeError, match="uncommitted"):
+        dt.slim(repo, "study")
+    _git(repo, "checkout", "--", "policies/single.pt")
+    dt.slim(repo, "study")
+    with pytest.raises(dt.TreeError, match="restore"):
+        dt.slim(repo, "study")

@@ -1,0 +1,11 @@
+"""The evaluation: every method against free fall on the paper's poses, and what is measured beyond.
+
+- ``cli``: ``evaluate.py``'s work (Table IV, Table III, the asymmetric table, heatmap replots);
+  ``run``: the methods and free fall on the same (pose, episode) pairs; ``outputs``: its files
+  (per-pose CSV, heatmaps, meta); ``tables``: the paper's tables as Markdown, CSV and JSON;
+  ``cpu_sample``: the CPU default's poses;
+- beyond the paper: ``asymmetric``, ``robustness``, ``overload`` (joint overload), ``oracle``
+  (open-loop plans), ``sim2sim`` + ``sim2sim_report`` (MuJoCo C beside Warp), ``census`` +
+  ``census_report`` (constraint rows and contacts), ``bench`` + ``profiling`` (speed), ``deploy/``
+  (the multi-policy as one ONNX / TorchScript file).
+"""

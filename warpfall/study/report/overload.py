@@ -1,0 +1,33 @@
+"""The report's damage section: what the damage measure counts, and the joint overload table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from warpfall.study.evaluation.overload import format_overload_table, read_overload_json
+
+DAMAGE_COUNTS = (
+    "What the damage counts. TΔM, TS and the Mcf columns compare the largest vertical ground-contact "
+    "force on any body but the ball (paper §III-C). The reward's joint term r_ej counts the torque "
+    "each actuated joint carries about its axis: drive + end stop + friction loss (the paper's total "
+    "joint force; before it, the drive torque alone, which the model clamps at the effort limit). "
+    "The overload table below is beyond the paper: each episode's peak |torque| of every arm joint "
+    "and passive finger over its rating. Not counted: loads on a joint's other axes (bending of "
+    "bearings and links), contact between the robot's own bodies, the ball's ground contact, and how "
+    "long a load lasts."
+)
+
+
+def overload_section(res: Path, legacy: Path | None = None) -> list[str]:
+    """``res/table_iv_overload.json`` as a table under :data:`DAMAGE_COUNTS`, with ``legacy``'s (the
+    same table of earlier policies) below it when given and present; a line saying it is missing
+    otherwise."""
+    lines = ["", "## Damage beyond the paper: joint overload", "", DAMAGE_COUNTS, ""]
+    path = Path(res) / "table_iv_overload.json"
+    if not path.is_file():
+        return [*lines, "Not evaluated yet: `evaluate.py --all-poses` writes `table_iv_overload.*`."]
+    lines.append(format_overload_table(read_overload_json(path)).rstrip())
+    if legacy is not None and Path(legacy).is_file():
+        lines += ["", f"The same measure for the earlier policies (`{legacy}`):", ""]
+        lines.append(format_overload_table(read_overload_json(legacy)).rstrip())
+    return lines
