@@ -13,8 +13,8 @@ import pytest
 from warpfall import paths
 from warpfall.sim import robot
 from warpfall.sim.config import PERTURBATIONS, EnvConfig
-from warpfall.study import robustness
-from warpfall.study.metrics import compare_to_free_fall
+from warpfall.study.evaluation import robustness
+from warpfall.study.protocol.metrics import compare_to_free_fall
 
 
 def test_every_row_is_a_valid_perturbation():
@@ -78,7 +78,7 @@ def test_a_latency_row_pairs_free_fall_and_the_policy(tmp_path, monkeypatch):
             assert o["episodes"] == 1 and set(o["groups"]) == set(robot.JOINT_GROUPS)
             assert o["groups"]["wrist"]["median"] > 0
     assert late["free_fall"]["overload"] == nominal["free_fall"]["overload"]
-    assert "## Joint overload" in md and md.count("| latency 1 step | ") == 2
+    assert md.split("## Joint overload")[1].count("| latency 1 step | ") == 1
 
 
 # --continue: a table finished over two calls, without physics. The fake evaluation draws every
@@ -140,7 +140,8 @@ def fake(monkeypatch, tmp_path):
     """A :class:`FakeEvaluation` in place of the simulator; two policy files A and B; each call's
     command line taken from ``fake.command``."""
     from warpfall import provenance as prov
-    from warpfall.study import evaluation, tables
+    from warpfall.study.evaluation import cli as tables
+    from warpfall.study.evaluation import run as evaluation
 
     f = FakeEvaluation()
     monkeypatch.setattr(tables, "table_iv_methods", f.methods)
