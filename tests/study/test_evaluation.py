@@ -79,7 +79,15 @@ def test_small_cpu_evaluation_is_identical_across_runs(tmp_path):
     outs = []
     for run in range(2):
         res = evaluate_methods(
-            [method], grid, ids, 2, EnvConfig(seed=3), "cpu", clustering, 64, progress=False
+            [method],
+            grid,
+            ids,
+            2,
+            EnvConfig(seed=3, episode_length_s=1.2),
+            "cpu",
+            clustering,
+            64,
+            progress=False,
         )
         out = tmp_path / f"run{run}"
         write_outputs(out, "table_iv", grid, res, "iv", {"seed": 3})
@@ -98,7 +106,15 @@ def test_interrupted_output_set_is_detected(tmp_path):
     clustering = load_clustering(paths.RESULTS / "clusters.json")
     method = single_method("single", paths.POLICIES / "single.pt", "cpu", clustering)
     res = evaluate_methods(
-        [method], grid, np.array([5]), 1, EnvConfig(), "cpu", clustering, 8, progress=False
+        [method],
+        grid,
+        np.array([5]),
+        1,
+        EnvConfig(episode_length_s=1.2),
+        "cpu",
+        clustering,
+        8,
+        progress=False,
     )
     write_outputs(tmp_path, "table_iv", grid, res, "iv", {})
     assert outputs_complete(tmp_path / "table_iv.meta.json")
@@ -119,7 +135,8 @@ def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypa
     clustering = load_clustering(paths.RESULTS / "clusters.json")
     method = single_method("single", paths.POLICIES / "single.pt", "cpu", clustering)
     ids = np.array([7, 400])
-    clean = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
+    cfg = EnvConfig(seed=5, episode_length_s=1.2)  # past the impacts: what is tested is the bookkeeping
+    clean = evaluate_methods([method], grid, ids, 2, cfg, "cpu", clustering, 8, progress=False)
     real = evaluation.run_joint_episodes
 
     def lose(pose: int, episode: int | None):  # None: every episode of the pose
@@ -135,7 +152,7 @@ def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypa
         return run
 
     monkeypatch.setattr(evaluation, "run_joint_episodes", lose(400, 1))
-    res = evaluate_methods([method], grid, ids, 2, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
+    res = evaluate_methods([method], grid, ids, 2, cfg, "cpu", clustering, 8, progress=False)
     assert res["faults"] == {"free fall": [], "single": [[400, 1]]}
     ep = clean["methods"]["single"]["episodes"]
     kept = ep["mcf"][(ep["pose_id"] == 400) & (ep["episode"] == 0)][0]
@@ -151,7 +168,7 @@ def test_faulted_episode_is_left_out_of_its_pose_and_reported(tmp_path, monkeypa
     # a pose whose every episode faulted has no Mcf at all: refused, naming it
     monkeypatch.setattr(evaluation, "run_joint_episodes", lose(7, None))
     with pytest.raises(RuntimeError, match=r"single: every episode of pose\(s\) \[7\]"):
-        evaluate_methods([method], grid, ids, 1, EnvConfig(seed=5), "cpu", clustering, 8, progress=False)
+        evaluate_methods([method], grid, ids, 1, cfg, "cpu", clustering, 8, progress=False)
 
 
 def test_delta_heatmap_names_the_joints_and_marks_unevaluated_poses():

@@ -78,11 +78,10 @@ def test_joint_evaluation_equals_one_pass_each_on_the_committed_policies():
     methods = [load_method(rel, paths.POLICIES / rel, "cpu", clustering) for rel in rels]
     assert methods[0].route is not None and methods[1].num_clusters > 0
     ids, episodes, batch_worlds = np.array([10, 135]), 2, 12
+    cfg = EnvConfig(seed=2, episode_length_s=1.2)  # past the impacts: the bookkeeping, not the rest
     assert joint_layout(len(ids) * episodes, 1 + len(methods), batch_worlds) == (4, 3)
     runs = [
-        evaluate_methods(
-            methods, GRID, ids, episodes, EnvConfig(seed=2), "cpu", clustering, batch_worlds, False, joint=j
-        )
+        evaluate_methods(methods, GRID, ids, episodes, cfg, "cpu", clustering, batch_worlds, False, joint=j)
         for j in (False, True)
     ]
     assert_same_evaluation(*runs)
