@@ -42,6 +42,7 @@ import numpy as np
 
 from warpfall import paper, paths
 from warpfall.study.evaluation.tables import pct
+from warpfall.study.training.randomize import PRESETS
 
 ROWS: dict[str, dict] = {
     "nominal": {},
@@ -58,14 +59,10 @@ ROWS: dict[str, dict] = {
     "obs noise 0.05": {"obs_noise_std": 0.05},
     "tilt 5°": {"tilt_deg": (5.0, 5.0)},
     "push 0.3 m/s": {"push_speed": 0.3},
+    # the hardware preset that --randomize robust trains with, but for the two settings whose own
+    # rows (damping ratio, ball damping) measure them apart
     "all random": {
-        "mass_scale": (0.9, 1.1),
-        "contact_timeconst": (0.01, 0.04),
-        "friction": (0.5, 1.5),
-        "action_latency": (0, 1),
-        "obs_noise_std": 0.02,
-        "tilt_deg": (0.5, 5.0),
-        "push_speed": (0.0, 0.3),
+        k: v for k, v in PRESETS["robust"].items() if k not in ("contact_dampratio", "ball_damping")
     },
 }
 """Row name -> the EnvConfig settings of its perturbation (model units: 1, s, N m s/rad, deg, m/s)."""
