@@ -280,3 +280,22 @@ def test_a_multi_policy_is_refused_with_a_clustering_it_was_not_trained_on():
         multi_method("m", paths.POLICIES / "multi", "cpu", legacy)
     with pytest.raises(ValueError, match="trained on 50 poses that are not cluster 0"):
         multi_method("m", paths.POLICIES / "study_s025_legacy" / "multi", "cpu", now)
+
+
+def test_a_policy_with_a_cluster_id_sees_the_ids_it_was_trained_with():
+    """The committed single policy with the cluster id was trained on the legacy clustering's ids;
+    evaluated with another clustering, its one-hot still shows the ids its file records."""
+    from warpfall.study.clustering import load_clustering
+    from warpfall.study.evaluation.run import _default_inputs, single_method
+
+    grid = pose_grid()
+    now = load_clustering(paths.RESULTS / "clusters.json")
+    legacy = load_clustering(paths.RESULTS / "study_s025_legacy" / "clusters.json")
+    m = single_method("info", paths.POLICIES / "single_cluster_info.pt", "cpu", now)
+    assert m.num_clusters == 12
+    np.testing.assert_array_equal(m.cluster_labels, legacy.result(12).labels)
+    (values, labels), _ = _default_inputs(m, grid, now)
+    np.testing.assert_array_equal(labels, legacy.result(12).labels)
+    assert not np.array_equal(labels, now.result(12).labels)  # the two clusterings number apart
+    plain = single_method("single", paths.POLICIES / "single.pt", "cpu", now)
+    assert plain.cluster_labels is None and _default_inputs(plain, grid, now)[0] is None

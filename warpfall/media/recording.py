@@ -206,7 +206,10 @@ def record_episode(
     )
     env = FallEnv(cfg, device=device)
     if m is not None and m.num_clusters:  # single_method checked that the clustering has this k
-        env.set_cluster_lookup(grid.values, clustering.result(m.num_clusters).labels)
+        labels = (
+            m.cluster_labels if m.cluster_labels is not None else clustering.result(m.num_clusters).labels
+        )
+        env.set_cluster_lookup(grid.values, labels)
     poses = np.array([pose_id], np.int64)
     obs = start_fixed_episodes(
         env, grid, poses, np.array([int(episode)]), episodes, cfg.seed, None if m is None else m.on_batch

@@ -57,6 +57,12 @@ def evaluate_asymmetric(
     def inputs(m: Method) -> tuple:
         lookup, on_batch = None, m.on_batch
         if m.num_clusters:  # the one-hot cluster id of the observation: the gate's, by grid-pose pair
+            own = m.cluster_labels
+            if own is not None and not np.array_equal(own, clustering.result(m.num_clusters).labels):
+                raise ValueError(
+                    f"method {m.name!r} was trained with the cluster ids of another clustering; pass that "
+                    "clustering (--clustering) to gate its asymmetric poses"
+                )
             lookup = (grid.values, pair_cluster_table(clustering, m.num_clusters))
         if m.route is not None:
             gated = pair_cluster_table(clustering, m.route_k)[poses.pair_ids]

@@ -44,7 +44,18 @@ def single_method(name: str, path: Path, device: str, clustering: Clustering | N
             f"{path}: the actor expects a one-hot cluster id of size {extra}, "
             "which the clustering file does not provide"
         )
-    return Method(name, lambda obs, pose: actor(obs), num_clusters=extra, sources=[str(path)])
+    trained = (meta.get("run_config") or {}).get("scenario", {}).get("cluster_labels") if extra else None
+    labels = None
+    if trained is not None:
+        labels = np.asarray(trained, np.int64)
+        if labels.shape != clustering.result(extra).labels.shape or labels.max() >= extra:
+            raise ValueError(
+                f"{path}: its recorded cluster ids ({labels.size} poses, up to {labels.max()}) are not "
+                f"k={extra} ids of this grid's {clustering.result(extra).labels.size} poses"
+            )
+    return Method(
+        name, lambda obs, pose: actor(obs), num_clusters=extra, sources=[str(path)], cluster_labels=labels
+    )
 
 
 def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -> Method:
@@ -159,9 +170,12 @@ def evaluate_methods(
 
 
 def _default_inputs(m: Method, grid: PoseGrid, clustering: Clustering | None) -> tuple:
-    """A method's ``(cluster_lookup, on_batch)`` on the grid poses: its k's labels, its routing."""
-    lookup = (grid.values, clustering.result(m.num_clusters).labels) if m.num_clusters else None
-    return lookup, m.on_batch
+    """A method's ``(cluster_lookup, on_batch)`` on the grid poses: the cluster ids it was trained
+    with (else the clustering's for its k), its routing."""
+    if not m.num_clusters:
+        return None, m.on_batch
+    labels = m.cluster_labels if m.cluster_labels is not None else clustering.result(m.num_clusters).labels
+    return (grid.values, labels), m.on_batch
 
 
 Passes = Callable[..., tuple[dict, list[dict]]]

@@ -44,6 +44,9 @@ class Method:
     sources: list[str] = field(default_factory=list)
     route: Callable[[np.ndarray], None] | None = None  # a multi-policy: cluster id per world -> members
     route_k: int = 0  # the clustering k that ``route`` takes
+    # the cluster of each grid pose that the one-hot showed in training, where the policy file
+    # records it (its run_config's scenario): the ids keep the meaning they were learnt with
+    cluster_labels: np.ndarray | None = None
 
 
 POLICY_FORMAT = "warpfall-policy"
