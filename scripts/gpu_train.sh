@@ -89,6 +89,9 @@ export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1 PYTHONPATH="$PWD${PYTHONPATH:+:$P
 stage="$2"; n="${3:-0}"; m="${4:-0}"
 P=runs/policies
 quiet() { grep -v -E "it/s|s/it|ep/s|^\s*$" || true; }
+# the paper's episodes per pose and the curriculum's and a baseline's iterations (warpfall.paper)
+read -r EPISODES CURRICULUM_MAX BASELINE_ITS < <(python -c \
+  "from warpfall import paper as p; print(p.EPISODES_PER_POSE, p.CURRICULUM_MAX_ITERATIONS, p.BASELINE_ITERATIONS)")
 t0=$(date +%s)
 stamp() { echo "[$1: $(( $(date +%s) - t0 )) s]"; }
 # the seconds left before DEADLINE (or a day without one); 0 once it has passed
@@ -195,7 +198,7 @@ members)
   stamp "members one by one, 2 iterations each"
   ;;
 baselines)
-  cmax=$(( (n * 1200 + 2600) / 5200 ))
+  cmax=$(( (n * CURRICULUM_MAX + BASELINE_ITS / 2) / BASELINE_ITS ))  # round(n x 1200 / 5200)
   read -r LC SC MC < <(python -m lease.budget clusters large small medium)
   mkdir -p $P/table_iii runs/logs
   resume() { [ -f "$1/config.json" ] && echo "--resume $1" || echo "--run-dir $1"; }
@@ -236,7 +239,7 @@ learning)
     for j in 1 4; do
       methods=(); for v in "${variants[@]}"; do d=runs/ablation/$v/single_j$j; it=$(latest $d)
         [ -n "$it" ] && methods+=(--method "${v}_j$j=$d/model_$it.pt"); done
-      if [ "$j" = 1 ]; then poses=(--poses $ids1 --episodes 20); else poses=(--episodes "$m"); fi
+      if [ "$j" = 1 ]; then poses=(--poses $ids1 --episodes "$EPISODES"); else poses=(--episodes "$m"); fi
       python evaluate.py --all-poses "${methods[@]}" "${poses[@]}" --out runs/results/ablation_j$j --no-progress \
         2>&1 | grep -E "^\||error|warning|faulted"
     done
@@ -260,7 +263,7 @@ promote)
     d=runs/ablation/$v/single_j$j; it=$(latest $d)
     [ -n "$it" ] || { echo "promote: no checkpoint in $d"; exit 1; }
     python -m warpfall.study.training.rundir "$d/model_$it.pt" "$P/motivating/single_j$j.pt" || exit 1
-    if [ "$j" = 1 ]; then e=20; else e=$(given_or "$n" 10); fi
+    if [ "$j" = 1 ]; then e=$EPISODES; else e=$(given_or "$n" 10); fi
     evaluate_iv_d $j $P/motivating/single_j$j.pt "$e"
     stamp "single_j$j at iteration $it evaluated"
   done
@@ -288,7 +291,7 @@ robustness|asymmetric)
       "${again[@]}" --no-progress 2>&1 | grep -v "^$" | grep -v "^|" ; stamp "robustness"
     tar czf "$OUT/robustness.tgz" runs/robustness
   else
-    timed python evaluate.py --asymmetric "${methods[@]}" --episodes "$(given_or "$n" 20)" --out runs/results/asymmetric \
+    timed python evaluate.py --asymmetric "${methods[@]}" --episodes "$(given_or "$n" "$EPISODES")" --out runs/results/asymmetric \
       --no-progress 2>&1 | grep -E "^\||error|warning|faulted"; stamp "asymmetric"
     tar czf "$OUT/asymmetric.tgz" runs/results/asymmetric
   fi
@@ -304,7 +307,7 @@ pack)
   ls -la "$OUT"
   ;;
 freefall)
-  e=$(given_or "$n" 20)
+  e=$(given_or "$n" "$EPISODES")
   mkdir -p runs/freefall
   python -m warpfall.study.clustering.freefall --episodes "$e" --csv runs/freefall/freefall.csv 2>&1 | quiet | tail -4
   stamp "free-fall study, $e episodes per pose"
