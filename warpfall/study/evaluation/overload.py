@@ -56,7 +56,7 @@ def group_ratios(joint_peak: np.ndarray) -> dict[str, np.ndarray]:
 def body_kind(name: str) -> str:
     """A robot body's kind without its side or index: ``r_forearm`` -> ``forearm``, ``l_finger_2``
     -> ``finger``, ``r_wrist_1_link`` -> ``wrist``, ``torso`` -> ``torso``."""
-    kind = name.removeprefix("l_").removeprefix("r_") if name[:2] in ("l_", "r_") else name
+    kind = name[2:] if name[:2] in ("l_", "r_") else name
     for prefix in ("finger", "wrist", "shoulder", "omniwheel"):
         if kind.startswith(prefix):
             return prefix

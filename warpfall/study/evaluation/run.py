@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -103,7 +104,13 @@ def paper_method_name(path: Path) -> str:
 
 def robot_body_names(cfg: EnvConfig) -> tuple[str, ...]:
     """The names of one world's bodies in the order of an episode's ``impact_body`` index."""
-    return RobotLayout.from_builder(load_robot_builder(cfg.model_path, cfg.contact_gap)).body_names
+    return _model_body_names(str(cfg.model_path))
+
+
+@lru_cache(maxsize=4)
+def _model_body_names(model_path: str) -> tuple[str, ...]:
+    # the model file alone fixes them: loaded once, not for every evaluation (a robustness row each)
+    return RobotLayout.from_builder(load_robot_builder(Path(model_path))).body_names
 
 
 def evaluate_methods(
