@@ -47,6 +47,7 @@
 #                  machine, so that a `study` in the same call trains on the new clusters; writes
 #                  $OUT/freefall.tgz
 #   oracle       : the open-loop oracle (python -m warpfall.study.evaluation.oracle); writes $OUT/oracle.tgz
+#   oracle_wrist : the same with --objective mcf_wrist (every wrist <= 2x its rating); $OUT/oracle_wrist.tgz
 #   pack         : $OUT/train.tgz with the policies, configs and TensorBoard events of the above
 #   evaluate E   : Table IV, Table III and §IV-D (E episodes per pose) of policies/ (the committed
 #                  ones, e.g. the study's once unpacked; EVAL_POLICIES=<dir> for others, with
@@ -296,10 +297,12 @@ robustness|asymmetric)
     tar czf "$OUT/asymmetric.tgz" runs/results/asymmetric
   fi
   ;;
-oracle)
-  python -m warpfall.study.evaluation.oracle --out runs/oracle --generations "${GEN:-10}" 2>&1 | grep -v "^$"
-  stamp "oracle"
-  tar czf "$OUT/oracle.tgz" runs/oracle
+oracle | oracle_wrist)
+  objective=mcf; [ "$stage" = oracle_wrist ] && objective=mcf_wrist
+  python -m warpfall.study.evaluation.oracle --objective "$objective" --out "runs/$stage" --generations "${GEN:-10}" \
+    2>&1 | grep -v "^$"
+  stamp "$stage"
+  tar czf "$OUT/$stage.tgz" "runs/$stage"
   ;;
 pack)
   tar czf "$OUT/train.tgz" $P runs/*/config.json runs/*/events.* runs/multi/*/config.json runs/multi/*/events.* \

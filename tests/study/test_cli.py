@@ -102,6 +102,11 @@ BAD_VALUES = [  # (command, argv, a part of the message): each exits with 2 befo
     ("warpfall.study.clustering.freefall", ["--episodes", "x"], "invalid int value: 'x'"),
     ("warpfall.study.evaluation.oracle", ["--candidates", "0"], "--candidates must be a positive integer"),
     ("warpfall.study.evaluation.oracle", ["--poses", "700"], "--poses must be grid pose ids in [0, 624]"),
+    (
+        "warpfall.study.evaluation.oracle",
+        ["--objective", "mcf_wrist", "--wrist-limit", "0"],
+        "--wrist-limit must be a finite number > 0",
+    ),
     ("warpfall.study.evaluation.robustness", ["--episodes", "0"], "--episodes must be a positive integer"),
     ("warpfall.study.evaluation.robustness", ["--poses", "9999"], "--poses must be pose ids in [0, 624]"),
     ("warpfall.study.evaluation.sim2sim", ["--poses", "0"], "--poses must be 1..25"),
