@@ -22,6 +22,14 @@ def kernel_devices() -> list[str]:
     return ["cpu", *cuda_devices()]
 
 
+@pytest.fixture
+def short_sim(monkeypatch):
+    """New training runs on the short simulation of tests/short_sim.py (bookkeeping tests)."""
+    from short_sim import use_short_sim
+
+    use_short_sim(monkeypatch)
+
+
 @pytest.fixture(scope="session")
 def clustering_file(tmp_path_factory):
     """A clustering of the 625 grid poses on random features, k in {2, 4}, "medium" = 4."""

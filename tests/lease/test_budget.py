@@ -1,6 +1,7 @@
 """The study's budget tools (lease/budget): the plan, the checkpoint store's round trip,
 the status on a fake store (hand-worked), a resume from a stored checkpoint, and the baselines'
-unit trained together, resumed and taken apart (tiny CPU runs)."""
+unit trained together, resumed and taken apart (tiny CPU runs on the short simulation of
+tests/short_sim.py)."""
 
 from __future__ import annotations
 
@@ -504,9 +505,11 @@ def test_status_cli_is_fast_and_needs_no_warp_or_torch(clusters, tmp_path):
     assert budget_main(["status", "--fraction", "0.1", "--clustering", str(clusters)]) == 2
 
 
+@pytest.mark.usefixtures("short_sim")
 def test_a_run_resumed_from_the_store_continues_as_from_its_own_checkpoint(clusters, tmp_path, monkeypatch):
-    """1 iteration of a tiny CPU run, saved to the store, unpacked and restored elsewhere; both
-    copies resumed for 1 more iteration give bit-identical networks, optimisers and logged losses.
+    """1 iteration of a tiny CPU run (tests/short_sim.py), saved to the store, unpacked and restored
+    elsewhere; both copies resumed for 1 more iteration give bit-identical networks, optimisers and
+    logged losses.
     (Against 2 iterations straight the worlds differ: FallEnv restarts its episodes on resume, with
     seed + iteration; the runner's exact continuation is tests/ppo/test_ppo_resume.py's.)"""
     import importlib.util
@@ -613,6 +616,7 @@ def _two_machines(tmp_path, monkeypatch):
     return train, cpu, here, device, study_plan(0.25, paths.ROOT / "results" / "clusters.json")
 
 
+@pytest.mark.usefixtures("short_sim")
 def test_the_baselines_unit_goes_on_together_across_leases_and_apart_where_it_must(
     tmp_path, monkeypatch, capsys
 ):
@@ -680,6 +684,7 @@ def test_the_baselines_unit_goes_on_together_across_leases_and_apart_where_it_mu
     assert [n for n in todo if n in BASELINES] == BASELINES
 
 
+@pytest.mark.usefixtures("short_sim")
 def test_the_motivating_unit_goes_through_the_store_to_another_machine(tmp_path, monkeypatch, capsys):
     """§IV-D's unit on the CPU (4 worlds a run): its command starts single_j1 and single_j4 in one
     simulation under runs/motivating; stored and restored on a fresh machine, the same command

@@ -1,8 +1,9 @@
 """``train.py --baselines``: the three baselines in one simulation, each exactly as alone (CPU).
 
 Three lone trainings and one joint training of 4 worlds each, 2 iterations (the curriculum switches
-its scenario after the first): the checkpoints must agree bit for bit (weights, optimiser state,
-learning rate, RNG state) and so must the curriculum's schedule.
+its scenario after the first), on the short simulation of tests/short_sim.py: the checkpoints must
+agree bit for bit (weights, optimiser state, learning rate, RNG state) and so must the curriculum's
+schedule.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ train = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(train)
 
 CPU = ["--num-envs", "4", "--mini-batch-size", "24", "--device", "cpu", "--iterations", "2"]  # 4 * 24 / 4
+pytestmark = pytest.mark.usefixtures("short_sim")
 
 
 @pytest.fixture(autouse=True)

@@ -2,7 +2,7 @@
 
 The teachers are fake 2-member sets of constant-action actors on the session's random clustering
 (conftest ``clustering_file``, k in {2, 4}); only :func:`test_distill_run_and_resume` steps the
-physics (8 worlds, 1 + 1 iterations).
+physics (8 worlds, 1 + 1 iterations, the short simulation of tests/short_sim.py).
 """
 
 from __future__ import annotations
@@ -135,6 +135,7 @@ def test_distill_flag_combinations(clustering_file, tmp_path, capsys):
     assert env_cfg.action_latency == (0, 1) and env_cfg.num_clusters == 0  # the preset, no one-hot
 
 
+@pytest.mark.usefixtures("short_sim")
 def test_distill_run_and_resume(clustering_file, tmp_path, capsys, monkeypatch):
     """1 iteration, then --resume to 2: the run directory, the gate on the real env's lookup, the
     policy file evaluate.py reads, TensorBoard's distillation loss; a changed teacher is refused."""

@@ -6,12 +6,12 @@
 * the curriculum decides on rank 0's r_eb on every rank;
 * ``split_members`` covers every member exactly once;
 * end to end: ``torchrun --nproc-per-node 2 train.py --all-clusters`` equals a sequential run, and a
-  data-parallel ``--mode single`` run writes from rank 0 only (these two build FallEnvs: ~1 min).
+  data-parallel ``--mode single`` run writes from rank 0 only (these two build FallEnvs, and train
+  on the short simulation of tests/short_sim.py: its script is what torchrun starts).
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import socket
@@ -21,6 +21,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+import short_sim
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
@@ -215,7 +216,8 @@ def test_dist_info_reads_torchrun_variables(monkeypatch):
 
 
 def run_train(argv, nproc: int) -> subprocess.CompletedProcess:
-    """``torchrun --nproc-per-node nproc train.py argv`` on 127.0.0.1 and a free port."""
+    """``torchrun --nproc-per-node nproc train.py argv`` on 127.0.0.1 and a free port (through
+    tests/short_sim.py: train.py on the short simulation)."""
     launcher = [
         str(TORCHRUN),
         "--nnodes",
@@ -231,7 +233,7 @@ def run_train(argv, nproc: int) -> subprocess.CompletedProcess:
     for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         env.pop(name, None)
     done = subprocess.run(
-        [*launcher, str(paths.ROOT / "train.py"), *map(str, argv)],
+        [*launcher, str(short_sim.SCRIPT), *map(str, argv)],
         cwd=paths.ROOT,
         env=env,
         capture_output=True,
@@ -243,14 +245,13 @@ def run_train(argv, nproc: int) -> subprocess.CompletedProcess:
 
 
 def sequential_train(argv, monkeypatch) -> None:
-    """``python train.py argv`` in this process (a single process: no torchrun variables)."""
+    """``python train.py argv`` in this process (a single process: no torchrun variables), on the
+    short simulation as :func:`run_train`."""
     for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK"):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
-    spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
-    train = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(train)
-    assert train.main([str(a) for a in argv]) == 0
+    short_sim.use_short_sim(monkeypatch)
+    assert short_sim.load_train().main([str(a) for a in argv]) == 0
 
 
 def test_torchrun_all_clusters_equals_a_sequential_run(clustering_file, tmp_path, monkeypatch):

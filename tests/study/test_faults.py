@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+import short_sim
 import torch
 
 from warpfall import paths
@@ -73,9 +74,10 @@ def test_runner_counts_faults_and_keeps_them_out_of_episode_means():
 
 
 def _train(run, *extra, iterations=40, save_interval=1):
+    """``train.py`` in a process of its own, on the short simulation (tests/short_sim.py)."""
     argv = [
         sys.executable,
-        str(ROOT / "train.py"),
+        str(short_sim.SCRIPT),
         "--mode",
         "single",
         "--iterations",
@@ -101,7 +103,9 @@ def _wait_for(path, proc, timeout=240):
         time.sleep(0.2)
 
 
-def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path):
+def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path, capsys, monkeypatch):
+    """A training process killed (no handler runs) resumes from its last complete checkpoint; the
+    resume is train.py's in this process: the killed one left nothing but its files."""
     run = tmp_path / "run"
     proc = _train(run)
     _wait_for(run / "model_1.pt", proc)
@@ -111,15 +115,11 @@ def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path
     last = done[-1]
     # a half-written file from a crash mid-save must be ignored by the resume
     (run / f".model_{last + 1}.pt.crash.tmp").write_bytes(b"\x80\x02partial")
-    code = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), "--resume", str(run), "--iterations", str(last + 2)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=dict(os.environ, WARPFALL_COMMIT="test"),
-    )
-    assert code.returncode == 0, code.stdout + code.stderr
-    assert f"model_{last}.pt" in code.stdout + code.stderr  # resumed from the last complete checkpoint
+    monkeypatch.setenv("WARPFALL_COMMIT", "test")
+    code = short_sim.load_train().main(["--resume", str(run), "--iterations", str(last + 2)])
+    out = capsys.readouterr()
+    assert code == 0, out.out + out.err
+    assert f"model_{last}.pt" in out.out + out.err  # resumed from the last complete checkpoint
     assert (run / f"model_{last + 1}.pt").is_file()
     ckpt = torch.load(run / f"model_{last + 1}.pt", weights_only=True)
     first = torch.load(run / f"model_{last}.pt", weights_only=True)

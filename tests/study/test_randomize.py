@@ -56,6 +56,7 @@ def test_bad_specs_are_refused_by_name(spec, match, capsys):
     assert match.split("=")[0].strip("'") in capsys.readouterr().err
 
 
+@pytest.mark.usefixtures("short_sim")
 def test_a_randomized_run_stores_its_perturbations_and_keeps_them_on_resume(tmp_path):
     """One CPU iteration with --randomize robust: the run is named apart, its config.json holds
     the ranges, a resume keeps them and refuses another --randomize."""

@@ -1,7 +1,8 @@
 """train.py and warpfall.study.training on the CPU: tiny runs (8 worlds, 1-3 iterations) and the error paths.
 
-Every FallEnv step costs ~0.1-0.5 s on the CPU, so only four short trainings run; the rest checks
-what happens before an env is built, or the curriculum logic on a fake runner.
+The trainings check bookkeeping (run directories, configs, checkpoints, resumes), so they run on the
+short simulation of tests/short_sim.py (a quarter of a control step's substeps, 0.4 s episodes); the
+rest checks what happens before an env is built, or the curriculum logic on a fake runner.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ train = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(train)
 
 CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]  # 8 * 24 / 4
+pytestmark = pytest.mark.usefixtures("short_sim")
 
 
 @pytest.fixture(autouse=True)
