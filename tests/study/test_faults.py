@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -169,15 +170,22 @@ def test_sigint_writes_a_checkpoint_first(tmp_path):
     assert list(run.glob("model_*.pt"))
 
 
-def _evaluate(*argv):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "evaluate.py"), *map(str, argv)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=dict(os.environ, WARPFALL_COMMIT="test"),
-    )
-    return r.returncode, r.stdout + r.stderr
+@pytest.fixture
+def evaluate(capsys, monkeypatch):
+    """``evaluate(*argv)``: ``(exit code, stdout + stderr)`` of ``evaluate.py argv``, called in this
+    process from the checkout's root (the refusals are its ``main``'s; nothing is simulated)."""
+    spec = importlib.util.spec_from_file_location("evaluate", ROOT / "evaluate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("WARPFALL_COMMIT", "test")
+
+    def run(*argv):
+        code = module.main([str(a) for a in argv])
+        out = capsys.readouterr()
+        return code, out.out + out.err
+
+    return run
 
 
 @pytest.mark.parametrize(
@@ -197,17 +205,17 @@ def _evaluate(*argv):
         ),
     ],
 )
-def test_evaluate_refuses_bad_input_clearly(argv, expected):
+def test_evaluate_refuses_bad_input_clearly(argv, expected, evaluate):
     if "--device" not in argv:
         argv = [*argv, "--device", "cpu"]
-    code, out = _evaluate(*argv)
+    code, out = evaluate(*argv)
     assert code == 2 and expected in out and "Traceback" not in out, out
 
 
-def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path):
+def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path, evaluate):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    code, out = _evaluate("--all-poses", "--method", f"x={bad}", "--device", "cpu", "--poses", "0")
+    code, out = evaluate("--all-poses", "--method", f"x={bad}", "--device", "cpu", "--poses", "0")
     assert code == 2 and "bad.pt" in out and "corrupt" in out and "Traceback" not in out
     # an actor trained with a one-hot of size 5, which the clustering does not have
     from warpfall.ppo import ActorCritic, TrainConfig
@@ -227,24 +235,24 @@ def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path):
         },
         tmp_path / "k5.pt",
     )
-    code, out = _evaluate(
+    code, out = evaluate(
         "--all-poses", "--method", f"x={tmp_path / 'k5.pt'}", "--device", "cpu", "--poses", "0"
     )
     assert code == 2 and "size 5" in out and "Traceback" not in out
 
 
-def test_freefall_refuses_bad_input_clearly(tmp_path):
+def test_freefall_refuses_bad_input_clearly(tmp_path, capsys, monkeypatch):
+    """``python -m warpfall.study.clustering.freefall``'s refusals, its ``main`` in this process."""
+    from warpfall.study.clustering import freefall
+
+    monkeypatch.chdir(ROOT)
     for argv, expected in (
         (["--episodes", "0", "--device", "cpu"], "positive integer"),
         (["--cluster", "--csv", str(tmp_path / "none.csv"), "--out", str(tmp_path / "c.json")], "none.csv"),
     ):
-        r = subprocess.run(
-            [sys.executable, "-m", "warpfall.study.clustering.freefall", *argv],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-        )
-        assert r.returncode == 2 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
+        code = freefall.main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and expected in err and "Traceback" not in err, err
 
 
 def test_pose_outside_the_limits_or_of_the_wrong_length_is_refused():
