@@ -29,6 +29,7 @@ import sys
 from pathlib import Path
 
 from warpfall import paper, paths
+from warpfall.study.evaluation.args import CPU_BATCH_WORLDS, GPU_BATCH_WORLDS, EvalArgs, check_values
 
 RESULTS = paths.RESULTS
 POLICIES = paths.POLICIES
@@ -110,7 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="seed of the episodes' perturbations, shared by free fall and every method (default 0)",
     )
-    ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
+    ap.add_argument(
+        "--batch-worlds",
+        type=int,
+        default=None,
+        help=f"worlds per batch ({GPU_BATCH_WORLDS} GPU, {CPU_BATCH_WORLDS} CPU)",
+    )
     ap.add_argument(
         "--out",
         type=Path,
@@ -129,29 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def check_values(args: argparse.Namespace) -> str | None:
-    """The message for a value that no device makes right (``--episodes``, ``--batch-worlds``, a Table
-    IV ``--poses`` id), checked before torch and the simulator load; ``None`` when all are fine."""
-    if args.replot_heatmap:  # no simulation: the simulation's options do not apply
-        return None
-    if args.episodes is not None and args.episodes <= 0:
-        return f"--episodes must be a positive integer, got {args.episodes}"
-    if args.batch_worlds is not None and args.batch_worlds <= 0:
-        return (
-            f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
-            "64 on the CPU, 12500 on a GPU)"
-        )
-    if args.all_poses and args.poses is not None:
-        from warpfall.sim.scenarios import pose_grid
-
-        n = pose_grid().num_poses
-        if not args.poses or min(args.poses) < 0 or max(args.poses) >= n:
-            return f"--poses must be pose ids in [0, {n - 1}]"
-    return None
-
-
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
+    args = EvalArgs.from_namespace(parse_args(argv))
     error = check_values(args)
     if error is not None:
         print(f"error: {error}", file=sys.stderr)

@@ -98,8 +98,8 @@ class FakeEvaluation:
         self.joint: list[bool] = []  # each call's evaluate_methods(joint=)
         self.stop_after = stop_after
 
-    def methods(self, args, device, clustering):
-        return [SimpleNamespace(name=s.split("=")[0], sources=[s.split("=", 1)[1]]) for s in args.method]
+    def methods(self, specs, policies, device, clustering):
+        return [SimpleNamespace(name=s.split("=")[0], sources=[s.split("=", 1)[1]]) for s in specs]
 
     def evaluate(
         self, methods, grid, ids, episodes, cfg, device, clustering, batch, progress=True, joint=True

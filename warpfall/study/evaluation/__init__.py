@@ -1,6 +1,7 @@
 """The evaluation: every method against free fall on the paper's poses, and what is measured beyond.
 
-- ``cli``: ``evaluate.py``'s work (Table IV, Table III, the asymmetric table, heatmap replots);
+- ``args``: ``evaluate.py``'s arguments, typed, and their checks before the simulator loads;
+  ``cli``: ``evaluate.py``'s work (Table IV, Table III, the asymmetric table, heatmap replots);
   ``run``: the methods and free fall on the same (pose, episode) pairs; ``outputs``: its files
   (per-pose CSV, heatmaps, meta); ``tables``: the paper's tables as Markdown, CSV and JSON;
   ``cpu_sample``: the CPU default's poses;

@@ -1,13 +1,14 @@
 """The work of ``evaluate.py``: Table IV (every method on the pose grid), Table III (the
-highest-force clusters), the asymmetric-pose table and heatmap replots, for parsed command-line
-arguments."""
+highest-force clusters), the asymmetric-pose table and heatmap replots, for its typed arguments
+(:class:`~warpfall.study.evaluation.args.EvalArgs`)."""
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +23,9 @@ from warpfall.sim.config import EnvConfig
 from warpfall.sim.device import resolve_device
 from warpfall.sim.poses import PoseError
 from warpfall.sim.scenarios import asymmetric_poses, pose_grid
-from warpfall.study.clustering import ClusteringFileError, load_clustering
+from warpfall.study.clustering import Clustering, ClusteringFileError, load_clustering
 from warpfall.study.evaluation import cpu_sample
+from warpfall.study.evaluation.args import CPU_BATCH_WORLDS, GPU_BATCH_WORLDS, EvalArgs, batch_worlds_error
 from warpfall.study.evaluation.asymmetric import (
     CPU_EVERY,
     STEM,
@@ -39,10 +41,14 @@ RESULTS = paths.RESULTS
 TABLE_III_SIZES = ("large", "medium", "small")
 
 
-def table_iv_methods(args, device, clustering) -> list[Method]:
-    if args.method:
+def table_iv_methods(
+    specs: Sequence[str], policies: Path, device: str, clustering: Clustering
+) -> list[Method]:
+    """The methods of ``--method NAME=PATH`` ``specs``, else the paper's committed under ``policies``
+    (those present; a note names each missing one)."""
+    if specs:
         out = []
-        for spec in args.method:
+        for spec in specs:
             if "=" not in spec:
                 raise ValueError(f"--method takes NAME=PATH, got {spec!r}")
             name, path = spec.split("=", 1)
@@ -50,20 +56,20 @@ def table_iv_methods(args, device, clustering) -> list[Method]:
         return out
     out = []
     for m in paper.METHODS:
-        p = args.policies / m.policy
+        p = policies / m.policy
         if p.exists():
             out.append(load_method(m.name, p, device, clustering))
         else:
             print(f"note: no {p}, skipping '{m.name}'", file=sys.stderr)
     if not out:
         raise FileNotFoundError(
-            f"no policies found under {args.policies}; train them with train.py "
+            f"no policies found under {policies}; train them with train.py "
             "(see README) or name actors with --method NAME=PATH"
         )
     return out
 
 
-def run_asymmetric(args, asym, small, episodes, cfg, device, grid, clustering, batch, t0) -> dict:
+def run_asymmetric(args: EvalArgs, asym, small, episodes, cfg, device, grid, clustering, batch, t0) -> dict:
     """``--asymmetric``: every method on the asymmetric pose set; returns the table rows."""
     n = asym.num_samples
     if args.poses is not None:
@@ -72,7 +78,7 @@ def run_asymmetric(args, asym, small, episodes, cfg, device, grid, clustering, b
         ids = np.arange(0, n, CPU_EVERY if small else 1)
     if ids.size == 0 or ids.min() < 0 or ids.max() >= n:
         raise PoseError(f"--poses with --asymmetric {n} must be sample ids in [0, {n - 1}]")
-    methods = table_iv_methods(args, device, clustering)
+    methods = table_iv_methods(args.method, args.policies, device, clustering)
     result = evaluate_asymmetric(
         methods, grid, asym, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
     )
@@ -106,11 +112,11 @@ def warn_faults(result: dict) -> None:
         print("warning: simulation faults\n" + note, file=sys.stderr)
 
 
-def run(args: argparse.Namespace) -> int:
-    """``evaluate.py``'s work for parsed ``args``: Table IV, Table III, the asymmetric table or a heatmap
+def run(args: EvalArgs) -> int:
+    """``evaluate.py``'s work for ``args``: Table IV, Table III, the asymmetric table or a heatmap
     replot; 2 on bad input."""
     try:
-        overwrite = getattr(args, "overwrite", False)
+        overwrite = args.overwrite
         if args.replot_heatmap:
             stems = [csv.with_name(csv.name.removesuffix("_per_pose.csv")) for csv in args.replot_heatmap]
             refuse_to_replace(
@@ -132,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         small = cpu and args.episodes is None and args.poses is None
         if args.out is None:
-            args.out = RESULTS / "cpu" if cpu else paths.ROOT / "runs" / "results"
+            args = dataclasses.replace(args, out=RESULTS / "cpu" if cpu else paths.ROOT / "runs" / "results")
         if small:
             if asym is not None:
                 what, full = f"every {CPU_EVERY}th sample", f"{asym.num_samples} samples"
@@ -151,11 +157,8 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
         if args.batch_worlds is not None and args.batch_worlds <= 0:
-            raise ValueError(
-                f"--batch-worlds must be a positive integer, got {args.batch_worlds} (default: "
-                "64 on the CPU, 12500 on a GPU)"
-            )
-        batch = args.batch_worlds or (64 if cpu else 12500)
+            raise ValueError(batch_worlds_error(args.batch_worlds))
+        batch = args.batch_worlds or (CPU_BATCH_WORLDS if cpu else GPU_BATCH_WORLDS)
         check_writable_dir(args.out, "--out")  # before any simulation: results are never lost at the end
         if args.json is not None:
             check_writable_dir(args.json.parent, "--json")
@@ -175,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
                 ids = cpu_sample.stratified_pose_ids(grid) if small else np.arange(grid.num_poses)
             if ids.size == 0 or ids.min() < 0 or ids.max() >= grid.num_poses:
                 raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
-            methods = table_iv_methods(args, device, clustering)
+            methods = table_iv_methods(args.method, args.policies, device, clustering)
             result = evaluate_methods(
                 methods, grid, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
             )

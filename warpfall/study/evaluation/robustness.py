@@ -36,7 +36,6 @@ import math
 import sys
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -411,9 +410,7 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
         clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)
-        methods = table_iv_methods(
-            SimpleNamespace(method=args.method, policies=args.policies), device, clustering
-        )
+        methods = table_iv_methods(args.method, args.policies, device, clustering)
         batch = args.batch_worlds or (64 if cpu else 12500)
         prov = provenance(device, model_id=robot.model_id())
         call = {k: prov[k] for k in ("command", "commit", "device", "device_name", "date_utc")}
