@@ -229,7 +229,7 @@ motivating)
 learning)
   mkdir -p runs/results
   [ "${END_RULE:-1}" = 0 ] || [ -f runs/end_rule/end_rule.json ] || {
-    python scripts/check_end_rule.py --out runs/end_rule 2>&1 | grep -v "^$"; stamp "end rule"; }
+    python -m warpfall.study.evaluation.end_rule --out runs/end_rule 2>&1 | grep -v "^$"; stamp "end rule"; }
   variants=(${VARIANTS:-legacy default})
   timed python train.py --motivating --variants "${variants[@]}" --iterations "$n" --save-interval 10 \
     --run-dir runs/ablation --policy-out runs/policies/ablation 2>&1 | quiet | grep -v "^PPO" | tail -6

@@ -94,13 +94,8 @@ def test_block_options_are_checked():
 
 
 def test_end_rule_check_refuses_bad_input_before_any_fall(tmp_path, capsys):
-    import importlib.util
+    from warpfall.study.evaluation import end_rule as check
 
-    from warpfall.paths import ROOT
-
-    spec = importlib.util.spec_from_file_location("check_end_rule", ROOT / "scripts" / "check_end_rule.py")
-    check = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(check)
     blocker = tmp_path / "afile"
     blocker.write_text("not a folder")
     for argv, expected in (

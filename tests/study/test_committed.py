@@ -11,14 +11,11 @@ import pytest
 
 from warpfall import committed, paths
 from warpfall.study.clustering import freefall
-from warpfall.study.evaluation import deploy, oracle, robustness
+from warpfall.study.evaluation import deploy, end_rule, oracle, robustness
 
 _spec = importlib.util.spec_from_file_location("evaluate", paths.ROOT / "evaluate.py")
 evaluate = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(evaluate)
-_spec = importlib.util.spec_from_file_location("check_end_rule", paths.ROOT / "scripts" / "check_end_rule.py")
-check_end_rule = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(check_end_rule)
 
 R = paths.RESULTS
 CPU = ["--device", "cpu"]
@@ -54,7 +51,7 @@ def test_what_counts_as_committed(tmp_path):
         (freefall.main, ["--csv", R / "freefall.csv"], "results/freefall."),
         (oracle.main, ["--out", R / "oracle"], "results/oracle/oracle"),
         (robustness.main, ["--out", R / "robustness"], "results/robustness/robustness."),
-        (check_end_rule.main, ["--out", R / "end_rule_cpu"], "results/end_rule_cpu/end_rule."),
+        (end_rule.main, ["--out", R / "end_rule_cpu"], "results/end_rule_cpu/end_rule."),
     ],
 )
 def test_committed_outputs_need_overwrite(main, argv, named, capsys):
@@ -92,5 +89,5 @@ def test_the_end_rule_check_writes_to_runs_by_default(tmp_path, monkeypatch):
     monkeypatch.setattr(paths, "RUNS", tmp_path / "runs")
     monkeypatch.setattr("warpfall.study.protocol.episodes.run_fixed_episodes", reached)
     with pytest.raises(RuntimeError, match="simulation reached"):
-        check_end_rule.main([*CPU, "--poses", "0"])
+        end_rule.main([*CPU, "--poses", "0"])
     assert (tmp_path / "runs" / "end_rule").is_dir()

@@ -49,7 +49,7 @@ def test_sections_are_left_out_without_their_files(tmp_path):
 
 
 def end_rule_record(episodes_per_pose: int, accepted: bool, rules: dict) -> dict:
-    """An ``end_rule.json`` of scripts/check_end_rule.py over the 625 poses, no faulted episode."""
+    """An ``end_rule.json`` of warpfall.study.evaluation.end_rule over the 625 poses, no faulted episode."""
     return {
         "poses": 625,
         "episodes_per_pose": episodes_per_pose,

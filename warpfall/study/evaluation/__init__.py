@@ -8,5 +8,6 @@
 - beyond the paper: ``asymmetric``, ``robustness``, ``overload`` (joint overload), ``oracle``
   (open-loop plans), ``sim2sim`` + ``sim2sim_report`` (MuJoCo C beside Warp), ``census`` +
   ``census_report`` (constraint rows and contacts), ``bench`` + ``profiling`` (speed), ``deploy/``
-  (the multi-policy as one ONNX / TorchScript file).
+  (the multi-policy as one ONNX / TorchScript file), ``end_rule`` (training's end rule against the
+  full free fall) and ``contact_sensitivity`` (the damage measure under other contact models).
 """

@@ -1,9 +1,10 @@
 """The report's learning sections (docs/LEARNING.md): the action-noise bound, the learning ablation, the
 end rule on free falls, and the open-loop oracle per pose beside the trained policies' ΔM.
 
-Both read what their scripts wrote (``scripts/check_end_rule.py``: ``end_rule/end_rule.json``;
-``python -m warpfall.study.evaluation.oracle``: ``oracle/oracle.json``) and the per-pose CSVs of
-``evaluate.py`` (``motivating/j<N>/table_iv_per_pose.csv``); a section is left out when its file is missing.
+Both read what their modules wrote (``python -m warpfall.study.evaluation.end_rule``:
+``end_rule/end_rule.json``; ``python -m warpfall.study.evaluation.oracle``: ``oracle/oracle.json``) and
+the per-pose CSVs of ``evaluate.py`` (``motivating/j<N>/table_iv_per_pose.csv``); a section is left
+out when its file is missing.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 
 from warpfall import paper
 from warpfall.io import atomic_save_figure
+from warpfall.study.evaluation.end_rule import short_episodes_table
 from warpfall.study.evaluation.tables import fmt, pct, tdm_ci
 from warpfall.study.report.runs import scalars
 
@@ -24,21 +26,6 @@ FULL_STUDY_EPISODES = paper.GRID_POSES * paper.EPISODES_PER_POSE  # what the end
 # §IV-D's runs with the settings from before docs/LEARNING.md (the noise-bound study's baseline)
 LEGACY_MOTIVATING = "motivating_legacy"
 POLICY_COLUMNS = (("single_j1", "motivating/j1"), ("single_j4", "motivating/j4"))  # method, evaluation
-
-
-def short_episodes_table(shorts: list[tuple[str, dict]]) -> list[str]:
-    """Markdown rows of the episodes an end rule cut short: ``(rule, record)`` pairs, each record one of
-    ``scripts/check_end_rule.py``'s ``short_episodes``."""
-    return [
-        "| end rule | pose | episode | Mcf full [N] | Mcf to the rule's end [N] | ended at [s] | "
-        "full Mcf at [s] |",
-        "|---|---:|---:|---:|---:|---:|---:|",
-        *(
-            f"| {rule} | {e['pose']} | {e['episode']} | {e['mcf_full']:.0f} | {e['mcf_ended']:.0f} | "
-            f"{e['length_s']:.2f} | {e['impact_time_full_s']:.2f} |"
-            for rule, e in shorts
-        ),
-    ]
 
 
 def end_rule_section(res: Path) -> list[str]:
