@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -12,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+import short_sim
 import torch
 
 from warpfall import paths
@@ -73,9 +75,10 @@ def test_runner_counts_faults_and_keeps_them_out_of_episode_means():
 
 
 def _train(run, *extra, iterations=40, save_interval=1):
+    """``train.py`` in a process of its own, on the short simulation (tests/short_sim.py)."""
     argv = [
         sys.executable,
-        str(ROOT / "train.py"),
+        str(short_sim.SCRIPT),
         "--mode",
         "single",
         "--iterations",
@@ -101,7 +104,9 @@ def _wait_for(path, proc, timeout=240):
         time.sleep(0.2)
 
 
-def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path):
+def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path, capsys, monkeypatch):
+    """A training process killed (no handler runs) resumes from its last complete checkpoint; the
+    resume is train.py's in this process: the killed one left nothing but its files."""
     run = tmp_path / "run"
     proc = _train(run)
     _wait_for(run / "model_1.pt", proc)
@@ -111,15 +116,11 @@ def test_sigkill_between_checkpoints_resumes_from_the_last_complete_one(tmp_path
     last = done[-1]
     # a half-written file from a crash mid-save must be ignored by the resume
     (run / f".model_{last + 1}.pt.crash.tmp").write_bytes(b"\x80\x02partial")
-    code = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), "--resume", str(run), "--iterations", str(last + 2)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=dict(os.environ, WARPFALL_COMMIT="test"),
-    )
-    assert code.returncode == 0, code.stdout + code.stderr
-    assert f"model_{last}.pt" in code.stdout + code.stderr  # resumed from the last complete checkpoint
+    monkeypatch.setenv("WARPFALL_COMMIT", "test")
+    code = short_sim.load_train().main(["--resume", str(run), "--iterations", str(last + 2)])
+    out = capsys.readouterr()
+    assert code == 0, out.out + out.err
+    assert f"model_{last}.pt" in out.out + out.err  # resumed from the last complete checkpoint
     assert (run / f"model_{last + 1}.pt").is_file()
     ckpt = torch.load(run / f"model_{last + 1}.pt", weights_only=True)
     first = torch.load(run / f"model_{last}.pt", weights_only=True)
@@ -169,15 +170,22 @@ def test_sigint_writes_a_checkpoint_first(tmp_path):
     assert list(run.glob("model_*.pt"))
 
 
-def _evaluate(*argv):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "evaluate.py"), *map(str, argv)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=dict(os.environ, WARPFALL_COMMIT="test"),
-    )
-    return r.returncode, r.stdout + r.stderr
+@pytest.fixture
+def evaluate(capsys, monkeypatch):
+    """``evaluate(*argv)``: ``(exit code, stdout + stderr)`` of ``evaluate.py argv``, called in this
+    process from the checkout's root (the refusals are its ``main``'s; nothing is simulated)."""
+    spec = importlib.util.spec_from_file_location("evaluate", ROOT / "evaluate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("WARPFALL_COMMIT", "test")
+
+    def run(*argv):
+        code = module.main([str(a) for a in argv])
+        out = capsys.readouterr()
+        return code, out.out + out.err
+
+    return run
 
 
 @pytest.mark.parametrize(
@@ -197,17 +205,17 @@ def _evaluate(*argv):
         ),
     ],
 )
-def test_evaluate_refuses_bad_input_clearly(argv, expected):
+def test_evaluate_refuses_bad_input_clearly(argv, expected, evaluate):
     if "--device" not in argv:
         argv = [*argv, "--device", "cpu"]
-    code, out = _evaluate(*argv)
+    code, out = evaluate(*argv)
     assert code == 2 and expected in out and "Traceback" not in out, out
 
 
-def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path):
+def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path, evaluate):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    code, out = _evaluate("--all-poses", "--method", f"x={bad}", "--device", "cpu", "--poses", "0")
+    code, out = evaluate("--all-poses", "--method", f"x={bad}", "--device", "cpu", "--poses", "0")
     assert code == 2 and "bad.pt" in out and "corrupt" in out and "Traceback" not in out
     # an actor trained with a one-hot of size 5, which the clustering does not have
     from warpfall.ppo import ActorCritic, TrainConfig
@@ -227,24 +235,24 @@ def test_evaluate_refuses_corrupt_and_mismatched_policies(tmp_path):
         },
         tmp_path / "k5.pt",
     )
-    code, out = _evaluate(
+    code, out = evaluate(
         "--all-poses", "--method", f"x={tmp_path / 'k5.pt'}", "--device", "cpu", "--poses", "0"
     )
     assert code == 2 and "size 5" in out and "Traceback" not in out
 
 
-def test_freefall_refuses_bad_input_clearly(tmp_path):
+def test_freefall_refuses_bad_input_clearly(tmp_path, capsys, monkeypatch):
+    """``python -m warpfall.study.clustering.freefall``'s refusals, its ``main`` in this process."""
+    from warpfall.study.clustering import freefall
+
+    monkeypatch.chdir(ROOT)
     for argv, expected in (
         (["--episodes", "0", "--device", "cpu"], "positive integer"),
         (["--cluster", "--csv", str(tmp_path / "none.csv"), "--out", str(tmp_path / "c.json")], "none.csv"),
     ):
-        r = subprocess.run(
-            [sys.executable, "-m", "warpfall.study.clustering.freefall", *argv],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-        )
-        assert r.returncode == 2 and expected in r.stderr and "Traceback" not in r.stderr, r.stderr
+        code = freefall.main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and expected in err and "Traceback" not in err, err
 
 
 def test_pose_outside_the_limits_or_of_the_wrong_length_is_refused():
