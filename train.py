@@ -15,6 +15,7 @@
     python train.py --mode single --randomize robust # perturbations drawn per episode
     python train.py --distill policies/multi         # one student imitates the members (DAgger)
     python train.py --resume runs/single             # continue a run with its stored config
+    python train.py --mode single --snapshots 0.25,0.5,0.75  # keep the policy at 25/50/75 % too
 
 Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
 
@@ -42,6 +43,7 @@ from warpfall import paper
 from warpfall.study import training
 from warpfall.study.training.args import TrainError, TrainingInterrupted, check_cli
 from warpfall.study.training.randomize import PRESETS
+from warpfall.study.training.snapshots import STUDY_FRACTIONS, parse_fractions
 from warpfall.study.training.variants import VARIANTS
 
 
@@ -80,6 +82,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def snapshot_fractions(text: str) -> tuple[float, ...]:
+    """``--snapshots``' value: comma-separated fractions in (0, 1); argparse's error otherwise."""
+    try:
+        return parse_fractions(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--snapshots: ")) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -232,6 +242,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         metavar="N",
         help=f"checkpoint every N iterations (default {d.save_interval})",
+    )
+    out.add_argument(
+        "--snapshots",
+        type=snapshot_fractions,
+        metavar="Q1,Q2,...",
+        help="also keep the policy at these fractions of --iterations as RUN_DIR/policy_<it>.pt "
+        "(it: the iteration of its checkpoint, round(q x iterations) - 1), e.g. "
+        f"{','.join(f'{q:g}' for q in STUDY_FRACTIONS)}; stored with the run, may change on --resume",
     )
     out.add_argument(
         "--policy-out",

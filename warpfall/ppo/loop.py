@@ -5,6 +5,11 @@ Per iteration ``it``: collect a rollout and its returns, update the policy and l
 checkpoint every ``save_interval`` iterations (``it % save_interval == 0``) and after the last one.
 The runners fill in the steps (the hooks of :class:`IterationLoop`).
 
+Snapshots: an iteration in ``snapshot_iterations`` gets a checkpoint whatever the interval, and
+``on_snapshot(it, saved)`` is called with its path(s) after it is written (on the main rank), so
+that a caller can keep the policy of that moment (the study's budget curves). Saving reads the
+state only, so a run with snapshots trains exactly as one without.
+
 SIGINT: the first Ctrl-C lets the running iteration finish, writes a checkpoint and then raises
 ``KeyboardInterrupt``; a second Ctrl-C aborts at once without a checkpoint.
 """
@@ -15,7 +20,7 @@ import os
 import signal
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
@@ -27,10 +32,13 @@ class IterationLoop:
 
     ``iteration`` (index of the next iteration), ``device`` (of the policies), ``save_interval``,
     ``max_iterations`` (where :meth:`learn` stops by default), ``is_main`` (shows the progress bar).
+    ``snapshot_iterations`` and ``on_snapshot`` may be set on an instance (module docstring).
     """
 
     progress_label = "PPO"
     is_main = True
+    snapshot_iterations: frozenset[int] = frozenset()
+    on_snapshot: Callable[[int, Any], None] | None = None
     iteration: int
     device: torch.device
     save_interval: int
@@ -60,8 +68,11 @@ class IterationLoop:
                 history.append(record)
                 progress.set_postfix(self.progress_postfix(record))
                 stopping = self.should_stop(interrupt.requested)
-                if it % self.save_interval == 0 or it == stop - 1 or stopping:
+                snapshot = it in self.snapshot_iterations
+                if it % self.save_interval == 0 or it == stop - 1 or stopping or snapshot:
                     saved = self.save()
+                    if snapshot and self.is_main and self.on_snapshot is not None:
+                        self.on_snapshot(it, saved)
                     if stopping:
                         self.flush()
                         tqdm.write(f"interrupted: saved {_names(saved)}")

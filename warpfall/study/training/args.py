@@ -15,6 +15,7 @@ from warpfall import paper, paths
 from warpfall.paper import CURRICULUM_MAX_ITERATIONS, MEMBER_ITERATIONS, MOTIVATING_JOINTS
 from warpfall.ppo.config import PPOConfig
 from warpfall.study.training.randomize import parse_randomize, randomize_suffix
+from warpfall.study.training.snapshots import check_fractions
 from warpfall.study.training.variants import DEFAULT as DEFAULT_VARIANT
 from warpfall.study.training.variants import check_variant
 
@@ -32,7 +33,7 @@ CURRICULUM_FILE = "curriculum.json"
 POLICY_FILE = "policy_file.pt"
 
 # TrainArgs fields a resumed run may change; every other field must match the stored config.
-RESUMABLE = ("iterations", "device", "save_interval", "policy_out", "graph_update")
+RESUMABLE = ("iterations", "device", "save_interval", "policy_out", "graph_update", "snapshots")
 _NOT_CONFIG = (
     "run_dir",
     "resume",
@@ -113,6 +114,8 @@ class TrainArgs:
     # --distill: the multi-policy folder whose members a student imitates (training.distill)
     distill: Path | None = None
     beta_iterations: int = 10  # --distill: DAgger's teacher share falls from 1 to 0 over these
+    # fractions of `iterations` whose policy is kept as <run_dir>/policy_<it>.pt (training.snapshots)
+    snapshots: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("run_dir", "clustering", "policy_out", "distill"):
@@ -122,6 +125,7 @@ class TrainArgs:
         self.motivating_joints = tuple(int(j) for j in self.motivating_joints)
         if self.variants is not None:
             self.variants = tuple(self.variants)
+        self.snapshots = tuple(self.snapshots)
 
     def to_json(self) -> dict[str, Any]:
         return jsonable(dataclasses.asdict(self))
@@ -231,6 +235,14 @@ def check_args(args: TrainArgs) -> None:
         )
     if args.distill is not None and args.graph_update:
         raise TrainError("--graph-update captures PPO's update; --distill has none: drop it")
+    try:
+        check_fractions(args.snapshots)
+    except ValueError as exc:
+        raise TrainError(str(exc)) from None
+    if args.snapshots and args.distill is not None:
+        raise TrainError(
+            "--snapshots keeps PPO checkpoints' policies; --distill's student has none: drop --snapshots"
+        )
     if args.beta_iterations < 0:
         raise TrainError(f"--beta-iterations must be 0 or more, got {args.beta_iterations}")
     if args.concurrent and not args.all_clusters:

@@ -23,14 +23,16 @@ default): ``config.json`` (the resolved :class:`TrainArgs`, the scenario data,
 :class:`~warpfall.sim.config.EnvConfig`, :class:`~warpfall.ppo.TrainConfig`, the model id and
 provenance), the runner's ``model_<it>.pt`` checkpoints (``it`` counted from 0, so a run of ``n``
 iterations ends with ``model_<n-1>.pt``) and TensorBoard events, ``curriculum.json`` (curriculum
-only), and after training ``policy.pt`` (TorchScript) and ``policy.onnx``. The policy file
-(:func:`write_policy_file`) goes to ``<run_dir>/policy_file.pt`` (``<run_dir>/policies/`` for a
-set), never into the committed ``policies/`` unless ``--policy-out`` says so; ``--all-clusters`` adds
-``manifest.json`` to its folder: the layout ``evaluate.py`` reads (``policies/multi/``).
+only), ``policy_<it>.pt`` (``--snapshots``: the policy at fractions of the run,
+:mod:`~warpfall.study.training.snapshots`), and after training ``policy.pt`` (TorchScript) and
+``policy.onnx``. The policy file (:func:`write_policy_file`) goes to ``<run_dir>/policy_file.pt``
+(``<run_dir>/policies/`` for a set), never into the committed ``policies/`` unless ``--policy-out``
+says so; ``--all-clusters`` adds ``manifest.json`` to its folder: the layout ``evaluate.py`` reads
+(``policies/multi/``).
 
 Resuming (``--resume RUN_DIR``) takes every setting from ``RUN_DIR/config.json``. Only
-``--iterations`` (a new total), ``--device``, ``--save-interval``, ``--policy-out`` and
-``--graph-update`` (float rounding only) may change;
+``--iterations`` (a new total), ``--device``, ``--save-interval``, ``--policy-out``,
+``--snapshots`` and ``--graph-update`` (float rounding only) may change;
 any other flag whose value differs from the stored one is refused (exit code 2), a flag repeating the
 stored value is accepted. The resumed env is reseeded with ``seed + first iteration`` so that
 its episodes do not replay the random stream of the first iterations (the runner's RNG states are
@@ -92,6 +94,7 @@ from warpfall.study.training.rundir import (
     write_manifest,
 )
 from warpfall.study.training.scenario import apply_scenario, make_env
+from warpfall.study.training.snapshots import attach as attach_snapshots
 from warpfall.study.training.together import run_state, train_baselines, train_concurrently, train_motivating
 
 USER_ERRORS = (TrainError, ClusteringFileError, UnknownClusterError, CheckpointError, ModelFileError)
@@ -291,6 +294,7 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
         curriculum.transitions = load_curriculum(args.run_dir, runner.iteration - 1, curriculum).transitions
         apply_scenario(env, args, scenario, curriculum.scenario)
         distributed.run_on_main(save_curriculum, args.run_dir, curriculum)
+    attach_snapshots(runner, [(args.run_dir, record)], args.iterations, args.snapshots, main=info.is_main)
     log(
         f"{method_name(args)}: iterations {runner.iteration}..{args.iterations - 1} with {args.num_envs} "
         f"envs on {args.device} -> {args.run_dir}"

@@ -45,8 +45,9 @@ def _is_run_file(name: str) -> bool:
     return (
         name in (CONFIG_FILE, CURRICULUM_FILE, POLICY_FILE, "policy.pt", "policy.onnx")
         or CHECKPOINT_PATTERN.fullmatch(name) is not None
+        or re.fullmatch(r"policy_\d+\.pt", name) is not None  # --snapshots
         or re.fullmatch(r"dagger_buffer_\d+\.pt", name) is not None  # --distill's buffer
-        or re.fullmatch(r"\.(model|dagger_buffer)_\d+\.pt\..*\.tmp", name) is not None
+        or re.fullmatch(r"\.(model|policy|dagger_buffer)_\d+\.pt\..*\.tmp", name) is not None
         or name.startswith("events.out.tfevents.")
     )
 

@@ -60,6 +60,7 @@ from warpfall.study.training.rundir import (
     read_config,
 )
 from warpfall.study.training.scenario import pose_boxes
+from warpfall.study.training.snapshots import attach as attach_snapshots
 
 
 def run_state(resolved: TrainArgs, overwrite: bool, context: str) -> str:
@@ -219,6 +220,8 @@ def _learn_concurrently(
     ``iterations``."""
     root = todo[0][1]
     runner = build_concurrently(todo, records, exact, started, what)
+    runs = [(a.run_dir, r) for (_, a, _), r in zip(todo, records, strict=True)]
+    attach_snapshots(runner, runs, root.iterations, root.snapshots)
     B = len(todo)
     log(
         f"{B} {what} concurrently ({', '.join(names[m] for m, _, _ in todo)}): iterations "
