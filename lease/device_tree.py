@@ -14,6 +14,7 @@ kept and the stashed copy, ``HEAD``'s, dropped. ``size`` prints what a call woul
     python -m lease.device_tree slim boot        # boot calls: a bundle part fills the call
     python -m lease.device_tree slim study       # study calls: the store, not the policies
     python -m lease.device_tree slim study-evaluate   # the store and the policies (EVALUATE=<E>)
+    python -m lease.device_tree slim curves      # Table IV's policies and their snapshots
     python -m lease.device_tree size .devpkg/p2 .kcache   # exit 1 over 64 MiB
     python -m lease.device_tree restore
 """
@@ -26,6 +27,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from warpfall import paper
+
 STASH = ".device_stash"
 CALL_LIMIT = 64 * 2**20  # bytes a device call carries: working tree + carry
 MOVABLE = ("policies", "results", "checkpoints")
@@ -35,7 +38,15 @@ KEEP = {
     "study": ("results/clusters.json", "checkpoints"),
     "evaluate": ("results/clusters.json", "policies"),
     "study-evaluate": ("results/clusters.json", "checkpoints", "policies"),  # EVALUATE=<E>
+    # the budget curves (warpfall.study.evaluation.curves): Table IV's policies and their snapshots
+    "curves": (
+        "results/clusters.json",
+        *(f"policies/{m.policy}" for m in paper.METHODS),
+        *(f"policies/snapshots/{m.policy.removesuffix('.pt')}" for m in paper.METHODS),
+    ),
 }
+# What a stage leaves although KEEP names a folder above it: the tables read no snapshot (~45 MB).
+LEAVE = {"evaluate": ("policies/snapshots",), "study-evaluate": ("policies/snapshots",)}
 
 
 class TreeError(RuntimeError):
@@ -83,7 +94,12 @@ def slim(repo: Path, stage: str) -> list[str]:
             f"uncommitted changes under {', '.join(MOVABLE)}:\n{dirty}\n"
             "commit them first, so that every stashed file is also in HEAD"
         )
-    moved = [n for n in carried_files(repo) if n.split("/", 1)[0] in MOVABLE and not _kept(n, KEEP[stage])]
+    moved = [
+        n
+        for n in carried_files(repo)
+        if n.split("/", 1)[0] in MOVABLE
+        and not (_kept(n, KEEP[stage]) and not _kept(n, LEAVE.get(stage, ())))
+    ]
     for n in moved:
         (stash / n).parent.mkdir(parents=True, exist_ok=True)
         (repo / n).replace(stash / n)

@@ -6,7 +6,8 @@ for each of the three baselines, the curriculum's 1200 per scenario at most (its
 threshold is not scaled), the Table III members of k = 4 and k = 52 at 300 and §IV-D's two single
 policies (1 and 4 randomised joints) at 500, 4096 worlds each.
 A fraction ``0.25 <= s <= 1`` scales every budget alike (``round(n s)``), so that the members'
-3600 : 5200 ratio to a baseline is kept.
+3600 : 5200 ratio to a baseline is kept. Every run keeps its policy at 25, 50 and 75 % of its
+iterations too (``--snapshots``, :data:`SNAPSHOT_FLAGS`), for the budget curves.
 
 Runs are named by their folder under ``runs/`` (``multi/cluster_3``, ``single``, ``t3_large``...);
 the *units* are what one ``train.py`` process trains: ``members`` (all 12 in one simulation),
@@ -27,6 +28,7 @@ from pathlib import Path
 from warpfall import paper
 from warpfall.study.clustering.file import ClusteringFileError, chosen_clusters
 from warpfall.study.training.args import CURRICULUM_THRESHOLD
+from warpfall.study.training.snapshots import STUDY_FRACTIONS
 
 MIN_FRACTION = 0.25  # the floor: below it the study would not test the paper's claims
 SAVE_INTERVAL = 10
@@ -35,6 +37,9 @@ DEVICE_POLICIES = "runs/policies"  # where the device writes policy files (never
 MEMBERS = "members"
 BASELINES = "baselines"
 MOTIVATING = "motivating"
+SNAPSHOT_FLAGS = ("--snapshots", ",".join(f"{q:g}" for q in STUDY_FRACTIONS))
+"""Given to every command of the study, a resumed run's too (a run started without it makes them
+from then on): the policy at 25, 50 and 75 % of its iterations, ``runs/<run>/policy_<it>.pt``."""
 
 
 class BudgetError(ValueError):
@@ -113,7 +118,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     motivating_its = scaled(paper.MOTIVATING_ITERATIONS, s)
     table_iii_its = scaled(paper.TABLE_III_ITERATIONS, s)
     cmax = scaled(paper.CURRICULUM_MAX_ITERATIONS, s)
-    common = ("--save-interval", str(SAVE_INTERVAL), "--clustering", CLUSTERING)
+    common = ("--save-interval", str(SAVE_INTERVAL), "--clustering", CLUSTERING, *SNAPSHOT_FLAGS)
     members = (
         "--all-clusters",
         "--concurrent",
@@ -327,5 +332,6 @@ def train_command(runs: list[PlannedRun], started: bool) -> list[str]:
             str(SAVE_INTERVAL),
             "--policy-out",
             f"{DEVICE_POLICIES}/{run.policy}",
+            *SNAPSHOT_FLAGS,
         ]
     return ["python", "train.py", *run.flags]

@@ -5,7 +5,9 @@ A stored run holds ``config.json`` (and ``curriculum.json``), ``progress.json`` 
 measured seconds per iteration), its TensorBoard events as ``events.out.tfevents.*.xz`` and one
 checkpoint ``model_<it>.pt.bsz``: the runner's ``model_<it>.pt`` byte-shuffled (the 4 bytes of every
 float32 side by side, so that the exponents compress) and zlib-compressed, with its length and
-SHA-256 (3.9 MB for a 4.65 MB checkpoint). :func:`restore` writes back the very bytes.
+SHA-256 (3.9 MB for a 4.65 MB checkpoint). :func:`restore` writes back the very bytes. Its
+snapshots (``policy_<it>.pt.bsz``, packed alike) go with it; a finished run's go to
+``policies/snapshots/`` (:mod:`lease.budget.snapshots`).
 ``finished.json`` names the runs that finished in earlier leases (their folders have left the store,
 their policies are in ``policies/``, which the device does not get), so that the device does not
 train them again.
@@ -33,7 +35,18 @@ from typing import Any
 import numpy as np
 
 from lease.budget.plan import MEMBERS, BudgetError, PlannedRun, Progress
+from lease.budget.snapshots import (
+    SNAPSHOTS,
+    defer_snapshots,
+    deferred_lines,
+    install_snapshots,
+    kept_snapshots,
+    put_back,
+    restore_snapshots,
+    run_snapshots,
+)
 from warpfall.io import atomic_write_bytes, atomic_write_text
+from warpfall.study.training.snapshots import snapshot_files
 
 STORE = "checkpoints"
 FINISHED = "finished.json"  # in the store: {run: {"iterations": n, "fraction": s}} of the finished runs
@@ -43,6 +56,7 @@ PACKED_SUFFIX = ".bsz"
 RUN_FILES = ("config.json", "curriculum.json")
 PART_BYTES = 15 * 2**20  # a file from $OUT may have 16 MiB
 OUT_FILES, OUT_BYTES = 8, 64 * 2**20  # what one device call returns at most
+OUT_MARGIN = 2**18  # of OUT_BYTES, for study.json and the tar headers
 RATE_WINDOW = 20  # iterations whose logged time gives the measured rate
 
 
@@ -115,8 +129,10 @@ def decompress_events(folder: Path, target: Path) -> bool:
 
 def restore(store: Path, runs: Path) -> list[str]:
     """Copy every stored run into ``runs/<name>/`` (its checkpoint unpacked, its events decompressed);
-    a run that ``runs/`` holds at a later or the same checkpoint (a warm machine) is kept. Returns
-    one line per run. The store's ``finished.json`` becomes ``runs/study_finished.json``."""
+    a run that ``runs/`` holds at a later or the same checkpoint (a warm machine) is kept; either way
+    the run's stored snapshots are written where ``runs/`` lacks them and recorded as held by the
+    store. Returns one line per run. The store's ``finished.json`` becomes
+    ``runs/study_finished.json``."""
     lines = []
     finished = Path(store) / FINISHED
     if finished.is_file():
@@ -130,7 +146,10 @@ def restore(store: Path, runs: Path) -> list[str]:
         target = Path(runs) / name
         have = checkpoint_iterations(target)
         if have and have[-1] >= its[0]:
-            lines.append(f"{name}: runs/ holds iteration {have[-1]} already (store: {its[0]}), kept")
+            held = restore_snapshots(folder, target, runs, name)
+            lines.append(
+                f"{name}: runs/ holds iteration {have[-1]} already (store: {its[0]}), kept{_count(held)}"
+            )
             continue
         if target.exists():
             shutil.rmtree(target)
@@ -141,8 +160,13 @@ def restore(store: Path, runs: Path) -> list[str]:
         decompress_events(folder, target)
         packed = folder / f"model_{its[0]}.pt{PACKED_SUFFIX}"
         atomic_write_bytes(target / f"model_{its[0]}.pt", unpack_bytes(packed.read_bytes(), str(packed)))
-        lines.append(f"{name}: restored at iteration {its[0]}")
+        held = restore_snapshots(folder, target, runs, name)
+        lines.append(f"{name}: restored at iteration {its[0]}{_count(held)}")
     return lines
+
+
+def _count(snapshots: int) -> str:
+    return f", {snapshots} snapshot(s)" if snapshots else ""
 
 
 # ---------------------------------------------------------------------------- save (device)
@@ -206,9 +230,14 @@ def _tar_add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
     tar.addfile(info, io.BytesIO(data))
 
 
-def _stored_files(run: PlannedRun, folder: Path, last: int, fraction: float) -> dict[str, bytes]:
-    """The store's files of one unfinished run (names relative to the store)."""
+def _stored_files(
+    run: PlannedRun, folder: Path, last: int, fraction: float, snapshots: dict[str, bytes]
+) -> dict[str, bytes]:
+    """The store's files of one unfinished run (names relative to the store); ``snapshots``: those
+    to send, packed here."""
     files = {f"{run.name}/{f}": (folder / f).read_bytes() for f in RUN_FILES if (folder / f).is_file()}
+    for f, data in snapshots.items():
+        files[f"{run.name}/{f}{PACKED_SUFFIX}"] = pack_bytes(data)
     for ev in sorted(folder.glob("events.out.tfevents.*")):
         files[f"{run.name}/{ev.name}.xz"] = lzma.compress(ev.read_bytes(), preset=6)
     packed = pack_bytes((folder / f"model_{last}.pt").read_bytes())
@@ -216,6 +245,7 @@ def _stored_files(run: PlannedRun, folder: Path, last: int, fraction: float) -> 
     config = json.loads((folder / "config.json").read_text())
     progress = {
         "iteration": last,
+        "snapshots": [it for it in snapshot_files(folder) if it <= last],
         "iterations_reached": last + 1,
         "iterations": run.iterations,
         "fraction": fraction,
@@ -231,8 +261,12 @@ def save(plan: list[PlannedRun], runs: Path, out: Path, fraction: float) -> dict
     """Write ``out/study.json``, the store of the unfinished runs in ``out/store_<i>.tar`` parts and
     the finished runs (policy files, configs, events, logs) in ``out/done.tgz``; returns the manifest.
 
-    Only the latest checkpoint of a run is taken. A run without a checkpoint yet is left out (it
-    starts again). Warns when the files exceed what one device call returns (8 files, 64 MiB).
+    Only the latest checkpoint of a run is taken, with its snapshots up to it; a snapshot that the
+    store held at ``restore`` is listed in the manifest but not sent (``unpack`` takes it from the
+    store here), and where the store's parts would not fit what a call returns, the latest snapshots
+    wait on the device for the next call (:func:`~lease.budget.snapshots.defer_snapshots`). A run
+    without a checkpoint yet is left out (it starts again). Warns when the files exceed what one
+    device call returns (8 files, 64 MiB).
     """
     runs, out = Path(runs), Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -243,15 +277,21 @@ def save(plan: list[PlannedRun], runs: Path, out: Path, fraction: float) -> dict
         for run in plan:
             state, last = run_state(run, runs)
             folder = runs / run.name
-            manifest["runs"][run.name] = {"state": state, "iteration": last, "iterations": run.iterations}
+            entry = {"state": state, "iteration": last, "iterations": run.iterations}
+            manifest["runs"][run.name] = entry
+            listed, send = run_snapshots(folder, runs, run.name, last) if state != "absent" else ({}, {})
+            if state != "absent":
+                entry |= {"policy": run.policy, "snapshots": listed}
             if state == "finished":
                 _tar_add(tar, f"policies/{run.policy}", (runs / "policies" / run.policy).read_bytes())
+                for f, data in send.items():
+                    _tar_add(tar, f"{SNAPSHOTS}/{run.name}/{f}", data)
                 for f in sorted(folder.iterdir()):
                     if f.name in RUN_FILES or f.name.startswith("events.out.tfevents."):
                         _tar_add(tar, f"training_runs/{run.name}/{f.name}", f.read_bytes())
             elif state == "unfinished" and last >= 0:
                 manifest["runs"][run.name]["state"] = "stored"
-                stored.append((run.name, _stored_files(run, folder, last, fraction)))
+                stored.append((run.name, _stored_files(run, folder, last, fraction, send)))
         multi = runs / "policies" / "multi" / "manifest.json"
         members = [r for r in plan if r.unit == MEMBERS]
         if multi.is_file() and all(manifest["runs"][r.name]["state"] == "finished" for r in members):
@@ -259,6 +299,9 @@ def save(plan: list[PlannedRun], runs: Path, out: Path, fraction: float) -> dict
         for log in sorted((runs / "logs").glob("*.log")):
             _tar_add(tar, f"logs/{log.name}", log.read_bytes())
     atomic_write_bytes(out / "done.tgz", done.getvalue())
+    budget = OUT_BYTES - len(done.getvalue()) - OUT_MARGIN
+    for line in defer_snapshots(stored, manifest, budget):
+        print(f"warning: {line}")
     part: list[tuple[str, dict[str, bytes]]] = []
 
     def flush() -> None:
@@ -304,9 +347,11 @@ def unpack(
     files: Path, repo: Path, medium_cluster: int | None = None, archive: str | None = None
 ) -> list[str]:
     """Put what ``save`` wrote (in ``files``) into the repository ``repo``: each stored run replaces
-    ``checkpoints/<run>/``; each finished run's folder leaves the store, its policy goes to
-    ``policies/`` and its config and events to ``results/training_runs/<run>/`` and it is named in
-    ``checkpoints/finished.json``; logs to ``results/training_runs/logs/``. With every member
+    ``checkpoints/<run>/`` (keeping the snapshots the call did not send again); each finished run's
+    folder leaves the store, its policy goes to ``policies/``, its snapshots to
+    ``policies/snapshots/<policy without .pt>/`` (:mod:`lease.budget.snapshots`), its config and
+    events to ``results/training_runs/<run>/`` and it is named in ``checkpoints/finished.json``; logs
+    to ``results/training_runs/logs/``. With every member
     finished, ``policies/table_iii/medium.pt`` is a copy of member ``medium_cluster`` (Table III's
     medium group is the multi-policy's member).
 
@@ -320,12 +365,16 @@ def unpack(
         raise BudgetError(f"{manifest_path} not found: pass the folder that holds the study stage's files")
     manifest = json.loads(manifest_path.read_text())
     store, lines = repo / STORE, []
+    kept = kept_snapshots(manifest, repo)  # refuses before anything changes
+    lines += deferred_lines(manifest, kept)
     finished = read_finished(store / FINISHED)
     for part in manifest["parts"]:
         for name in part["runs"]:
             if (store / name).exists():
                 shutil.rmtree(store / name)
         _extract(files / part["file"], store)
+        for name in part["runs"]:
+            put_back(store / name, kept.get(name, {}))
         lines += [f"{n}: stored ({manifest['runs'][n]['iteration'] + 1} iterations)" for n in part["runs"]]
         for name in part["runs"]:
             finished.pop(name, None)
@@ -334,6 +383,9 @@ def unpack(
         for name, info in manifest["runs"].items():
             if info["state"] != "finished":
                 continue
+            if info.get("policy"):
+                sent = tmp / SNAPSHOTS / name
+                lines += install_snapshots(repo, name, info["policy"], sent, kept.get(name, {}), archive)
             if (store / name).exists():
                 shutil.rmtree(store / name)
             dest = repo / "results" / "training_runs" / name

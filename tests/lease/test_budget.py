@@ -79,7 +79,8 @@ def test_plan_scales_every_budget_alike(clusters):
     for started in (False, True):
         assert " ".join(train_command(motivating, started)) == (
             "python train.py --motivating --iterations 125 --run-dir runs/motivating --policy-out "
-            "runs/policies/motivating --save-interval 10 --clustering results/clusters.json"
+            "runs/policies/motivating --save-interval 10 --clustering results/clusters.json "
+            "--snapshots 0.25,0.5,0.75"
         )
     assert [r.policy for r in motivating] == ["motivating/single_j1.pt", "motivating/single_j4.pt"]
     for bad in (0.2, 1.5, float("nan")):
@@ -90,7 +91,8 @@ def test_plan_scales_every_budget_alike(clusters):
     for started in (False, True):
         assert " ".join(train_command(together, started)) == (
             "python train.py --baselines --iterations 1300 --curriculum-max-iterations 300 --run-dir runs "
-            "--policy-out runs/policies --save-interval 10 --clustering results/clusters.json"
+            "--policy-out runs/policies --save-interval 10 --clustering results/clusters.json "
+            "--snapshots 0.25,0.5,0.75"
         )
     # one baseline alone (where the three cannot go on together): its own start, or its resume
     resumed = train_command([full["single"]], started=True)
@@ -98,7 +100,7 @@ def test_plan_scales_every_budget_alike(clusters):
     assert " ".join(train_command([quarter["single"]], started=False)) == (
         "python train.py --mode single --curriculum-max-iterations 300 --iterations 1300 --run-dir "
         "runs/single --policy-out runs/policies/single.pt --save-interval 10 "
-        "--clustering results/clusters.json"
+        "--clustering results/clusters.json --snapshots 0.25,0.5,0.75"
     )
     # another k: --baselines would name its run single_cluster_info_k2, so the three are units
     other = study_plan(1.0, clusters_json(clusters.parent / "k2.json", 2))
@@ -141,7 +143,7 @@ def test_baselines_go_apart_only_where_baselines_cannot_continue_the_three(clust
     assert [(n, started) for n, _, started in apart] == [("single", True), ("curriculum", False)]
     assert " ".join(train_command(*apart[0][1:])) == (
         "python train.py --resume runs/single --iterations 1300 --save-interval 10 "
-        "--policy-out runs/policies/single.pt"
+        "--policy-out runs/policies/single.pt --snapshots 0.25,0.5,0.75"
     )
 
 
@@ -234,7 +236,13 @@ def test_save_unpack_restore_keeps_only_the_latest_checkpoint(clusters, tmp_path
     (runs / "logs" / "single.log").write_text("train: single ...\n")
 
     manifest = save(plan, runs, out, 1.0)
-    assert manifest["runs"]["single"] == {"state": "stored", "iteration": 19, "iterations": 5200}
+    assert manifest["runs"]["single"] == {
+        "state": "stored",
+        "iteration": 19,
+        "iterations": 5200,
+        "policy": "single.pt",
+        "snapshots": {},
+    }
     assert manifest["runs"]["t3_large"]["state"] == "finished"
     assert manifest["runs"]["curriculum"]["state"] == "absent"
     assert [p["runs"] for p in manifest["parts"]] == [["single"]]
@@ -428,7 +436,7 @@ def test_status_of_the_baselines_unit_hand_worked(clusters, tmp_path):
     assert (
         "  its train.py command: python train.py --baselines --iterations 5200 --curriculum-max-iterations "
         "1200 --run-dir runs --policy-out runs/policies --save-interval 10 "
-        "--clustering results/clusters.json\n" in text
+        "--clustering results/clusters.json --snapshots 0.25,0.5,0.75\n" in text
     )
     assert "GPU time left: 2 h 48 min (18.7 calls" in text
     assert "the last unit: after the boot, `python -m lease.device_tree slim study-evaluate`" in text
@@ -568,11 +576,14 @@ def test_commands_skip_finished_units_and_resume_started_ones(clusters, tmp_path
     lines = capsys.readouterr().out.splitlines()
     assert lines == [
         "t3_small python train.py --cluster 17 --k 52 --iterations 75 --run-dir runs/t3_small --policy-out "
-        "runs/policies/table_iii/small.pt --save-interval 10 --clustering results/clusters.json",
+        "runs/policies/table_iii/small.pt --save-interval 10 --clustering results/clusters.json "
+        "--snapshots 0.25,0.5,0.75",
         "motivating python train.py --motivating --iterations 125 --run-dir runs/motivating --policy-out "
-        "runs/policies/motivating --save-interval 10 --clustering results/clusters.json",
+        "runs/policies/motivating --save-interval 10 --clustering results/clusters.json "
+        "--snapshots 0.25,0.5,0.75",
         "baselines python train.py --baselines --iterations 1300 --curriculum-max-iterations 300 --run-dir "
-        "runs --policy-out runs/policies --save-interval 10 --clustering results/clusters.json",
+        "runs --policy-out runs/policies --save-interval 10 --clustering results/clusters.json "
+        "--snapshots 0.25,0.5,0.75",
     ]
     assert budget_main([*argv[:2], "1", *argv[3:]]) == 0  # 75 iterations are not the 300 of s = 1
     assert capsys.readouterr().out.startswith("members python train.py --all-clusters --concurrent")
@@ -591,7 +602,7 @@ def test_commands_skip_finished_units_and_resume_started_ones(clusters, tmp_path
     ]
     assert lines[3] == (
         "single python train.py --resume runs/single --iterations 1300 --save-interval 10 "
-        "--policy-out runs/policies/single.pt"
+        "--policy-out runs/policies/single.pt --snapshots 0.25,0.5,0.75"
     )
     assert "--mode curriculum --curriculum-max-iterations 300 --iterations 1300" in lines[4]
 

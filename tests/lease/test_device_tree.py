@@ -17,6 +17,11 @@ FILES = {
     "results/videos/fall.mp4": b"v" * 3000,
     "policies/single.pt": b"p" * 2000,
     "policies/multi/cluster_0.pt": b"m" * 500,
+    "policies/multi_deployed.pt": b"d" * 100,
+    "policies/table_iii/large.pt": b"l" * 100,
+    "policies/snapshots/multi/cluster_0/it74.pt": b"s" * 50,
+    "policies/snapshots/single/it1299.pt": b"s" * 60,
+    "policies/snapshots/single_j4/it99.pt": b"s" * 70,
     "checkpoints/single/model_10.pt.bsz": b"c" * 700,
 }
 
@@ -50,12 +55,7 @@ def test_size_counts_tree_and_carry_not_ignored(repo: Path) -> None:
 def test_slim_study_keeps_what_it_reads_and_restore_brings_all_back(repo: Path) -> None:
     moved = dt.slim(repo, "study")
     assert sorted(moved) == sorted(
-        [
-            "results/table_iv.csv",
-            "results/videos/fall.mp4",
-            "policies/single.pt",
-            "policies/multi/cluster_0.pt",
-        ]
+        n for n in FILES if n.startswith(("results/", "policies/")) and n != "results/clusters.json"
     )
     assert (repo / "results/clusters.json").is_file() and (repo / "checkpoints/single").is_dir()
     assert not (repo / "policies").exists()  # emptied folders go too
@@ -74,8 +74,25 @@ def test_slim_boot_leaves_checkpoints_too(repo: Path) -> None:
 def test_slim_study_evaluate_keeps_the_store_and_the_policies(repo: Path) -> None:
     """The study call that evaluates once the study is done (``EVALUATE=<E>``) reads both."""
     moved = dt.slim(repo, "study-evaluate")
-    assert sorted(moved) == ["results/table_iv.csv", "results/videos/fall.mp4"]
+    snapshots = sorted(n for n in FILES if n.startswith("policies/snapshots/"))
+    assert sorted(moved) == sorted(["results/table_iv.csv", "results/videos/fall.mp4", *snapshots])
     assert (repo / "policies/multi/cluster_0.pt").is_file() and (repo / "checkpoints/single").is_dir()
+
+
+def test_slim_curves_keeps_table_ivs_policies_and_their_snapshots(repo: Path) -> None:
+    moved = dt.slim(repo, "curves")
+    assert sorted(moved) == sorted(
+        [
+            "results/table_iv.csv",
+            "results/videos/fall.mp4",
+            "policies/multi_deployed.pt",
+            "policies/table_iii/large.pt",
+            "policies/snapshots/single_j4/it99.pt",  # not a Table IV method's
+            "checkpoints/single/model_10.pt.bsz",
+        ]
+    )
+    assert (repo / "policies/snapshots/single/it1299.pt").is_file()
+    assert (repo / "policies/snapshots/multi/cluster_0/it74.pt").is_file()
 
 
 def test_restore_keeps_a_file_written_meanwhile(repo: Path) -> None:
