@@ -72,6 +72,11 @@
 #                  DEADLINE, on the carried policies/ (`device_tree.py slim study-evaluate`) with
 #                  the ones this machine trained over them
 #   restore, save: the first and last steps of `study` alone (save: to $OUT)
+#   curves E M   : the budget curves (python -m warpfall.study.evaluation.curves): each Table IV
+#                  method's snapshots (policies/snapshots/, `device_tree.py slim curves`) on 625
+#                  poses x E episodes (default 4) and its final policy x M (default 20); writes
+#                  $OUT/curves.tgz (runs/curves/); here `curves --replot DIR/curves.json --out
+#                  results/curves` takes the GPU seconds from results/training_runs
 #   status       : `[FRACTION=<s>] bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU):
 #                  per run done / iterations reached / next, the next call's command, GPU time left
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
@@ -323,6 +328,12 @@ freefall)
   ;;
 evaluate)
   evaluate_all "$n" "${EVAL_POLICIES:-policies}"  # the committed policies: the study's, once unpacked here
+  ;;
+curves)
+  timed python -m warpfall.study.evaluation.curves --episodes "$(given_or "$n" 4)" \
+    --final-episodes "$(given_or "$m" "$EPISODES")" --out runs/curves --no-progress 2>&1 | quiet
+  stamp "curves"
+  tar czf "$OUT/curves.tgz" runs/curves
   ;;
 restore)
   python -m lease.budget restore

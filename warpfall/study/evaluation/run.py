@@ -62,7 +62,20 @@ def single_method(name: str, path: Path, device: str, clustering: Clustering | N
 def multi_method(name: str, folder: Path, device: str, clustering: Clustering) -> Method:
     """The multi-policy set in ``folder`` (``manifest.json``: k and one actor file per cluster)."""
     manifest, files = read_manifest(folder)
-    k = int(manifest["k"])
+    return members_method(name, files, int(manifest["k"]), device, clustering, folder)
+
+
+def members_method(
+    name: str, files: list[Path], k: int, device: str, clustering: Clustering, folder: Path | str = ""
+) -> Method:
+    """The multi-policy of the member files ``files`` (member ``c`` first for ``c = 0..k-1``), gated
+    by the clustering's k-cluster labels: a set's folder, or its members' snapshots of one moment
+    (:mod:`warpfall.study.evaluation.curves`). ``folder`` names the set in errors."""
+    folder = folder or (Path(files[0]).parent if files else "")
+    if len(files) != k:
+        raise ValueError(
+            f"{folder}: {len(files)} member files for a multi-policy of k={k}; give one per cluster"
+        )
     labels = clustering.result(k).labels
     loaded = [load_actor(f, device, num_obs=NUM_BASE_OBS) for f in files]
     for c, (f, (_, meta)) in enumerate(zip(files, loaded, strict=True)):
