@@ -328,6 +328,13 @@ class FallEnv(FallEnvLaunches):
             raise ValueError(f"rng keys must be ({self.world_count},), got {k.shape}")
         self._rng_key = wp.array(k, dtype=wp.int32, device=self.wp_device)
 
+    def set_episode_keys(self, poses: np.ndarray, episode_ids: np.ndarray, episodes: int) -> None:
+        """World ``w`` draws the perturbations of episode ``episode_ids[w]`` of pose ``poses[w]``
+        (its key ``poses[w] * episodes + episode_ids[w]``, :meth:`set_rng_keys`): the same falls
+        whatever the batch, so free fall and every method meet the same perturbations."""
+        keys = np.asarray(poses, np.int64) * episodes + np.asarray(episode_ids, np.int64)
+        self.set_rng_keys(keys.astype(np.int32))
+
     def set_cluster_lookup(self, grid_values: np.ndarray, table: np.ndarray) -> None:
         """Cluster id of each reset pose: ``table[pose id]`` of the nearest grid pose.
 

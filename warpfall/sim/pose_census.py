@@ -81,27 +81,20 @@ def first_step_energy(q14: np.ndarray, symmetric: bool, device: str = "cpu", cfg
     """``(N,)`` kinetic energy [J] of the robot after the first control step from each arm pose
     ``q14`` ``(N, 14)`` [rad], one world each in one :class:`FallEnv` (zero actions, episode 0's
     tilt of the evaluation's keys ``row * 20``); ``symmetric``: the left arm mirrors the right."""
+    from dataclasses import replace
+
     import torch
 
     from warpfall.sim.config import EnvConfig
     from warpfall.sim.env import FallEnv
-    from warpfall.sim.scenarios import pose_grid
-    from warpfall.study.protocol.episodes import measure_config, start_fixed_episodes
 
     q = np.asarray(q14, np.float32)
     n = len(q)
-    env = FallEnv(measure_config(cfg or EnvConfig(), n), device=device)
+    env = FallEnv(replace(cfg or EnvConfig(), world_count=n, auto_reset=False), device=device)
     rows = np.arange(n)
-    start_fixed_episodes(
-        env,
-        pose_grid(),
-        rows,
-        np.zeros(n, np.int64),
-        EVAL_EPISODES,
-        env.cfg.seed,
-        boxes=(q, q),
-        symmetric=symmetric,
-    )
+    env.set_pose_boxes(q, q, choice=rows.astype(np.int32), symmetric=symmetric)
+    env.set_episode_keys(rows, np.zeros(n, np.int64), EVAL_EPISODES)
+    env.reset(seed=env.cfg.seed)
     env.step(torch.zeros(n, env.num_actions, device=env.device))
     nb = env.body_count
     return kinetic_energy(

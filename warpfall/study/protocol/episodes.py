@@ -71,7 +71,7 @@ def start_fixed_episodes(
         lo, hi, *rest = boxes
         ids = rest[0] if rest else None
     env.set_pose_boxes(lo, hi, choice=poses.astype(np.int32), symmetric=symmetric, pose_ids=ids)
-    env.set_rng_keys((poses * episodes + episode_ids).astype(np.int32))
+    env.set_episode_keys(poses, episode_ids, episodes)
     if on_batch is not None:
         on_batch(poses)
     return env.reset(seed=seed)
