@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from warpfall import paper, paths
+from warpfall.sim.pair_classes import check_exclude_names
 
 EPISODE_STATS = ("r_eb", "r_ej", "mcf", "impact_body", "impact_time", "length")
 """Columns of the per-episode statistics returned when a world finishes (see :class:`FallEnv`)."""
@@ -17,6 +18,10 @@ NUM_BASE_OBS = 52
 END_RULES = {"rest": 0, "ground": 1, "time": 2}
 """``EnvConfig.end_rule`` names and their codes in :func:`kernels.episode.evaluate_episodes`."""
 REWARD_MODES = ("end", "dense")
+JOINT_FRICTIONS = ("frictionloss", "damping")
+"""``EnvConfig.joint_friction``: the arms' dry friction as MuJoCo friction-loss constraint rows, or an
+equivalent viscous damping (:func:`warpfall.sim.usd_import.friction_as_damping`)."""
+CONES = ("pyramidal", "elliptic")
 JOINT_TORQUES = ("total", "drive")
 """``EnvConfig.joint_torque``: what ``df_i`` of r_ej counts (kernels/damage.py)."""
 LEGACY_ENV_DEFAULTS = {
@@ -107,6 +112,18 @@ class EnvConfig:
     # MuJoCo only solves contacts at distance < 0 here, so a gap only makes records nobody uses:
     # 0.1 m gave ~76 contact records per world and substep instead of ~3 (docs/SPEED.md).
     contact_gap: float = 0.0
+    # --- speed options (docs/SPEED.md, "Removing what the damage does not need"); the defaults
+    # keep the physics bit for bit. Pair classes of the contact census filtered out of collision
+    # (names: warpfall.sim.pair_classes.EXCLUDE_NAMES, e.g. ("within_hand", "adjacent"))
+    exclude_pairs: tuple[str, ...] = ()
+    # the arms' dry friction: "frictionloss" (one MuJoCo constraint row per arm DOF and world), or
+    # "damping": a viscous damping with the same torque at each joint's maximum speed instead
+    joint_friction: str = "frictionloss"
+    # [rad/s] "damping": the speed at which the damping's torque equals the friction's (None: each
+    # joint's maximum speed, robot.max_joint_speeds)
+    friction_ref_speed: float | None = None
+    cone: str | None = None  # MuJoCo friction cone: None (Newton's default, pyramidal) or one of CONES
+    impratio: float | None = None  # MuJoCo frictional-to-normal impedance ratio (None: MuJoCo's 1)
     # [N m s/rad] damping of the ball's spherical joint: how strongly the back-driven wheels couple
     # ball and body in a fall. None keeps the model's 0.05, a nearly free ball (docs/ROBOT.md).
     # A (low, high) pair draws it per episode and world (see PERTURBATIONS below)
@@ -147,7 +164,7 @@ class EnvConfig:
                 raise ValueError(
                     f"ball_damping={self.ball_damping!r} must be >= 0 [N m s/rad] (None: the model's)"
                 )
-        for name in (*PERTURBATIONS, "tilt_deg"):
+        for name in (*PERTURBATIONS, "tilt_deg", "exclude_pairs"):
             value = getattr(self, name)
             if isinstance(value, list):  # a config read back from JSON
                 setattr(self, name, tuple(value))
@@ -160,6 +177,22 @@ class EnvConfig:
             raise ValueError(
                 f"tilt_deg={t!r} must be (low, high) degrees with 0 <= low <= high <= {MAX_TILT_DEG}"
             )
+        self.exclude_pairs = check_exclude_names(self.exclude_pairs)
+        if self.joint_friction not in JOINT_FRICTIONS:
+            raise ValueError(f"joint_friction={self.joint_friction!r} is not one of {JOINT_FRICTIONS}")
+        if self.friction_ref_speed is not None and not (
+            isinstance(self.friction_ref_speed, (int, float)) and self.friction_ref_speed > 0.0
+        ):
+            raise ValueError(
+                f"friction_ref_speed={self.friction_ref_speed!r} must be a speed > 0 [rad/s] "
+                "(None: each joint's maximum speed)"
+            )
+        if self.cone is not None and self.cone not in CONES:
+            raise ValueError(f"cone={self.cone!r} is not one of {CONES} (None: Newton's default)")
+        if self.impratio is not None and not (
+            isinstance(self.impratio, (int, float)) and 0.0 < self.impratio <= 100.0
+        ):
+            raise ValueError(f"impratio={self.impratio!r} must be a number in (0, 100] (None: MuJoCo's 1)")
         if self.end_rule not in END_RULES:
             raise ValueError(f"end_rule={self.end_rule!r} is not one of {tuple(END_RULES)}")
         if self.reward_mode not in REWARD_MODES:

@@ -28,10 +28,11 @@ from warpfall.sim.damage import body_masks, damage_maxima, joint_slot_tables, la
 from warpfall.sim.device import init_warp, resolve_device
 from warpfall.sim.env_launches import FallEnvLaunches
 from warpfall.sim.layout import RobotLayout
+from warpfall.sim.pair_classes import exclude_pair_classes
 from warpfall.sim.perturbations import WorldPerturbations
 from warpfall.sim.pose_boxes import PoseBoxes
 from warpfall.sim.robot import ModelFileError
-from warpfall.sim.usd_import import joint_dof, load_robot_builder, set_ball_damping
+from warpfall.sim.usd_import import friction_as_damping, joint_dof, load_robot_builder, set_ball_damping
 from warpfall.sim.worlds import build_worlds, make_solver
 
 __all__ = [
@@ -145,6 +146,9 @@ class FallEnv(FallEnvLaunches):
         robot_builder = load_robot_builder(cfg.model_path, cfg.contact_gap)
         if cfg.ball_damping is not None and not isinstance(cfg.ball_damping, tuple):
             set_ball_damping(robot_builder, cfg.ball_damping)
+        exclude_pair_classes(robot_builder, cfg.exclude_pairs)  # speed options: none by default
+        if cfg.joint_friction == "damping":
+            friction_as_damping(robot_builder, cfg.friction_ref_speed)
         self._ball_dof = joint_dof(robot_builder, "ball_joint")
         self.layout = lay = RobotLayout.from_builder(robot_builder)
         worlds = build_worlds(robot_builder, cfg, self.wp_device)

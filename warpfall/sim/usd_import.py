@@ -68,3 +68,29 @@ def set_ball_damping(b: newton.ModelBuilder, damping: float) -> None:
     d0 = joint_dof(b, "ball_joint")
     for d in range(d0, d0 + 3):
         b.joint_damping[d] = float(damping)
+
+
+def friction_as_damping(b: newton.ModelBuilder, ref_speed: float | None = None) -> dict[str, float]:
+    """Replace the dry friction (MuJoCo ``frictionloss``) of every actuated joint of ``b`` with a
+    viscous damping of the same torque at ``ref_speed`` [rad/s] (None: the joint's maximum speed):
+    ``damping += friction / ref_speed`` [N m s/rad], ``friction = 0``.
+
+    Dry friction costs MuJoCo one constraint row per DOF and world at every step; a damping is a
+    passive force, no row. At the joint's maximum speed (the fastest the policy drives it) both
+    resist alike; slower, the damping resists less. Returns the added damping per joint name.
+    A friction on a joint that is not actuated is refused (it has no maximum speed)."""
+    speeds = dict(zip(robot.ACTUATED_JOINTS, robot.max_joint_speeds(), strict=True))
+    added = {}
+    for j, name in enumerate(short_names(b.joint_label)):
+        d0, d1 = b.joint_qd_start[j], b.joint_qd_start[j + 1] if j + 1 < b.joint_count else b.joint_dof_count
+        for d in range(d0, d1):
+            f = float(b.joint_friction[d])
+            if f == 0.0:
+                continue
+            if name not in speeds:
+                raise ValueError(f"joint {name} has a friction of {f} N m but no maximum speed")
+            c = f / float(ref_speed if ref_speed is not None else speeds[name])
+            b.joint_damping[d] = float(b.joint_damping[d]) + c
+            b.joint_friction[d] = 0.0
+            added[name] = c
+    return added

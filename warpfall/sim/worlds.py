@@ -17,7 +17,8 @@ from warpfall.sim.config import EnvConfig
 
 def make_solver(model: newton.Model, cfg: EnvConfig, **options) -> newton.solvers.SolverMuJoCo:
     """The MuJoCo Warp solver of ``model`` with ``cfg``'s solver settings (iterations, tolerance,
-    Jacobian, buffer sizes); ``options`` go to :class:`~newton.solvers.SolverMuJoCo` besides."""
+    Jacobian, buffer sizes, cone and impedance ratio where set); ``options`` go to
+    :class:`~newton.solvers.SolverMuJoCo` besides."""
     return newton.solvers.SolverMuJoCo(
         model,
         iterations=cfg.solver_iterations,
@@ -26,6 +27,7 @@ def make_solver(model: newton.Model, cfg: EnvConfig, **options) -> newton.solver
         jacobian=cfg.jacobian,
         njmax=cfg.njmax,
         nconmax=cfg.nconmax,
+        **{k: v for k, v in (("cone", cfg.cone), ("impratio", cfg.impratio)) if v is not None},
         **options,
     )
 

@@ -39,6 +39,7 @@ from warpfall import paper, paths, provenance
 from warpfall.io import atomic_write_text, check_writable_dir
 from warpfall.sim import robot
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
+from warpfall.sim.pair_classes import SELF_CLASSES, pair_class
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.evaluation.bench import moving_action_stream
 from warpfall.study.evaluation.census_report import added, census_markdown
@@ -65,10 +66,6 @@ CONSTRAINTS = dict(
 """``efc.type`` code -> name: ``mujoco.mjtConstraint`` written out, so that the command line answers
 before MuJoCo loads (``tests/study/test_census.py`` holds it equal to MuJoCo's)."""
 CONTACT_TYPES = tuple(c for c, n in CONSTRAINTS.items() if n.startswith("contact_"))
-SELF_CLASSES = ("within a hand", "adjacent links", "left-right", "same arm", "arm-trunk", "trunk")
-"""Self-collision pair classes, the first that fits: a hand and its fingers; parent and child
-bodies; a left against a right body; two other bodies of one arm; an arm against the trunk (base,
-ball, wheels, torso, neck, head); two trunk bodies."""
 CLASSES = ("ground", *SELF_CLASSES)
 DEFAULT_POLICY = paths.POLICIES / "single.pt"
 
@@ -132,18 +129,6 @@ class GeomTable:
         return f"{a} / {b}"
 
 
-def _self_class(a: str, b: str, adjacent: bool) -> str:
-    side = {n: n[:2] if n[:2] in ("l_", "r_") else "" for n in (a, b)}
-    hand = all(side[n] and n[2:].startswith(("hand", "finger")) for n in (a, b))
-    if hand and side[a] == side[b]:
-        return "within a hand"
-    if adjacent:
-        return "adjacent links"
-    if side[a] and side[b]:
-        return "left-right" if side[a] != side[b] else "same arm"
-    return "arm-trunk" if side[a] or side[b] else "trunk"
-
-
 def geom_table(mj_model) -> GeomTable:
     """:class:`GeomTable` of the solver's MuJoCo model (one world), from ``geom_bodyid`` and names."""
     import mujoco
@@ -161,7 +146,7 @@ def geom_table(mj_model) -> GeomTable:
             if bodies[a] == "ground" or bodies[b] == "ground":
                 continue
             adjacent = parent[a] == b or parent[b] == a
-            cls[i, j] = CLASSES.index(_self_class(bodies[a], bodies[b], adjacent))
+            cls[i, j] = CLASSES.index(pair_class(bodies[a], bodies[b], adjacent))
     return GeomTable(tuple(bodies[b] for b in bid), cls)
 
 
