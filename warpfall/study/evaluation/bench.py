@@ -53,6 +53,7 @@ from warpfall.committed import refuse_to_replace
 from warpfall.io import atomic_write_text
 from warpfall.provenance import device_name, git_commit
 from warpfall.sim.config import EnvConfig
+from warpfall.study.evaluation.variants import BASELINE, parse_variants
 from warpfall.study.training.args import (
     DEFAULT_CLUSTERING,
 )
@@ -277,7 +278,7 @@ def _summary(row: dict, gap: float, device: str) -> str:
         return text.format(row[key]) if row.get(key) is not None else ""
 
     return (
-        f"{row['worlds']:6d} worlds {row['mode']:5s} gap {gap}: "
+        f"{row['worlds']:6d} worlds {row['mode']:5s} [{row.get('variant', 'baseline')}] gap {gap}: "
         f"{steps_per_s(row['physics_world_steps_per_s'])} world-steps/s"
         + part("moving_physics_world_steps_per_s", " ({:,.0f} arms moving)")
         + f", {row['control_steps_per_s']:7.2f} control steps/s"
@@ -419,6 +420,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     ap.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        help="also time EnvConfig overrides key=value[;key=value] (repeatable), e.g. "
+        "exclude_pairs=left_right or 'njmax=160;nconmax=32' (warpfall/study/evaluation/variants.py)",
+    )
+    ap.add_argument(
         "--profile",
         action="store_true",
         help="with --members and --out: one more members iteration under torch.profiler, its operator "
@@ -438,6 +446,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--baselines needs a clustering file (the cluster id): {args.clustering} is missing")
     if args.profile and not (args.members and args.out):
         ap.error("--profile profiles a members iteration into --out: give --members and --out too")
+    try:
+        variants = [BASELINE, *parse_variants(args.variant)]
+    except ValueError as exc:
+        ap.error(str(exc))
     if args.out is not None:
         try:
             refuse_to_replace([args.out / "bench.json", args.out / "bench.md"], args.overwrite)
@@ -454,18 +466,17 @@ def main(argv: list[str] | None = None) -> int:
     gpu, commit = device_name(device), git_commit()
     options = {"fused_adam": args.fused_adam, "graph_update": args.graph_update}
     rows = []
+    modes = [True] if args.no_eager or not device.startswith("cuda") else [False, True]
+    base = replace(
+        EnvConfig(),
+        jacobian=args.jacobian,
+        contact_gap=args.contact_gap,
+        njmax=args.njmax,
+        nconmax=args.nconmax,
+    )
     for w in args.worlds:
-        modes = [True] if args.no_eager or not device.startswith("cuda") else [False, True]
-        for graph in modes:
-            env_cfg = replace(
-                EnvConfig(),
-                world_count=w,
-                use_graph=graph,
-                jacobian=args.jacobian,
-                contact_gap=args.contact_gap,
-                njmax=args.njmax,
-                nconmax=args.nconmax,
-            )
+        for variant, graph in ((v, g) for v in variants for g in modes):  # a row each
+            env_cfg = replace(variant.config(base), world_count=w, use_graph=graph)
             env = FallEnv(env_cfg, device=device)
             t = time_control_steps(env, args.steps)
             row = {
@@ -473,10 +484,14 @@ def main(argv: list[str] | None = None) -> int:
                 "commit": commit,
                 "worlds": w,
                 "mode": "graph" if graph else "eager",
+                "variant": variant.label,
+                "overrides": {
+                    k: list(v) if isinstance(v, tuple) else v for k, v in variant.overrides.items()
+                },
                 "jacobian": args.jacobian or "auto",
                 "contact_gap": args.contact_gap,
-                "njmax": args.njmax,
-                "nconmax": args.nconmax,
+                "njmax": env_cfg.njmax,
+                "nconmax": env_cfg.nconmax,
                 "physics_world_steps_per_s": w * env.cfg.substeps / t,
                 "control_steps_per_s": 1.0 / t,
                 "ppo_iteration_s": None,
@@ -516,7 +531,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.out / f"members_profile_{w}.txt" if args.profile and args.out else None,
                 )
                 row.update({f"members_{k}": v for k, v in split.items()})
-            if graph and args.baselines:
+            if graph and args.baselines and variant is BASELINE:  # built from the default config
                 split = time_baselines(
                     w, device, args.ppo_iterations, args.rollout_steps, args.clustering, options
                 )
@@ -542,10 +557,10 @@ def main(argv: list[str] | None = None) -> int:
             f"Contact gap: {args.contact_gap} m, njmax {args.njmax}, nconmax {args.nconmax or 'auto'}, "
             f"Jacobian {args.jacobian or 'auto'}",
             "",
-            "| worlds | mode | physics world-steps/s | moving arms | control steps/s | PPO iteration [s] | "
-            "collection [s] | learning [s] | members iteration [s] | baselines iteration [s] | "
-            "study [GPU-h] | GPU memory [GB] |",
-            "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "| worlds | variant | mode | physics world-steps/s | moving arms | control steps/s | "
+            "PPO iteration [s] | collection [s] | learning [s] | members iteration [s] | "
+            "baselines iteration [s] | study [GPU-h] | GPU memory [GB] |",
+            "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
 
         def f(v):
@@ -554,7 +569,7 @@ def main(argv: list[str] | None = None) -> int:
         for r in rows:
             moving = r["moving_physics_world_steps_per_s"]
             lines.append(
-                f"| {r['worlds']} | {r['mode']} | {r['physics_world_steps_per_s']:,.0f} | "
+                f"| {r['worlds']} | {r['variant']} | {r['mode']} | {r['physics_world_steps_per_s']:,.0f} | "
                 f"{'-' if moving is None else f'{moving:,.0f}'} | "
                 f"{r['control_steps_per_s']:.2f} | {f(r['ppo_iteration_s'])} | "
                 f"{f(r['collection_s'])} | {f(r['learning_s'])} | {f(r['members_iteration_s'])} | "
