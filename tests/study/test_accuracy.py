@@ -64,3 +64,12 @@ def test_verdict_budget():
     assert not accuracy.verdict({**row, "mcf_change_max": 0.06})
     assert not accuracy.verdict({**row, "tdm_points": -0.6})
     assert accuracy.verdict({**row, "tdm_points": 0.4})
+
+
+def test_bench_refuses_a_bad_variant(capsys):
+    from warpfall.study.evaluation import bench
+
+    with pytest.raises(SystemExit) as e:
+        bench.main(["--worlds", "2", "--device", "cpu", "--variant", "exclude_pairs=hands"])
+    assert e.value.code == 2
+    assert "accepted: within_hand" in capsys.readouterr().err

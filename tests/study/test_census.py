@@ -83,12 +83,12 @@ def test_count_sample_hand_worked():
 
 def test_pair_classes_of_the_robot():
     """The class of a few body pairs, by name and kinematic tree."""
-    assert cs._self_class("l_hand", "l_finger_1", adjacent=True) == "within a hand"
-    assert cs._self_class("r_hand", "l_finger_1", adjacent=False) == "left-right"
-    assert cs._self_class("l_forearm", "l_upper_arm", adjacent=True) == "adjacent links"
-    assert cs._self_class("l_hand", "l_upper_arm", adjacent=False) == "same arm"
-    assert cs._self_class("r_hand", "torso", adjacent=False) == "arm-trunk"
-    assert cs._self_class("omniwheel_0", "omniwheel_1", adjacent=False) == "trunk"
+    assert cs.pair_class("l_hand", "l_finger_1", adjacent=True) == "within a hand"
+    assert cs.pair_class("r_hand", "l_finger_1", adjacent=False) == "left-right"
+    assert cs.pair_class("l_forearm", "l_upper_arm", adjacent=True) == "adjacent links"
+    assert cs.pair_class("l_hand", "l_upper_arm", adjacent=False) == "same arm"
+    assert cs.pair_class("r_hand", "torso", adjacent=False) == "arm-trunk"
+    assert cs.pair_class("omniwheel_0", "omniwheel_1", adjacent=False) == "trunk"
 
 
 def test_parse_actions():
