@@ -1,6 +1,6 @@
 """The study at the paper's budget across GPU leases: the plan of runs (:mod:`.plan`), the
-committed checkpoint store (:mod:`.store`) with the runs' snapshots (:mod:`.snapshots`), and where
-the study stands (:mod:`.status`).
+committed checkpoint store (:mod:`.store`, its file format :mod:`.packing`) with the runs'
+snapshots (:mod:`.snapshots`), and where the study stands (:mod:`.status`).
 
     python -m lease.budget status [--fraction S]   # here: done / reached / next, GPU time left
     python -m lease.budget restore                 # device: checkpoints/ -> runs/

@@ -28,7 +28,7 @@ from pathlib import Path
 from warpfall import paper
 from warpfall.study.clustering.file import ClusteringFileError, chosen_clusters
 from warpfall.study.training.args import CURRICULUM_THRESHOLD
-from warpfall.study.training.snapshots import STUDY_FRACTIONS
+from warpfall.study.training.snapshots import STUDY_FRACTIONS, scaled
 
 MIN_FRACTION = 0.25  # the floor: below it the study would not test the paper's claims
 SAVE_INTERVAL = 10
@@ -89,11 +89,6 @@ def check_fraction(fraction: float) -> float:
             f"s >= {MIN_FRACTION} of every budget alike (1 is the paper's); pass e.g. --fraction 0.5"
         )
     return float(fraction)
-
-
-def scaled(n: int, fraction: float) -> int:
-    """``round(n * fraction)``, halves rounded up, at least 1."""
-    return max(1, int(math.floor(n * fraction + 0.5)))
 
 
 def clustering_sizes(clusters_json: Path) -> tuple[int, dict[str, int], dict[str, int]]:

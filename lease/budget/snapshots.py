@@ -27,13 +27,13 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from lease.budget.packing import PACKED_SUFFIX, pack_bytes, unpack_bytes
 from lease.budget.plan import BudgetError
 from warpfall.io import atomic_write_bytes, atomic_write_text
 from warpfall.study.training.snapshots import SNAPSHOT_PATTERN, snapshot_files
 
 STORED = "study_stored_snapshots.json"  # in runs/: {run: {file: sha256}} of what the store held
 SNAPSHOTS = "snapshots"  # under policies/, and the folder of done.tgz
-PACKED = ".bsz"
 
 
 def sha256(data: bytes) -> str:
@@ -54,8 +54,8 @@ def snapshot_name(it: int) -> str:
 def stored_snapshots(folder: Path) -> dict[str, Path]:
     """``{policy_<it>.pt: packed file}`` of a store folder."""
     out = {}
-    for p in sorted(Path(folder).glob(f"policy_*.pt{PACKED}")):
-        name = p.name.removesuffix(PACKED)
+    for p in sorted(Path(folder).glob(f"policy_*.pt{PACKED_SUFFIX}")):
+        name = p.name.removesuffix(PACKED_SUFFIX)
         if SNAPSHOT_PATTERN.fullmatch(name):
             out[name] = p
     return out
@@ -68,8 +68,6 @@ def restore_snapshots(store_folder: Path, target: Path, runs: Path, name: str) -
     """Write a stored run's snapshots into ``target`` (``runs/<name>``) where it lacks them, and record
     in ``runs/study_stored_snapshots.json`` those that the store holds as they are there; returns
     how many the store holds."""
-    from lease.budget.store import unpack_bytes
-
     marker = Path(runs) / STORED
     known = json.loads(marker.read_text()) if marker.is_file() else {}
     held = {}
@@ -114,7 +112,7 @@ def defer_snapshots(
     for name, files in reversed(stored):
         snaps = {}  # iteration -> the file's name in the store, for the snapshots among ``files``
         for f in files:
-            if m := SNAPSHOT_PATTERN.fullmatch(f.removeprefix(f"{name}/").removesuffix(PACKED)):
+            if m := SNAPSHOT_PATTERN.fullmatch(f.removeprefix(f"{name}/").removesuffix(PACKED_SUFFIX)):
                 snaps[int(m.group(1))] = f
         for it in sorted(snaps, reverse=True):
             if total <= budget:
@@ -157,9 +155,9 @@ def kept_snapshots(manifest: dict[str, Any], repo: Path) -> dict[str, dict[str, 
 def _held_here(repo: Path, name: str, policy: str | None, file: str) -> tuple[bytes | None, Path]:
     """A snapshot's bytes in the store here, else in the run's ``policies/snapshots/`` folder; and
     where it was looked for."""
-    from lease.budget.store import STORE, unpack_bytes
+    from lease.budget.store import STORE
 
-    packed = repo / STORE / name / f"{file}{PACKED}"
+    packed = repo / STORE / name / f"{file}{PACKED_SUFFIX}"
     if packed.is_file():
         return unpack_bytes(packed.read_bytes(), str(packed)), packed
     if policy:
@@ -183,10 +181,8 @@ def deferred_lines(manifest: dict[str, Any], kept: dict[str, dict[str, bytes]]) 
 
 def put_back(store_folder: Path, kept: dict[str, bytes]) -> None:
     """The kept snapshots of a run into its new store folder, packed."""
-    from lease.budget.store import pack_bytes
-
     for file, data in kept.items():
-        atomic_write_bytes(Path(store_folder) / f"{file}{PACKED}", pack_bytes(data))
+        atomic_write_bytes(Path(store_folder) / f"{file}{PACKED_SUFFIX}", pack_bytes(data))
 
 
 def install_snapshots(

@@ -20,20 +20,18 @@ store in ``store_<i>.tar`` parts, finished runs in ``done.tgz``) and ``unpack`` 
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import lzma
 import shutil
-import struct
 import tarfile
 import time
-import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from lease.budget.packing import PACKED_SUFFIX, pack_bytes, unpack_bytes
 from lease.budget.plan import MEMBERS, BudgetError, PlannedRun, Progress
 from lease.budget.snapshots import (
     SNAPSHOTS,
@@ -51,8 +49,6 @@ from warpfall.study.training.snapshots import snapshot_files
 STORE = "checkpoints"
 FINISHED = "finished.json"  # in the store: {run: {"iterations": n, "fraction": s}} of the finished runs
 DEVICE_FINISHED = "study_finished.json"  # its copy in runs/, made by restore (a warm machine keeps it)
-MAGIC = b"WFBSZ1"
-PACKED_SUFFIX = ".bsz"
 RUN_FILES = ("config.json", "curriculum.json")
 PART_BYTES = 15 * 2**20  # a file from $OUT may have 16 MiB
 OUT_FILES, OUT_BYTES = 8, 64 * 2**20  # what one device call returns at most
@@ -61,31 +57,6 @@ RATE_WINDOW = 20  # iterations whose logged time gives the measured rate
 
 
 # ---------------------------------------------------------------------------- one checkpoint
-
-
-def pack_bytes(data: bytes) -> bytes:
-    """``data`` byte-shuffled in 4 planes and zlib-compressed, behind a header (length, SHA-256)."""
-    padded = data + b"\0" * (-len(data) % 4)
-    planes = np.frombuffer(padded, np.uint8).reshape(-1, 4).T.tobytes()
-    header = MAGIC + struct.pack(">Q", len(data)) + hashlib.sha256(data).digest()
-    return header + zlib.compress(planes, 6)
-
-
-def unpack_bytes(packed: bytes, name: str = "packed checkpoint") -> bytes:
-    """The bytes :func:`pack_bytes` packed; :class:`BudgetError` if they are not exactly those."""
-    head = len(MAGIC) + 8 + 32
-    if len(packed) < head or not packed.startswith(MAGIC):
-        raise BudgetError(f"{name}: not a packed checkpoint (no {MAGIC!r} header); re-save the store")
-    (length,) = struct.unpack(">Q", packed[len(MAGIC) : len(MAGIC) + 8])
-    digest = packed[len(MAGIC) + 8 : head]
-    try:
-        planes = np.frombuffer(zlib.decompress(packed[head:]), np.uint8)
-    except zlib.error as exc:
-        raise BudgetError(f"{name}: truncated or corrupt ({exc}); take it again from git") from None
-    data = planes.reshape(4, -1).T.tobytes()[:length]
-    if hashlib.sha256(data).digest() != digest:
-        raise BudgetError(f"{name}: SHA-256 differs from the stored one; take it again from git")
-    return data
 
 
 def checkpoint_iterations(folder: Path, suffix: str = "") -> list[int]:

@@ -62,10 +62,15 @@ def parse_fractions(text: str, flag: str = "--snapshots") -> tuple[float, ...]:
     return check_fractions(values, flag)
 
 
+def scaled(n: int, fraction: float) -> int:
+    """``round(n * fraction)``, halves rounded up, at least 1: the iterations of a fraction of a
+    budget (the study's scaled budgets, ``lease.budget.plan``, and the snapshots here)."""
+    return max(1, int(math.floor(n * fraction + 0.5)))
+
+
 def snapshot_iteration(fraction: float, iterations: int) -> int:
-    """The checkpoint iteration of ``fraction`` of ``iterations``: ``round(fraction x iterations) - 1``,
-    halves rounded up, at least 0 (the rounding of the budget's fractions, ``lease.budget.plan``)."""
-    return max(1, int(math.floor(iterations * fraction + 0.5))) - 1
+    """The checkpoint iteration of ``fraction`` of ``iterations``: :func:`scaled` ``- 1``, at least 0."""
+    return scaled(iterations, fraction) - 1
 
 
 def snapshot_iterations(fractions: Sequence[float], iterations: int) -> tuple[int, ...]:
