@@ -197,10 +197,11 @@ def install_snapshots(
     files.update(kept)
     rel = policy_folder(policy)
     dest = Path(repo) / "policies" / rel
-    lines = _archive(dest, Path(repo) / "policies" / archive / rel, repo) if archive else []
+    its = sorted(int(SNAPSHOT_PATTERN.fullmatch(f).group(1)) for f in files)
+    incoming = {snapshot_name(it): files[f"policy_{it}.pt"] for it in its}
+    lines = _archive(dest, Path(repo) / "policies" / archive / rel, repo, incoming) if archive else []
     if dest.exists():
         shutil.rmtree(dest)
-    its = sorted(int(SNAPSHOT_PATTERN.fullmatch(f).group(1)) for f in files)
     for it in its:
         atomic_write_bytes(dest / snapshot_name(it), files[f"policy_{it}.pt"])
     if its:

@@ -361,7 +361,8 @@ def unpack(
                 shutil.rmtree(store / name)
             dest = repo / "results" / "training_runs" / name
             if archive:
-                lines += _archive(dest, repo / "results" / archive / "training_runs" / name, repo)
+                to = repo / "results" / archive / "training_runs" / name
+                lines += _archive(dest, to, repo, incoming=tmp / "training_runs" / name)
             if dest.exists():
                 shutil.rmtree(dest)
             shutil.copytree(tmp / "training_runs" / name, dest)
@@ -371,7 +372,8 @@ def unpack(
             if archive:
                 for new in sorted(f for f in (tmp / "policies").rglob("*") if f.is_file()):
                     rel = new.relative_to(tmp / "policies")
-                    lines += _archive(repo / "policies" / rel, repo / "policies" / archive / rel, repo)
+                    to = repo / "policies" / archive / rel
+                    lines += _archive(repo / "policies" / rel, to, repo, incoming=new)
             shutil.copytree(tmp / "policies", repo / "policies", dirs_exist_ok=True)
         if (tmp / "logs").is_dir():
             shutil.copytree(tmp / "logs", repo / "results" / "training_runs" / "logs", dirs_exist_ok=True)
@@ -390,14 +392,33 @@ def unpack(
     return lines
 
 
-def _archive(path: Path, to: Path, repo: Path) -> list[str]:
-    """Move ``path`` (a file or folder) to ``to`` unless ``to`` exists or ``path`` does not; the line
-    that says so."""
-    if not path.exists() or to.exists():
+def _archive(path: Path, to: Path, repo: Path, incoming: Path | dict[str, bytes] | None = None) -> list[str]:
+    """Move ``path`` (a file or folder) to ``to`` unless ``to`` exists, ``path`` does not, or
+    ``path`` already holds ``incoming`` (what replaces it: a file, a folder, or a folder's files as
+    ``{name: bytes}``), so that unpacking a later call that sends the same finished run again keeps
+    the archived version rather than the new one; the line that says so."""
+    if not path.exists() or to.exists() or (incoming is not None and same_content(path, incoming)):
         return []
     to.parent.mkdir(parents=True, exist_ok=True)
     shutil.move(str(path), str(to))
     return [f"{path.relative_to(repo)}: kept as {to.relative_to(repo)}"]
+
+
+def same_content(path: Path, incoming: Path | dict[str, bytes]) -> bool:
+    """Whether ``path`` holds exactly ``incoming``: the same bytes for a file, the same relative
+    paths and bytes for a folder (``incoming`` a folder or ``{relative path: bytes}``)."""
+    path = Path(path)
+    if isinstance(incoming, dict):
+        theirs = incoming
+    elif Path(incoming).is_file():
+        return path.is_file() and path.read_bytes() == Path(incoming).read_bytes()
+    else:
+        files = (f for f in Path(incoming).rglob("*") if f.is_file())
+        theirs = {str(f.relative_to(incoming)): f.read_bytes() for f in files}
+    if not path.is_dir():
+        return False
+    ours = {str(f.relative_to(path)): f for f in path.rglob("*") if f.is_file()}
+    return ours.keys() == theirs.keys() and all(ours[n].read_bytes() == theirs[n] for n in ours)
 
 
 class tempfile_dir:

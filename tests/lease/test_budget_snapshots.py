@@ -146,3 +146,24 @@ def test_snapshots_that_would_overfill_a_call_wait_for_the_next(plan, tmp_path, 
     unpack(tmp_path / "next", repo)
     restore(repo / "checkpoints", tmp_path / "fresh")
     assert {it: (tmp_path / "fresh" / "single" / f"policy_{it}.pt").read_bytes() for it in data} == data
+
+
+def test_a_finished_run_sent_again_is_not_archived_as_the_old_one(plan, tmp_path):
+    """A warm machine's later calls send a finished run again: unpacking them with an archive keeps
+    the committed run's policy, snapshots and record there, never this study's own (the committed
+    run had no snapshots, so the first unpack archives none)."""
+    runs, out, repo = tmp_path / "runs", tmp_path / "out", tmp_path / "repo"
+    large = fake_run(runs, "t3_large", 300, [299], [1.0])
+    made = {it: snapshot(large, it) for it in (74, 149, 224)}
+    fake_policy(runs / "policies" / "table_iii" / "large.pt", 300)
+    fake_policy(repo / "policies" / "table_iii" / "large.pt", 75)  # the committed, legacy one
+    save(plan, runs, out, 1.0)
+    first = unpack(out, repo, archive="legacy")
+    assert "policies/table_iii/large.pt: kept as policies/legacy/table_iii/large.pt" in first
+    legacy = (repo / "policies" / "legacy" / "table_iii" / "large.pt").read_bytes()
+    again = unpack(out, repo, archive="legacy")  # the next call's files: the same finished run
+    assert not [line for line in again if "kept as" in line]
+    assert not (repo / "policies" / "legacy" / "snapshots").exists()
+    assert (repo / "policies" / "legacy" / "table_iii" / "large.pt").read_bytes() == legacy
+    new = repo / "policies" / "snapshots" / "table_iii" / "large"
+    assert {p.name: p.read_bytes() for p in new.iterdir()} == {f"it{it}.pt": d for it, d in made.items()}
