@@ -14,6 +14,7 @@
     python train.py --motivating --variants legacy default --run-dir runs/ablation   # side by side
     python train.py --mode single --randomize robust # perturbations drawn per episode
     python train.py --distill policies/multi         # one student imitates the members (DAgger)
+    python train.py --finetune runs/student          # ... then PPO fine-tunes it (runs/student_ft)
     python train.py --resume runs/single             # continue a run with its stored config
     python train.py --mode single --snapshots 0.25,0.5,0.75  # keep the policy at 25/50/75 % too
 
@@ -100,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         argument_default=argparse.SUPPRESS,
     )
-    method = ap.add_argument_group("method: what to train (one of these six), and its settings")
+    method = ap.add_argument_group("method: what to train (one of these seven), and its settings")
     budget = ap.add_argument_group("budget")
     env = ap.add_argument_group("environment")
     out = ap.add_argument_group("output: run directory and policy file")
@@ -133,6 +134,15 @@ def build_parser() -> argparse.ArgumentParser:
         f"cluster member, {training.DISTILL_ITERATIONS} iterations (runs/student; "
         "warpfall/study/training/distill.py)",
     )
+    one.add_argument(
+        "--finetune",
+        type=Path,
+        metavar="RUN_DIR",
+        help="fine-tune the student of the finished --distill run RUN_DIR (e.g. runs/student) with "
+        "PPO on its scenario, env and seed: actor, critic and normaliser from its last checkpoint, "
+        f"a fresh optimiser, {training.FINETUNE_ITERATIONS} iterations (runs/student_ft; "
+        "warpfall/study/training/finetune.py)",
+    )
     speed.add_argument(
         "--concurrent",
         action="store_true",
@@ -147,6 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
         f"iterations (DAgger's beta; default {d.beta_iterations}, 0: the student acts from the start)",
     )
     method.add_argument(
+        "--finetune-noise-std",
+        type=float,
+        metavar="SIGMA",
+        help=f"with --finetune: the action noise σ PPO starts from (default {training.FINETUNE_NOISE_STD:g}: "
+        "about the σ the members end their 300 iterations with; the student's own σ is the initial "
+        "1.0, never trained by the DAgger regression)",
+    )
+    method.add_argument(
         "--k", type=int, help=f"clustering size (default: the clustering's medium size, {paper.K})"
     )
     budget.add_argument(
@@ -154,7 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         help="PPO iterations (default: "
         f"{paper.MEMBER_ITERATIONS} per cluster, {paper.BASELINE_ITERATIONS} for a "
-        "baseline); with --resume, the new total",
+        f"baseline, {training.FINETUNE_ITERATIONS} for --finetune); with --resume, the new total",
     )
     env.add_argument(
         "--num-envs",
@@ -169,7 +187,11 @@ def build_parser() -> argparse.ArgumentParser:
         f"{training.CPU_MINI_BATCH} for the CPU's {training.CPU_NUM_ENVS} envs)",
     )
     env.add_argument("--device", help="cuda:N or cpu (default: cuda:0 if present)")
-    env.add_argument("--seed", type=int, help=f"seed (default {d.seed}; --all-clusters: seed + K)")
+    env.add_argument(
+        "--seed",
+        type=int,
+        help=f"seed (default {d.seed}; --all-clusters: seed + K; --finetune: the student's)",
+    )
     out.add_argument("--run-dir", type=Path, help="run directory (default runs/<method>)")
     out.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue RUN_DIR with its stored config")
     out.add_argument("--overwrite", action="store_true", help="replace the run in the run directory")

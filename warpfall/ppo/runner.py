@@ -5,7 +5,9 @@ Iterations are numbered from 0. ``model_<it>.pt`` holds the state *after* iterat
 written every ``save_interval`` iterations (``it % save_interval == 0``), after the last iteration
 of :meth:`OnPolicyRunner.learn`, and when training is interrupted with Ctrl-C / SIGINT. A resumed
 run continues with iteration ``it + 1`` and TensorBoard curves continue from there (``purge_step``
-drops events a crashed run wrote past the checkpoint).
+drops events a crashed run wrote past the checkpoint). A fresh run may start from another run's
+network instead of a random one (:meth:`OnPolicyRunner.init_from`: PPO fine-tuning a distilled
+student); from its first checkpoint on it resumes like any run.
 
 Data-parallel (``data_parallel=`` a :class:`~warpfall.ppo.parallel.Collective`): PPO averages
 gradients and KL over the ranks; only rank 0 writes TensorBoard events and checkpoints; ranks above
@@ -17,6 +19,7 @@ the same sequence of collective calls.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -280,6 +283,37 @@ class OnPolicyRunner(IterationLoop):
             self._obs = load_env_state(ckpt, self.env, self.device, self.episode_stats)
         self.close()
         self._purge_step = self.iteration
+
+    def init_from(self, model_state_dict: Mapping[str, torch.Tensor], noise_std: float) -> None:
+        """Start this fresh run from another run's network: actor, critic, observation and value
+        normalisers from ``model_state_dict`` (an :class:`ActorCritic`'s, e.g. a distilled student's
+        checkpoint), the action noise ``σ = noise_std`` on every action. The optimiser, learning
+        rate, RNGs and iteration stay a fresh run's: the first update is PPO's from these weights.
+
+        Raises:
+            RuntimeError: the runner has run or loaded an iteration already.
+            ValueError: ``noise_std`` not positive or above ``PolicyConfig.max_noise_std``.
+            CheckpointError: the weights do not fit this runner's network (sizes or layers).
+        """
+        if self.iteration != 0:
+            raise RuntimeError(f"init_from starts a fresh run; this one is at iteration {self.iteration}")
+        bound = self.policy.max_log_std
+        if not (noise_std > 0.0 and math.isfinite(noise_std)) or (
+            bound is not None and math.log(noise_std) > bound
+        ):
+            raise ValueError(
+                f"noise_std={noise_std} must be positive and at most PolicyConfig.max_noise_std="
+                f"{self.cfg.policy.max_noise_std}"
+            )
+        try:
+            self.policy.load_state_dict(model_state_dict)  # copies in place: the optimiser's tensors
+        except RuntimeError as e:
+            raise CheckpointError(
+                f"the weights do not fit this network (policy config {self.cfg.to_dict()['policy']}, "
+                f"num_obs={self.env.num_obs}, num_actions={self.env.num_actions}): {e}"
+            ) from e
+        with torch.no_grad():
+            self.policy.log_std.fill_(math.log(noise_std))  # log σ_i = log noise_std for every i
 
     def _decorrelate_rng(self, seed: int) -> None:
         """Data-parallel ranks > 0: reseed the global RNGs (action noise) with a rank-specific seed."""

@@ -4,7 +4,7 @@
 clustering), ``scenario`` (configs, pose boxes, env), ``rundir`` (run directories, ``config.json``,
 exports), ``curriculum`` (the curriculum's schedule) and ``run`` (the methods, from parsed flags to
 finished runs; its docstring describes them), ``distill`` and ``teacher`` (``--distill``: a
-student imitating the multi-policy).
+student imitating the multi-policy), ``finetune`` (``--finetune``: PPO from that student).
 
 The names below are loaded on first use, so that ``train.py --help`` reads ``args`` without
 importing the simulator or torch.
@@ -20,6 +20,8 @@ _WHERE = {
         "CURRICULUM_FILE",
         "CURRICULUM_THRESHOLD",
         "DISTILL_ITERATIONS",
+        "FINETUNE_ITERATIONS",
+        "FINETUNE_NOISE_STD",
         "MODES",
         "MOTIVATING_JOINTS",
         "POLICIES",
@@ -42,6 +44,7 @@ _WHERE = {
     "run": ("USER_ERRORS", "args_from_cli", "train"),
     "scenario": ("make_env", "run_configs", "scenario_data"),
     "distill": ("resolve_distill_args", "train_distill"),
+    "finetune": ("resolve_finetune_args", "start_from_student"),
     "teacher": ("GatedTeacher", "load_teacher"),
 }
 __getattr__, __all__ = lazy_names(__name__, _WHERE)

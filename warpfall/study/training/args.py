@@ -23,6 +23,24 @@ MODES = tuple(m.mode for m in paper.METHODS)  # cluster, single-cluster-info, si
 BASELINE_MODES = MODES[1:]  # --baselines: the three trained together
 CURRICULUM_THRESHOLD = 3.0e6  # [N^2]: see Curriculum
 DISTILL_ITERATIONS = MEMBER_ITERATIONS  # --distill: DAgger iterations, a member's budget
+# --finetune: PPO iterations from the student, a member's budget (the student starts near the members)
+FINETUNE_ITERATIONS = MEMBER_ITERATIONS
+# --finetune: the action noise σ PPO starts from. The members trained for the full 300 iterations end
+# at σ ≈ 0.52-0.53 (results/training_runs/members_300, Policy/mean_std; the committed 75-iteration
+# policies/multi at 0.83-0.87). The student's own σ is the untouched initial 1.0 (the DAgger regression
+# trains only the mean and the critic), which would swamp the distilled mean with noise.
+FINETUNE_NOISE_STD = 0.5
+# --finetune: flags whose values come from the student's config.json (its scenario, env and learning)
+FROM_STUDENT = (
+    "k",
+    "randomize",
+    "variant",
+    "clustering",
+    "beta_iterations",
+    "curriculum_threshold",
+    "curriculum_max_iterations",
+    "motivating_joints",
+)
 CPU_NUM_ENVS = 16  # default on a machine without CUDA (a smoke-sized run)
 CPU_MINI_BATCH = 96  # 16 envs * 24 steps / 4 mini-batches
 DEFAULT_CLUSTERING = paths.RESULTS / "clusters.json"
@@ -78,7 +96,8 @@ class TrainArgs:
     ``k``: the clustering's "medium" size (12); ``iterations``: 300 for a cluster member, 5200 for
     the baselines; ``num_envs``: 4096 (16 on a machine without CUDA, with a 96-sample mini-batch);
     ``mini_batch_size``: Table I's 16384; ``device``: ``cuda:0`` if present, else ``cpu``;
-    ``run_dir``: ``runs/<method>``; ``policy_out``: see the module docstring.
+    ``run_dir``: ``runs/<method>``; ``policy_out``: see the module docstring. ``seed`` ``None``
+    (a ``--finetune`` whose ``--seed`` is not given): the student's.
     ``curriculum_threshold`` [N^2] and ``curriculum_max_iterations`` only matter in curriculum mode.
     """
 
@@ -90,7 +109,7 @@ class TrainArgs:
     num_envs: int | None = None
     mini_batch_size: int | None = None
     device: str | None = None
-    seed: int = 1
+    seed: int | None = 1
     run_dir: Path | None = None
     resume: bool = False
     overwrite: bool = False
@@ -116,9 +135,12 @@ class TrainArgs:
     beta_iterations: int = 10  # --distill: DAgger's teacher share falls from 1 to 0 over these
     # fractions of `iterations` whose policy is kept as <run_dir>/policy_<it>.pt (training.snapshots)
     snapshots: tuple[float, ...] = ()
+    # --finetune: a finished --distill run whose student PPO continues (training.finetune)
+    finetune: Path | None = None
+    finetune_noise_std: float | None = None  # --finetune: σ at the start (None: FINETUNE_NOISE_STD)
 
     def __post_init__(self) -> None:
-        for name in ("run_dir", "clustering", "policy_out", "distill"):
+        for name in ("run_dir", "clustering", "policy_out", "distill", "finetune"):
             value = getattr(self, name)
             if value is not None:
                 setattr(self, name, Path(value))
@@ -150,6 +172,8 @@ def method_name(args: TrainArgs) -> str:
     suffix += randomize_suffix(args.randomize)
     if args.distill is not None:
         return f"student{suffix}{variant_suffix(args.variant)}"
+    if args.finetune is not None:  # k, randomize and variant are the student's
+        return f"student{suffix}{variant_suffix(args.variant)}_ft"
     if args.mode == "cluster":
         return f"multi{suffix}{variant_suffix(args.variant)}" + (
             "" if args.cluster is None else f"/cluster_{args.cluster}"
@@ -172,6 +196,7 @@ def check_args(args: TrainArgs) -> None:
     """Checks that need neither the clustering nor the device."""
     if args.mode not in MODES:
         raise TrainError(f"unknown mode {args.mode!r}; accepted: {', '.join(MODES)}")
+    check_finetune_args(args)
     if args.mode == "cluster" and (args.cluster is None) == (not args.all_clusters):
         raise TrainError("the multi-policy method needs exactly one of --cluster K and --all-clusters")
     if args.mode != "cluster" and (args.cluster is not None or args.all_clusters):
@@ -269,21 +294,74 @@ def check_args(args: TrainArgs) -> None:
             raise TrainError(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
 
 
+def check_finetune_args(args: TrainArgs) -> None:
+    """``--finetune``'s checks that need neither the student nor the device."""
+    if args.finetune is None:
+        if args.finetune_noise_std is not None:
+            raise TrainError(
+                f"--finetune-noise-std {args.finetune_noise_std:g} sets the action noise of a "
+                "--finetune run; add --finetune RUN_DIR or drop it"
+            )
+        if args.seed is None:
+            raise TrainError("seed None stands for the student's seed: only with --finetune; give --seed N")
+        return
+    if (
+        args.mode != "single"
+        or args.randomized_joints != 4
+        or args.cluster is not None
+        or args.all_clusters
+        or args.motivating
+        or args.baselines
+        or args.concurrent
+        or args.distill is not None
+        or args.variants is not None
+    ):
+        raise TrainError(
+            f"--finetune {args.finetune} trains the student with PPO on its own scenario (the single "
+            "policy's, every joint random): drop --mode, --cluster, --all-clusters, "
+            "--randomized-joints, --motivating, --baselines, --concurrent, --variants and --distill"
+        )
+    sigma = args.finetune_noise_std
+    if sigma is not None and not (math.isfinite(sigma) and sigma > 0):
+        raise TrainError(
+            f"--finetune-noise-std must be a positive finite action noise σ, got {sigma:g} "
+            f"(default {FINETUNE_NOISE_STD:g})"
+        )
+
+
 def new_args_from_cli(given: dict[str, Any]) -> TrainArgs:
     """:class:`TrainArgs` of a new run from the flags given on the command line (absent flags are not
     keys, ``resume`` is not one): the method implied by ``--cluster``, ``--all-clusters``,
-    ``--motivating``, ``--baselines`` or ``--distill``, else a :class:`TrainError` naming the six."""
+    ``--motivating``, ``--baselines``, ``--distill`` or ``--finetune``, else a :class:`TrainError`
+    naming them. A ``--finetune`` without ``--seed`` gets seed ``None`` (the student's); one with a
+    flag of :data:`FROM_STUDENT` is refused."""
     given = dict(given)
     if given.get("cluster") is not None or given.get("all_clusters"):
         given.setdefault("mode", "cluster")
     if given.get("motivating") or given.get("baselines") or given.get("distill") is not None:
         given.setdefault("mode", "single")
+    if given.get("finetune") is not None:
+        refuse_student_flags(given)
+        given.setdefault("mode", "single")
+        given.setdefault("seed", None)
     if "mode" not in given:
         raise TrainError(
             "choose a method: --cluster K, --all-clusters, --mode "
-            f"{{{','.join(MODES[1:])}}} or --distill FOLDER (or --resume RUN_DIR)"
+            f"{{{','.join(MODES[1:])}}}, --distill FOLDER or --finetune RUN_DIR (or --resume RUN_DIR)"
         )
     return TrainArgs(**given)
+
+
+def refuse_student_flags(given: dict[str, Any]) -> None:
+    """:class:`TrainError` naming the flags of a ``--finetune`` that its student's config decides."""
+    found = [name for name in FROM_STUDENT if name in given]
+    if found:
+        flags = ", ".join(f"--{n.replace('_', '-')} {jsonable(given[n])}" for n in found)
+        raise TrainError(
+            f"--finetune {given['finetune']} takes the scenario, env and learning settings from the "
+            f"student's {CONFIG_FILE}: drop {flags} (to fine-tune a student with other settings, "
+            "distil one with them first: --distill FOLDER)"
+        )
 
 
 def check_cli(given: dict[str, Any]) -> None:

@@ -14,6 +14,10 @@ Methods (``TrainArgs.mode``):
 * ``curriculum`` -- one policy over scenarios 1..4 that randomise the first 1..4 pose joints (§IV-D),
   5200 iterations; see :class:`Curriculum` for the switching rule and its threshold.
 
+``finetune`` (``--finetune RUN_DIR``, a finished ``--distill`` run's directory) is the ``single``
+method's PPO started from that student's network (:mod:`~warpfall.study.training.finetune`), named
+``student_ft``.
+
 The paper counts PPO iterations as "episodes"; here they are iterations of 24 steps per env.
 Poses are always symmetric (the left arm mirrors the right).
 
@@ -83,6 +87,7 @@ from warpfall.study.training.curriculum import (
     save_curriculum,
     settle_iterations,
 )
+from warpfall.study.training.finetune import resolve_finetune_args, start_from_student
 from warpfall.study.training.resolve import load_args_clustering, resolve_args, train_device
 from warpfall.study.training.rundir import (
     continue_run,
@@ -113,6 +118,8 @@ def args_from_cli(given: dict[str, Any]) -> TrainArgs:
     if given.get("cluster") is not None or given.get("all_clusters"):
         given.setdefault("mode", "cluster")
     if given.get("motivating") or given.get("baselines") or given.get("distill") is not None:
+        given.setdefault("mode", "single")
+    if given.get("finetune") is not None:  # a stored fine-tune's mode
         given.setdefault("mode", "single")
     run_dir = given.pop("run_dir", None)
     if run_dir is not None and Path(run_dir) != Path(resume_dir):
@@ -164,6 +171,9 @@ def train(args: TrainArgs) -> list[Path]:
             return [
                 train_run(dataclasses.replace(args, device=train_device(args.device)), fresh=False, info=info)
             ]
+        if args.finetune is not None:  # PPO from a distilled student (training.finetune)
+            resolved, extra = resolve_finetune_args(args)
+            return [train_run(resolved, fresh=True, info=info, extra=extra)]
         return [train_run(resolve_args(args), fresh=True, info=info)]
 
 
@@ -254,15 +264,22 @@ def train_members_concurrently(
     return train_concurrently(runs, [f"member {m}" for m in range(root.k)], "members", "--concurrent")
 
 
-def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = None) -> Path:
+def train_run(
+    args: TrainArgs,
+    fresh: bool,
+    info: distributed.DistInfo | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Path:
     """Train one resolved run (fresh or resumed) to ``args.iterations``; returns its policy file.
 
     ``info`` with several ranks (and their process group): data-parallel training, rank 0 writing
     the run directory and the policy file, rank ``r`` simulating with ``seed + r * RANK_SEED_STRIDE``.
+    ``extra``: entries of a new run's ``config.json`` (:func:`new_run`); a record with ``finetune``
+    starts from that student when the run has no checkpoint yet.
     """
     info = info or distributed.DistInfo()
     dp = info.distributed  # --- data-parallel
-    record = distributed.run_on_main(new_run if fresh else continue_run, args, info.world_size)
+    record = distributed.run_on_main(new_run if fresh else continue_run, args, info.world_size, extra)
     if last_iteration(args.run_dir) == args.iterations - 1:
         log(f"{args.run_dir} has finished its {args.iterations} iterations")
         return distributed.run_on_main(finish, args, record)
@@ -290,6 +307,9 @@ def train_run(args: TrainArgs, fresh: bool, info: distributed.DistInfo | None = 
     if last_iteration(args.run_dir) >= 0:
         log(f"resuming from {runner.resume(args.run_dir)}")
         env.cfg.seed = args.seed + runner.iteration + seed_offset  # new episodes, not a replay
+    elif "finetune" in record:
+        start = start_from_student(runner, record["finetune"])
+        log(f"starting from the student {start}, action noise σ = {record['finetune']['noise_std']:g}")
     if args.mode == "curriculum":
         curriculum.transitions = load_curriculum(args.run_dir, runner.iteration - 1, curriculum).transitions
         apply_scenario(env, args, scenario, curriculum.scenario)
