@@ -93,3 +93,26 @@ def test_end_rule_section_names_the_episodes_a_rule_cut(tmp_path):
     lines = rl.end_rule_section(tmp_path)
     assert "| ground | 250 | 0 | 1488 | 642 | 1.92 | 2.57 |" in lines
     assert sum(line.startswith("| ground | 250") for line in lines) == 1
+
+
+def test_oracle_wrist_section_gives_both_shares_and_the_search(tmp_path):
+    (tmp_path / "oracle_wrist").mkdir()
+    cfg = {"candidates": 128, "episodes": 4, "generations": 10, "eval_episodes": 20, "wrist_limit": 2.0}
+    free = {"mean_mcf": 2600.0, "mean_delta_m": 0.0, "wrist_over_2x": 0.27}
+    free["wrist_over_2x_ci"] = [0.15, 0.39]
+    oracle = {"mean_mcf": 2045.0, "mean_delta_m": 0.18, "wrist_over_2x": 0.18}
+    oracle["wrist_over_2x_ci"] = [0.12, 0.25]
+    doc = {
+        "pose_ids": [10, 135, 312],
+        "search_best_wrist_max": [1.5, 2.0, 2.5],  # within 2x on two of the three poses
+        "summary": {"free": {**free, "wrist_median": 1.01}, "oracle": {**oracle, "wrist_median": 0.95}},
+        "config": cfg,
+        "provenance": PROV,
+    }
+    (tmp_path / "oracle_wrist" / "oracle.json").write_text(json.dumps(doc))
+    text = "\n".join(rl.oracle_wrist_section(tmp_path))
+    assert "| free fall | 2.600 | +0.0 | 27 [15, 39] | 1.01 |" in text
+    assert "| oracle | 2.045 | +18.0 | 18 [12, 25] | 0.95 |" in text
+    assert "within the limit in all its falls on 2 of 3 poses" in text
+    assert "a wrist over 2x in 18 % of them, free fall in 27 %" in text
+    assert rl.oracle_wrist_section(tmp_path / "absent") == []

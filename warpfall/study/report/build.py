@@ -29,6 +29,7 @@ from warpfall.study.report.learning import (
     end_rule_section,
     noise_bound_section,
     oracle_section,
+    oracle_wrist_section,
 )
 from warpfall.study.report.overload import overload_section
 from warpfall.study.report.robustness import robustness_section
@@ -394,6 +395,7 @@ def main(argv: list[str] | None = None) -> None:
     lines += ablation_section(res)
     lines += end_rule_section(res)
     lines += oracle_section(res)
+    lines += oracle_wrist_section(res)
     lines += ["", f"![training curves]({curves.name})", ""]
     notes = res / "REPORT_notes.md"  # the hand-written reading of the numbers above
     if notes.is_file():

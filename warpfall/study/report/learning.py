@@ -1,5 +1,6 @@
 """The report's learning sections (docs/LEARNING.md): the action-noise bound, the learning ablation, the
-end rule on free falls, and the open-loop oracle per pose beside the trained policies' ΔM.
+end rule on free falls, the open-loop oracle per pose beside the trained policies' ΔM, and the
+oracle under the wrist limit (``oracle_wrist/oracle.json``) beside free fall.
 
 Both read what their modules wrote (``python -m warpfall.study.evaluation.end_rule``:
 ``end_rule/end_rule.json``; ``python -m warpfall.study.evaluation.oracle``: ``oracle/oracle.json``) and
@@ -130,6 +131,50 @@ def oracle_section(res: Path) -> list[str]:
             f"{m} {100 * q.mean():+.1f} %; the policy beats the open-loop oracle on "
             f"{int((q > o).sum())} of them."
         )
+    return lines
+
+
+def oracle_wrist_section(res: Path) -> list[str]:
+    """The oracle under the wrist limit (``oracle_wrist/oracle.json``, ``--objective mcf_wrist``):
+    whether an arm motion lowers the contact force and keeps the wrists within the limit, on its
+    search falls and on fresh ones, beside free fall on the same fresh falls."""
+    path = res / "oracle_wrist" / "oracle.json"
+    if not path.is_file():
+        return []
+    d = json.loads(path.read_text())
+    prov, cfg, summary = d["provenance"], d["config"], d["summary"]
+    limit = cfg["wrist_limit"]
+    within = sum(w <= limit for w in d["search_best_wrist_max"])
+
+    def share(s: dict) -> str:
+        lo, hi = s["wrist_over_2x_ci"]
+        return f"{100 * s['wrist_over_2x']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+    lines = [
+        "",
+        f"### Under the wrist limit: every wrist at most {limit:g}x its rating",
+        "",
+        f"`{prov['command']}` at commit `{prov['commit'][:12]}` on {prov['device_name']}: the same "
+        f"search ({cfg['candidates']} candidates x {cfg['episodes']} paired falls, "
+        f"{cfg['generations']} generations) among plans that keep both wrists within {limit:g}x their "
+        f"rating in every search fall; measured on {cfg['eval_episodes']} fresh paired falls per pose.",
+        "",
+        "| | mean Mcf [kN] | mean ΔM (%) | falls with a wrist over 2x (%) [95 % CI over poses] | "
+        "median wrist peak / rating |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name, s in (("free fall", summary["free"]), ("oracle", summary["oracle"])):
+        lines.append(
+            f"| {name} | {s['mean_mcf'] / 1e3:.3f} | {100 * s['mean_delta_m']:+.1f} | {share(s)} | "
+            f"{s['wrist_median']:.2f} |"
+        )
+    lines += [
+        "",
+        f"- The search found a plan within the limit in all its falls on {within} of "
+        f"{len(d['pose_ids'])} poses; on fresh falls those plans put a wrist over 2x in "
+        f"{100 * summary['oracle']['wrist_over_2x']:.0f} % of them, free fall in "
+        f"{100 * summary['free']['wrist_over_2x']:.0f} % (`oracle_wrist/oracle.md` has every pose).",
+    ]
     return lines
 
 
