@@ -23,6 +23,12 @@ def kernel_devices() -> list[str]:
 
 
 @pytest.fixture
+def no_git(monkeypatch):
+    """Provenance without calling git (another process may be committing)."""
+    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
+
+
+@pytest.fixture
 def short_sim(monkeypatch):
     """New training runs on the short simulation of tests/short_sim.py (bookkeeping tests)."""
     from short_sim import use_short_sim

@@ -50,6 +50,17 @@ def load_train():
     return train
 
 
+def cli_runner(train):
+    """``run_cli(argv, capsys) -> (exit code, stdout + stderr)`` of ``train.main`` (:func:`load_train`)."""
+
+    def run_cli(argv, capsys):
+        code = train.main([str(a) for a in argv])
+        out = capsys.readouterr()
+        return code, out.out + out.err
+
+    return run_cli
+
+
 if __name__ == "__main__":
     use_short_sim()
     sys.exit(load_train().main(sys.argv[1:]))

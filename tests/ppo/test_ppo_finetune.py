@@ -8,6 +8,7 @@ import math
 import pytest
 import torch
 from ppo_toy import PointMassEnv
+from test_distill import linear_teacher
 
 from warpfall.ppo import (
     CheckpointError,
@@ -22,8 +23,6 @@ from warpfall.ppo import (
     read_checkpoint,
 )
 
-# a = W^T o: push towards the target, brake the velocity ([p, v, g] -> force)
-W = torch.tensor([[-1.0, 0.0], [0.0, -1.0], [-0.5, 0.0], [0.0, -0.5], [1.0, 0.0], [0.0, 1.0]])
 COMPARED = ("Loss/value", "Loss/surrogate", "Policy/kl", "Policy/lr", "Policy/mean_std", "Train/mean_reward")
 
 
@@ -50,7 +49,7 @@ def student(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("student")
     runner = DistillRunner(
         PointMassEnv(num_envs=16, episode_length=30, seed=3),
-        lambda obs: obs @ W,
+        linear_teacher,
         config(seed=5),
         DistillConfig(beta_iterations=2, buffer_rollouts=2),
         run_dir=run_dir,

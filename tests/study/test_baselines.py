@@ -8,32 +8,21 @@ schedule.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import pytest
 import torch
+from short_sim import cli_runner, load_train
 
-from warpfall import paths
 from warpfall.study import training
 
-_spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
-train = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(train)
+train = load_train()
 
 CPU = ["--num-envs", "4", "--mini-batch-size", "24", "--device", "cpu", "--iterations", "2"]  # 4 * 24 / 4
-pytestmark = pytest.mark.usefixtures("short_sim")
+pytestmark = pytest.mark.usefixtures("short_sim", "no_git")
 
 
-@pytest.fixture(autouse=True)
-def no_git(monkeypatch):
-    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
-
-
-def run_cli(argv, capsys):
-    code = train.main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out + out.err
+run_cli = cli_runner(train)
 
 
 def test_baselines_together_train_exactly_as_alone(clustering_file, tmp_path, capsys):

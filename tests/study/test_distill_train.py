@@ -7,15 +7,14 @@ physics (8 worlds, 1 + 1 iterations, the short simulation of tests/short_sim.py)
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
 import torch
+from short_sim import cli_runner, load_train
 from torch import nn
 
-from warpfall import paths
 from warpfall.ppo import PolicyConfig, TrainConfig
 from warpfall.ppo.model import EmpiricalNormalization, mlp
 from warpfall.study import training
@@ -24,17 +23,11 @@ from warpfall.study.protocol.methods import POLICY_FORMAT, load_actor
 from warpfall.study.training import distill as training_distill
 from warpfall.study.training.teacher import GatedTeacher
 
-_spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
-train = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(train)
+train = load_train()
+pytestmark = pytest.mark.usefixtures("no_git")
 
 CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]
 CONSTANTS = (0.5, -0.25)  # member c acts CONSTANTS[c] on every joint
-
-
-@pytest.fixture(autouse=True)
-def no_git(monkeypatch):
-    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
 
 
 def fake_member(path, constant, pose_ids=None, num_obs=52):
@@ -71,10 +64,7 @@ def fake_set(folder, clustering_file, k=2, swap=False, num_obs=52):
     return folder
 
 
-def run_cli(argv, capsys):
-    code = train.main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out + out.err
+run_cli = cli_runner(train)
 
 
 def test_gate_routes_each_world_to_its_member(tmp_path):

@@ -14,7 +14,7 @@ import shutil
 
 import pytest
 import torch
-from short_sim import load_train, use_short_sim
+from short_sim import cli_runner, load_train, use_short_sim
 from test_distill_train import fake_set
 
 from warpfall.io import file_sha256
@@ -26,18 +26,11 @@ from warpfall.study.training import finetune as training_finetune
 from warpfall.study.training import run as training_run
 
 train = load_train()
+pytestmark = pytest.mark.usefixtures("no_git")
 CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]
 
 
-@pytest.fixture(autouse=True)
-def no_git(monkeypatch):
-    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
-
-
-def run_cli(argv, capsys):
-    code = train.main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out + out.err
+run_cli = cli_runner(train)
 
 
 @pytest.fixture(scope="module")

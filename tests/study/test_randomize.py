@@ -3,26 +3,19 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 
 import pytest
+from short_sim import load_train
 
-from warpfall import paths
 from warpfall.sim.config import EnvConfig
 from warpfall.study import training
 from warpfall.study.training import args as training_args
 from warpfall.study.training.randomize import PRESETS, parse_randomize
 from warpfall.study.training.rundir import env_config_from, read_config
 
-_spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
-train = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(train)
-
-
-@pytest.fixture(autouse=True)
-def no_git(monkeypatch):
-    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
+train = load_train()
+pytestmark = pytest.mark.usefixtures("no_git")
 
 
 def test_specs_parse_to_env_settings():

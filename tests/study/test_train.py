@@ -8,16 +8,15 @@ rest checks what happens before an env is built, or the curriculum logic on a fa
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
+from short_sim import cli_runner, load_train
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from warpfall import paths
 from warpfall.ppo import OnPolicyRunner, load_policy, read_checkpoint
 from warpfall.sim import robot
 from warpfall.sim.config import EnvConfig
@@ -30,24 +29,13 @@ from warpfall.study.protocol.methods import load_actor
 from warpfall.study.training import args as training_args
 from warpfall.study.training import together as training_together
 
-_spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
-train = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(train)
+train = load_train()
 
 CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]  # 8 * 24 / 4
-pytestmark = pytest.mark.usefixtures("short_sim")
+pytestmark = pytest.mark.usefixtures("short_sim", "no_git")
 
 
-@pytest.fixture(autouse=True)
-def no_git(monkeypatch):
-    """Provenance without calling git (another process may be committing)."""
-    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
-
-
-def run_cli(argv, capsys):
-    code = train.main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out + out.err
+run_cli = cli_runner(train)
 
 
 def test_single_run_writes_the_run_and_resumes(tmp_path, capsys):

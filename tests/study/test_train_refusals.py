@@ -4,9 +4,8 @@ a resumed run without a checkpoint, unreadable files. No environment is stepped 
 
 from __future__ import annotations
 
-import importlib.util
-
 import pytest
+from short_sim import cli_runner, load_train
 
 from warpfall import paths
 from warpfall.ppo import CheckpointError
@@ -16,22 +15,13 @@ from warpfall.study.protocol.methods import load_actor
 from warpfall.study.training import run as training_run
 from warpfall.study.training import rundir as training_rundir
 
-_spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
-train = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(train)
+train = load_train()
+pytestmark = pytest.mark.usefixtures("no_git")
 
 CPU = ["--num-envs", "8", "--mini-batch-size", "48", "--device", "cpu"]
 
 
-@pytest.fixture(autouse=True)
-def no_git(monkeypatch):
-    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
-
-
-def run_cli(argv, capsys):
-    code = train.main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return code, out.out + out.err
+run_cli = cli_runner(train)
 
 
 @pytest.mark.parametrize("where", ["file_parent", "folder"])
