@@ -148,6 +148,12 @@ class EnvConfig:
     obs_noise_std: float = 0.0
     # [m/s] initial horizontal speed of the whole robot (a push), towards a uniform random azimuth
     push_speed: float | tuple[float, float] = 0.0
+    # [1] factor on every actuated arm joint's drive effort limit, the clamp on its drive torque
+    # (MuJoCo's actuator force range): a weaker motor, e.g. 0.5 = arms at half their effort limits.
+    # The damage and overload measures keep the robot's ratings (robot.joint_ratings): the gearbox
+    # and the joint are the hardware's, only the motor is weaker. One value for every world
+    # (the model is built with it); 1.0 keeps the model bit for bit
+    effort_scale: float = 1.0
     model_path: Path = field(default_factory=lambda: paths.USD_PATH)
 
     def __post_init__(self) -> None:
@@ -158,6 +164,15 @@ class EnvConfig:
         if self.solver_tolerance is not None and not 0.0 < self.solver_tolerance < 1.0:
             raise ValueError(
                 f"solver_tolerance={self.solver_tolerance!r} must be in (0, 1) (None: MuJoCo's 1e-8)"
+            )
+        if not (
+            isinstance(self.effort_scale, (int, float))
+            and not isinstance(self.effort_scale, bool)
+            and 0.0 < self.effort_scale <= 1.0
+        ):
+            raise ValueError(
+                f"effort_scale={self.effort_scale!r} must be a factor in (0, 1] on the arms' drive "
+                "effort limits (1.0: the model's; 0.5: half)"
             )
         if self.ball_damping is not None and not isinstance(self.ball_damping, (list, tuple)):
             if not self.ball_damping >= 0.0:

@@ -32,7 +32,13 @@ from warpfall.sim.pair_classes import exclude_pair_classes
 from warpfall.sim.perturbations import WorldPerturbations
 from warpfall.sim.pose_boxes import PoseBoxes
 from warpfall.sim.robot import ModelFileError
-from warpfall.sim.usd_import import friction_as_damping, joint_dof, load_robot_builder, set_ball_damping
+from warpfall.sim.usd_import import (
+    friction_as_damping,
+    joint_dof,
+    load_robot_builder,
+    scale_arm_efforts,
+    set_ball_damping,
+)
 from warpfall.sim.worlds import build_worlds, make_solver
 
 __all__ = [
@@ -146,6 +152,8 @@ class FallEnv(FallEnvLaunches):
         robot_builder = load_robot_builder(cfg.model_path, cfg.contact_gap)
         if cfg.ball_damping is not None and not isinstance(cfg.ball_damping, tuple):
             set_ball_damping(robot_builder, cfg.ball_damping)
+        if cfg.effort_scale != 1.0:  # weaker arm motors (the default leaves the model untouched)
+            scale_arm_efforts(robot_builder, cfg.effort_scale)
         exclude_pair_classes(robot_builder, cfg.exclude_pairs)  # speed options: none by default
         if cfg.joint_friction == "damping":
             friction_as_damping(robot_builder, cfg.friction_ref_speed)

@@ -70,6 +70,19 @@ def set_ball_damping(b: newton.ModelBuilder, damping: float) -> None:
         b.joint_damping[d] = float(damping)
 
 
+def scale_arm_efforts(b: newton.ModelBuilder, scale: float) -> None:
+    """Multiply the drive effort limit [N m] of every actuated arm joint of ``b`` by ``scale``:
+    Newton passes it to MuJoCo as the joint's actuator force range, the clamp on the drive torque
+    (``qfrc_actuator``). The ratings of the damage measure (:func:`robot.joint_ratings`) stay."""
+    actuated = set(robot.ACTUATED_JOINTS)
+    for j, name in enumerate(short_names(b.joint_label)):
+        if name not in actuated:
+            continue
+        d0, d1 = b.joint_qd_start[j], b.joint_qd_start[j + 1] if j + 1 < b.joint_count else b.joint_dof_count
+        for d in range(d0, d1):
+            b.joint_effort_limit[d] = float(b.joint_effort_limit[d]) * float(scale)
+
+
 def friction_as_damping(b: newton.ModelBuilder, ref_speed: float | None = None) -> dict[str, float]:
     """Replace the dry friction (MuJoCo ``frictionloss``) of every actuated joint of ``b`` with a
     viscous damping of the same torque at ``ref_speed`` [rad/s] (None: the joint's maximum speed):
