@@ -5,6 +5,7 @@
     python evaluate.py --cluster-groups             # Table III: highest-force cluster, k = 4, 12, 52
     python evaluate.py --asymmetric [N]             # beyond the paper: N asymmetric poses (625)
     python evaluate.py --replot-heatmap results/table_iv_per_pose.csv   # redraw its heatmap, no simulation
+    python evaluate.py --all-poses --regime coupled_ball --method ...   # Table IV in a regime
 
 Every method runs the 625 grid poses x 20 episodes with deterministic actions and the free-fall
 perturbations (paired seeds). On a machine without CUDA the default is small and says so: a
@@ -30,6 +31,7 @@ from pathlib import Path
 
 from warpfall import paper, paths
 from warpfall.study.evaluation.args import CPU_BATCH_WORLDS, GPU_BATCH_WORLDS, EvalArgs, check_values
+from warpfall.study.regimes import REGIMES
 
 RESULTS = paths.RESULTS
 POLICIES = paths.POLICIES
@@ -88,8 +90,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--clustering",
         type=Path,
-        default=RESULTS / "clusters.json",
-        help="clustering file: the multi-policy's gate, Table III's groups (default results/clusters.json)",
+        default=None,
+        help="clustering file: the multi-policy's gate, Table III's groups (default results/clusters.json; "
+        "with --regime results/regimes/NAME/clusters.json)",
+    )
+    ap.add_argument(
+        "--regime",
+        metavar="NAME",
+        default=None,
+        help="evaluate in a regime of the clustering study (warpfall/study/regimes.py: "
+        f"{', '.join(REGIMES)}) under its EnvConfig; default --clustering and --out under "
+        "results/regimes/NAME/; a policy trained in another regime is refused",
     )
     ap.add_argument(
         "--episodes",

@@ -17,6 +17,7 @@
     python train.py --finetune runs/student          # ... then PPO fine-tunes it (runs/student_ft)
     python train.py --resume runs/single             # continue a run with its stored config
     python train.py --mode single --snapshots 0.25,0.5,0.75  # keep the policy at 25/50/75 % too
+    python train.py --mode single --regime coupled_ball   # in a regime: runs/regimes/coupled_ball/single
 
 Several GPUs of one node (torchrun, one process per GPU; warpfall/distributed.py):
 
@@ -42,6 +43,7 @@ from pathlib import Path
 
 from warpfall import paper
 from warpfall.study import training
+from warpfall.study.regimes import REGIMES
 from warpfall.study.training.args import TrainError, TrainingInterrupted, check_cli
 from warpfall.study.training.randomize import PRESETS
 from warpfall.study.training.snapshots import STUDY_FRACTIONS, parse_fractions
@@ -229,6 +231,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw perturbations per episode (warpfall/study/training/randomize.py): a preset "
         f"({', '.join(PRESETS)}) or name=value / name=low:high, comma-separated, e.g. "
         "mass_scale=0.9:1.1,friction=0.5:1.5,action_latency=0:1 (stored in the run's config)",
+    )
+    env.add_argument(
+        "--regime",
+        metavar="NAME",
+        help="train in a regime of the clustering study (warpfall/study/regimes.py: "
+        f"{', '.join(REGIMES)}): its fixed EnvConfig overrides, stored in the run's config; default "
+        "run dir runs/regimes/NAME/<method>, clustering results/regimes/NAME/clusters.json; "
+        "not with --randomize",
     )
     method.add_argument(
         "--variant",

@@ -8,6 +8,9 @@ Study (no policy: the arm targets are held), then clustering of its CSV::
 On a machine without CUDA the study defaults to 2 episodes per pose, writes
 results/cpu/freefall.csv (the committed GPU study stays as it is) and says so.
 
+``--regime NAME`` (:mod:`warpfall.study.regimes`) runs the study under that regime's EnvConfig and
+puts its CSV and clustering in results/regimes/<name>/ (the CPU study: results/cpu/regimes/<name>/).
+
 The simulator, scikit-learn and matplotlib are imported inside the functions that use them, so that
 ``--help`` and a bad value answer before any of them loads.
 """
@@ -41,9 +44,12 @@ def run_study(
     pose_ids: np.ndarray | None = None,
     batch_worlds: int = 12500,
     progress: bool = True,
+    regime: str | None = None,
 ) -> dict[str, np.ndarray]:
-    """Free-fall episodes of the grid poses; writes the per-pose CSV and returns the statistics."""
+    """Free-fall episodes of the grid poses, under regime ``regime``'s EnvConfig (``None``: the
+    model's); writes the per-pose CSV and returns the statistics."""
     from warpfall.study.protocol.episodes import drop_faulted, run_fixed_episodes
+    from warpfall.study.regimes import overrides
 
     grid = pose_grid()
     ids = np.arange(grid.num_poses) if pose_ids is None else np.asarray(pose_ids)
@@ -52,7 +58,7 @@ def run_study(
         grid,
         ids,
         episodes,
-        EnvConfig(seed=seed),
+        EnvConfig(seed=seed, **overrides(regime)),
         device,
         policy=None,
         batch_worlds=batch_worlds,
@@ -86,6 +92,8 @@ def run_study(
         wall_s=round(wall, 2),
         model_id=robot.model_id(),
         faults={"count": len(faults), "pose_episode": faults},
+        regime=regime,
+        env_overrides=overrides(regime),
     )
     return stats
 
@@ -145,7 +153,18 @@ def main(argv: list[str] | None = None) -> int:
         help="study output / clustering input (default results/freefall.csv; the study on the "
         "CPU writes results/cpu/freefall.csv)",
     )
-    ap.add_argument("--out", type=Path, default=RESULTS / "clusters.json")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="clustering file (default results/clusters.json; with --regime results/regimes/<name>/)",
+    )
+    ap.add_argument(
+        "--regime",
+        default=None,
+        help="run the study in this regime (warpfall.study.regimes: nominal, coupled_ball, "
+        "weak_arms, push); outputs under results/regimes/<name>/",
+    )
     ap.add_argument(
         "--sizes",
         type=_sizes,
@@ -160,12 +179,24 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     try:
+        from warpfall.study import regimes
+
+        if args.regime is not None:
+            regimes.check_regime(args.regime)  # before any work
+        if args.out is None:
+            args.out = regimes.clustering_file(args.regime) if args.regime else RESULTS / "clusters.json"
         if args.cluster:
             figures = [args.out.parent / "silhouette.png", *args.out.parent.glob("clusters_k*.png")]
             refuse_to_replace(
                 [args.out, *figures], args.overwrite, "write them under runs/ with --out runs/clusters.json"
             )
-            csv = args.csv or RESULTS / "freefall.csv"
+            csv = args.csv or (regimes.freefall_csv(args.regime) if args.regime else RESULTS / "freefall.csv")
+            if args.regime and not csv.is_file():
+                raise FileNotFoundError(
+                    f"no free-fall study {csv} for regime {args.regime!r}; run "
+                    f"`python -m warpfall.study.freefall --regime {args.regime}` first (or pass --csv)"
+                )
+            args.out.parent.mkdir(parents=True, exist_ok=True)
             c = run_clustering(csv, args.out, args.sizes, args.seed, args.n_init)
             sil = [c.result(k).silhouette for k in c.ks]
             print(f"wrote {args.out}: silhouette {min(sil):.3f}..{max(sil):.3f} over k={c.ks[0]}..{c.ks[-1]}")
@@ -190,7 +221,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"no CUDA device: running 2 episodes per pose on the CPU (the paper uses {paper_episodes}; "
                 f"pass --episodes {paper_episodes} to insist)"
             )
-        if args.csv is None:
+        if args.csv is None and args.regime is not None:
+            gpu_csv = regimes.freefall_csv(args.regime)
+            args.csv = RESULTS / "cpu" / gpu_csv.relative_to(RESULTS) if cpu else gpu_csv
+        elif args.csv is None:
             args.csv = RESULTS / "cpu" / "freefall.csv" if cpu else RESULTS / "freefall.csv"
         refuse_to_replace(
             [args.csv, args.csv.with_suffix(".meta.json")],
@@ -198,9 +232,11 @@ def main(argv: list[str] | None = None) -> int:
             "write it under runs/ with --csv runs/freefall.csv",
         )
         batch = args.batch_worlds or (64 if cpu else 12500)
-        stats = run_study(episodes, device, args.seed, args.csv, args.poses, batch)
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        stats = run_study(episodes, device, args.seed, args.csv, args.poses, batch, regime=args.regime)
         print(
-            f"wrote {args.csv}: {len(stats['mcf_mean'])} poses x {episodes} episodes; "
+            f"wrote {args.csv}{f' (regime {args.regime})' if args.regime else ''}: "
+            f"{len(stats['mcf_mean'])} poses x {episodes} episodes; "
             f"Mcf mean {stats['mcf_mean'].mean():.0f} N, impact time median "
             f"{np.median(stats['impact_time_median']):.2f} s"
         )

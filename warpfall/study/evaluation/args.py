@@ -25,7 +25,11 @@ class EvalArgs:
     what to do. ``None`` fields take the device's default in :func:`~warpfall.study.evaluation.cli.run`:
     ``episodes`` 20 (1 on the CPU), ``poses`` all (a sample on the CPU), ``batch_worlds``
     :data:`GPU_BATCH_WORLDS` (:data:`CPU_BATCH_WORLDS`), ``out`` ``runs/results/`` (``results/cpu/``).
-    ``method`` holds ``NAME=PATH`` specs that replace the committed policies under ``policies``."""
+    ``method`` holds ``NAME=PATH`` specs that replace the committed policies under ``policies``.
+    ``regime`` (:mod:`warpfall.study.regimes`) evaluates under that regime's EnvConfig, with
+    ``clustering`` defaulting to ``results/regimes/<regime>/clusters.json`` (else
+    ``results/clusters.json``) and ``out`` to ``results/regimes/<regime>/`` (the CPU's under
+    ``results/cpu/``); a policy trained in another regime is refused."""
 
     all_poses: bool = False
     cluster_groups: bool = False
@@ -33,7 +37,7 @@ class EvalArgs:
     replot_heatmap: tuple[Path, ...] = ()
     method: tuple[str, ...] = ()
     policies: Path = paths.POLICIES
-    clustering: Path = paths.RESULTS / "clusters.json"
+    clustering: Path | None = None
     episodes: int | None = None
     poses: tuple[int, ...] | None = None
     device: str | None = None
@@ -43,6 +47,7 @@ class EvalArgs:
     json: Path | None = None
     overwrite: bool = False
     no_progress: bool = False
+    regime: str | None = None
 
     def __post_init__(self) -> None:
         self.replot_heatmap = tuple(Path(p) for p in self.replot_heatmap or ())
@@ -65,6 +70,13 @@ def check_values(args: EvalArgs) -> str | None:
     IV ``--poses`` id), checked before torch and the simulator load; ``None`` when all are fine."""
     if args.replot_heatmap:  # no simulation: the simulation's options do not apply
         return None
+    if args.regime is not None:
+        from warpfall.study.regimes import check_regime
+
+        try:
+            check_regime(args.regime)
+        except ValueError as exc:
+            return str(exc)
     if args.episodes is not None and args.episodes <= 0:
         return f"--episodes must be a positive integer, got {args.episodes}"
     if args.batch_worlds is not None and args.batch_worlds <= 0:

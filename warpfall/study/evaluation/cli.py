@@ -69,6 +69,38 @@ def table_iv_methods(
     return out
 
 
+def check_regimes(methods: Sequence[Method], regime: str | None) -> None:
+    """A ValueError for a method whose policy file was trained in another regime than ``regime``
+    (``None``: nominal), read from the file's stored run config; files without one pass."""
+    from warpfall.study.protocol.methods import load_actor
+    from warpfall.study.regimes import regime_mismatch
+
+    asked = regime or "nominal"
+    for m in methods:
+        for source in m.sources:
+            why = regime_mismatch(load_actor(source, "cpu")[1].get("run_config"), regime)
+            if why is not None:
+                trained = f"with train.py --regime {asked}" if regime else "without --regime"
+                raise ValueError(
+                    f"{m.name}: {source}: {why}; evaluate it with --regime set to the regime it was "
+                    f"trained in (none for nominal), or pass a policy trained {trained}"
+                )
+
+
+def regime_paths(args: EvalArgs, cpu: bool) -> EvalArgs:
+    """``args`` with the regime's default ``clustering`` and ``out`` filled in (see :class:`EvalArgs`)."""
+    from warpfall.study import regimes
+
+    if args.regime is None:
+        return dataclasses.replace(args, clustering=args.clustering or RESULTS / "clusters.json")
+    folder = regimes.results_dir(args.regime)
+    clustering = args.clustering or regimes.clustering_file(args.regime)
+    if args.clustering is None:
+        regimes.check_clustering_exists(args.regime, clustering)
+    out = args.out or (RESULTS / "cpu" / folder.relative_to(RESULTS) if cpu else folder)
+    return dataclasses.replace(args, clustering=clustering, out=out)
+
+
 def run_asymmetric(args: EvalArgs, asym, small, episodes, cfg, device, grid, clustering, batch, t0) -> dict:
     """``--asymmetric``: every method on the asymmetric pose set; returns the table rows."""
     n = asym.num_samples
@@ -79,6 +111,7 @@ def run_asymmetric(args: EvalArgs, asym, small, episodes, cfg, device, grid, clu
     if ids.size == 0 or ids.min() < 0 or ids.max() >= n:
         raise PoseError(f"--poses with --asymmetric {n} must be sample ids in [0, {n - 1}]")
     methods = table_iv_methods(args.method, args.policies, device, clustering)
+    check_regimes(methods, args.regime)
     result = evaluate_asymmetric(
         methods, grid, asym, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
     )
@@ -137,6 +170,7 @@ def run(args: EvalArgs) -> int:
         if episodes <= 0:
             raise ValueError(f"--episodes must be a positive integer, got {episodes}")
         small = cpu and args.episodes is None and args.poses is None
+        args = regime_paths(args, cpu)
         if args.out is None:
             args = dataclasses.replace(args, out=RESULTS / "cpu" if cpu else paths.ROOT / "runs" / "results")
         if small:
@@ -166,7 +200,9 @@ def run(args: EvalArgs) -> int:
         refuse_to_replace([*args.out.glob(f"{stem}*"), *([args.json] if args.json else [])], overwrite)
         grid = pose_grid()
         clustering = load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=grid)
-        cfg = EnvConfig(seed=args.seed)
+        from warpfall.study.regimes import overrides
+
+        cfg = EnvConfig(seed=args.seed, **overrides(args.regime))
         t0 = time.perf_counter()
         rows = {}
         if asym is not None:
@@ -179,6 +215,7 @@ def run(args: EvalArgs) -> int:
             if ids.size == 0 or ids.min() < 0 or ids.max() >= grid.num_poses:
                 raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
             methods = table_iv_methods(args.method, args.policies, device, clustering)
+            check_regimes(methods, args.regime)
             result = evaluate_methods(
                 methods, grid, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
             )
@@ -187,6 +224,8 @@ def run(args: EvalArgs) -> int:
                 episodes=episodes,
                 seed=args.seed,
                 poses=int(ids.size),
+                regime=args.regime,
+                env_overrides=overrides(args.regime),
                 cpu_default=f"{cpu_sample.DESCRIPTION} x 1 episode" if small else None,
                 wall_s=round(time.perf_counter() - t0, 1),
                 model_id=robot.model_id(),
@@ -195,7 +234,7 @@ def run(args: EvalArgs) -> int:
             warn_faults(result)
             rows = {n: r["comparison"] for n, r in result["methods"].items()}
             print(format_table(rows, kind="iv"))
-            if small:
+            if small and args.regime is None:  # the committed GPU table is the nominal one
                 print(cpu_sample.gpu_comparison({n: 100 * r.TdM for n, r in rows.items()}, ids, grid))
             print(
                 f"evaluate: wrote {args.out / 'table_iv'}.{{md,csv,json,meta.json}}, table_iv_per_pose.csv "
@@ -216,6 +255,7 @@ def run(args: EvalArgs) -> int:
                     )
                     continue
                 method = single_method(size.capitalize(), path, device, clustering)
+                check_regimes([method], args.regime)
                 ids = clustering.poses_of(k, c)
                 result = evaluate_methods(
                     [method],

@@ -34,6 +34,7 @@ FINETUNE_NOISE_STD = 0.5
 FROM_STUDENT = (
     "k",
     "randomize",
+    "regime",
     "variant",
     "clustering",
     "beta_iterations",
@@ -138,6 +139,9 @@ class TrainArgs:
     # --finetune: a finished --distill run whose student PPO continues (training.finetune)
     finetune: Path | None = None
     finetune_noise_std: float | None = None  # --finetune: σ at the start (None: FINETUNE_NOISE_STD)
+    # a regime of the clustering study (warpfall/study/regimes.py): fixed EnvConfig overrides, runs
+    # under runs/regimes/<regime>/, the clustering results/regimes/<regime>/clusters.json
+    regime: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("run_dir", "clustering", "policy_out", "distill", "finetune"):
@@ -187,6 +191,33 @@ def method_name(args: TrainArgs) -> str:
     return args.mode + randomize_suffix(args.randomize) + variant_suffix(args.variant)
 
 
+def default_run_dir(args: TrainArgs) -> Path:
+    """``runs/<method>``, or ``runs/regimes/<regime>/<method>`` for a run in a regime."""
+    if args.regime is None:
+        return RUNS / method_name(args)
+    from warpfall.study.regimes import runs_dir
+
+    return runs_dir(args.regime) / method_name(args)
+
+
+def check_regime_args(args: TrainArgs) -> None:
+    """``--regime``: a known name, and not with ``--randomize`` (a regime is one fixed condition)."""
+    if args.regime is None:
+        return
+    from warpfall.study.regimes import check_regime
+
+    try:
+        check_regime(args.regime)
+    except ValueError as exc:
+        raise TrainError(str(exc)) from None
+    if args.randomize is not None:
+        raise TrainError(
+            f"--regime {args.regime} with --randomize {args.randomize}: a regime trains and evaluates "
+            "under one fixed condition, which per-episode draws would blur (and they may set the same "
+            "knob); drop one of them (a randomised policy is tested in a regime by evaluate.py --regime)"
+        )
+
+
 def variant_suffix(variant: str) -> str:
     """``""`` for the default learning variant, else ``_<variant>`` (run and policy names)."""
     return "" if variant == DEFAULT_VARIANT else f"_{variant}"
@@ -197,6 +228,7 @@ def check_args(args: TrainArgs) -> None:
     if args.mode not in MODES:
         raise TrainError(f"unknown mode {args.mode!r}; accepted: {', '.join(MODES)}")
     check_finetune_args(args)
+    check_regime_args(args)
     if args.mode == "cluster" and (args.cluster is None) == (not args.all_clusters):
         raise TrainError("the multi-policy method needs exactly one of --cluster K and --all-clusters")
     if args.mode != "cluster" and (args.cluster is not None or args.all_clusters):
@@ -344,6 +376,11 @@ def new_args_from_cli(given: dict[str, Any]) -> TrainArgs:
         refuse_student_flags(given)
         given.setdefault("mode", "single")
         given.setdefault("seed", None)
+    if given.get("regime") is not None and "clustering" not in given:
+        from warpfall.study.regimes import REGIMES, clustering_file
+
+        if given["regime"] in REGIMES:  # an unknown name is refused by check_args, naming it
+            given["clustering"] = clustering_file(given["regime"])
     if "mode" not in given:
         raise TrainError(
             "choose a method: --cluster K, --all-clusters, --mode "

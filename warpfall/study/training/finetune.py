@@ -120,6 +120,7 @@ def resolve_finetune_args(args: TrainArgs) -> tuple[TrainArgs, dict[str, Any]]:
             args,
             k=student.k,
             randomize=student.randomize,
+            regime=student.regime,
             variant=student.variant,
             clustering=student.clustering,
             seed=student.seed if args.seed is None else args.seed,

@@ -18,18 +18,21 @@ from warpfall.study.training.args import (
     CPU_MINI_BATCH,
     CPU_NUM_ENVS,
     POLICY_FILE,
-    RUNS,
     TrainArgs,
     TrainError,
     check_args,
+    default_run_dir,
     log,
-    method_name,
     uses_clustering,
 )
 
 
 def load_args_clustering(args: TrainArgs) -> Clustering:
     """The clustering file of ``args``, checked against the current robot model and pose grid."""
+    if args.regime is not None:
+        from warpfall.study.regimes import check_clustering_exists
+
+        check_clustering_exists(args.regime, args.clustering)
     return load_clustering(args.clustering, expected_model_id=robot.model_id(), expected_grid=pose_grid())
 
 
@@ -62,7 +65,7 @@ def resolve_args(args: TrainArgs, clustering: Clustering | None = None) -> Train
         out.mini_batch_size = default_mini_batch(out.num_envs)
     _check_mini_batch(out)
     if out.run_dir is None:
-        out.run_dir = RUNS / method_name(out)
+        out.run_dir = default_run_dir(out)
     # never into policies/ unless asked: the committed policies are not replaced by a default run
     if out.policy_out is None and not out.all_clusters:
         out.policy_out = out.run_dir / POLICY_FILE

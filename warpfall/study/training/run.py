@@ -70,11 +70,11 @@ from warpfall.ppo.parallel import RANK_SEED_STRIDE
 from warpfall.sim.robot import ModelFileError
 from warpfall.study.clustering import Clustering, ClusteringFileError, UnknownClusterError
 from warpfall.study.training.args import (
-    RUNS,
     TrainArgs,
     TrainError,
     TrainingInterrupted,
     check_args,
+    default_run_dir,
     log,
     method_name,
     new_args_from_cli,
@@ -199,7 +199,7 @@ def train_all_clusters(args: TrainArgs) -> list[Path]:
     check_args(args)
     clustering = load_args_clustering(args)
     root = resolve_args(args, clustering)
-    folder = args.policy_out or (args.run_dir or RUNS / method_name(root)) / "policies"
+    folder = args.policy_out or (args.run_dir or default_run_dir(root)) / "policies"
     if args.concurrent:
         policies = train_members_concurrently(args, root, clustering, folder)
         log(f"multi-policy set: {write_manifest(folder, root.k)}")

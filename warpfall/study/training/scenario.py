@@ -37,7 +37,10 @@ def scenario_data(args: TrainArgs, clustering: Clustering | None) -> dict[str, A
 def run_configs(args: TrainArgs) -> tuple[EnvConfig, TrainConfig]:
     """The paper's env and Table I's PPO (the config defaults) with the learning variant's settings:
     ``num_envs`` worlds, one-hot cluster ids if needed, this run's mini-batch, learning-rate cap,
-    seed, device and length, and the perturbations of ``--randomize`` (drawn per episode)."""
+    seed, device and length, the fixed overrides of ``--regime`` and the perturbations of
+    ``--randomize`` (drawn per episode; the two are never combined, check_args)."""
+    from warpfall.study.regimes import overrides
+
     num_clusters = args.k if args.mode == "single-cluster-info" else 0
     env_cfg = EnvConfig(world_count=args.num_envs, seed=args.seed, num_clusters=num_clusters)
     train_cfg = TrainConfig(
@@ -52,6 +55,7 @@ def run_configs(args: TrainArgs) -> tuple[EnvConfig, TrainConfig]:
         ),
     )
     env_cfg, train_cfg = apply_variant(args.variant, env_cfg, train_cfg)
+    env_cfg = dataclasses.replace(env_cfg, **overrides(args.regime))
     return dataclasses.replace(env_cfg, **parse_randomize(args.randomize)), train_cfg
 
 
