@@ -77,6 +77,12 @@
 #                  poses x E episodes (default 4) and its final policy x M (default 20); writes
 #                  $OUT/curves.tgz (runs/curves/); here `curves --replot DIR/curves.json --out
 #                  results/curves` takes the GPU seconds from results/training_runs
+#   regime NAME E: one regime of the clustering study (warpfall/study/regimes.py, docs/REGIMES.md) at
+#                  FRACTION (default 0.25) of the budget: its free-fall study (625 x 20) and clustering
+#                  into results/regimes/NAME/ (skipped when there), the members together and the
+#                  single policy in runs/regimes/NAME/ (resumed from their checkpoints when run again
+#                  on the same warm machine; not across leases: no store), Table IV at 625 x E
+#                  (default 20); writes $OUT/regime_NAME.tgz
 #   status       : `[FRACTION=<s>] bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU):
 #                  per run done / iterations reached / next, the next call's command, GPU time left
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
@@ -328,6 +334,27 @@ freefall)
   ;;
 evaluate)
   evaluate_all "$n" "${EVAL_POLICIES:-policies}"  # the committed policies: the study's, once unpacked here
+  ;;
+regime)
+  name=$3; e=${4:-$EPISODES}; f=${FRACTION:-0.25}
+  R=results/regimes/$name; D=runs/regimes/$name
+  read -r MITS SITS < <(python -c "from warpfall import paper as p; from warpfall.study.training.snapshots \
+import scaled; print(scaled(p.MEMBER_ITERATIONS, $f), scaled(p.BASELINE_ITERATIONS, $f))") || exit 1
+  [ -f $R/freefall.csv ] || timed python -m warpfall.study.freefall --regime "$name" --episodes "$EPISODES" || exit 1
+  [ -f $R/clusters.json ] || timed python -m warpfall.study.freefall --regime "$name" --cluster || exit 1
+  stamp "regime $name: free fall and clustering"
+  timed python train.py --all-clusters --concurrent --regime "$name" --iterations "$MITS" --save-interval 5 \
+    ${TRAIN_FLAGS---graph-update} 2>&1 | quiet | tail -4
+  stamp "regime $name: members, $MITS iterations"
+  single=$([ -f $D/single/config.json ] && echo "--resume $D/single" || echo "--mode single --regime $name")
+  timed python train.py $single --iterations "$SITS" --save-interval 10 ${TRAIN_FLAGS---graph-update} 2>&1 | quiet | tail -4
+  stamp "regime $name: single policy, $SITS iterations"
+  [ -f $D/single/policy_file.pt ] && [ -f $D/multi/policies/manifest.json ] && timed python evaluate.py --all-poses \
+    --regime "$name" --episodes "$e" --method "Multi-policy with clustering=$D/multi/policies" \
+    --method "Single-policy w/o clustering information=$D/single/policy_file.pt" --no-progress 2>&1 | tail -12
+  stamp "regime $name: Table IV"
+  tar czf "$OUT/regime_$name.tgz" $R $D/*/config.json $D/multi/*/config.json $D/multi/policies \
+    $D/single/policy_file.pt 2>/dev/null
   ;;
 curves)
   timed python -m warpfall.study.evaluation.curves --episodes "$(given_or "$n" 4)" \
