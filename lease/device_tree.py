@@ -14,6 +14,8 @@ kept and the stashed copy, ``HEAD``'s, dropped. ``size`` prints what a call woul
     python -m lease.device_tree slim boot        # boot calls: a bundle part fills the call
     python -m lease.device_tree slim study       # study calls: the store, not the policies
     python -m lease.device_tree slim study-evaluate   # the store and the policies (EVALUATE=<E>)
+    python -m lease.device_tree slim study:regime:push          # an extra plan's call (PLAN=...):
+    python -m lease.device_tree slim study-evaluate:seed:2      #   its clustering, store (and policies)
     python -m lease.device_tree slim curves      # Table IV's policies and their snapshots
     python -m lease.device_tree size .devpkg/p2 .kcache   # exit 1 over 64 MiB
     python -m lease.device_tree restore
@@ -45,8 +47,36 @@ KEEP = {
         *(f"policies/snapshots/{m.policy.removesuffix('.pt')}" for m in paper.METHODS),
     ),
 }
-# What a stage leaves although KEEP names a folder above it: the tables read no snapshot (~45 MB).
-LEAVE = {"evaluate": ("policies/snapshots",), "study-evaluate": ("policies/snapshots",)}
+# What a stage leaves although KEEP names a folder above it: the tables read no snapshot (~45 MB),
+# the study's calls no extra plan's store (lease/budget/plans.py).
+EXTRA_STORES = ("checkpoints/regimes", "checkpoints/seeds")
+LEAVE = {
+    "study": EXTRA_STORES,
+    "evaluate": ("policies/snapshots",),
+    "study-evaluate": ("policies/snapshots", *EXTRA_STORES),
+}
+
+
+def plan_stage(stage: str) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
+    """``(keep, leave)`` of ``study:<plan>`` or ``study-evaluate:<plan>``, the call of an extra plan
+    (PLAN=<plan>): its clustering, ``checkpoints/finished.json`` and its own store folder (and its
+    policies, without snapshots); None for another stage name."""
+    base, _, name = stage.partition(":")
+    if base not in ("study", "study-evaluate") or not name:
+        return None
+    from lease.budget.plan import BudgetError
+    from lease.budget.plans import parse_plan
+
+    try:
+        plan = parse_plan(name)
+    except BudgetError as exc:
+        raise TreeError(f"slim {stage}: {exc}") from None
+    if plan.is_study:
+        return KEEP[base], LEAVE[base]
+    keep = (plan.clustering, "checkpoints/finished.json", f"checkpoints/{plan.prefix}")
+    if base == "study-evaluate":
+        keep += (f"policies/{plan.prefix}",)
+    return keep, ("policies/snapshots",)
 
 
 class TreeError(RuntimeError):
@@ -83,8 +113,12 @@ def call_size(repo: Path, carry: list[str]) -> int:
 
 def slim(repo: Path, stage: str) -> list[str]:
     """Move the files of MOVABLE that ``stage`` does not read into ``STASH``; returns them."""
-    if stage not in KEEP:
-        raise TreeError(f"stage {stage!r} unknown: one of {sorted(KEEP)}")
+    keep_leave = plan_stage(stage) or (KEEP.get(stage), LEAVE.get(stage, ()))
+    if keep_leave[0] is None:
+        raise TreeError(
+            f"stage {stage!r} unknown: one of {sorted(KEEP)}, study:<plan>, study-evaluate:<plan>"
+        )
+    keep, leave = keep_leave
     stash = repo / STASH
     if stash.exists() and any(p.is_file() for p in stash.rglob("*")):
         raise TreeError(f"{stash} holds files already: run `restore` first")
@@ -97,8 +131,7 @@ def slim(repo: Path, stage: str) -> list[str]:
     moved = [
         n
         for n in carried_files(repo)
-        if n.split("/", 1)[0] in MOVABLE
-        and not (_kept(n, KEEP[stage]) and not _kept(n, LEAVE.get(stage, ())))
+        if n.split("/", 1)[0] in MOVABLE and not (_kept(n, keep) and not _kept(n, leave))
     ]
     for n in moved:
         (stash / n).parent.mkdir(parents=True, exist_ok=True)

@@ -70,20 +70,22 @@
 #                  lease.budget unpack DIR` here; EVALUATE=<E> then runs `evaluate E`
 #                  in the same call once every run is done, if EVAL_NEEDS (240) s are left before
 #                  DEADLINE, on the carried policies/ (`device_tree.py slim study-evaluate`) with
-#                  the ones this machine trained over them
+#                  the ones this machine trained over them;
+#                  PLAN=<name> (default study) trains another plan of lease/budget/plans.py instead:
+#                  regime:NAME (first its free-fall study and clustering where results/regimes/NAME/
+#                  has none, returned as $OUT/regime_NAME_freefall.tgz) or seed:N, each the 12
+#                  members and the single policy under runs/<prefix> (regimes/NAME/, seeds/seedN/);
+#                  EVALUATE=<E> then gives its Table IV in $OUT/results_<prefix>.tgz
+#                  (`slim study-evaluate:<plan>` carries its policies)
 #   restore, save: the first and last steps of `study` alone (save: to $OUT)
 #   curves E M   : the budget curves (python -m warpfall.study.evaluation.curves): each Table IV
 #                  method's snapshots (policies/snapshots/, `device_tree.py slim curves`) on 625
 #                  poses x E episodes (default 4) and its final policy x M (default 20); writes
 #                  $OUT/curves.tgz (runs/curves/); here `curves --replot DIR/curves.json --out
 #                  results/curves` takes the GPU seconds from results/training_runs
-#   regime NAME E: one regime of the clustering study (warpfall/study/regimes.py, docs/REGIMES.md) at
-#                  FRACTION (default 0.25) of the budget: its free-fall study (625 x 20) and clustering
-#                  into results/regimes/NAME/ (skipped when there), the members together and the
-#                  single policy in runs/regimes/NAME/ (resumed from their checkpoints when run again
-#                  on the same warm machine; not across leases: no store), Table IV at 625 x E
-#                  (default 20); writes $OUT/regime_NAME.tgz
-#   status       : `[FRACTION=<s>] bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU):
+#   regime NAME E: one regime of the clustering study (warpfall/study/regimes.py, docs/REGIMES.md):
+#                  `study` with PLAN=regime:NAME, FRACTION (default 0.25) and EVALUATE=E (default 20)
+#   status       : `[FRACTION=<s>] [PLAN=<name>] bash scripts/gpu_train.sh status` (no COMMIT; here, on the CPU):
 #                  per run done / iterations reached / next, the next call's command, GPU time left
 # runs/ is git-ignored, so it stays on the (warm) machine between calls; a stage cut by the call's
 # time limit continues from its checkpoints when run again. DEADLINE=<epoch s> in the environment
@@ -94,7 +96,7 @@
 # (git-ignored) and carried, they spare the next machine its ~3 minutes of compilation.
 set -uo pipefail
 if [ "${1:-}" = status ]; then  # where the study stands: JSON and policy headers only, no GPU, no Warp
-  exec python -m lease.budget status --fraction "${FRACTION:-1}" \
+  exec python -m lease.budget status --fraction "${FRACTION:-1}" --plan "${PLAN:-study}" \
     --commit "$(git rev-parse --short HEAD 2>/dev/null || echo COMMIT)"
 fi
 export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1 PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
@@ -336,25 +338,9 @@ evaluate)
   evaluate_all "$n" "${EVAL_POLICIES:-policies}"  # the committed policies: the study's, once unpacked here
   ;;
 regime)
-  name=$3; e=${4:-$EPISODES}; f=${FRACTION:-0.25}
-  R=results/regimes/$name; D=runs/regimes/$name
-  read -r MITS SITS < <(python -c "from warpfall import paper as p; from warpfall.study.training.snapshots \
-import scaled; print(scaled(p.MEMBER_ITERATIONS, $f), scaled(p.BASELINE_ITERATIONS, $f))") || exit 1
-  [ -f $R/freefall.csv ] || timed python -m warpfall.study.freefall --regime "$name" --episodes "$EPISODES" || exit 1
-  [ -f $R/clusters.json ] || timed python -m warpfall.study.freefall --regime "$name" --cluster || exit 1
-  stamp "regime $name: free fall and clustering"
-  timed python train.py --all-clusters --concurrent --regime "$name" --iterations "$MITS" --save-interval 5 \
-    ${TRAIN_FLAGS---graph-update} 2>&1 | quiet | tail -4
-  stamp "regime $name: members, $MITS iterations"
-  single=$([ -f $D/single/config.json ] && echo "--resume $D/single" || echo "--mode single --regime $name")
-  timed python train.py $single --iterations "$SITS" --save-interval 10 ${TRAIN_FLAGS---graph-update} 2>&1 | quiet | tail -4
-  stamp "regime $name: single policy, $SITS iterations"
-  [ -f $D/single/policy_file.pt ] && [ -f $D/multi/policies/manifest.json ] && timed python evaluate.py --all-poses \
-    --regime "$name" --episodes "$e" --method "Multi-policy with clustering=$D/multi/policies" \
-    --method "Single-policy w/o clustering information=$D/single/policy_file.pt" --no-progress 2>&1 | tail -12
-  stamp "regime $name: Table IV"
-  tar czf "$OUT/regime_$name.tgz" $R $D/*/config.json $D/multi/*/config.json $D/multi/policies \
-    $D/single/policy_file.pt 2>/dev/null
+  # the `study` stage of plan regime:NAME at FRACTION (default 0.25), Table IV (E episodes per pose)
+  # in the call that ends it: resumable across leases through the store (docs/REGIMES.md)
+  PLAN="regime:$3" FRACTION="${FRACTION:-0.25}" EVALUATE="${4:-$EPISODES}" exec bash "$0" "$1" study
   ;;
 curves)
   timed python -m warpfall.study.evaluation.curves --episodes "$(given_or "$n" 4)" \
@@ -363,31 +349,57 @@ curves)
   tar czf "$OUT/curves.tgz" runs/curves
   ;;
 restore)
-  python -m lease.budget restore
+  python -m lease.budget restore --plan "${PLAN:-study}"
   ;;
 save)
-  python -m lease.budget save --fraction "${FRACTION:-1}" --out "$OUT"
+  python -m lease.budget save --fraction "${FRACTION:-1}" --plan "${PLAN:-study}" --out "$OUT"
   ;;
 study)
-  f=${FRACTION:-1}
+  f=${FRACTION:-1}; plan=${PLAN:-study}
   mkdir -p runs/logs
-  python -m lease.budget restore || exit 1
+  python -m lease.budget restore --plan "$plan" || exit 1
   stamp "restored"
-  python -m lease.budget commands --fraction "$f" > runs/study_units.txt || exit 1
+  if [ "${plan%%:*}" = regime ]; then  # its free-fall study and clustering first, where not committed
+    rname=${plan#regime:}; R=results/regimes/$rname
+    if [ ! -f "$R/clusters.json" ]; then
+      [ -f "$R/freefall.csv" ] || timed python -m warpfall.study.freefall --regime "$rname" \
+        --episodes "$EPISODES" 2>&1 | quiet | tail -4
+      [ -f "$R/freefall.csv" ] && timed python -m warpfall.study.freefall --regime "$rname" --cluster 2>&1 | tail -4
+      [ -d "$R" ] && tar czf "$OUT/regime_${rname}_freefall.tgz" "$R"  # to commit here
+      [ -f "$R/clusters.json" ] || { echo "study: no $R/clusters.json yet (cut at DEADLINE?): call again"; exit 1; }
+      stamp "regime $rname: free fall and clustering"
+    fi
+  fi
+  python -m lease.budget commands --fraction "$f" --plan "$plan" > runs/study_units.txt || exit 1
   while read -r unit cmd; do
     [ "$(left)" -ge 120 ] || { echo "deadline: $unit and the rest wait for the next call"; break; }
     eval "timed $cmd ${TRAIN_FLAGS---graph-update}" < /dev/null 2>&1 | quiet >> "runs/logs/$unit.log"; rc=$?
     echo "$unit: rc $rc at $(( $(date +%s) - t0 )) s"; grep -v "^PPO" "runs/logs/$unit.log" | tail -2
     [ "$rc" = 0 ] || break  # stopped at DEADLINE (130) or failed: the next call continues it
   done < runs/study_units.txt
-  python -m lease.budget save --fraction "$f" --out "$OUT"
+  python -m lease.budget save --fraction "$f" --plan "$plan" --out "$OUT"
   stamp "saved"
   # EVALUATE=<E>: once every run is done, the evaluation in the same call when it still fits before
   # DEADLINE; the committed policies/ (carried: `slim study-evaluate`) with this machine's new ones
   if [ "${EVALUATE:-0}" -gt 0 ]; then
-    python -m lease.budget commands --fraction "$f" > runs/study_units_left.txt || exit 1
+    python -m lease.budget commands --fraction "$f" --plan "$plan" > runs/study_units_left.txt || exit 1
+    pre=$(python -m lease.budget prefix --plan "$plan") || exit 1
     if [ -s runs/study_units_left.txt ]; then
       echo "evaluate: the study is not done yet ($(cut -d' ' -f1 runs/study_units_left.txt | paste -sd' '))"
+    elif [ -n "$pre" ]; then  # an extra plan: its Table IV, on its policies here and on this machine
+      rm -rf runs/merged/policies && mkdir -p "runs/merged/policies/$pre" "runs/results/$pre"
+      [ -d "policies/$pre" ] && cp -r "policies/$pre." "runs/merged/policies/$pre"
+      [ -d "$P/$pre" ] && cp -r "$P/$pre." "runs/merged/policies/$pre"
+      if [ ! -f "runs/merged/policies/${pre}multi/manifest.json" ] || [ ! -f "runs/merged/policies/${pre}single.pt" ]; then
+        echo "evaluate: policies/$pre not in the tree: slim study-evaluate:$plan, not study:$plan"
+      elif [ "$(left)" -lt "${EVAL_NEEDS:-240}" ]; then
+        echo "evaluate: $(left) s left before DEADLINE, under EVAL_NEEDS=${EVAL_NEEDS:-240}: the next call"
+      else
+        eval "$(python -m lease.budget table-iv --plan "$plan" --episodes "$EVALUATE" \
+          --policies runs/merged/policies --out "runs/results/${pre%/}")" 2>&1 | quiet | tail -12
+        stamp "table iv of $plan"
+        name=${pre%/}; tar czf "$OUT/results_${name//\//_}.tgz" "runs/results/$pre"
+      fi
     elif [ ! -d policies/multi ]; then
       echo "evaluate: no committed policies/ in the tree: slim study-evaluate, not study"
     elif [ "$(left)" -lt "${EVAL_NEEDS:-240}" ]; then

@@ -14,11 +14,11 @@ from lease.budget.plan import (
     check_fraction,
     clustering_sizes,
     processes,
-    study_plan,
     train_command,
     units,
 )
-from lease.budget.store import STORE, device_progress, restore, save, unpack
+from lease.budget.plans import STUDY, accepted_plans, evaluate_command, parse_plan
+from lease.budget.store import STORE, device_progress, read_manifest, restore, save, unpack
 from warpfall import paper
 
 
@@ -30,11 +30,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = ap.add_subparsers(dest="command", required=True)
 
+    def plan(p: argparse.ArgumentParser, default: str | None = STUDY) -> None:
+        p.add_argument(
+            "--plan",
+            default=default,
+            metavar="NAME",
+            help=f"which plan (lease/budget/plans.py): {accepted_plans()}; default "
+            + (default or "the one study.json names"),
+        )
+
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument(
             "--fraction", type=float, default=1.0, help="of every budget alike, 0.25..1 (default 1)"
         )
-        p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+        p.add_argument(
+            "--clustering",
+            type=Path,
+            default=None,
+            help="default the plan's: results/clusters.json, results/regimes/NAME/clusters.json",
+        )
+        plan(p)
 
     p = sub.add_parser("status", help="done / iterations reached / next per run, and the GPU time left")
     common(p)
@@ -47,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("restore", help="the store's runs into runs/ (device, start of a call)")
     p.add_argument("--store", type=Path, default=Path(STORE))
     p.add_argument("--runs", type=Path, default=Path("runs"))
+    plan(p)
     p = sub.add_parser(
         "commands", help="one line per train.py process left (a unit, or a baseline alone): NAME, command"
     )
@@ -62,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("files", type=Path, help="the folder with study.json, store_<i>.tar and done.tgz")
     p.add_argument("--repo", type=Path, default=Path("."))
     p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+    plan(p, None)
     p.add_argument(
         "--archive",
         metavar="NAME",
@@ -74,6 +91,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("sizes", nargs="+", help="cluster-size names, e.g. large small medium")
     p.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
     sub.add_parser("methods", help="NAME=policies/PATH of each Table IV method, one per line")
+    p = sub.add_parser("prefix", help="the prefix of the plan's run names (empty for the study)")
+    plan(p)
+    p = sub.add_parser("table-iv", help="the evaluate.py command of an extra plan's Table IV, one line")
+    plan(p)
+    p.add_argument("--episodes", type=int, default=paper.EPISODES_PER_POSE)
+    p.add_argument("--policies", default="policies", help="the folder with the plan's policy files")
+    p.add_argument("--out", default=None, help="default results/regimes/NAME or results/seeds/seedN")
     return ap
 
 
@@ -81,15 +105,19 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "restore":
-            print("\n".join(restore(args.store, args.runs)) or f"restore: {args.store} holds no run")
+            named = parse_plan(args.plan)
+            lines = restore(args.store, args.runs, named)
+            print("\n".join(lines) or f"restore: {args.store} holds no run of plan {named.name}")
             return 0
         if args.command == "unpack":
-            _, _, highest = clustering_sizes(args.clustering)
-            print(
-                "\n".join(
-                    unpack(args.files, args.repo, medium_cluster=highest["medium"], archive=args.archive)
+            wrote = parse_plan(read_manifest(args.files).get("plan", STUDY))
+            if args.plan is not None and parse_plan(args.plan) != wrote:
+                raise BudgetError(
+                    f"--plan {args.plan}: {args.files}/study.json is of plan {wrote.name}; "
+                    f"drop --plan or pass --plan {wrote.name}"
                 )
-            )
+            medium = clustering_sizes(args.clustering)[2]["medium"] if wrote.is_study else None
+            print("\n".join(unpack(args.files, args.repo, medium_cluster=medium, archive=args.archive)))
             return 0
         if args.command == "clusters":
             _, _, highest = clustering_sizes(args.clustering)
@@ -101,13 +129,28 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "methods":
             print("\n".join(f"{m.name}=policies/{m.policy}" for m in paper.METHODS))
             return 0
+        if args.command == "prefix":
+            print(parse_plan(args.plan).prefix)
+            return 0
+        if args.command == "table-iv":
+            print(evaluate_command(parse_plan(args.plan), args.episodes, args.policies, args.out))
+            return 0
         fraction = check_fraction(args.fraction)
-        plan = study_plan(fraction, args.clustering)
+        named = parse_plan(args.plan)
+        plan = named.runs(fraction, args.clustering)
         if args.command == "status":
             from lease.budget.status import format_status
 
             text = format_status(
-                plan, args.store, args.policies, args.bench, fraction, args.commit, args.kcache, args.results
+                plan,
+                args.store,
+                args.policies,
+                args.bench,
+                fraction,
+                args.commit,
+                args.kcache,
+                args.results,
+                named=named,
             )
             print(text, end="")
         elif args.command == "commands":
@@ -117,9 +160,11 @@ def main(argv: list[str] | None = None) -> int:
                 if why:
                     print(f"commands: the baselines one by one: {why}", file=sys.stderr)
             for name, runs, started in processes(plan, progress):
+                if not name.startswith(named.prefix):  # an extra plan's members: its prefix too
+                    name = named.prefix + name
                 print(name.replace("/", "_"), shlex.join(train_command(runs, started)))
         elif args.command == "save":
-            manifest = save(plan, args.runs, args.out, fraction)
+            manifest = save(plan, args.runs, args.out, fraction, named)
             for name, info in manifest["runs"].items():
                 print(f"{name}: {info['state']}, iteration {info['iteration']} of {info['iterations']}")
             print(f"save: {manifest['bytes'] / 2**20:.1f} MiB in {args.out}")

@@ -29,6 +29,7 @@ from lease.budget.plan import (
     train_command,
     units,
 )
+from lease.budget.plans import Plan, evaluate_command
 from lease.budget.store import PACKED_SUFFIX, checkpoint_iterations, decompress_events, read_progress
 from lease.kcache import parts_in
 from warpfall import paper
@@ -220,15 +221,20 @@ def format_status(
     commit: str,
     kcache: Path | None = None,
     results: Path | None = None,
+    named: Plan | None = None,
 ) -> str:
     """The status report: a table per run, then the next call and the GPU time left; with
     ``kcache`` (the carried kernel-cache folder), whether it holds a cache to carry; once every
-    run is done, whether ``results`` holds their evaluation (:func:`unevaluated_tables`)."""
+    run is done, whether ``results`` holds their evaluation (:func:`unevaluated_tables`).
+    ``named``: an extra plan (its name in the header and the next call's ``PLAN=``; once done, its
+    Table IV command), default the study."""
+    extra = named is not None and not named.is_study
     statuses = {r.name: run_status(r, store, policies) for r in plan}
     bench = bench_rates(bench_json)
     progress = {name: s.progress for name, s in statuses.items()}
+    what = f"plan {named.name}" if extra else "study"
     lines = [
-        f"study at {fraction:g} of the paper's budget (store {store}, policies {policies})",
+        f"{what} at {fraction:g} of the paper's budget (store {store}, policies {policies})",
         "",
         "| run | what | state | iterations | s/iteration | GPU time left |",
         "|---|---|---|---:|---:|---:|",
@@ -288,6 +294,15 @@ def format_status(
         f"store: {size / 1e6:.1f} MB in {store}/ (a device call carries 64 MiB of working tree in all)"
     )
     cache_lines = [kernel_cache_line(kcache)] if kcache is not None else []
+    env = f"PLAN={named.name} " if extra else ""
+    if not todo and extra:
+        lines += [
+            f"every run of plan {named.name} is done: its Table IV (after the boot, on a GPU; "
+            f"`EVALUATE=20 {env}... study` does it in the call that ends the plan):",
+            f"  {evaluate_command(named)}",
+            *cache_lines,
+        ]
+        return "\n".join(lines) + "\n"
     if not todo:
         stale = unevaluated_tables(results, policies) if results is not None else []
         if results is not None and not stale:
@@ -320,10 +335,12 @@ def format_status(
         f"  its train.py command: {' '.join(train_command([s.run for s in st], started))}",
         "next call (trains in this order until DEADLINE, then saves the store to $OUT):",
         f"  S=$(date +%s); DEADLINE=$((S + {CALL_TRAINING_S})) FRACTION={fraction:g} "
-        f"bash scripts/gpu_train.sh {commit} study",
+        f"{env}bash scripts/gpu_train.sh {commit} study",
         *cache_lines,
         *(
-            [
+            []
+            if extra
+            else [
                 "  the last unit: after the boot, `python -m lease.device_tree slim study-evaluate` and "
                 "EVALUATE=20 before `bash`, and the call that ends the study evaluates it as well "
                 "(`evaluate 20`) if 240 s are left before DEADLINE"

@@ -33,6 +33,7 @@ import numpy as np
 
 from lease.budget.packing import PACKED_SUFFIX, pack_bytes, unpack_bytes
 from lease.budget.plan import MEMBERS, BudgetError, PlannedRun, Progress
+from lease.budget.plans import EXTRA_ROOTS, STUDY, Plan, parse_plan
 from lease.budget.snapshots import (
     SNAPSHOTS,
     defer_snapshots,
@@ -98,12 +99,13 @@ def decompress_events(folder: Path, target: Path) -> bool:
     return bool(files)
 
 
-def restore(store: Path, runs: Path) -> list[str]:
-    """Copy every stored run into ``runs/<name>/`` (its checkpoint unpacked, its events decompressed);
+def restore(store: Path, runs: Path, plan: Plan | None = None) -> list[str]:
+    """Copy every stored run (of ``plan`` only, where given) into ``runs/<name>/`` (its checkpoint
+    unpacked, its events decompressed);
     a run that ``runs/`` holds at a later or the same checkpoint (a warm machine) is kept; either way
     the run's stored snapshots are written where ``runs/`` lacks them and recorded as held by the
-    store. Returns one line per run. The store's ``finished.json`` becomes
-    ``runs/study_finished.json``."""
+    store. Returns one line per run. The store's ``finished.json`` (shared by the plans: keyed by run
+    name) becomes ``runs/study_finished.json``."""
     lines = []
     finished = Path(store) / FINISHED
     if finished.is_file():
@@ -111,6 +113,8 @@ def restore(store: Path, runs: Path) -> list[str]:
         shutil.copy2(finished, Path(runs) / DEVICE_FINISHED)
         lines.append(f"{FINISHED}: {len(read_finished(finished))} finished in earlier leases")
     for name, folder in stored_runs(store).items():
+        if plan is not None and not plan.owns(name):
+            continue
         its = checkpoint_iterations(folder, PACKED_SUFFIX)
         if len(its) != 1:
             raise BudgetError(f"{folder}: expected one model_<it>.pt{PACKED_SUFFIX}, found {len(its)}")
@@ -228,9 +232,13 @@ def _stored_files(
     return files
 
 
-def save(plan: list[PlannedRun], runs: Path, out: Path, fraction: float) -> dict[str, Any]:
+def save(
+    plan: list[PlannedRun], runs: Path, out: Path, fraction: float, named: Plan | None = None
+) -> dict[str, Any]:
     """Write ``out/study.json``, the store of the unfinished runs in ``out/store_<i>.tar`` parts and
     the finished runs (policy files, configs, events, logs) in ``out/done.tgz``; returns the manifest.
+    ``named``: the plan whose runs ``plan`` lists (default the study); an extra plan's manifest
+    names it (``"plan"``), and only its processes' logs go with it.
 
     Only the latest checkpoint of a run is taken, with its snapshots up to it; a snapshot that the
     store held at ``restore`` is listed in the manifest but not sent (``unpack`` takes it from the
@@ -241,7 +249,13 @@ def save(plan: list[PlannedRun], runs: Path, out: Path, fraction: float) -> dict
     """
     runs, out = Path(runs), Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    # what the call put into out before (a regime's free-fall study): it counts against the call's limits
+    others = [p for p in sorted(out.iterdir()) if p.is_file() and p.name != "study.json"]
+    others = [p for p in others if p.name != "done.tgz" and not p.name.startswith("store_")]
+    named = named or parse_plan(STUDY)
     manifest: dict[str, Any] = {"fraction": fraction, "runs": {}, "parts": []}
+    if not named.is_study:
+        manifest = {"plan": named.name, **manifest}
     stored: list[tuple[str, dict[str, bytes]]] = []
     done = io.BytesIO()
     with tarfile.open(fileobj=done, mode="w:gz") as tar:
@@ -263,14 +277,17 @@ def save(plan: list[PlannedRun], runs: Path, out: Path, fraction: float) -> dict
             elif state == "unfinished" and last >= 0:
                 manifest["runs"][run.name]["state"] = "stored"
                 stored.append((run.name, _stored_files(run, folder, last, fraction, send)))
-        multi = runs / "policies" / "multi" / "manifest.json"
         members = [r for r in plan if r.unit == MEMBERS]
-        if multi.is_file() and all(manifest["runs"][r.name]["state"] == "finished" for r in members):
-            _tar_add(tar, "policies/multi/manifest.json", multi.read_bytes())
+        if members:  # the multi-policy's manifest beside its members' files
+            rel = f"{Path(members[0].policy).parent.as_posix()}/manifest.json"
+            multi = runs / "policies" / rel
+            if multi.is_file() and all(manifest["runs"][r.name]["state"] == "finished" for r in members):
+                _tar_add(tar, f"policies/{rel}", multi.read_bytes())
         for log in sorted((runs / "logs").glob("*.log")):
-            _tar_add(tar, f"logs/{log.name}", log.read_bytes())
+            if _plan_log(named, log.name):
+                _tar_add(tar, f"logs/{log.name}", log.read_bytes())
     atomic_write_bytes(out / "done.tgz", done.getvalue())
-    budget = OUT_BYTES - len(done.getvalue()) - OUT_MARGIN
+    budget = OUT_BYTES - len(done.getvalue()) - OUT_MARGIN - sum(p.stat().st_size for p in others)
     for line in defer_snapshots(stored, manifest, budget):
         print(f"warning: {line}")
     part: list[tuple[str, dict[str, bytes]]] = []
@@ -296,14 +313,23 @@ def save(plan: list[PlannedRun], runs: Path, out: Path, fraction: float) -> dict
     flush()
     atomic_write_text(out / "study.json", json.dumps(manifest, indent=1) + "\n")
     written = [out / "study.json", out / "done.tgz", *(out / p["file"] for p in manifest["parts"])]
-    total = sum(p.stat().st_size for p in written)
-    manifest["bytes"] = total
-    if len(written) > OUT_FILES or total > OUT_BYTES:
+    manifest["bytes"] = sum(p.stat().st_size for p in written)
+    total = manifest["bytes"] + sum(p.stat().st_size for p in others)
+    count = len(written) + len(others)
+    if count > OUT_FILES or total > OUT_BYTES:
         print(
-            f"warning: {len(written)} files, {total / 2**20:.1f} MiB in {out}: a device call returns "
+            f"warning: {count} files, {total / 2**20:.1f} MiB in {out}: a device call returns "
             f"{OUT_FILES} files and {OUT_BYTES // 2**20} MiB at most; the last parts will not come back"
         )
     return manifest
+
+
+def _plan_log(plan: Plan, name: str) -> bool:
+    """Whether ``runs/logs/<name>`` is of a process of ``plan`` (an extra plan's begin with its
+    prefix, ``regimes_<NAME>_``; the study's are the others)."""
+    if plan.is_study:
+        return not any(name.startswith(f"{root}_") for root in EXTRA_ROOTS)
+    return name.startswith(plan.log_prefix)
 
 
 # ---------------------------------------------------------------------------- unpack (here)
@@ -329,12 +355,15 @@ def unpack(
     ``archive`` (a name): a study that retrains committed runs keeps what it replaces. A policy file
     or training-run folder about to be replaced first moves to ``policies/<archive>/`` or
     ``results/<archive>/training_runs/`` (same relative path), unless that already holds it (the
-    first replaced version is the one kept)."""
+    first replaced version is the one kept).
+
+    The manifest's ``"plan"`` (none: the study) must own every run it lists, so that an extra
+    plan's files touch only its own store folders and ``finished.json`` entries; only the study's
+    members make ``table_iii/medium.pt``."""
     files, repo = Path(files), Path(repo)
-    manifest_path = files / "study.json"
-    if not manifest_path.is_file():
-        raise BudgetError(f"{manifest_path} not found: pass the folder that holds the study stage's files")
-    manifest = json.loads(manifest_path.read_text())
+    manifest = read_manifest(files)
+    if not parse_plan(manifest.get("plan", STUDY)).is_study:
+        medium_cluster = None
     store, lines = repo / STORE, []
     kept = kept_snapshots(manifest, repo)  # refuses before anything changes
     lines += deferred_lines(manifest, kept)
@@ -390,6 +419,22 @@ def unpack(
         if not any(empty.iterdir()):
             empty.rmdir()
     return lines
+
+
+def read_manifest(files: Path) -> dict[str, Any]:
+    """``files/study.json``, checked: its plan (none: the study) owns every run it names."""
+    path = Path(files) / "study.json"
+    if not path.is_file():
+        raise BudgetError(f"{path} not found: pass the folder that holds the study stage's files")
+    manifest = json.loads(path.read_text())
+    plan = parse_plan(manifest.get("plan", STUDY))
+    foreign = [name for name in manifest["runs"] if not plan.owns(name)]
+    if foreign:
+        raise BudgetError(
+            f"{path}: plan {plan.name!r} lists runs of another plan ({', '.join(foreign)}); "
+            "it is not what one `save --plan` wrote: take the call's files again"
+        )
+    return manifest
 
 
 def _archive(path: Path, to: Path, repo: Path, incoming: Path | dict[str, bytes] | None = None) -> list[str]:

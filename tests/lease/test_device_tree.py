@@ -115,3 +115,35 @@ def test_refusals(repo: Path) -> None:
     dt.slim(repo, "study")
     with pytest.raises(dt.TreeError, match="restore"):
         dt.slim(repo, "study")
+
+
+def test_slim_for_an_extra_plan_keeps_its_clustering_store_and_policies(tmp_path: Path) -> None:
+    """``study:<plan>`` carries the plan's clustering, finished.json and store folder, not the study's
+    store; ``study-evaluate:<plan>`` its policies too; the study's own call leaves the plans' stores."""
+    extra = {
+        "results/regimes/push/clusters.json": b"{}",
+        "checkpoints/finished.json": b"{}",
+        "checkpoints/regimes/push/single/model_9.pt.bsz": b"r" * 300,
+        "policies/regimes/push/single.pt": b"q" * 40,
+    }
+    _git(tmp_path, "init", "-q")
+    for name, data in {**FILES, **extra}.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(data)
+    _git(tmp_path, "add", "-A")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "files")
+    carried = {"warpfall/core.py", *extra}
+
+    def kept(stage: str) -> set[str]:
+        dt.slim(tmp_path, stage)
+        left = {n for n in dt.carried_files(tmp_path) if not n.startswith(dt.STASH)}
+        dt.restore(tmp_path)
+        return left
+
+    assert kept("study:regime:push") == carried - {"policies/regimes/push/single.pt"}
+    assert kept("study-evaluate:regime:push") == carried
+    study = kept("study")
+    assert "checkpoints/single/model_10.pt.bsz" in study
+    assert "checkpoints/regimes/push/single/model_9.pt.bsz" not in study
+    with pytest.raises(dt.TreeError, match="regime:windy"):
+        dt.slim(tmp_path, "study:regime:windy")

@@ -1,0 +1,140 @@
+"""scripts/gpu_train.sh's ``study`` stage with ``PLAN=<name>``, run here in a scratch device tree:
+``--plan`` reaches every lease.budget call, a regime's free-fall study and clustering come first
+where the tree has none (returned in $OUT), and ``EVALUATE=<E>`` gives a finished plan's Table IV.
+``train.py``, ``evaluate.py`` and the free-fall study are stand-ins that log their arguments."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+import time
+from pathlib import Path
+
+import pytest
+from test_budget import clusters_json
+
+from warpfall import paths
+
+# A stand-in for `python`: train.py, evaluate.py and the free-fall study log their arguments (the
+# free fall writes what it would: freefall.csv, or clusters.json with --cluster); the rest is real.
+SHIM = """#!/bin/sh
+case "$1 $2" in
+  "train.py "*|"evaluate.py "*) echo "$*" >> "$SHIM_LOG"; exit 0 ;;
+  "-m warpfall.study.freefall")
+    echo "$*" >> "$SHIM_LOG"; shift 2; d=results/regimes/$2; mkdir -p "$d"
+    case "$*" in
+      *--cluster*) cp "$SHIM_CLUSTERS" "$d/clusters.json" ;;
+      *) echo csv > "$d/freefall.csv" ;;
+    esac
+    exit 0 ;;
+esac
+exec {python} "$@"
+"""
+
+
+@pytest.fixture
+def tree(tmp_path: Path) -> Path:
+    root = tmp_path / "tree"
+    (root / "scripts").mkdir(parents=True)
+    shutil.copy(paths.ROOT / "scripts" / "gpu_train.sh", root / "scripts")
+    (root / "results").mkdir()
+    clusters_json(root / "results" / "clusters.json", 12)
+    clusters_json(tmp_path / "clusters.json", 12)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text(SHIM.format(python=sys.executable))
+    (bin_dir / "python").chmod(0o755)
+    return root
+
+
+def study(root: Path, plan: str, **extra: str) -> tuple[str, Path, list[str]]:
+    """Run the study stage with PLAN=plan at s = 0.25; (output, $OUT, the stand-ins' logged calls)."""
+    out, log = root.parent / "out", root.parent / "calls.log"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    log.unlink(missing_ok=True)
+    env = {
+        **os.environ,
+        "PATH": f"{root.parent / 'bin'}{os.pathsep}{os.environ['PATH']}",
+        "PYTHONPATH": str(paths.ROOT),
+        "OUT": str(out),
+        "SHIM_LOG": str(log),
+        "SHIM_CLUSTERS": str(root.parent / "clusters.json"),
+        "FRACTION": "0.25",
+        "PLAN": plan,
+        "DEADLINE": str(int(time.time()) + 540),
+        **extra,
+    }
+    r = subprocess.run(
+        ["bash", "scripts/gpu_train.sh", "abc1234", "study"],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r.stdout + r.stderr, out, log.read_text().splitlines() if log.exists() else []
+
+
+def test_a_regime_plan_makes_its_clustering_then_trains_its_units(tree: Path) -> None:
+    text, out, calls = study(tree, "regime:coupled_ball", TRAIN_FLAGS="")
+    assert calls[0] == "-m warpfall.study.freefall --regime coupled_ball --episodes 20"
+    assert calls[1] == "-m warpfall.study.freefall --regime coupled_ball --cluster"
+    assert calls[2].startswith("train.py --all-clusters --concurrent --iterations 75 ")
+    assert calls[2].endswith("--regime coupled_ball") and "runs/regimes/coupled_ball/multi" in calls[2]
+    assert calls[3].startswith(
+        "train.py --mode single --iterations 1300 --run-dir runs/regimes/coupled_ball/single"
+    )
+    with tarfile.open(out / "regime_coupled_ball_freefall.tgz") as tar:
+        assert "results/regimes/coupled_ball/clusters.json" in tar.getnames()
+    manifest = json.loads((out / "study.json").read_text())
+    assert manifest["plan"] == "regime:coupled_ball"
+    assert all(name.startswith("regimes/coupled_ball/") for name in manifest["runs"])
+    # the next call: the clustering is there, so no free fall and no tarball
+    text, out, calls = study(tree, "regime:coupled_ball", TRAIN_FLAGS="")
+    assert not any("freefall" in c for c in calls) and not (out / "regime_coupled_ball_freefall.tgz").exists()
+
+
+def test_a_finished_seed_plan_evaluates_its_table_iv(tree: Path) -> None:
+    names = [*(f"seeds/seed2/multi/cluster_{m}" for m in range(12)), "seeds/seed2/single"]
+    its = {n: 75 for n in names[:12]} | {names[-1]: 1300}
+    (tree / "checkpoints").mkdir()
+    finished = {n: {"iterations": i, "fraction": 0.25} for n, i in its.items()}
+    (tree / "checkpoints" / "finished.json").write_text(json.dumps(finished))
+    (tree / "policies" / "seeds" / "seed2" / "multi").mkdir(parents=True)
+    (tree / "policies" / "seeds" / "seed2" / "multi" / "manifest.json").write_text("{}")
+    (tree / "policies" / "seeds" / "seed2" / "single.pt").write_text("old")
+    text, out, calls = study(tree, "seed:2", EVALUATE="20")
+    assert calls == [
+        "evaluate.py --all-poses --out runs/results/seeds/seed2 --episodes 20 "
+        "--method Multi-policy with clustering=runs/merged/policies/seeds/seed2/multi "
+        "--method Single-policy w/o clustering information=runs/merged/policies/seeds/seed2/single.pt "
+        "--no-progress"
+    ]
+    assert (out / "results_seeds_seed2.tgz").is_file() and "[table iv of seed:2:" in text
+    # without its policies in the tree (slimmed for training) it says which slim to use
+    shutil.rmtree(tree / "policies")
+    text, out, calls = study(tree, "seed:2", EVALUATE="20")
+    assert calls == [] and "slim study-evaluate:seed:2" in text
+
+
+def test_status_names_the_plan(tree: Path) -> None:
+    (tree / "results" / "bench.json").write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.0}]))
+    env = {**os.environ, "PYTHONPATH": str(paths.ROOT), "FRACTION": "0.25", "PLAN": "seed:3"}
+    r = subprocess.run(
+        ["bash", "scripts/gpu_train.sh", "status"], cwd=tree, env=env, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("plan seed:3 at 0.25") and "PLAN=seed:3 bash scripts/gpu_train.sh" in r.stdout
+    r = subprocess.run(
+        ["bash", "scripts/gpu_train.sh", "status"],
+        cwd=tree,
+        env={**env, "PLAN": "seed:1"},
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "seed 1 is the study's own" in r.stderr
