@@ -105,6 +105,22 @@ def clustering_sizes(clusters_json: Path) -> tuple[int, dict[str, int], dict[str
     return sizes["medium"], sizes, highest
 
 
+def members_flags(iterations: int, folder: str, common: tuple[str, ...]) -> tuple[str, ...]:
+    """The ``train.py`` flags of the members unit: all members in one simulation, in
+    ``runs/<folder>/cluster_<K>``, their policy files in ``runs/policies/<folder>/``."""
+    return (
+        "--all-clusters",
+        "--concurrent",
+        "--iterations",
+        str(iterations),
+        "--run-dir",
+        f"runs/{folder}",
+        "--policy-out",
+        f"{DEVICE_POLICIES}/{folder}",
+        *common,
+    )
+
+
 def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     """Every run of the study at ``fraction`` of the paper's budget, in training order."""
     s = check_fraction(fraction)
@@ -114,17 +130,7 @@ def study_plan(fraction: float, clusters_json: Path) -> list[PlannedRun]:
     table_iii_its = scaled(paper.TABLE_III_ITERATIONS, s)
     cmax = scaled(paper.CURRICULUM_MAX_ITERATIONS, s)
     common = ("--save-interval", str(SAVE_INTERVAL), "--clustering", CLUSTERING, *SNAPSHOT_FLAGS)
-    members = (
-        "--all-clusters",
-        "--concurrent",
-        "--iterations",
-        str(members_its),
-        "--run-dir",
-        "runs/multi",
-        "--policy-out",
-        f"{DEVICE_POLICIES}/multi",
-        *common,
-    )
+    members = members_flags(members_its, "multi", common)
     runs = [
         PlannedRun(
             f"multi/cluster_{m}",

@@ -28,6 +28,7 @@ from lease.budget.plan import (
     PlannedRun,
     check_fraction,
     clustering_sizes,
+    members_flags,
     study_plan,
 )
 from warpfall import paper
@@ -133,17 +134,7 @@ def extra_plan(plan: Plan, fraction: float, clusters_json: Path) -> list[Planned
         *plan.flags,
     )
     p = plan.prefix
-    members = (
-        "--all-clusters",
-        "--concurrent",
-        "--iterations",
-        str(members_its),
-        "--run-dir",
-        f"runs/{p}multi",
-        "--policy-out",
-        f"{DEVICE_POLICIES}/{p}multi",
-        *common,
-    )
+    members = members_flags(members_its, f"{p}multi", common)
     runs = [
         PlannedRun(
             f"{p}multi/cluster_{m}",
