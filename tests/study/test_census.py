@@ -202,5 +202,8 @@ def test_cli_writes_the_documented_keys(tmp_path):
     assert set(k) >= keys | {"step_s", "step_mode", "world_steps_per_s", "profile"}
     assert k["samples"] == 16 and len(k["series"]) == 16  # --substeps: all 16 of the sampled step
     assert set(k["rows"]["total"]) == set(cs.STATS) and k["step_s"] > 0
+    # the one timed step before the sample is its window: every substep's entry carries its time
+    assert {e["step_ms"] for e in k["series"]} == {1000 * k["step_s"]}
     md = (out / "census.md").read_text()
     assert "# Census: what moving arms add" in md and "no per-kernel profile on the CPU" in md
+    assert "## Step time by phase" in md and f"| 0.16 | {1000 * r['kinds']['still']['step_s']:.2f} (" in md

@@ -19,7 +19,9 @@ Writes ``census.json`` and ``census.md`` under ``--out``. JSON keys: ``provenanc
 (worlds, steps, every, substeps, actions, policy, seed, njmax, naconmax, nconmax), ``kinds``
 (per action kind: ``samples``, ``rows``, ``contacts``, ``solver_iterations``, ``largest_world``,
 ``pairs``, ``series``, ``step_s``, ``step_mode``, ``world_steps_per_s``, ``profile``) and
-``added`` (random and policy minus still).
+``added`` (random and policy minus still). Each ``series`` entry (one per sample) carries
+``step_ms``, the median time of the timed steps just before it: the step's cost by phase of the
+fall (upright, impact, lying), which the median over all steps hides.
 """
 
 from __future__ import annotations
@@ -330,6 +332,11 @@ def run_kind(env: FallEnv, act, steps: int, every: int, substeps: bool, profile:
                     tally.add(read_sample(env_), i * S + k)
 
             obs = env.step(actions, on_substep=sample)[0]
+            window = times[len(times) - (every - 1) :] if every > 1 else []
+            for entry in tally.series[len(tally.series) - (S if substeps else 1) :]:
+                # the phase of the fall: the timed steps just before this sample (the first window
+                # holds the episode's first step, its launch set-up included)
+                entry["step_ms"] = 1000 * statistics.median(window) if window else None
         else:
             _sync(env)
             t0 = time.perf_counter()

@@ -123,6 +123,7 @@ def census_markdown(result: dict, top_pairs: int = 15, top_kernels: int = 25) ->
         for n in names
     ]
     out += _table(["kind", "ms per control step", "world-steps/s", "mode"], st)
+    out += _phase_table(kinds, names)
     if result.get("added"):
         out += ["", "## What moving arms add (minus still)", ""]
         keys = list(next(iter(result["added"].values())))
@@ -171,3 +172,21 @@ def census_markdown(result: dict, top_pairs: int = 15, top_kernels: int = 25) ->
     out += ["", "ms (launches) per control step, kernels ranked by their largest time:", ""]
     out += _table(["kernel", *profiled], krows)
     return "\n".join(out) + "\n"
+
+
+def _phase_table(kinds: dict, names: list[str]) -> list[str]:
+    """Step time by phase of the fall: per sample, the median ms of the timed control steps just
+    before it, with the mean contacts there (where the census recorded them)."""
+    series = {n: [e for e in kinds[n]["series"] if e.get("step_ms") is not None] for n in names}
+    times = sorted({e["t"] for n in names for e in series[n]})
+    if not times:
+        return []
+    at = {n: {e["t"]: e for e in series[n]} for n in names}
+    cell = lambda e: "" if e is None else f"{e['step_ms']:.2f} ({e['contacts_mean']:.1f})"  # noqa: E731
+    rows = [[f"{t:.2f}", *(cell(at[n].get(t)) for n in names)] for t in times]
+    return [
+        "",
+        "## Step time by phase (median ms of the timed steps before each sample; mean contacts)",
+        "",
+        *_table(["t (s)", *names], rows),
+    ]
