@@ -34,6 +34,7 @@ from warpfall.study.report.learning import (
 from warpfall.study.report.overload import overload_section
 from warpfall.study.report.robustness import robustness_section
 from warpfall.study.report.runs import scalars, trained_iterations, wall_clock_s
+from warpfall.study.report.seeds import seeds_section
 from warpfall.study.report.sources import replaced_policies_section
 from warpfall.study.report.summary import summary_section
 
@@ -345,6 +346,7 @@ def main(argv: list[str] | None = None) -> None:
     lines += overload_section(res, res / LEGACY / "table_iv_overload.json")  # beside Table IV
     lines += cluster_section(res, list(paper.TABLE_IV))  # Table IV's per-pose CSV over the k = 12 clusters
     lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
+    lines += seeds_section(res)  # beside Table IV, once a seed plan's table exists
     lines += robustness_section(res)  # when python -m warpfall.study.evaluation.robustness has run
     if iii:
         lines += [
