@@ -31,15 +31,15 @@ from lease.budget.plan import (
     members_flags,
     study_plan,
 )
-from warpfall import paper
-from warpfall.study.regimes import NOMINAL, REGIMES, make_clustering_hint
+from warpfall import paper, paths
+from warpfall.study.regimes import NOMINAL, REGIMES, clustering_file, make_clustering_hint
 from warpfall.study.training.args import TrainArgs
 from warpfall.study.training.snapshots import scaled
 
 STUDY = "study"
 EXTRA_ROOTS = ("regimes", "seeds")  # the first folder of every extra plan's run names
 STUDY_SEED = TrainArgs.seed  # the seed the study's runs are trained with (train.py's default)
-SINGLE_LABEL = "single, no cluster information"
+SINGLE = paper.method_of_run("single")  # the single policy without cluster id
 
 
 def accepted_plans() -> str:
@@ -94,7 +94,7 @@ def parse_plan(name: str) -> Plan:
         return Plan(
             name,
             f"regimes/{value}/",
-            f"results/regimes/{value}/clusters.json",
+            clustering_file(value).relative_to(paths.ROOT).as_posix(),
             ("--regime", value),
             regime=value,
         )
@@ -159,7 +159,7 @@ def extra_plan(plan: Plan, fraction: float, clusters_json: Path) -> list[Planned
         *common,
     )
     runs.append(
-        PlannedRun(f"{p}single", f"{p}single", single_its, f"{p}single.pt", single, SINGLE_LABEL, single)
+        PlannedRun(f"{p}single", f"{p}single", single_its, f"{p}single.pt", single, SINGLE.label, single)
     )
     return runs
 
@@ -173,7 +173,7 @@ def evaluate_command(
     ``results/seeds/seed<N>/``)."""
     if plan.is_study:
         raise BudgetError("--plan study: its tables are the `evaluate` stage's (docs/BUDGET.md)")
-    multi, single = paper.METHODS[0].name, next(m.name for m in paper.METHODS if m.mode == "single")
+    multi, single = paper.method_of_run("multi").name, SINGLE.name
     where = f"--regime {plan.regime}" if plan.regime else ""
     if out or not plan.regime:
         where += f" --out {out or 'results/' + plan.prefix.rstrip('/')}"

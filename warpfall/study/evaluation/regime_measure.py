@@ -29,10 +29,11 @@ from pathlib import Path
 import numpy as np
 
 from warpfall import paths
-from warpfall.study.regimes import NOMINAL, REGIMES, check_regime
+from warpfall.study.evaluation.args import CPU_BATCH_WORLDS, GPU_BATCH_WORLDS, batch_worlds_error
+from warpfall.study.regimes import NOMINAL, REGIMES, RUNS, check_regime
 
 DEFAULT_EPISODES = 2
-OUT = paths.RUNS / "regimes" / "measure"
+OUT = RUNS / "measure"
 STEM = "regimes_measure"
 
 
@@ -66,7 +67,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--episodes", type=int, default=DEFAULT_EPISODES, help="per pose (default 2)")
     ap.add_argument("--device", default=None, help="cuda:N or cpu (default: cuda:0 if present)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--batch-worlds", type=int, default=None, help="worlds per batch (12500 GPU, 64 CPU)")
+    ap.add_argument(
+        "--batch-worlds",
+        type=int,
+        default=None,
+        help=f"worlds per batch ({GPU_BATCH_WORLDS} GPU, {CPU_BATCH_WORLDS} CPU)",
+    )
     ap.add_argument("--out", type=Path, default=OUT, help="folder (default runs/regimes/measure)")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
@@ -78,7 +84,7 @@ def check_values(args: argparse.Namespace) -> list[str]:
     if args.episodes <= 0:
         raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
     if args.batch_worlds is not None and args.batch_worlds <= 0:
-        raise ValueError(f"--batch-worlds must be a positive integer, got {args.batch_worlds}")
+        raise ValueError(batch_worlds_error(args.batch_worlds))
     names = list(dict.fromkeys(args.regimes or REGIMES))
     for name in names:
         check_regime(name, "--regimes")
@@ -133,7 +139,7 @@ def measure(args: argparse.Namespace, names: list[str]) -> dict:
     if why is not None:
         raise ValueError(f"--policy {args.policy}: {why}; measure with a policy trained without --regime")
     method = single_method("policy", args.policy, device, None)
-    batch = args.batch_worlds or (64 if device == "cpu" else 12500)
+    batch = args.batch_worlds or (CPU_BATCH_WORLDS if device == "cpu" else GPU_BATCH_WORLDS)
     doc = {
         "provenance": provenance(device, model_id=robot.model_id()),
         "poses": int(ids.size),

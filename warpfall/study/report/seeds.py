@@ -18,10 +18,11 @@ import numpy as np
 
 from warpfall import paper
 from warpfall.study.evaluation.tables import pct
+from warpfall.study.training.args import TrainArgs
 
-STUDY_SEED = 1  # TrainArgs.seed: the study's runs
+STUDY_SEED = TrainArgs.seed  # train.py's default: the study's runs
 SEED_DIR = re.compile(r"seed(\d+)")
-METHODS = (paper.METHODS[0].name, next(m.name for m in paper.METHODS if m.mode == "single"))
+METHODS = (paper.method_of_run("multi").name, paper.method_of_run("single").name)
 """The methods the seed plans train: the multi-policy and the single policy without cluster id."""
 
 

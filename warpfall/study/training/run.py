@@ -117,9 +117,12 @@ def args_from_cli(given: dict[str, Any]) -> TrainArgs:
         return new_args_from_cli(given)
     if given.get("cluster") is not None or given.get("all_clusters"):
         given.setdefault("mode", "cluster")
-    if given.get("motivating") or given.get("baselines") or given.get("distill") is not None:
-        given.setdefault("mode", "single")
-    if given.get("finetune") is not None:  # a stored fine-tune's mode
+    if (
+        given.get("motivating")
+        or given.get("baselines")
+        or given.get("distill") is not None
+        or given.get("finetune") is not None  # a stored fine-tune's mode
+    ):
         given.setdefault("mode", "single")
     run_dir = given.pop("run_dir", None)
     if run_dir is not None and Path(run_dir) != Path(resume_dir):
