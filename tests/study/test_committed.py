@@ -11,7 +11,7 @@ import pytest
 
 from warpfall import committed, paths
 from warpfall.study.clustering import freefall
-from warpfall.study.evaluation import deploy, end_rule, oracle, robustness
+from warpfall.study.evaluation import deploy, end_rule, oracle, regime_measure, robustness
 
 _spec = importlib.util.spec_from_file_location("evaluate", paths.ROOT / "evaluate.py")
 evaluate = importlib.util.module_from_spec(_spec)
@@ -52,6 +52,11 @@ def test_what_counts_as_committed(tmp_path):
         (oracle.main, ["--out", R / "oracle"], "results/oracle/oracle"),
         (robustness.main, ["--out", R / "robustness"], "results/robustness/robustness."),
         (end_rule.main, ["--out", R / "end_rule_cpu"], "results/end_rule_cpu/end_rule."),
+        (
+            regime_measure.main,
+            ["--out", R / "regimes_screening_cpu"],
+            "results/regimes_screening_cpu/regimes_measure.",
+        ),
     ],
 )
 def test_committed_outputs_need_overwrite(main, argv, named, capsys):

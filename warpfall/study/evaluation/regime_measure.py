@@ -74,6 +74,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help=f"worlds per batch ({GPU_BATCH_WORLDS} GPU, {CPU_BATCH_WORLDS} CPU)",
     )
     ap.add_argument("--out", type=Path, default=OUT, help="folder (default runs/regimes/measure)")
+    ap.add_argument("--overwrite", action="store_true", help="replace committed results in --out")
     ap.add_argument("--no-progress", action="store_true")
     return ap.parse_args(argv)
 
@@ -220,12 +221,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         names = check_values(args)
+        from warpfall.committed import refuse_to_replace
         from warpfall.io import atomic_write_text, check_writable_dir
         from warpfall.ppo import CheckpointError
         from warpfall.sim.poses import PoseError
 
         args.out.mkdir(parents=True, exist_ok=True)
         check_writable_dir(args.out, "--out")
+        refuse_to_replace([args.out / f"{STEM}.json", args.out / f"{STEM}.md"], args.overwrite)
         try:
             doc = measure(args, names)
         except (CheckpointError, PoseError) as exc:
