@@ -9,12 +9,11 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import tarfile
-import time
 from pathlib import Path
 
 import pytest
+from gpu_train_stage import device_tree, run_study
 from test_budget import clusters_json
 
 from warpfall import paths
@@ -38,46 +37,15 @@ exec {python} "$@"
 
 @pytest.fixture
 def tree(tmp_path: Path) -> Path:
-    root = tmp_path / "tree"
-    (root / "scripts").mkdir(parents=True)
-    shutil.copy(paths.ROOT / "scripts" / "gpu_train.sh", root / "scripts")
-    (root / "results").mkdir()
+    root = device_tree(tmp_path, SHIM)
     clusters_json(root / "results" / "clusters.json", 12)
     clusters_json(tmp_path / "clusters.json", 12)
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    (bin_dir / "python").write_text(SHIM.format(python=sys.executable))
-    (bin_dir / "python").chmod(0o755)
     return root
 
 
 def study(root: Path, plan: str, **extra: str) -> tuple[str, Path, list[str]]:
-    """Run the study stage with PLAN=plan at s = 0.25; (output, $OUT, the stand-ins' logged calls)."""
-    out, log = root.parent / "out", root.parent / "calls.log"
-    shutil.rmtree(out, ignore_errors=True)
-    out.mkdir()
-    log.unlink(missing_ok=True)
-    env = {
-        **os.environ,
-        "PATH": f"{root.parent / 'bin'}{os.pathsep}{os.environ['PATH']}",
-        "PYTHONPATH": str(paths.ROOT),
-        "OUT": str(out),
-        "SHIM_LOG": str(log),
-        "SHIM_CLUSTERS": str(root.parent / "clusters.json"),
-        "FRACTION": "0.25",
-        "PLAN": plan,
-        "DEADLINE": str(int(time.time()) + 540),
-        **extra,
-    }
-    r = subprocess.run(
-        ["bash", "scripts/gpu_train.sh", "abc1234", "study"],
-        cwd=root,
-        env=env,
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stdout + r.stderr
-    return r.stdout + r.stderr, out, log.read_text().splitlines() if log.exists() else []
+    """Run the study stage with PLAN=plan; (output, $OUT, the stand-ins' logged calls)."""
+    return run_study(root, 540, SHIM_CLUSTERS=str(root.parent / "clusters.json"), PLAN=plan, **extra)
 
 
 def test_a_regime_plan_makes_its_clustering_then_trains_its_units(tree: Path) -> None:

@@ -6,18 +6,14 @@ replaced by a stand-in that logs its arguments (the real one is tested in test_e
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import subprocess
-import sys
 import tarfile
-import time
 from pathlib import Path
 
 import pytest
+from gpu_train_stage import device_tree, run_study
 from test_budget import BASELINES, MEMBERS, MOTIVATING, clusters_json
 
-from warpfall import paths
 from warpfall.study.report.sources import committed_path
 
 # A stand-in for `python`: `python evaluate.py ...` logs its arguments and writes a marker in
@@ -36,10 +32,7 @@ exec {python} "$@"
 def tree(tmp_path: Path) -> Path:
     """A device tree at s = 0.25: every run finished except what a test removes from
     ``checkpoints/finished.json``; committed policies (``old``) and one new policy of this machine."""
-    root = tmp_path / "tree"
-    (root / "scripts").mkdir(parents=True)
-    shutil.copy(paths.ROOT / "scripts" / "gpu_train.sh", root / "scripts")
-    (root / "results").mkdir()
+    root = device_tree(tmp_path, SHIM)
     clusters_json(root / "results" / "clusters.json", 12)
     its = {**{m: 75 for m in MEMBERS}, "t3_large": 75, "t3_small": 75, **{m: 125 for m in MOTIVATING}}
     its.update({b: 1300 for b in BASELINES})
@@ -51,38 +44,12 @@ def tree(tmp_path: Path) -> Path:
         (root / "policies" / f"{name}.pt").write_text("old")
     (root / "runs" / "policies").mkdir(parents=True)
     (root / "runs" / "policies" / "single.pt").write_text("new")  # trained on this machine
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    (bin_dir / "python").write_text(SHIM.format(python=sys.executable))
-    (bin_dir / "python").chmod(0o755)
     return root
 
 
 def study(root: Path, seconds_to_deadline: int) -> tuple[str, Path, list[str]]:
     """Run the study stage with EVALUATE=20; (output, $OUT, the stand-in's logged calls)."""
-    out, log = root.parent / "out", root.parent / "evaluate.log"
-    shutil.rmtree(out, ignore_errors=True)  # the device empties $OUT before each command
-    out.mkdir()
-    log.unlink(missing_ok=True)
-    env = {
-        **os.environ,
-        "PATH": f"{root.parent / 'bin'}{os.pathsep}{os.environ['PATH']}",
-        "PYTHONPATH": str(paths.ROOT),
-        "OUT": str(out),
-        "SHIM_LOG": str(log),
-        "FRACTION": "0.25",
-        "EVALUATE": "20",
-        "DEADLINE": str(int(time.time()) + seconds_to_deadline),
-    }
-    r = subprocess.run(
-        ["bash", "scripts/gpu_train.sh", "abc1234", "study"],
-        cwd=root,
-        env=env,
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stdout + r.stderr
-    return r.stdout + r.stderr, out, log.read_text().splitlines() if log.exists() else []
+    return run_study(root, seconds_to_deadline, EVALUATE="20")
 
 
 def test_the_call_that_ends_the_study_evaluates_the_merged_policies(tree: Path) -> None:
