@@ -93,3 +93,25 @@ def test_cpu_rates_and_estimates_are_labelled():
     assert "3.200 M world-steps/s" in bench._summary(
         {**row, "physics_world_steps_per_s": 3.2e6}, 0.01, "cuda:0"
     )
+
+
+def test_step_series_records_each_timed_step(tmp_path, monkeypatch):
+    monkeypatch.setattr("warpfall.provenance.git_commit", lambda: "test")
+    argv = ["--worlds", "2", "--device", "cpu", "--steps", "3", "--ppo-iterations", "0"]
+    assert bench.main([*argv, "--step-series", "--out", str(tmp_path)]) == 0
+    (row,) = json.loads((tmp_path / "bench.json").read_text())
+    assert len(row["step_ms_zero"]) == len(row["step_ms_moving"]) == 3
+    assert min(row["step_ms_zero"] + row["step_ms_moving"]) > 0
+    md = (tmp_path / "bench.md").read_text()
+    assert "| t (s) | 2 baseline graph |" in md and "| 0.32 |" in md  # steps 2..4 at 0.08 s each
+
+
+def test_step_series_table_by_hand():
+    rows = [
+        {"worlds": 4096, "variant": "baseline", "mode": "graph", "step_ms_zero": [20.0, 21.5]},
+        {"worlds": 4096, "variant": "baseline", "mode": "eager"},  # no series: no column
+    ]
+    rows[0]["step_ms_moving"] = [29.0, 30.25]
+    lines = bench.step_series_table(rows, 0.08)
+    assert lines[-3:] == ["|---:|---:|", "| 0.16 | 20.00 / 29.00 |", "| 0.24 | 21.50 / 30.25 |"]
+    assert bench.step_series_table(rows[1:], 0.08) == []

@@ -79,9 +79,9 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize(device)
 
 
-def time_action_stream(env: FallEnv, stream: list[torch.Tensor]) -> float:
-    """Seconds per control step: the median of single-step timings over ``stream[1:]``, after a
-    warm-up step with ``stream[0]`` that compiles the kernels and captures the graph."""
+def step_times(env: FallEnv, stream: list[torch.Tensor]) -> list[float]:
+    """Seconds of each control step of ``stream[1:]`` from a reset, in order, after a warm-up step
+    with ``stream[0]`` that compiles the kernels and captures the graph."""
     env.reset()
     env.step(stream[0])
     times = []
@@ -91,15 +91,24 @@ def time_action_stream(env: FallEnv, stream: list[torch.Tensor]) -> float:
         env.step(actions)
         _sync(env.wp_device)
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return times
+
+
+def time_action_stream(env: FallEnv, stream: list[torch.Tensor]) -> float:
+    """Seconds per control step: the median of :func:`step_times`."""
+    return statistics.median(step_times(env, stream))
+
+
+def zero_action_stream(env: FallEnv, steps: int) -> list[torch.Tensor]:
+    """``steps`` control steps of zero actions (the arms hold their targets)."""
+    import torch
+
+    return [torch.zeros(env.world_count, env.num_actions, device=env.device)] * steps
 
 
 def time_control_steps(env: FallEnv, steps: int) -> float:
     """Seconds per control step with zero actions (the arms hold their targets), over ``steps`` steps."""
-    import torch
-
-    zero = torch.zeros(env.world_count, env.num_actions, device=env.device)
-    return time_action_stream(env, [zero] * (steps + 1))
+    return time_action_stream(env, zero_action_stream(env, steps + 1))
 
 
 def moving_action_stream(env: FallEnv, steps: int, seed: int = 0) -> list[torch.Tensor]:
@@ -118,6 +127,27 @@ def time_moving_steps(env: FallEnv, steps: int, seed: int = 0) -> float:
     """Seconds per control step with the arms moving: a :func:`moving_action_stream` of ``steps + 1``
     control steps, drawn before the timing."""
     return time_action_stream(env, moving_action_stream(env, steps + 1, seed))
+
+
+def step_series_table(rows: list[dict], control_dt: float) -> list[str]:
+    """Markdown lines: each row's timed control steps after its reset (``--step-series``), ms,
+    zero / moving actions, one line per step with the simulated time at its end."""
+    series = [r for r in rows if "step_ms_zero" in r]
+    if not series:
+        return []
+    head = " | ".join(f"{r['worlds']} {r['variant']} {r['mode']}" for r in series)
+    lines = [
+        "",
+        "Step time after a reset, ms, zero / moving actions (`--step-series`; the first step, "
+        "the warm-up, not timed):",
+        "",
+        f"| t (s) | {head} |",
+        "|---:|" + "---:|" * len(series),
+    ]
+    for i in range(len(series[0]["step_ms_zero"])):
+        cells = " | ".join(f"{r['step_ms_zero'][i]:.2f} / {r['step_ms_moving'][i]:.2f}" for r in series)
+        lines.append(f"| {(i + 2) * control_dt:.2f} | {cells} |")
+    return lines
 
 
 def study_gpu_hours(
@@ -427,6 +457,12 @@ def main(argv: list[str] | None = None) -> int:
         "exclude_pairs=left_right or 'njmax=160;nconmax=32' (warpfall/study/evaluation/variants.py)",
     )
     ap.add_argument(
+        "--step-series",
+        action="store_true",
+        help="also record each timed control step after the reset, zero and moving actions "
+        "(step_ms_zero, step_ms_moving in bench.json; a table in bench.md)",
+    )
+    ap.add_argument(
         "--profile",
         action="store_true",
         help="with --members and --out: one more members iteration under torch.profiler, its operator "
@@ -509,6 +545,11 @@ def main(argv: list[str] | None = None) -> int:
                 "ppo_physics_s": None,
                 "study_gpu_hours": None,
             }
+            if args.step_series:  # the step times behind the medians, in the order they ran
+                zero_s = step_times(env, zero_action_stream(env, args.steps + 1))
+                moving_s = step_times(env, moving_action_stream(env, args.steps + 1))
+                row["step_ms_zero"] = [1e3 * x for x in zero_s]
+                row["step_ms_moving"] = [1e3 * x for x in moving_s]
             if graph:
                 moving = time_moving_steps(env, args.steps)
                 row["moving_physics_world_steps_per_s"] = w * env.cfg.substeps / moving
@@ -576,6 +617,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{f(r['baselines_iteration_s'])} | {f(r['study_gpu_hours'])} | {r['gpu_memory_gb']:.1f} |"
             )
         lines += split_table(rows)
+        lines += step_series_table(rows, EnvConfig().control_dt)
         lines += [
             "",
             "Members: "
