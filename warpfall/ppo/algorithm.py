@@ -20,7 +20,7 @@ from torch import nn
 
 from warpfall.ppo.config import PPOConfig
 from warpfall.ppo.graphed import GraphedUpdate, load_capturable_state_dict, portable_state_dict
-from warpfall.ppo.model import ActorCritic
+from warpfall.ppo.model import ActorCritic, sample_gaussian
 from warpfall.ppo.parallel import Collective, as_collective
 from warpfall.ppo.storage import MiniBatch, RolloutStorage, bootstrap_timeouts
 
@@ -62,11 +62,21 @@ def gaussian_kl(
 def explained_variance(values: torch.Tensor, returns: torch.Tensor) -> float:
     """``1 − Var(R − V) / Var(R)`` over all samples (1: perfect critic, 0: no better than the mean,
     negative: worse); NaN when the returns do not vary."""
+    return explained_from_variances(*return_variances(values, returns).tolist())
+
+
+def return_variances(values: torch.Tensor, returns: torch.Tensor) -> torch.Tensor:
+    """``[Var(R), Var(R − V)]`` ``(2,)`` on the device: what :func:`explained_variance` needs,
+    kept there so that it can be read later together with other scalars."""
     with torch.no_grad():
-        var = returns.var().item()
-        if not var > 0:
-            return float("nan")
-        return 1.0 - (returns - values).var().item() / var
+        return torch.stack([returns.var(), (returns - values).var()])
+
+
+def explained_from_variances(var: float, residual_var: float) -> float:
+    """:func:`explained_variance` from ``Var(R)`` and ``Var(R − V)`` read as floats."""
+    if not var > 0:
+        return float("nan")
+    return 1.0 - residual_var / var
 
 
 def bounds_loss(mu: torch.Tensor, soft_limit: float) -> torch.Tensor:
@@ -141,10 +151,17 @@ class PPO:
             cfg.num_steps_per_env, num_envs, policy.num_obs, policy.num_actions, self.device
         )
         self._transition: _Transition | None = None
-        self.explained_variance = float("nan")  # of the last rollout (compute_returns)
+        # [Var(R), Var(R − V)] of the last rollout (compute_returns), read by update with its losses
+        self._return_variances = torch.full((2,), float("nan"), device=self.device)
         self.graphed: GraphedUpdate | None = GraphedUpdate(self, capture=captured) if graph_update else None
         if self.data_parallel:  # every rank starts from rank 0's weights
             self.collective.broadcast_(tensor.data for tensor in [*policy.parameters(), *policy.buffers()])
+
+    @property
+    def explained_variance(self) -> float:
+        """:func:`explained_variance` of the last rollout (NaN before the first); reading it waits
+        for the device, so :meth:`update` reads it with its losses instead."""
+        return explained_from_variances(*self._return_variances.tolist())
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """Sample actions ``(N, num_actions)`` for normalised ``obs`` ``(N, num_obs)``.
@@ -159,7 +176,7 @@ class PPO:
         ``(N,)`` for ``obs`` computed by the caller (one batched pass for several learners,
         :mod:`warpfall.ppo.concurrent`)."""
         distribution = self.policy.distribution_from_mean(mean)
-        actions = distribution.sample()
+        actions = sample_gaussian(distribution.mean, distribution.stddev)  # no host sync
         self._transition = _Transition(
             obs=obs.clone(),
             actions=actions,
@@ -194,8 +211,9 @@ class PPO:
         (value normalisation) take in this rollout's returns."""
         last_values = self.policy.evaluate(last_obs)
         self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam)
-        # EV = 1 − Var(R − V) / Var(R): the share of the return variance the critic explains
-        self.explained_variance = explained_variance(self.storage.values, self.storage.returns)
+        # EV = 1 − Var(R − V) / Var(R): the share of the return variance the critic explains; its
+        # variances stay on the device until update() reads them (no host sync in the collection)
+        self._return_variances = return_variances(self.storage.values, self.storage.returns)
         self.storage.normalize_advantages()
         if self.policy.value_normalizer is not None:
             self.policy.value_normalizer.update(self.storage.returns.reshape(-1, 1))
@@ -221,10 +239,12 @@ class PPO:
             ``bounds_loss``; the final ``learning_rate`` and its mean over the steps
             (``learning_rate_mean``); the rollout's ``explained_variance`` and ``mean_abs_mu``.
         """
-        mean_abs_mu = self.storage.mu.abs().mean().item()
+        mean_abs_mu = self.storage.mu.abs().mean()  # of the rollout, before the update
         sums, lr_sum, num_updates = self._run_mini_batches()
         self.storage.clear()
-        value_loss, surrogate_loss, entropy, kl, b_loss = (sums / num_updates).tolist()
+        # one read for the losses, |μ| and the explained variance's two variances
+        read = torch.cat([sums / num_updates, mean_abs_mu.view(1), self._return_variances]).tolist()
+        value_loss, surrogate_loss, entropy, kl, b_loss, mean_abs_mu, var, residual_var = read
         return {
             "value_loss": value_loss,
             "surrogate_loss": surrogate_loss,
@@ -233,7 +253,7 @@ class PPO:
             "bounds_loss": b_loss,
             "learning_rate": self.learning_rate,
             "learning_rate_mean": lr_sum / num_updates,
-            "explained_variance": self.explained_variance,
+            "explained_variance": explained_from_variances(var, residual_var),
             "mean_abs_mu": mean_abs_mu,
         }
 

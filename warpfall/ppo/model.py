@@ -35,6 +35,17 @@ _ACTIVATIONS: dict[str, type[nn.Module]] = {
 }
 
 
+def sample_gaussian(mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """One draw of ``N(mean, std²)``, ``std`` broadcastable to ``mean``'s shape: ``torch.normal(mean,
+    std)``'s arithmetic (a standard normal draw ``z`` from the same generator, then ``z * std +
+    mean``), so the same numbers bit for bit. Unlike ``torch.normal`` it does not check ``std >= 0``
+    by reading ``std.min()`` back to the host (twice per call, each a wait for the GPU);
+    ``σ = exp(log σ)`` is positive by construction."""
+    with torch.no_grad():
+        z = torch.empty_like(mean, memory_format=torch.contiguous_format)  # as torch.normal's output
+        return z.normal_().mul_(std).add_(mean)
+
+
 def mlp(in_dim: int, hidden_dims: tuple[int, ...], out_dim: int, activation: str) -> nn.Sequential:
     """``Linear -> act -> ... -> Linear``: hidden layers use ``activation``, the output is linear."""
     layers: list[nn.Module] = []
@@ -149,7 +160,8 @@ class ActorCritic(nn.Module):
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """Sampled actions ``(N, num_actions)``."""
-        return self.distribution(obs).sample()
+        distribution = self.distribution(obs)
+        return sample_gaussian(distribution.mean, distribution.stddev)
 
     def act_inference(self, obs: torch.Tensor) -> torch.Tensor:
         """Mean actions ``(N, num_actions)``."""

@@ -181,8 +181,10 @@ class OnPolicyRunner(IterationLoop):
         learning_s: float,
         extra_scalars: Mapping[str, float] | None = None,
     ) -> dict[str, float]:
-        """Write this iteration's scalars to TensorBoard and return them (one sync for the stats)."""
+        """Write this iteration's scalars to TensorBoard and return them (one sync for the
+        statistics and σ together)."""
         num_samples = self.cfg.ppo.batch_size(self.env.num_envs) * self.world_size  # all ranks' samples
+        episode = self.episode_stats.summary({"Policy/mean_std": self.policy.std.detach().mean()})
         scalars = {
             "Loss/value": losses["value_loss"],
             "Loss/surrogate": losses["surrogate_loss"],
@@ -191,10 +193,10 @@ class OnPolicyRunner(IterationLoop):
             "Policy/lr": losses["learning_rate"],
             "Policy/lr_mean": losses["learning_rate_mean"],
             "Policy/kl": losses["kl"],
-            "Policy/mean_std": self.policy.std.mean().item(),
+            "Policy/mean_std": episode.pop("Policy/mean_std"),
             "Policy/mean_abs_mu": losses["mean_abs_mu"],
             "Critic/explained_variance": losses["explained_variance"],
-            **self.episode_stats.summary(),
+            **episode,
             "Perf/steps_per_s": num_samples / (collection_s + learning_s),
             "Perf/collection_s": collection_s,
             "Perf/learning_s": learning_s,
@@ -393,19 +395,25 @@ class EpisodeStats:
             total = term.to(self.device, torch.float32).sum()
             self._term_sums[name] = self._term_sums.get(name, 0.0) + total
 
-    def summary(self) -> dict[str, float]:
+    def summary(self, extra: Mapping[str, torch.Tensor] | None = None) -> dict[str, float]:
+        """The iteration's statistics as floats, read from the device in one transfer; ``extra``:
+        more 0-dim float32 tensors read in the same transfer, returned first under their names."""
+        extra = dict(extra or {})
         scalars = [
+            *extra.values(),
             self._reward_sum,
             *self._finished.unbind(),
             *self._episode_sums.values(),
             *self._term_sums.values(),
         ]
         values = torch.stack(scalars).tolist()
+        out = dict(zip(extra, values[: len(extra)], strict=True))
+        values = values[len(extra) :]
         reward_sum, episodes, return_sum, length_sum, faults, limits = values[:6]
         episode_values = values[6 : 6 + len(self._episode_sums)]
         term_values = values[6 + len(self._episode_sums) :]
         num_samples = max(self._steps, 1) * self.num_envs
-        out = {"Train/mean_reward": reward_sum / num_samples, "Faults/worlds_reset": faults}
+        out.update({"Train/mean_reward": reward_sum / num_samples, "Faults/worlds_reset": faults})
         if episodes > 0:
             out["Train/mean_episode_return"] = return_sum / episodes
             out["Train/mean_episode_length"] = length_sum / episodes
