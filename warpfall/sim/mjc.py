@@ -335,14 +335,20 @@ class MjcFall:
     def run(self, qpos, qvel, target_q, act: Actor | None = None) -> dict:
         """One episode from a start state (:meth:`start`) with ``act(obs)`` (None: zero actions, free
         fall); returns FallEnv's episode statistics (``r_eb``, ``r_ej``, ``mcf`` [N],
-        ``impact_body`` (Newton index), ``impact_time`` [s], ``length`` [s]), ``time_limit`` and
-        ``fault`` (a non-finite state)."""
+        ``impact_body`` (Newton index), ``impact_time`` [s], ``length`` [s]), the peak |torque|
+        of each :data:`~warpfall.sim.robot.LOADED_JOINTS` joint ``joint_peak (20,)`` [N m]
+        (FallEnv's ``episode_joint_peak``), ``time_limit`` and ``fault`` (a non-finite state)."""
         obs = self.start(qpos, qvel, target_q)
         zero = np.zeros(len(self.act), np.float32)
         while True:
             self.control_step(zero if act is None else act(obs))
             if not (np.isfinite(self.d.qpos).all() and np.isfinite(self.d.qvel).all()):
-                return {"fault": True, "time_limit": False, **dict.fromkeys(EPISODE_STATS, math.nan)}
+                return {
+                    "fault": True,
+                    "time_limit": False,
+                    **dict.fromkeys(EPISODE_STATS, math.nan),
+                    "joint_peak": np.full(len(robot.LOADED_JOINTS), math.nan),
+                }
             obs = self.observation()
             ended, limit = self.episode_over()
             if ended:
@@ -355,6 +361,7 @@ class MjcFall:
             "impact_body": acc["mcf_body"],
             "impact_time": acc["mcf_time"],
             "length": acc["substeps"] * self.cfg.physics_dt,
+            "joint_peak": self._acc["joint_peak"].numpy()[0].astype(np.float64),
             "time_limit": limit,
             "fault": False,
         }

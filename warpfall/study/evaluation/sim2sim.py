@@ -11,10 +11,11 @@ keys it (:func:`~warpfall.study.protocol.episodes.start_fixed_episodes`, ``pose 
 episode ``e`` here is Table IV's episode ``e``), copied into MuJoCo C through Newton's own joint
 mapping. The MuJoCo model is the MJCF that Newton builds for its solver
 (:func:`warpfall.sim.mjc.build_mjcf`, checked to reload to the same model); the damage measure is
-the one of :mod:`kernels.damage` in both. The same ONNX file acts in both simulators (onnxruntime),
-so any gap is the simulators'. A ``.pt`` policy file is exported to ONNX first; an ONNX file with
-a ``pose`` input (``policies/multi_deployed.onnx``) gets the initial arm pose, ``obs[:4]`` at the
-start.
+the one of :mod:`kernels.damage` in both, the contact force (Mcf) and each loaded joint's peak
+|torque| (the joint overload of :mod:`~warpfall.study.evaluation.overload`). The same ONNX file
+acts in both simulators (onnxruntime), so any gap is the simulators'. A ``.pt`` policy file is
+exported to ONNX first; an ONNX file with a ``pose`` input (``policies/multi_deployed.onnx``) gets
+the initial arm pose, ``obs[:4]`` at the start.
 
 The poses: a seeded orthogonal array OA(25, 4, 5, 2) over the grid indices (a pair of orthogonal
 5x5 Latin squares, :func:`design_poses`): every value of each pose joint appears 5 times, every
@@ -131,7 +132,8 @@ def check_out(out: Path, overwrite: bool) -> Path:
 
 def _warp_pass(env, cfg, grid, pairs, seed, actor):
     """One Warp pass over the pairs: the start states (MuJoCo coordinates, first observations, arm
-    targets), the episode statistics and the actions of every control step ``(steps, W, 14)``."""
+    targets), the episode statistics with the joint peaks ``joint_peak (W, 20)`` [N m], and the
+    actions of every control step ``(steps, W, 14)``."""
     import torch
 
     from warpfall.sim import mjc
@@ -153,8 +155,9 @@ def _warp_pass(env, cfg, grid, pairs, seed, actor):
         log.append(a)
         return torch.as_tensor(a, device=env.device)
 
-    stats = run_batch(env, cfg, obs, act)[:, : len(EPISODE_STATS)]
+    stats = run_batch(env, cfg, obs, act)
     warp = {k: stats[:, i].astype(np.float64) for i, k in enumerate(EPISODE_STATS)}
+    warp["joint_peak"] = stats[:, len(EPISODE_STATS) :].astype(np.float64)
     warp["fault"] = ~np.isfinite(np.stack([warp[k] for k in EPISODE_STATS])).all(axis=0)
     warp["time_limit"] = warp["length"] >= cfg.episode_length_s - 1e-6
     return start, warp, np.stack(log)
@@ -167,8 +170,9 @@ def _replayed(actions: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def _mjc_pass(sim, start, actor, replay: np.ndarray | None = None):
-    """The MuJoCo C episodes of every start state, as arrays of :data:`EPISODE_STATS` and ``fault``;
-    ``replay`` ``(steps, W, 14)``: Warp's actions, applied open loop instead of ``actor``'s."""
+    """The MuJoCo C episodes of every start state, as arrays of :data:`EPISODE_STATS`, ``fault``,
+    ``time_limit`` and ``joint_peak (W, 20)`` [N m]; ``replay`` ``(steps, W, 14)``: Warp's actions,
+    applied open loop instead of ``actor``'s."""
     rows = []
     for w in range(len(start["obs"])):
         pose = start["obs"][w : w + 1, :4]
@@ -178,6 +182,7 @@ def _mjc_pass(sim, start, actor, replay: np.ndarray | None = None):
         rows.append(sim.run(start["qpos"][w], start["qvel"][w], start["target"][w], act))
     out = {k: np.array([r[k] for r in rows], np.float64) for k in (*EPISODE_STATS, "fault", "time_limit")}
     out["fault"] = out["fault"].astype(bool)
+    out["joint_peak"] = np.stack([r["joint_peak"] for r in rows]).astype(np.float64)
     return out
 
 
@@ -228,7 +233,8 @@ def run(args: argparse.Namespace, onnx: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description="Free fall and an ONNX policy in MuJoCo C and in Newton/MuJoCo Warp, on the same start "
-        "states; writes a per-pose table of Mcf, impact body and ΔM in both simulators."
+        "states; writes a per-pose table of Mcf, impact body and ΔM in both simulators, and their joint "
+        "overload."
     )
     ap.add_argument(
         "--policy", type=Path, default=paths.POLICIES / "single.pt", help=".pt policy file or .onnx"

@@ -5,6 +5,11 @@ of episodes whose impact body is the same in both. Overall: TΔM, TS and the Mcf
 simulator on the same poses (:func:`warpfall.study.protocol.metrics.compare_to_free_fall`), the paired
 bootstrap interval of the TΔM gap, and per-episode gaps of Mcf and impact time. An episode that
 faulted in either simulator is left out of both, so that every comparison stays paired.
+
+The joint overload, the second damage measure (:mod:`~warpfall.study.evaluation.overload`): per
+simulator and pass, each joint group's share of episodes over twice its rating (bootstrap over
+poses) and the mean number of joints over 2x (:func:`~warpfall.study.evaluation.overload.summarize_overload`);
+per episode, how the two simulators' group ratios and over-2x flags agree (:func:`overload_agreement`).
 """
 
 from __future__ import annotations
@@ -12,11 +17,15 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from pathlib import Path
+from statistics import NormalDist
 
 import numpy as np
 
 from warpfall.io import atomic_write_text
+from warpfall.sim import robot
+from warpfall.study.evaluation.overload import GROUPS, group_ratios, overload_ratios, summarize_overload
 from warpfall.study.protocol.metrics import bootstrap_resamples, compare_to_free_fall, interval_percentiles
 
 OUTPUTS = (
@@ -36,6 +45,111 @@ def _pose_means(values: np.ndarray, pose_of: np.ndarray, pose_ids: np.ndarray, o
     return np.array(
         [values[(pose_of == p) & ok].mean() if ((pose_of == p) & ok).any() else np.nan for p in pose_ids]
     )
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> list[float]:
+    """The Wilson score interval of a share ``successes / n`` (``[nan, nan]`` for ``n = 0``)."""
+    if n <= 0:
+        return [math.nan, math.nan]
+    z = NormalDist().inv_cdf(0.5 + confidence / 2.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+def _rel_gap(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
+    """``(b - a) / a`` per episode: median, mean abs and max abs (episodes with ``a = 0`` left out)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    keep = a > 0
+    if not keep.any():
+        return dict.fromkeys(("median", "mean_abs", "max_abs"), math.nan)
+    rel = (b[keep] - a[keep]) / a[keep]
+    return {
+        "median": float(np.median(rel)),
+        "mean_abs": float(np.abs(rel).mean()),
+        "max_abs": float(np.abs(rel).max()),
+    }
+
+
+def overload_agreement(
+    peak_a: np.ndarray,
+    peak_b: np.ndarray,
+    pose_of: np.ndarray,
+    bootstrap: int = BOOTSTRAP,
+    seed: int = 0,
+    confidence: float = 0.95,
+) -> dict:
+    """Per-episode agreement of two simulators' joint overload on the same episodes: joint peaks
+    ``peak_a`` and ``peak_b`` ``(episodes, 20)`` [N m] (``a`` the reference, Warp), ``pose_of`` each
+    episode's pose. Faulted episodes are the caller's to leave out.
+
+    Per group of :data:`~warpfall.study.evaluation.overload.GROUPS` (its ratio: the largest of its
+    joints', :func:`~warpfall.study.evaluation.overload.group_ratios`): ``rel_gap``, the median, mean
+    abs and max abs of ``(b - a) / a``; ``same_over_2x``, the share of episodes over 2x in both or in
+    neither, with its Wilson interval over episodes ``same_over_2x_ci``; ``over_2x_gap``, the share
+    over 2x in ``b`` minus that in ``a``, with a paired bootstrap interval over poses (all episodes
+    of each drawn pose, as the TΔM gap's) ``over_2x_gap_ci``. And ``joints_over_2x_gap``: the mean
+    number of the 20 joints over 2x per episode, ``b`` minus ``a``, with the same kind of interval.
+    """
+    pa, pb = np.asarray(peak_a, np.float64), np.asarray(peak_b, np.float64)
+    if pa.shape != pb.shape or len(pa) != len(pose_of) or len(pa) == 0:
+        raise ValueError(
+            f"paired peaks of the same episodes needed, got {pa.shape}, {pb.shape}, {len(pose_of)}"
+        )
+    ra, rb = group_ratios(pa), group_ratios(pb)
+    _, inverse = np.unique(np.asarray(pose_of), return_inverse=True)
+    poses = int(inverse.max()) + 1
+    weights = np.stack([np.bincount(d, minlength=poses) for d in bootstrap_resamples(poses, bootstrap, seed)])
+    per_pose_n = np.bincount(inverse, minlength=poses)
+
+    def mean_ci(x: np.ndarray) -> list[float]:
+        sums = np.bincount(inverse, weights=np.asarray(x, np.float64), minlength=poses)
+        means = (weights @ sums) / (weights @ per_pose_n)
+        return [float(v) for v in np.percentile(means, interval_percentiles(confidence))]
+
+    groups = {}
+    for g in GROUPS:
+        fa, fb = ra[g] > 2.0, rb[g] > 2.0
+        same = int((fa == fb).sum())
+        gap = fb.astype(np.float64) - fa.astype(np.float64)
+        groups[g] = {
+            "rel_gap": _rel_gap(ra[g], rb[g]),
+            "same_over_2x": same / len(fa),
+            "same_over_2x_ci": wilson_interval(same, len(fa), confidence),
+            "over_2x_gap": float(gap.mean()),
+            "over_2x_gap_ci": mean_ci(gap),
+        }
+    joints = (overload_ratios(pb) > 2.0).sum(axis=1) - (overload_ratios(pa) > 2.0).sum(axis=1)
+    return {
+        "episodes": len(pa),
+        "groups": groups,
+        "joints_over_2x_gap": float(joints.mean()),
+        "joints_over_2x_gap_ci": mean_ci(joints),
+    }
+
+
+def _overload(result: dict, ok: np.ndarray) -> tuple[dict, dict]:
+    """Each simulator's overload summary per pass (and of the open-loop replay), and the per-episode
+    agreement of MuJoCo C with Warp, on the episodes ``ok`` (and not faulted in the replay)."""
+    pose_of = result["pairs"][0]
+    runs = {k: dict(p) for k, p in result["passes"].items()}
+    if "replay" in result:
+        runs["replay"] = {"warp": result["passes"]["policy"]["warp"], "mjc": result["replay"]}
+    summary, agreement = {}, {}
+    for k, p in runs.items():
+        keep = ok & ~p["mjc"]["fault"]
+        sims = ("mjc",) if k == "replay" else SIMS
+        summary[k] = {
+            s: summarize_overload(
+                {"joint_peak": p[s]["joint_peak"], "pose_id": pose_of, "fault": ~keep}, bootstrap=BOOTSTRAP
+            )
+            for s in sims
+        }
+        agreement[k] = overload_agreement(
+            p["warp"]["joint_peak"][keep], p["mjc"]["joint_peak"][keep], pose_of[keep]
+        )
+    return summary, agreement
 
 
 def summarise(result: dict) -> dict:
@@ -107,6 +221,7 @@ def summarise(result: dict) -> dict:
         }
         overall["same_impact_body_replay"] = float((r["impact_body"] == w["impact_body"])[keep].mean())
         overall["impact_time_gap_replay"] = float(np.abs(r["impact_time"] - w["impact_time"])[keep].mean())
+    overall["overload"], overall["overload_agreement"] = _overload(result, ok)
     return {"rows": rows, "overall": overall}
 
 
@@ -134,6 +249,80 @@ def _replay_lines(o: dict) -> list[str]:
         f"same impact body {o['same_impact_body_replay']:.0%}; mean abs impact-time gap "
         f"{o['impact_time_gap_replay']:.3f} s.",
     ]
+
+
+def _share(x: float, ci: list[float]) -> str:
+    return f"{100 * x:.0f} % [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]"
+
+
+def _gap(x: float, ci: list[float], scale: float = 100.0, fmt: str = "{:+.0f}") -> str:
+    return f"{fmt.format(scale * x)} [{fmt.format(scale * ci[0])}, {fmt.format(scale * ci[1])}]"
+
+
+def _overload_lines(o: dict) -> list[str]:
+    """The joint-overload section: each simulator's shares over 2x, then their per-episode agreement."""
+    if "overload" not in o:
+        return []
+    summ, agr = o["overload"], o["overload_agreement"]
+    cols = [(k, s) for k in ("free", "policy") for s in SIMS] + (
+        [("replay", "mjc")] if "replay" in summ else []
+    )
+    label = {"free": "free fall", "policy": "policy", "replay": "policy replayed open loop"}
+    sim = {"warp": "Warp", "mjc": "MuJoCo C"}
+    ratings = robot.joint_ratings()
+    lines = [
+        "",
+        "Joint overload: an episode's peak |torque| about each joint's axis (drive + end stop + friction "
+        "loss + passive) over its rating (effort limit: shoulder 40/40/25, elbow 25, wrist 6 N m; fingers "
+        f"{ratings[-1]:g} N m, assumed), the largest of each group's joints, both arms. Cells: share of "
+        "episodes over 2x the rating [95 % CI, bootstrap over poses] (median ratio).",
+        "",
+        "| joint overload | " + " | ".join(f"{label[k]}, {sim[s]}" for k, s in cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
+    for g in GROUPS:
+        cells = []
+        for k, s in cols:
+            r = summ[k][s]["groups"][g]
+            cells.append(f"{_share(r['over_2x'], r['over_2x_ci'])} ({r['median']:.2f})")
+        lines.append(f"| {g} > 2x | " + " | ".join(cells) + " |")
+    lines.append(
+        "| mean joints > 2x per episode | "
+        + " | ".join(f"{summ[k][s]['joints_over_2x']:.2f}" for k, s in cols)
+        + " |"
+    )
+    keys = [k for k in ("free", "policy", "replay") if k in agr]
+    lines += [
+        "",
+        "Per episode, MuJoCo C against Warp (the replay: against Warp's policy episodes). Ratio gap: "
+        "(MuJoCo C - Warp) / Warp of the group's ratio, median and max abs; same flag: share of episodes "
+        "over 2x in both or in neither [95 % Wilson interval over episodes]; share gap: MuJoCo C's share "
+        "over 2x minus Warp's, points [95 % CI, paired bootstrap over poses].",
+        "",
+        "| per episode, MuJoCo C vs Warp | " + " | ".join(label[k] for k in keys) + " |",
+        "|---|" + "---|" * len(keys),
+    ]
+    for g in GROUPS:
+        a = {k: agr[k]["groups"][g] for k in keys}
+        lines += [
+            f"| {g} ratio gap: median, max abs | "
+            + " | ".join(f"{a[k]['rel_gap']['median']:+.1%}, {a[k]['rel_gap']['max_abs']:.1%}" for k in keys)
+            + " |",
+            f"| {g} > 2x: same flag | "
+            + " | ".join(_share(a[k]["same_over_2x"], a[k]["same_over_2x_ci"]) for k in keys)
+            + " |",
+            f"| {g} > 2x: share gap [points] | "
+            + " | ".join(_gap(a[k]["over_2x_gap"], a[k]["over_2x_gap_ci"]) for k in keys)
+            + " |",
+        ]
+    lines.append(
+        "| joints > 2x per episode: gap | "
+        + " | ".join(
+            _gap(agr[k]["joints_over_2x_gap"], agr[k]["joints_over_2x_gap_ci"], 1.0, "{:+.2f}") for k in keys
+        )
+        + " |"
+    )
+    return lines
 
 
 def _pair_row(o: dict, label: str, key: str, fmt: str) -> str:
@@ -188,6 +377,7 @@ def markdown(summary: dict, meta: dict) -> str:
         _pair_row(o, "mean abs impact-time gap [s]", "impact_time_gap", "{:.3f}"),
         _pair_row(o, "correlation of per-pose mean Mcf", "pose_mcf_corr", "{:.3f}"),
         *_replay_lines(o),
+        *_overload_lines(o),
         "",
         "Solver differences beyond the model: " + "; ".join(meta["solver_differences"]) + ".",
         "",
@@ -208,23 +398,51 @@ def markdown(summary: dict, meta: dict) -> str:
 
 
 def episodes_csv(result: dict) -> str:
-    """One row per (pose, episode, pass, simulator): the episode statistics."""
+    """One row per (pose, episode, pass, simulator): the episode statistics, each joint group's
+    overload ratio (``ratio_<group>``), the number of joints over 2x their rating, and each loaded
+    joint's peak |torque| [N m] (``peak_<joint>``); the open-loop replay as pass ``replay``, sim
+    ``mjc``."""
     buf = io.StringIO()
     keys = ("r_eb", "r_ej", "mcf", "impact_body", "impact_time", "length", "time_limit", "fault")
     wr = csv.writer(buf)
-    wr.writerow(["pose_id", "episode", "pass", "sim", *keys, "impact_body_name"])
+    wr.writerow(
+        [
+            "pose_id",
+            "episode",
+            "pass",
+            "sim",
+            *keys,
+            "impact_body_name",
+            *(f"ratio_{g}" for g in GROUPS),
+            "joints_over_2x",
+            *(f"peak_{j}" for j in robot.LOADED_JOINTS),
+        ]
+    )
     pose_of, episode = result["pairs"]
-    for k, p in result["passes"].items():
-        for s in SIMS:
-            e = p[s]
-            for i in range(len(pose_of)):
-                b = e["impact_body"][i]
-                name = (
-                    result["body_names"][int(b)]
-                    if np.isfinite(b) and 0 <= b < len(result["body_names"])
-                    else ""
-                )
-                wr.writerow([int(pose_of[i]), int(episode[i]), k, s, *(_num(e[c][i]) for c in keys), name])
+    runs = [(k, s, p[s]) for k, p in result["passes"].items() for s in SIMS]
+    if "replay" in result:
+        runs.append(("replay", "mjc", result["replay"]))
+    for k, s, e in runs:
+        ratios = group_ratios(e["joint_peak"])
+        over = (overload_ratios(e["joint_peak"]) > 2.0).sum(axis=1)
+        for i in range(len(pose_of)):
+            b = e["impact_body"][i]
+            name = (
+                result["body_names"][int(b)] if np.isfinite(b) and 0 <= b < len(result["body_names"]) else ""
+            )
+            wr.writerow(
+                [
+                    int(pose_of[i]),
+                    int(episode[i]),
+                    k,
+                    s,
+                    *(_num(e[c][i]) for c in keys),
+                    name,
+                    *(_num(ratios[g][i]) for g in GROUPS),
+                    int(over[i]),
+                    *(_num(v) for v in e["joint_peak"][i]),
+                ]
+            )
     return buf.getvalue()
 
 
