@@ -16,6 +16,7 @@ kept and the stashed copy, ``HEAD``'s, dropped. ``size`` prints what a call woul
     python -m lease.device_tree slim study-evaluate   # the store and the policies (EVALUATE=<E>)
     python -m lease.device_tree slim study:regime:push          # an extra plan's call (PLAN=...):
     python -m lease.device_tree slim study-evaluate:seed:2      #   its clustering, store (and policies)
+    python -m lease.device_tree slim study:student     # the student's: policies/multi, its teachers, too
     python -m lease.device_tree slim curves      # Table IV's policies and their snapshots
     python -m lease.device_tree size .devpkg/p2 .kcache   # exit 1 over 64 MiB
     python -m lease.device_tree restore
@@ -49,7 +50,7 @@ KEEP = {
 }
 # What a stage leaves although KEEP names a folder above it: the tables read no snapshot (~45 MB),
 # the study's calls no extra plan's store (lease/budget/plans.py).
-EXTRA_STORES = ("checkpoints/regimes", "checkpoints/seeds")
+EXTRA_STORES = ("checkpoints/regimes", "checkpoints/seeds", "checkpoints/student")
 LEAVE = {
     "study": EXTRA_STORES,
     "evaluate": ("policies/snapshots",),
@@ -59,8 +60,9 @@ LEAVE = {
 
 def plan_stage(stage: str) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
     """``(keep, leave)`` of ``study:<plan>`` or ``study-evaluate:<plan>``, the call of an extra plan
-    (PLAN=<plan>): its clustering, ``checkpoints/finished.json`` and its own store folder (and its
-    policies, without snapshots); None for another stage name."""
+    (PLAN=<plan>): its clustering, ``checkpoints/finished.json``, its own store folder and what else
+    it reads (``Plan.reads``: the student's teachers ``policies/multi``), and for
+    ``study-evaluate`` its policies, without snapshots; None for another stage name."""
     base, _, name = stage.partition(":")
     if base not in ("study", "study-evaluate") or not name:
         return None
@@ -73,7 +75,7 @@ def plan_stage(stage: str) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
         raise TreeError(f"slim {stage}: {exc}") from None
     if plan.is_study:
         return KEEP[base], LEAVE[base]
-    keep = (plan.clustering, "checkpoints/finished.json", f"checkpoints/{plan.prefix}")
+    keep = (plan.clustering, "checkpoints/finished.json", f"checkpoints/{plan.prefix}", *plan.reads)
     if base == "study-evaluate":
         keep += (f"policies/{plan.prefix}",)
     return keep, ("policies/snapshots",)
@@ -111,14 +113,24 @@ def call_size(repo: Path, carry: list[str]) -> int:
     return sum((repo / n).stat().st_size for n in carried_files(repo)) + sum(_size(repo / c) for c in carry)
 
 
-def slim(repo: Path, stage: str) -> list[str]:
-    """Move the files of MOVABLE that ``stage`` does not read into ``STASH``; returns them."""
+def left_behind(repo: Path, stage: str) -> list[str]:
+    """The carried files of MOVABLE that ``stage`` does not read: what :func:`slim` moves."""
     keep_leave = plan_stage(stage) or (KEEP.get(stage), LEAVE.get(stage, ()))
     if keep_leave[0] is None:
         raise TreeError(
             f"stage {stage!r} unknown: one of {sorted(KEEP)}, study:<plan>, study-evaluate:<plan>"
         )
     keep, leave = keep_leave
+    return [
+        n
+        for n in carried_files(repo)
+        if n.split("/", 1)[0] in MOVABLE and not (_kept(n, keep) and not _kept(n, leave))
+    ]
+
+
+def slim(repo: Path, stage: str) -> list[str]:
+    """Move the files of MOVABLE that ``stage`` does not read into ``STASH``; returns them."""
+    left_behind(repo, stage)  # an unknown stage is refused first
     stash = repo / STASH
     if stash.exists() and any(p.is_file() for p in stash.rglob("*")):
         raise TreeError(f"{stash} holds files already: run `restore` first")
@@ -128,11 +140,7 @@ def slim(repo: Path, stage: str) -> list[str]:
             f"uncommitted changes under {', '.join(MOVABLE)}:\n{dirty}\n"
             "commit them first, so that every stashed file is also in HEAD"
         )
-    moved = [
-        n
-        for n in carried_files(repo)
-        if n.split("/", 1)[0] in MOVABLE and not (_kept(n, keep) and not _kept(n, leave))
-    ]
+    moved = left_behind(repo, stage)
     for n in moved:
         (stash / n).parent.mkdir(parents=True, exist_ok=True)
         (repo / n).replace(stash / n)

@@ -75,6 +75,10 @@
 #                  regime:NAME (first its free-fall study and clustering where results/regimes/NAME/
 #                  has none, returned as $OUT/regime_NAME_freefall.tgz) or seed:N, each the 12
 #                  members and the single policy under runs/<prefix> (regimes/NAME/, seeds/seedN/);
+#                  or student (the deployable student of docs/DEPLOY.md under runs/student/: the
+#                  DAgger student of the committed policies/multi, its PPO fine-tune once it is done,
+#                  the student and the single policy with --randomize robust; `slim study:student`
+#                  carries policies/multi, its teachers);
 #                  EVALUATE=<E> then gives its Table IV in $OUT/results_<prefix>.tgz
 #                  (`slim study-evaluate:<plan>` carries its policies)
 #   restore, save: the first and last steps of `study` alone (save: to $OUT)
@@ -370,10 +374,12 @@ study)
       stamp "regime $rname: free fall and clustering"
     fi
   fi
-  python -m lease.budget commands --fraction "$f" --plan "$plan" > runs/study_units.txt || exit 1
+  # TRAIN_FLAGS go into every command (a DAgger student's without --graph-update, which it refuses)
+  python -m lease.budget commands --fraction "$f" --plan "$plan" --train-flags="${TRAIN_FLAGS---graph-update}" \
+    > runs/study_units.txt || exit 1
   while read -r unit cmd; do
     [ "$(left)" -ge 120 ] || { echo "deadline: $unit and the rest wait for the next call"; break; }
-    eval "timed $cmd ${TRAIN_FLAGS---graph-update}" < /dev/null 2>&1 | quiet >> "runs/logs/$unit.log"; rc=$?
+    eval "timed $cmd" < /dev/null 2>&1 | quiet >> "runs/logs/$unit.log"; rc=$?
     echo "$unit: rc $rc at $(( $(date +%s) - t0 )) s"; grep -v "^PPO" "runs/logs/$unit.log" | tail -2
     [ "$rc" = 0 ] || break  # stopped at DEADLINE (130) or failed: the next call continues it
   done < runs/study_units.txt
@@ -390,8 +396,10 @@ study)
       rm -rf runs/merged/policies && mkdir -p "runs/merged/policies/$pre" "runs/results/$pre"
       [ -d "policies/$pre" ] && cp -r "policies/$pre." "runs/merged/policies/$pre"
       [ -d "$P/$pre" ] && cp -r "$P/$pre." "runs/merged/policies/$pre"
-      if [ ! -f "runs/merged/policies/${pre}multi/manifest.json" ] || [ ! -f "runs/merged/policies/${pre}single.pt" ]; then
-        echo "evaluate: policies/$pre not in the tree: slim study-evaluate:$plan, not study:$plan"
+      missing=$(python -m lease.budget table-iv --plan "$plan" --files | while read -r file; do
+        [ -f "runs/merged/policies/$file" ] || echo "$file"; done)
+      if [ -n "$missing" ]; then
+        echo "evaluate: policies/$pre not in the tree (no $(echo $missing)): slim study-evaluate:$plan, not study:$plan"
       elif [ "$(left)" -lt "${EVAL_NEEDS:-240}" ]; then
         echo "evaluate: $(left) s left before DEADLINE, under EVAL_NEEDS=${EVAL_NEEDS:-240}: the next call"
       else

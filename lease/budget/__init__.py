@@ -9,10 +9,10 @@ snapshots (:mod:`.snapshots`), and where the study stands (:mod:`.status`).
     python -m lease.budget unpack DIR              # here: DIR -> checkpoints/, policies/, results/
     python -m lease.budget clusters large small    # the highest-force cluster of each size
     python -m lease.budget methods                 # NAME=policies/PATH of each Table IV method
-    python -m lease.budget table-iv --plan NAME    # an extra plan's Table IV command
+    python -m lease.budget table-iv --plan NAME    # an extra plan's Table IV command (--files: its inputs)
 
-``--plan NAME`` (status, restore, commands, save, unpack): ``study`` (default), ``regime:<NAME>`` or
-``seed:<N>``, the extra plans of :mod:`.plans`.
+``--plan NAME`` (status, restore, commands, save, unpack): ``study`` (default), ``regime:<NAME>``,
+``seed:<N>`` or ``student``, the extra plans of :mod:`.plans`.
 
 docs/BUDGET.md tells how a lease is spent.
 """

@@ -16,8 +16,9 @@ from lease.budget.plan import (
     processes,
     train_command,
     units,
+    with_train_flags,
 )
-from lease.budget.plans import STUDY, accepted_plans, evaluate_command, parse_plan
+from lease.budget.plans import STUDY, accepted_plans, evaluate_command, parse_plan, table_iv_files
 from lease.budget.store import STORE, device_progress, read_manifest, restore, save, unpack
 from warpfall import paper
 
@@ -68,6 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     common(p)
     p.add_argument("--runs", type=Path, default=Path("runs"))
+    p.add_argument(
+        "--train-flags",
+        default="",
+        metavar="FLAGS",
+        help="added to every command (gpu_train.sh's TRAIN_FLAGS, e.g. --train-flags=--graph-update); "
+        "a DAgger student's leaves out --graph-update, which it refuses (it has no PPO update)",
+    )
     p = sub.add_parser("save", help="the store of the unfinished runs and the finished runs into --out")
     common(p)
     p.add_argument("--runs", type=Path, default=Path("runs"))
@@ -97,7 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
     plan(p)
     p.add_argument("--episodes", type=int, default=paper.EPISODES_PER_POSE)
     p.add_argument("--policies", default="policies", help="the folder with the plan's policy files")
-    p.add_argument("--out", default=None, help="default results/regimes/NAME or results/seeds/seedN")
+    p.add_argument("--out", default=None, help="default results/<prefix>, a regime results/regimes/NAME")
+    p.add_argument(
+        "--files",
+        action="store_true",
+        help="instead: the files under --policies it needs, one per line (a multi-policy: its manifest)",
+    )
     return ap
 
 
@@ -133,7 +146,11 @@ def main(argv: list[str] | None = None) -> int:
             print(parse_plan(args.plan).prefix)
             return 0
         if args.command == "table-iv":
-            print(evaluate_command(parse_plan(args.plan), args.episodes, args.policies, args.out))
+            named = parse_plan(args.plan)
+            if args.files:
+                print("\n".join(table_iv_files(named)))
+                return 0
+            print(evaluate_command(named, args.episodes, args.policies, args.out))
             return 0
         fraction = check_fraction(args.fraction)
         named = parse_plan(args.plan)
@@ -159,10 +176,12 @@ def main(argv: list[str] | None = None) -> int:
                 why = baselines_apart(runs, [progress[r.name] for r in runs]) if unit == BASELINES else ""
                 if why:
                     print(f"commands: the baselines one by one: {why}", file=sys.stderr)
+            flags = shlex.split(args.train_flags)
             for name, runs, started in processes(plan, progress):
                 if not name.startswith(named.prefix):  # an extra plan's members: its prefix too
                     name = named.prefix + name
-                print(name.replace("/", "_"), shlex.join(train_command(runs, started)))
+                argv = with_train_flags(runs, train_command(runs, started), flags)
+                print(name.replace("/", "_"), shlex.join(argv))
         elif args.command == "save":
             manifest = save(plan, args.runs, args.out, fraction, named)
             for name, info in manifest["runs"].items():

@@ -51,7 +51,13 @@ class PlannedRun:
     """One run of the study: ``name`` (its folder under ``runs/`` and ``checkpoints/``), the unit that
     trains it, its ``iterations``, its policy file under ``policies/``, the ``train.py`` flags of
     a fresh start of the run alone (the unit's, for a member) and those of its unit (the same for a
-    unit of one run)."""
+    unit of one run).
+
+    ``ppo`` False: a DAgger student (``train.py --distill``), which has no PPO update and keeps no
+    snapshots, so that neither ``--snapshots`` nor ``--graph-update`` goes into its commands.
+    ``after``: the run whose final checkpoint this one starts from (a ``--finetune`` of that
+    student); it comes after that run in the plan, and the store keeps that run's last checkpoint
+    until this one has a checkpoint of its own (:func:`~lease.budget.store.save`)."""
 
     name: str
     unit: str
@@ -60,6 +66,8 @@ class PlannedRun:
     flags: tuple[str, ...]
     label: str
     unit_flags: tuple[str, ...] = ()
+    ppo: bool = True
+    after: str = ""
 
     @property
     def curriculum_max_iterations(self) -> int | None:
@@ -317,7 +325,7 @@ def processes(
 def train_command(runs: list[PlannedRun], started: bool) -> list[str]:
     """The ``train.py`` argv that trains ``runs``: a unit of several runs (its command starts and
     continues them alike), or one run: a fresh start, or (``started``) ``--resume`` with the plan's
-    total."""
+    total (and the snapshots, for a PPO run)."""
     run = runs[0]
     if run.unit == MEMBERS or len(runs) > 1:
         return ["python", "train.py", *run.unit_flags]
@@ -333,6 +341,18 @@ def train_command(runs: list[PlannedRun], started: bool) -> list[str]:
             str(SAVE_INTERVAL),
             "--policy-out",
             f"{DEVICE_POLICIES}/{run.policy}",
-            *SNAPSHOT_FLAGS,
+            *(SNAPSHOT_FLAGS if run.ppo else ()),
         ]
     return ["python", "train.py", *run.flags]
+
+
+PPO_ONLY_FLAGS = ("--graph-update", "--no-graph-update")
+"""Speed flags of PPO's update (gpu_train.sh's ``TRAIN_FLAGS``), which ``--distill`` refuses."""
+
+
+def with_train_flags(runs: list[PlannedRun], argv: list[str], flags: list[str]) -> list[str]:
+    """``argv`` (:func:`train_command`) with ``flags`` added; a DAgger student's without the
+    :data:`PPO_ONLY_FLAGS`."""
+    if not all(r.ppo for r in runs):
+        flags = [f for f in flags if f not in PPO_ONLY_FLAGS]
+    return [*argv, *flags]

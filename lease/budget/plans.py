@@ -6,11 +6,17 @@ extra plans that need the same survival across leases but are not part of it.
   ``--regime NAME`` and the regime's clustering ``results/regimes/NAME/clusters.json``.
 * ``seed:<N>``: the same two methods of the nominal study with ``--seed N``, for the spread over
   seeds next to the interval over poses (N is not the study's own seed, which the study trains).
+* ``student``: the deployable student (docs/DEPLOY.md): the study's committed multi-policy
+  ``policies/multi`` distilled into one student (``train.py --distill``), its PPO fine-tune
+  (``--finetune``, after the student), the student distilled with ``--randomize robust``, and, to
+  compare, the single policy without cluster id trained with ``--randomize robust``
+  (:func:`student_plan`).
 
-An extra plan's runs carry a prefix (``regimes/<NAME>/``, ``seeds/seed<N>/``) under ``runs/``,
-``checkpoints/``, ``policies/`` and ``results/training_runs/``, so they never collide with the
-study's; its budgets are the study's at the same fraction (members ``MEMBER_ITERATIONS``, the single
-policy ``BASELINE_ITERATIONS``, both scaled).
+An extra plan's runs carry a prefix (``regimes/<NAME>/``, ``seeds/seed<N>/``, ``student/``) under
+``runs/``, ``checkpoints/``, ``policies/`` and ``results/training_runs/``, so they never collide
+with the study's; its budgets are the study's at the same fraction (members ``MEMBER_ITERATIONS``,
+the single policy ``BASELINE_ITERATIONS``, a student and its fine-tune train.py's
+``DISTILL_ITERATIONS`` and ``FINETUNE_ITERATIONS``, all scaled).
 """
 
 from __future__ import annotations
@@ -32,12 +38,16 @@ from lease.budget.plan import (
     study_plan,
 )
 from warpfall import paper, paths
+from warpfall.study.clustering.file import ClusteringFileError, chosen_clusters
 from warpfall.study.regimes import NOMINAL, REGIMES, clustering_file, make_clustering_hint
-from warpfall.study.training.args import TrainArgs
+from warpfall.study.training.args import DISTILL_ITERATIONS, FINETUNE_ITERATIONS, TrainArgs
 from warpfall.study.training.snapshots import scaled
 
 STUDY = "study"
-EXTRA_ROOTS = ("regimes", "seeds")  # the first folder of every extra plan's run names
+STUDENT = "student"
+TEACHER = "policies/multi"  # the student's teachers: the study's committed multi-policy (retrained)
+STUDENT_RANDOMIZE = "robust"  # the preset of the robust student and of the single policy beside it
+EXTRA_ROOTS = ("regimes", "seeds", "student")  # the first folder of every extra plan's run names
 STUDY_SEED = TrainArgs.seed  # the seed the study's runs are trained with (train.py's default)
 SINGLE = paper.method_of_run("single")  # the single policy without cluster id
 
@@ -45,13 +55,15 @@ SINGLE = paper.method_of_run("single")  # the single policy without cluster id
 def accepted_plans() -> str:
     """The plan names :func:`parse_plan` takes, for an error message."""
     regimes = ", ".join(f"regime:{r}" for r in REGIMES if r != NOMINAL)
-    return f"{STUDY}, {regimes}, seed:<N> (an integer other than {STUDY_SEED})"
+    return f"{STUDY}, {regimes}, seed:<N> (an integer other than {STUDY_SEED}), {STUDENT}"
 
 
 @dataclass(frozen=True)
 class Plan:
     """A named plan: ``prefix`` of its run names (``""`` for the study), its ``clustering`` file
-    (relative, as the commands name it) and the ``flags`` every ``train.py`` command of it adds."""
+    (relative, as the commands name it), the ``flags`` every ``train.py`` command of it adds and
+    ``reads``, the committed paths beyond its clustering and store that its calls read on the device
+    (the student's teachers: ``lease/device_tree.py`` carries them)."""
 
     name: str
     prefix: str = ""
@@ -59,6 +71,7 @@ class Plan:
     flags: tuple[str, ...] = ()
     regime: str | None = None
     seed: int | None = None
+    reads: tuple[str, ...] = ()
 
     @property
     def is_study(self) -> bool:
@@ -82,6 +95,8 @@ class Plan:
         clusters = Path(clusters_json if clusters_json is not None else self.clustering)
         if self.is_study:
             return study_plan(fraction, clusters)
+        if self.name == STUDENT:
+            return student_plan(self, fraction, clusters)
         return extra_plan(self, fraction, clusters)
 
 
@@ -90,6 +105,8 @@ def parse_plan(name: str) -> Plan:
     kind, _, value = str(name).partition(":")
     if name == STUDY:
         return Plan(STUDY)
+    if name == STUDENT:
+        return Plan(STUDENT, f"{STUDENT}/", CLUSTERING, reads=(TEACHER,))
     if kind == "regime" and value in REGIMES and value != NOMINAL:
         return Plan(
             name,
@@ -164,21 +181,116 @@ def extra_plan(plan: Plan, fraction: float, clusters_json: Path) -> list[Planned
     return runs
 
 
+def student_plan(plan: Plan, fraction: float, clusters_json: Path) -> list[PlannedRun]:
+    """The runs of the ``student`` plan, in training order, each a unit of its own:
+
+    1. ``student/student``: ``policies/multi`` distilled with the study's clustering (DAgger,
+       ``DISTILL_ITERATIONS`` scaled; no snapshots: a student keeps none);
+    2. ``student/student_ft``: its PPO fine-tune (``FINETUNE_ITERATIONS`` scaled), which starts from
+       the student's last checkpoint and so comes after it (``after``); its scenario, env,
+       clustering and seed are the student's (``--finetune`` refuses them as flags);
+    3. ``student/student_robust``: the student distilled with ``--randomize robust``;
+    4. ``student/single_robust``: the single policy without cluster id with ``--randomize robust``,
+       at the single policy's budget (``BASELINE_ITERATIONS`` scaled), the paper's comparison of
+       the members' 12 x 300 iterations with a baseline's 5200: a shorter one would compare the
+       robust student with an undertrained policy. It is the longest run and comes last, so the
+       students' rows come first.
+    """
+    s = check_fraction(fraction)
+    try:  # the clustering that routes the teachers: only its members' size (medium) is read
+        sizes, _ = chosen_clusters(clusters_json)
+    except ClusteringFileError as exc:
+        raise BudgetError(str(exc)) from None
+    if "medium" not in sizes:
+        raise BudgetError(f"{clusters_json}: no chosen size medium, the members' (found {sorted(sizes)})")
+    student_its, ft_its = scaled(DISTILL_ITERATIONS, s), scaled(FINETUNE_ITERATIONS, s)
+    single_its = scaled(paper.BASELINE_ITERATIONS, s)
+    p = plan.prefix
+    save = ("--save-interval", str(SAVE_INTERVAL))
+    clustering = ("--clustering", plan.clustering)
+
+    def out(name: str, its: int) -> tuple[str, ...]:
+        return (
+            "--iterations",
+            str(its),
+            "--run-dir",
+            f"runs/{p}{name}",
+            "--policy-out",
+            f"{DEVICE_POLICIES}/{p}{name}.pt",
+            *save,
+        )
+
+    def run(name: str, its: int, label: str, flags: tuple[str, ...], **kw) -> PlannedRun:
+        return PlannedRun(f"{p}{name}", f"{p}{name}", its, f"{p}{name}.pt", flags, label, flags, **kw)
+
+    robust = ("--randomize", STUDENT_RANDOMIZE)
+    return [
+        run(
+            "student",
+            student_its,
+            f"student of {TEACHER} (DAgger)",
+            ("--distill", TEACHER, *out("student", student_its), *clustering),
+            ppo=False,
+        ),
+        run(
+            "student_ft",
+            ft_its,
+            "the student, PPO fine-tune",
+            ("--finetune", f"runs/{p}student", *out("student_ft", ft_its), *SNAPSHOT_FLAGS),
+            after=f"{p}student",
+        ),
+        run(
+            "student_robust",
+            student_its,
+            f"student, --randomize {STUDENT_RANDOMIZE}",
+            ("--distill", TEACHER, *robust, *out("student_robust", student_its), *clustering),
+            ppo=False,
+        ),
+        run(
+            "single_robust",
+            single_its,
+            f"{SINGLE.label}, --randomize {STUDENT_RANDOMIZE}",
+            ("--mode", "single", *robust, *out("single_robust", single_its), *clustering, *SNAPSHOT_FLAGS),
+        ),
+    ]
+
+
+STUDENT_METHODS = (
+    ("Student (DAgger of the multi-policy)", "student.pt"),
+    ("Student, PPO fine-tuned", "student_ft.pt"),
+    (f"Student, randomised ({STUDENT_RANDOMIZE})", "student_robust.pt"),
+    (f"{SINGLE.name}, randomised ({STUDENT_RANDOMIZE})", "single_robust.pt"),
+)
+"""Table IV of the ``student`` plan: each method's name and its policy file under ``student/``."""
+
+
+def table_iv_methods(plan: Plan) -> list[tuple[str, str]]:
+    """``(name, path under the policies folder)`` of each method of an extra plan's Table IV: a
+    regime's or seed's multi-policy (a folder) and single policy, or the student plan's four."""
+    if plan.is_study:
+        raise BudgetError("--plan study: its tables are the `evaluate` stage's (docs/BUDGET.md)")
+    if plan.name == STUDENT:
+        return [(name, plan.prefix + file) for name, file in STUDENT_METHODS]
+    multi = paper.method_of_run("multi").name
+    return [(multi, f"{plan.prefix}multi"), (SINGLE.name, f"{plan.prefix}single.pt")]
+
+
+def table_iv_files(plan: Plan) -> list[str]:
+    """The files under the policies folder that the plan's Table IV needs (a multi-policy folder:
+    its ``manifest.json``), for the ``study`` stage to check before it evaluates."""
+    return [p if p.endswith(".pt") else f"{p}/manifest.json" for _, p in table_iv_methods(plan)]
+
+
 def evaluate_command(
     plan: Plan, episodes: int = paper.EPISODES_PER_POSE, policies: str = "policies", out: str | None = None
 ) -> str:
-    """Table IV of a finished extra plan: its multi-policy and single policy (``policies`` the folder
-    that holds the plan's files under its prefix), ``episodes`` per pose; a regime's under its
-    EnvConfig (by default into ``results/regimes/NAME/``), a seed's into ``out`` (default
-    ``results/seeds/seed<N>/``)."""
-    if plan.is_study:
-        raise BudgetError("--plan study: its tables are the `evaluate` stage's (docs/BUDGET.md)")
-    multi, single = paper.method_of_run("multi").name, SINGLE.name
+    """Table IV of a finished extra plan (its methods: :func:`table_iv_methods`; ``policies`` the
+    folder that holds the plan's files under its prefix), ``episodes`` per pose; a regime's under its
+    EnvConfig (by default into ``results/regimes/NAME/``), another's into ``out`` (default
+    ``results/<prefix>``: ``results/seeds/seed<N>/``, ``results/student/``)."""
+    methods = table_iv_methods(plan)
     where = f"--regime {plan.regime}" if plan.regime else ""
     if out or not plan.regime:
         where += f" --out {out or 'results/' + plan.prefix.rstrip('/')}"
-    return (
-        f"python evaluate.py --all-poses {where.strip()} --episodes {episodes} "
-        f'--method "{multi}={policies}/{plan.prefix}multi" '
-        f'--method "{single}={policies}/{plan.prefix}single.pt" --no-progress'
-    )
+    listed = " ".join(f'--method "{name}={policies}/{path}"' for name, path in methods)
+    return f"python evaluate.py --all-poses {where.strip()} --episodes {episodes} {listed} --no-progress"

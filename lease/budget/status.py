@@ -271,6 +271,13 @@ def format_status(
         if left > 0:
             todo.append((name, st, started))
     lines.append("")
+    for run in plan:  # a finished student kept in the store for the fine-tune that starts from it
+        source = statuses.get(run.after)
+        if source is not None and source.state == "stored" and source.reached >= source.run.iterations:
+            notes.append(
+                f"- {source.run.name}: finished, kept in the store at its last checkpoint until {run.name} "
+                "has one (it starts from it); the next call's `--resume` only writes its policy file"
+            )
     for s in statuses.values():  # the members' notes once, with <K> for the member
         name, note = s.run.name, s.note
         if s.run.unit == MEMBERS:
@@ -333,6 +340,14 @@ def format_status(
     lines += [
         f"next: {first}{' ...' if len(todo) > 3 else ''}",
         f"  its train.py command: {' '.join(train_command([s.run for s in st], started))}",
+        *(
+            [
+                f"  here: python -m lease.device_tree slim study:{named.name} (the call that ends it, "
+                f"with EVALUATE=20: slim study-evaluate:{named.name})"
+            ]
+            if extra
+            else []
+        ),
         "next call (trains in this order until DEADLINE, then saves the store to $OUT):",
         f"  S=$(date +%s); DEADLINE=$((S + {CALL_TRAINING_S})) FRACTION={fraction:g} "
         f"{env}bash scripts/gpu_train.sh {commit} study",

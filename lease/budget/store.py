@@ -199,6 +199,14 @@ def device_progress(plan: list[PlannedRun], runs: Path) -> dict[str, Progress]:
     return out
 
 
+def kept_sources(plan: list[PlannedRun], runs: Path) -> set[str]:
+    """The runs of ``plan`` that a later run starts from (its ``after``: the student of a
+    ``--finetune``) while that run has no checkpoint in ``runs/`` yet: :func:`save` stores them as
+    unfinished, with their final checkpoint, even once finished, so that the next call can start
+    the later run from it (a finished run's folder otherwise leaves the store)."""
+    return {r.after for r in plan if r.after and run_state(r, runs)[1] < 0}
+
+
 def _tar_add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
     info = tarfile.TarInfo(name)
     info.size, info.mtime = len(data), int(time.time())
@@ -244,8 +252,10 @@ def save(
     store held at ``restore`` is listed in the manifest but not sent (``unpack`` takes it from the
     store here), and where the store's parts would not fit what a call returns, the latest snapshots
     wait on the device for the next call (:func:`~lease.budget.snapshots.defer_snapshots`). A run
-    without a checkpoint yet is left out (it starts again). Warns when the files exceed what one
-    device call returns (8 files, 64 MiB).
+    without a checkpoint yet is left out (it starts again). A finished run that a later run starts
+    from (:func:`kept_sources`) is stored as unfinished at its final checkpoint until that run has
+    a checkpoint; the next call's ``--resume`` of it only writes its policy file. Warns when the
+    files exceed what one device call returns (8 files, 64 MiB).
     """
     runs, out = Path(runs), Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -257,10 +267,13 @@ def save(
     if not named.is_study:
         manifest = {"plan": named.name, **manifest}
     stored: list[tuple[str, dict[str, bytes]]] = []
+    kept = kept_sources(plan, runs)
     done = io.BytesIO()
     with tarfile.open(fileobj=done, mode="w:gz") as tar:
         for run in plan:
             state, last = run_state(run, runs)
+            if state == "finished" and run.name in kept:
+                state = "unfinished"  # its final checkpoint stays in the store for the later run
             folder = runs / run.name
             entry = {"state": state, "iteration": last, "iterations": run.iterations}
             manifest["runs"][run.name] = entry

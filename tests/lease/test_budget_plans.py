@@ -1,12 +1,14 @@
 """The extra plans of the budget tools (lease/budget/plans.py): a regime's and a seed's members and
-single policy, their names, flags and budgets (hand-checked at s = 0.25: 75 and 1300), bad names
-refused, and a regime plan's save -> unpack -> restore that leaves the nominal study's store alone.
-Fake runs: no training."""
+single policy, their names, flags and budgets (hand-checked at s = 0.25: 75 and 1300), the student
+plan's four runs and the fine-tune's wait for its student (kept in the store until it starts), bad
+names refused, and a regime plan's save -> unpack -> restore that leaves the nominal study's store
+alone. Fake runs: no training."""
 
 from __future__ import annotations
 
 import io
 import json
+import shutil
 import tarfile
 from pathlib import Path
 
@@ -14,7 +16,7 @@ import pytest
 from test_budget import clusters_json, fake_policy, fake_run
 
 from lease.budget.__main__ import main as budget_main
-from lease.budget.plan import BudgetError, Progress, study_plan, train_command, units
+from lease.budget.plan import BudgetError, Progress, processes, study_plan, train_command, units
 from lease.budget.plans import parse_plan
 from lease.budget.status import format_status
 from lease.budget.store import device_progress, restore, save, unpack
@@ -89,6 +91,8 @@ def test_a_seed_plan_trains_with_its_seed_on_the_nominal_clustering(repo, capsys
     [
         ("regime:nominal", "the nominal regime is the study itself"),
         ("regime:windy", "accepted: study, regime:coupled_ball, regime:weak_arms, regime:push, seed:<N>"),
+        ("students", "seed:<N> (an integer other than 1), student"),
+        ("student:robust", ", student"),
         ("seed:1", "seed 1 is the study's own"),
         ("seed:two", "an integer other than 1"),
         ("seeds:2", "accepted:"),
@@ -216,3 +220,241 @@ def test_status_of_a_regime_plan_gives_its_call_and_then_its_table_iv(repo, tmp_
         '--method "Multi-policy with clustering=policies/regimes/coupled_ball/multi" '
         '--method "Single-policy w/o clustering information=policies/regimes/coupled_ball/single.pt"'
     ) in text
+
+
+STUDENT = ["student/student", "student/student_ft", "student/student_robust", "student/single_robust"]
+
+
+def test_the_student_plan_is_the_students_their_fine_tune_and_a_robust_single_policy(repo, capsys):
+    plan = parse_plan("student").runs(0.25)
+    assert [r.name for r in plan] == STUDENT
+    assert [u for u, _ in units(plan)] == STUDENT  # each a process of its own
+    assert [r.iterations for r in plan] == [75, 75, 75, 1300]  # round(300 / 4) x 3, round(5200 / 4)
+    assert [r.iterations for r in parse_plan("student").runs(1.0)] == [300, 300, 300, 5200]
+    assert [r.policy for r in plan] == [f"{n}.pt" for n in STUDENT]
+    assert [r.ppo for r in plan] == [False, True, False, True]  # the students keep no snapshots
+    assert [r.after for r in plan] == ["", "student/student", "", ""]  # the fine-tune's student
+    commands = [" ".join(train_command([r], started=False)) for r in plan]
+    assert commands == [
+        "python train.py --distill policies/multi --iterations 75 --run-dir runs/student/student "
+        "--policy-out runs/policies/student/student.pt --save-interval 10 --clustering results/clusters.json",
+        # the student's scenario, env, clustering and seed: --finetune refuses them as flags
+        "python train.py --finetune runs/student/student --iterations 75 --run-dir runs/student/student_ft "
+        "--policy-out runs/policies/student/student_ft.pt --save-interval 10 --snapshots 0.25,0.5,0.75",
+        "python train.py --distill policies/multi --randomize robust --iterations 75 --run-dir "
+        "runs/student/student_robust --policy-out runs/policies/student/student_robust.pt --save-interval 10 "
+        "--clustering results/clusters.json",
+        "python train.py --mode single --randomize robust --iterations 1300 --run-dir "
+        "runs/student/single_robust --policy-out runs/policies/student/single_robust.pt --save-interval 10 "
+        "--clustering results/clusters.json --snapshots 0.25,0.5,0.75",
+    ]
+    # a resume: the plan's total and policy file; snapshots only for a PPO run
+    assert " ".join(train_command([plan[0]], started=True)) == (
+        "python train.py --resume runs/student/student --iterations 75 --save-interval 10 "
+        "--policy-out runs/policies/student/student.pt"
+    )
+    assert " ".join(train_command([plan[1]], started=True)).endswith(
+        "--policy-out runs/policies/student/student_ft.pt --snapshots 0.25,0.5,0.75"
+    )
+    # the stage's TRAIN_FLAGS (--graph-update by default) go to the PPO runs only
+    assert (
+        budget_main(["commands", "--fraction", "0.25", "--plan", "student", "--train-flags=--graph-update"])
+        == 0
+    )
+    lines = capsys.readouterr().out.splitlines()
+    flags = ["", " --graph-update", "", " --graph-update"]  # the PPO runs only
+    assert lines == [
+        f"{n.replace('/', '_')} {c}{f}" for n, c, f in zip(STUDENT, commands, flags, strict=True)
+    ]
+
+
+def test_the_fine_tune_waits_for_its_student(repo):
+    plan = parse_plan("student").runs(0.25)
+    new = {r.name: Progress("new") for r in plan}
+    order = [name for name, _, _ in processes(plan, new)]
+    assert order.index("student/student") < order.index("student/student_ft")
+    started = {**new, "student/student": Progress("started", 39)}
+    assert [(n, s) for n, _, s in processes(plan, started)][:2] == [
+        ("student/student", True),
+        ("student/student_ft", False),
+    ]
+    done = {**new, "student/student": Progress("done", 74)}
+    assert [n for n, _, _ in processes(plan, done)] == STUDENT[1:]
+
+
+def test_a_finished_student_stays_in_the_store_until_its_fine_tune_has_a_checkpoint(repo, tmp_path, capsys):
+    named = parse_plan("student")
+    plan = named.runs(0.25)
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.0}]))
+    store, policies = repo / "checkpoints", repo / "policies"
+    text = format_status(plan, store, policies, bench, 0.25, "abc1234", named=named)
+    assert text.startswith("plan student at 0.25 of the paper's budget")
+    assert "GPU time left: 25 min" in text  # (75 + 75 + 75 + 1300) x 1 s = 1525 s
+    assert "PLAN=student bash scripts/gpu_train.sh abc1234 study" in text
+    assert "here: python -m lease.device_tree slim study:student" in text
+
+    # the call: the student finished (policy file written), the call ended before its fine-tune began
+    device, out = tmp_path / "device", tmp_path / "out"
+    fake_run(device, "student/student", 75, [74], [1.0])
+    fake_policy(device / "policies" / "student" / "student.pt", 75)
+    manifest = save(plan, device, out, 0.25, named)
+    assert manifest["plan"] == "student" and manifest["runs"]["student/student"]["state"] == "stored"
+    assert [p["runs"] for p in manifest["parts"]] == [["student/student"]]
+    with tarfile.open(out / "done.tgz") as tar:
+        assert not [n for n in tar.getnames() if n.startswith("policies/")]
+    assert unpack(out, repo) == ["student/student: stored (75 iterations)"]
+    assert (store / "student" / "student" / "model_74.pt.bsz").is_file()
+    assert not (store / "finished.json").exists()
+    text = format_status(plan, store, policies, bench, 0.25, "abc1234", named=named)
+    assert "| student/student | student of policies/multi (DAgger) | stored, unfinished | 75 / 75 |" in text
+    assert (
+        "- student/student: finished, kept in the store at its last checkpoint until student/student_ft"
+        in text
+    )
+    assert "next: student/student_ft: iterations 0..74; student/student_robust" in text
+    assert "its train.py command: python train.py --finetune runs/student/student " in text
+    assert "GPU time left: 24 min" in text  # 1450 s
+
+    # the next call, on a fresh machine: the student's --resume writes its policy file, then the fine-tune
+    fresh = tmp_path / "fresh"
+    assert restore(store, fresh, named) == ["student/student: restored at iteration 74"]
+    assert (fresh / "student" / "student" / "model_74.pt").is_file()
+    argv = ["commands", "--fraction", "0.25", "--plan", "student", "--runs", str(fresh)]
+    assert budget_main([*argv, "--train-flags=--graph-update"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[:2] == [
+        "student_student python train.py --resume runs/student/student --iterations 75 --save-interval 10 "
+        "--policy-out runs/policies/student/student.pt",
+        "student_student_ft python train.py --finetune runs/student/student --iterations 75 --run-dir "
+        "runs/student/student_ft --policy-out runs/policies/student/student_ft.pt --save-interval 10 "
+        "--snapshots 0.25,0.5,0.75 --graph-update",
+    ]
+    # once the fine-tune has a checkpoint, the student is a finished run: its folder leaves the store
+    fake_policy(fresh / "policies" / "student" / "student.pt", 75)
+    fake_run(fresh, "student/student_ft", 75, [9], [1.0])
+    out2 = tmp_path / "out2"
+    manifest = save(plan, fresh, out2, 0.25, named)
+    assert manifest["runs"]["student/student"]["state"] == "finished"
+    assert [p["runs"] for p in manifest["parts"]] == [["student/student_ft"]]
+    lines = unpack(out2, repo)
+    assert (
+        "student/student: finished (75 iterations)" in lines
+        and "student/student_ft: stored (10 iterations)" in lines
+    )
+    assert not (store / "student" / "student").exists() and (policies / "student" / "student.pt").is_file()
+    assert json.loads((store / "finished.json").read_text()) == {
+        "student/student": {"iterations": 75, "fraction": 0.25}
+    }
+    # the study's call restores none of it
+    assert restore(store, tmp_path / "study", parse_plan("study")) == [
+        "finished.json: 1 finished in earlier leases"
+    ]
+
+    # every run done: its Table IV
+    for name, its in zip(STUDENT, (75, 75, 75, 1300), strict=True):
+        fake_policy(policies / f"{name}.pt", its)
+    shutil.rmtree(store / "student")
+    text = format_status(plan, store, policies, bench, 0.25, "abc1234", named=named)
+    assert "every run of plan student is done" in text
+    assert (
+        "python evaluate.py --all-poses --out results/student --episodes 20 "
+        '--method "Student (DAgger of the multi-policy)=policies/student/student.pt" '
+        '--method "Student, PPO fine-tuned=policies/student/student_ft.pt" '
+        '--method "Student, randomised (robust)=policies/student/student_robust.pt" '
+        '--method "Single-policy w/o clustering information, randomised (robust)='
+        'policies/student/single_robust.pt" --no-progress'
+    ) in text
+
+
+def fake_teachers(folder: Path, k: int = 2) -> None:
+    """A k-member multi-policy of constant-action actors (a small network): the student's teachers."""
+    import torch
+    from torch import nn
+
+    from warpfall.ppo import PolicyConfig, TrainConfig
+    from warpfall.ppo.model import EmpiricalNormalization, mlp
+    from warpfall.study.protocol.methods import POLICY_FORMAT
+
+    folder.mkdir(parents=True)
+    for c in range(k):
+        holder = nn.Module()
+        holder.obs_normalizer, holder.actor = EmpiricalNormalization(52), mlp(52, (8,), 14, "elu")
+        with torch.no_grad():
+            holder.actor[-1].weight.zero_()
+            holder.actor[-1].bias.fill_(0.5 - c)
+        data = {
+            "format": POLICY_FORMAT,
+            "actor_state_dict": holder.state_dict(),
+            "num_obs": 52,
+            "num_actions": 14,
+            "config": TrainConfig(policy=PolicyConfig(hidden_dims=(8,))).to_dict(),
+            "iteration": 0,
+        }
+        torch.save(data, folder / f"cluster_{c}.pt")
+    members = {str(c): f"cluster_{c}.pt" for c in range(k)}
+    (folder / "manifest.json").write_text(json.dumps({"k": k, "members": members}))
+
+
+@pytest.mark.usefixtures("short_sim", "no_git")
+def test_the_fine_tune_starts_on_the_next_machine_from_the_stored_student(
+    clustering_file, tmp_path, monkeypatch, capsys
+):
+    """The plan's own commands on the CPU (8 worlds, 1 iteration a run): the student finishes in one
+    call, which ends before its fine-tune; through the store, a fresh machine's `--resume` of the
+    student only writes its policy file and the fine-tune starts from the restored checkpoint."""
+    import dataclasses
+    import importlib.util
+
+    from warpfall import paths
+
+    spec = importlib.util.spec_from_file_location("train", paths.ROOT / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    cpu = ["--device", "cpu", "--num-envs", "8", "--mini-batch-size", "48", "--iterations", "1"]
+    named = parse_plan("student")
+    here, device, fresh = tmp_path / "here", tmp_path / "device", tmp_path / "fresh"
+    fake_teachers(here / "policies" / "multi")  # committed: the same files on every machine
+    for machine in (here, device, fresh):
+        (machine / "results").mkdir(parents=True)
+        shutil.copy2(clustering_file, machine / "results" / "clusters.json")
+        if machine != here:
+            shutil.copytree(here / "policies" / "multi", machine / "policies" / "multi")
+    plan = [
+        dataclasses.replace(r, iterations=1) for r in named.runs(0.25, here / "results" / "clusters.json")
+    ]
+    student, finetune = plan[:2]
+
+    def run(argv: list[str]) -> str:
+        code = train.main([*argv[2:], *cpu])
+        out = capsys.readouterr()
+        assert code == 0, out.out + out.err
+        return out.out + out.err
+
+    monkeypatch.chdir(device)
+    run(train_command([student], started=False))
+    assert Path("runs/policies/student/student.pt").is_file()
+    save(plan, Path("runs"), tmp_path / "out", 0.25, named)  # the call ends before the fine-tune
+    unpack(tmp_path / "out", here)
+    assert (here / "checkpoints" / "student" / "student" / "model_0.pt.bsz").is_file()
+
+    monkeypatch.chdir(fresh)  # the next lease: a fresh machine
+    restore(here / "checkpoints", Path("runs"), named)
+    progress = device_progress(plan, Path("runs"))
+    assert (progress[student.name].state, progress[student.name].last) == ("started", 0)
+    todo = processes(plan, progress)
+    assert [(n, s) for n, _, s in todo[:2]] == [(student.name, True), (finetune.name, False)]
+    out = run(train_command([student], started=True))
+    assert "has finished its 1 iterations" in out and Path("runs/policies/student/student.pt").is_file()
+    out = run(train_command([finetune], started=False))
+    assert "starting from the student runs/student/student/model_0.pt" in out
+    config = json.loads(Path("runs/student/student_ft/config.json").read_text())
+    assert config["finetune"]["run_dir"] == "runs/student/student"
+    manifest = save(plan, Path("runs"), tmp_path / "out2", 0.25, named)
+    assert {n: manifest["runs"][n]["state"] for n in (student.name, finetune.name)} == {
+        student.name: "finished",
+        finetune.name: "finished",
+    }
+    unpack(tmp_path / "out2", here)
+    assert not (here / "checkpoints" / "student" / "student").exists()
+    assert (here / "policies" / "student" / "student_ft.pt").is_file()

@@ -147,3 +147,64 @@ def test_slim_for_an_extra_plan_keeps_its_clustering_store_and_policies(tmp_path
     assert "checkpoints/regimes/push/single/model_9.pt.bsz" not in study
     with pytest.raises(dt.TreeError, match="regime:windy"):
         dt.slim(tmp_path, "study:regime:windy")
+
+
+def test_slim_for_the_student_plan_carries_its_teachers(tmp_path: Path) -> None:
+    """``study:student`` carries what the student plan reads on the device: the clustering, the
+    teachers ``policies/multi``, ``finished.json`` and its store folder; not the study's store, nor
+    the other policies; ``study-evaluate:student`` its own policies too; the study's call leaves it."""
+    extra = {
+        "checkpoints/finished.json": b"{}",
+        "checkpoints/student/student/model_74.pt.bsz": b"r" * 300,
+        "policies/multi/manifest.json": b"{}",
+        "policies/student/student.pt": b"q" * 40,
+        "policies/snapshots/student/student_ft/it18.pt": b"s" * 10,
+    }
+    _git(tmp_path, "init", "-q")
+    for name, data in {**FILES, **extra}.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(data)
+    _git(tmp_path, "add", "-A")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "files")
+
+    def kept(stage: str) -> set[str]:
+        dt.slim(tmp_path, stage)
+        left = {n for n in dt.carried_files(tmp_path) if not n.startswith(dt.STASH)}
+        dt.restore(tmp_path)
+        return left
+
+    training = {
+        "warpfall/core.py",
+        "results/clusters.json",
+        "policies/multi/cluster_0.pt",
+        "policies/multi/manifest.json",
+        "checkpoints/finished.json",
+        "checkpoints/student/student/model_74.pt.bsz",
+    }
+    assert kept("study:student") == training  # not policies/multi_deployed.pt: not under multi/
+    assert kept("study-evaluate:student") == training | {"policies/student/student.pt"}
+    assert "checkpoints/student/student/model_74.pt.bsz" not in kept("study")
+
+
+def test_the_student_plans_call_is_well_under_the_limit_in_this_repository() -> None:
+    """On the committed tree: what `slim study:student` leaves is the code, the clustering, the
+    twelve teachers and the plan's store, well under the 64 MiB a call carries (a kernel cache goes
+    on top)."""
+    from warpfall import paths
+
+    repo = paths.ROOT
+    try:
+        files = dt.carried_files(repo)
+    except (subprocess.CalledProcessError, FileNotFoundError):
+        pytest.skip("not a git checkout")
+    moved = set(dt.left_behind(repo, "study:student"))
+    kept = [n for n in files if n not in moved]
+    assert "results/clusters.json" in kept and "policies/multi/manifest.json" in kept
+    assert {f"policies/multi/cluster_{m}.pt" for m in range(12)} <= set(kept)
+    assert not [
+        n for n in kept if n.startswith(("policies/snapshots/", "policies/single", "results/training_runs/"))
+    ]
+    size = sum((repo / n).stat().st_size for n in kept if not n.startswith("checkpoints/student/"))
+    store = sum((repo / n).stat().st_size for n in kept if n.startswith("checkpoints/student/"))
+    assert size < 24 * 2**20, f"{size / 2**20:.1f} MiB without the plan's store"
+    assert size + store < 48 * 2**20, f"{(size + store) / 2**20:.1f} MiB with it"

@@ -1,6 +1,7 @@
 """scripts/gpu_train.sh's ``study`` stage with ``PLAN=<name>``, run here in a scratch device tree:
 ``--plan`` reaches every lease.budget call, a regime's free-fall study and clustering come first
-where the tree has none (returned in $OUT), and ``EVALUATE=<E>`` gives a finished plan's Table IV.
+where the tree has none (returned in $OUT), the student plan's four runs go in order (the speed
+flag only to its PPO runs), and ``EVALUATE=<E>`` gives a finished plan's Table IV.
 ``train.py``, ``evaluate.py`` and the free-fall study are stand-ins that log their arguments."""
 
 from __future__ import annotations
@@ -106,3 +107,68 @@ def test_status_names_the_plan(tree: Path) -> None:
         text=True,
     )
     assert r.returncode == 2 and "seed 1 is the study's own" in r.stderr
+
+
+STUDENT = ["student/student", "student/student_ft", "student/student_robust", "student/single_robust"]
+
+
+def test_the_student_plan_trains_its_runs_in_order_then_evaluates_them(tree: Path) -> None:
+    text, out, calls = study(tree, "student")  # TRAIN_FLAGS unset: --graph-update, not to a student
+    assert calls == [
+        "train.py --distill policies/multi --iterations 75 --run-dir runs/student/student --policy-out "
+        "runs/policies/student/student.pt --save-interval 10 --clustering results/clusters.json",
+        "train.py --finetune runs/student/student --iterations 75 --run-dir runs/student/student_ft "
+        "--policy-out runs/policies/student/student_ft.pt --save-interval 10 --snapshots 0.25,0.5,0.75 "
+        "--graph-update",
+        "train.py --distill policies/multi --randomize robust --iterations 75 --run-dir "
+        "runs/student/student_robust --policy-out runs/policies/student/student_robust.pt --save-interval 10 "
+        "--clustering results/clusters.json",
+        "train.py --mode single --randomize robust --iterations 1300 --run-dir runs/student/single_robust "
+        "--policy-out runs/policies/student/single_robust.pt --save-interval 10 --clustering "
+        "results/clusters.json --snapshots 0.25,0.5,0.75 --graph-update",
+    ]
+    manifest = json.loads((out / "study.json").read_text())
+    assert manifest["plan"] == "student" and list(manifest["runs"]) == STUDENT
+    assert [line.split(":")[0] for line in text.splitlines() if ": rc 0 at" in line] == [
+        n.replace("/", "_") for n in STUDENT
+    ]
+
+    # every run finished in earlier leases: EVALUATE gives its Table IV beside free fall
+    (tree / "checkpoints").mkdir()
+    its = dict(zip(STUDENT, (75, 75, 75, 1300), strict=True))
+    finished = {n: {"iterations": i, "fraction": 0.25} for n, i in its.items()}
+    (tree / "checkpoints" / "finished.json").write_text(json.dumps(finished))
+    (tree / "policies" / "student").mkdir(parents=True)
+    for name in STUDENT[:3]:
+        (tree / "policies" / f"{name}.pt").write_text("old")
+    text, out, calls = study(tree, "student", EVALUATE="20")
+    assert calls == [] and "(no student/single_robust.pt): slim study-evaluate:student" in text
+    (tree / "runs" / "policies" / "student").mkdir(parents=True)
+    (tree / "runs" / "policies" / "student" / "single_robust.pt").write_text("new")  # this machine's
+    text, out, calls = study(tree, "student", EVALUATE="20")
+    p = "runs/merged/policies/student"
+    assert calls == [
+        "evaluate.py --all-poses --out runs/results/student --episodes 20 "
+        f"--method Student (DAgger of the multi-policy)={p}/student.pt "
+        f"--method Student, PPO fine-tuned={p}/student_ft.pt "
+        f"--method Student, randomised (robust)={p}/student_robust.pt "
+        f"--method Single-policy w/o clustering information, randomised (robust)={p}/single_robust.pt "
+        "--no-progress"
+    ]
+    assert (out / "results_student.tgz").is_file() and "[table iv of student:" in text
+
+
+def test_status_of_the_student_plan(tree: Path) -> None:
+    (tree / "results" / "bench.json").write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.0}]))
+    env = {**os.environ, "PYTHONPATH": str(paths.ROOT), "FRACTION": "0.25", "PLAN": "student"}
+    r = subprocess.run(
+        ["bash", "scripts/gpu_train.sh", "status"], cwd=tree, env=env, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("plan student at 0.25")
+    assert (
+        "| student/single_robust | single, no cluster information, --randomize robust | not started"
+        in r.stdout
+    )
+    assert "next: student/student: iterations 0..74; student/student_ft: iterations 0..74" in r.stdout
+    assert "PLAN=student bash scripts/gpu_train.sh" in r.stdout and "GPU time left: 25 min" in r.stdout
