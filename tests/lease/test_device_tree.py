@@ -30,6 +30,24 @@ def _git(repo: Path, *args: str) -> None:
     subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True)
 
 
+def committed_repo(repo: Path, files: dict[str, bytes]) -> None:
+    """A git repository at ``repo`` with ``files`` committed."""
+    _git(repo, "init", "-q")
+    for name, data in files.items():
+        (repo / name).parent.mkdir(parents=True, exist_ok=True)
+        (repo / name).write_bytes(data)
+    _git(repo, "add", "-A")
+    _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "files")
+
+
+def kept(repo: Path, stage: str) -> set[str]:
+    """The carried files that ``slim stage`` leaves in the tree (restored after)."""
+    dt.slim(repo, stage)
+    left = {n for n in dt.carried_files(repo) if not n.startswith(dt.STASH)}
+    dt.restore(repo)
+    return left
+
+
 @pytest.fixture
 def repo(tmp_path: Path) -> Path:
     _git(tmp_path, "init", "-q")
@@ -126,23 +144,12 @@ def test_slim_for_an_extra_plan_keeps_its_clustering_store_and_policies(tmp_path
         "checkpoints/regimes/push/single/model_9.pt.bsz": b"r" * 300,
         "policies/regimes/push/single.pt": b"q" * 40,
     }
-    _git(tmp_path, "init", "-q")
-    for name, data in {**FILES, **extra}.items():
-        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / name).write_bytes(data)
-    _git(tmp_path, "add", "-A")
-    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "files")
+    committed_repo(tmp_path, {**FILES, **extra})
     carried = {"warpfall/core.py", *extra}
 
-    def kept(stage: str) -> set[str]:
-        dt.slim(tmp_path, stage)
-        left = {n for n in dt.carried_files(tmp_path) if not n.startswith(dt.STASH)}
-        dt.restore(tmp_path)
-        return left
-
-    assert kept("study:regime:push") == carried - {"policies/regimes/push/single.pt"}
-    assert kept("study-evaluate:regime:push") == carried
-    study = kept("study")
+    assert kept(tmp_path, "study:regime:push") == carried - {"policies/regimes/push/single.pt"}
+    assert kept(tmp_path, "study-evaluate:regime:push") == carried
+    study = kept(tmp_path, "study")
     assert "checkpoints/single/model_10.pt.bsz" in study
     assert "checkpoints/regimes/push/single/model_9.pt.bsz" not in study
     with pytest.raises(dt.TreeError, match="regime:windy"):
@@ -160,18 +167,7 @@ def test_slim_for_the_student_plan_carries_its_teachers(tmp_path: Path) -> None:
         "policies/student/student.pt": b"q" * 40,
         "policies/snapshots/student/student_ft/it18.pt": b"s" * 10,
     }
-    _git(tmp_path, "init", "-q")
-    for name, data in {**FILES, **extra}.items():
-        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / name).write_bytes(data)
-    _git(tmp_path, "add", "-A")
-    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "files")
-
-    def kept(stage: str) -> set[str]:
-        dt.slim(tmp_path, stage)
-        left = {n for n in dt.carried_files(tmp_path) if not n.startswith(dt.STASH)}
-        dt.restore(tmp_path)
-        return left
+    committed_repo(tmp_path, {**FILES, **extra})
 
     training = {
         "warpfall/core.py",
@@ -181,9 +177,9 @@ def test_slim_for_the_student_plan_carries_its_teachers(tmp_path: Path) -> None:
         "checkpoints/finished.json",
         "checkpoints/student/student/model_74.pt.bsz",
     }
-    assert kept("study:student") == training  # not policies/multi_deployed.pt: not under multi/
-    assert kept("study-evaluate:student") == training | {"policies/student/student.pt"}
-    assert "checkpoints/student/student/model_74.pt.bsz" not in kept("study")
+    assert kept(tmp_path, "study:student") == training  # not policies/multi_deployed.pt: not under multi/
+    assert kept(tmp_path, "study-evaluate:student") == training | {"policies/student/student.pt"}
+    assert "checkpoints/student/student/model_74.pt.bsz" not in kept(tmp_path, "study")
 
 
 def test_the_student_plans_call_is_well_under_the_limit_in_this_repository() -> None:

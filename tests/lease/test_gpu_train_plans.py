@@ -91,21 +91,20 @@ def test_a_finished_seed_plan_evaluates_its_table_iv(tree: Path) -> None:
     assert calls == [] and "slim study-evaluate:seed:2" in text
 
 
-def test_status_names_the_plan(tree: Path) -> None:
+def status(tree: Path, plan: str) -> subprocess.CompletedProcess:
+    """``PLAN=plan FRACTION=0.25 bash scripts/gpu_train.sh status`` in the tree, with a bench rate."""
     (tree / "results" / "bench.json").write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.0}]))
-    env = {**os.environ, "PYTHONPATH": str(paths.ROOT), "FRACTION": "0.25", "PLAN": "seed:3"}
-    r = subprocess.run(
+    env = {**os.environ, "PYTHONPATH": str(paths.ROOT), "FRACTION": "0.25", "PLAN": plan}
+    return subprocess.run(
         ["bash", "scripts/gpu_train.sh", "status"], cwd=tree, env=env, capture_output=True, text=True
     )
+
+
+def test_status_names_the_plan(tree: Path) -> None:
+    r = status(tree, "seed:3")
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("plan seed:3 at 0.25") and "PLAN=seed:3 bash scripts/gpu_train.sh" in r.stdout
-    r = subprocess.run(
-        ["bash", "scripts/gpu_train.sh", "status"],
-        cwd=tree,
-        env={**env, "PLAN": "seed:1"},
-        capture_output=True,
-        text=True,
-    )
+    r = status(tree, "seed:1")
     assert r.returncode == 2 and "seed 1 is the study's own" in r.stderr
 
 
@@ -159,11 +158,7 @@ def test_the_student_plan_trains_its_runs_in_order_then_evaluates_them(tree: Pat
 
 
 def test_status_of_the_student_plan(tree: Path) -> None:
-    (tree / "results" / "bench.json").write_text(json.dumps([{"worlds": 4096, "ppo_iteration_s": 1.0}]))
-    env = {**os.environ, "PYTHONPATH": str(paths.ROOT), "FRACTION": "0.25", "PLAN": "student"}
-    r = subprocess.run(
-        ["bash", "scripts/gpu_train.sh", "status"], cwd=tree, env=env, capture_output=True, text=True
-    )
+    r = status(tree, "student")
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("plan student at 0.25")
     assert (
