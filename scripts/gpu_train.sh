@@ -78,7 +78,8 @@
 #                  or student (the deployable student of docs/DEPLOY.md under runs/student/: the
 #                  DAgger student of the committed policies/multi, its PPO fine-tune once it is done,
 #                  the student and the single policy with --randomize robust; `slim study:student`
-#                  carries policies/multi, its teachers);
+#                  carries policies/multi, its teachers; a fresh student starts only with
+#                  60 s + DISTILL_S_PER_IT (1.5) s per iteration left, as it resumes inexactly);
 #                  EVALUATE=<E> then gives its Table IV in $OUT/results_<prefix>.tgz
 #                  (`slim study-evaluate:<plan>` carries its policies)
 #   restore, save: the first and last steps of `study` alone (save: to $OUT)
@@ -379,6 +380,13 @@ study)
     > runs/study_units.txt || exit 1
   while read -r unit cmd; do
     [ "$(left)" -ge 120 ] || { echo "deadline: $unit and the rest wait for the next call"; break; }
+    # a DAgger student resumes without its training buffer (too large for the store), so it starts
+    # only where it can finish: 60 s + DISTILL_S_PER_IT (default 1.5, an unmeasured guess) per iteration
+    if [[ "$cmd" == *" --distill "* ]]; then
+      its=$(sed -n 's/.*--iterations \([0-9]*\).*/\1/p' <<< "$cmd")
+      need=$(python -c "print(int(60 + ${DISTILL_S_PER_IT:-1.5} * ${its:-0}))")
+      [ "$(left)" -ge "$need" ] || { echo "deadline: $unit needs ~$need s to finish in one call, $(left) s left: the next call"; break; }
+    fi
     eval "timed $cmd" < /dev/null 2>&1 | quiet >> "runs/logs/$unit.log"; rc=$?
     echo "$unit: rc $rc at $(( $(date +%s) - t0 )) s"; grep -v "^PPO" "runs/logs/$unit.log" | tail -2
     [ "$rc" = 0 ] || break  # stopped at DEADLINE (130) or failed: the next call continues it

@@ -157,6 +157,17 @@ def test_the_student_plan_trains_its_runs_in_order_then_evaluates_them(tree: Pat
     assert (out / "results_student.tgz").is_file() and "[table iv of student:" in text
 
 
+def test_a_student_starts_only_where_it_can_finish_in_the_call(tree: Path) -> None:
+    """A DAgger student resumes without its buffer, so with 150 s left (over the 120 s any unit
+    needs, under the student's 60 + 1.5 x 75 = 172 s) it waits for the next call; with
+    DISTILL_S_PER_IT=1 (135 s) it starts."""
+    clusters = str(tree.parent / "clusters.json")
+    text, _, calls = run_study(tree, 150, SHIM_CLUSTERS=clusters, PLAN="student")
+    assert calls == [] and "deadline: student_student needs ~172 s to finish in one call" in text
+    text, _, calls = run_study(tree, 150, SHIM_CLUSTERS=clusters, PLAN="student", DISTILL_S_PER_IT="1")
+    assert calls[0].startswith("train.py --distill policies/multi --iterations 75 ")
+
+
 def test_status_of_the_student_plan(tree: Path) -> None:
     r = status(tree, "student")
     assert r.returncode == 0, r.stderr
