@@ -31,6 +31,7 @@ import numpy as np
 
 from warpfall.io import atomic_write_text
 from warpfall.sim import robot
+from warpfall.study.protocol.metrics import PoseBootstrap
 
 GROUPS = tuple(robot.JOINT_GROUPS)
 """The joint groups of the table, in order: shoulder, elbow, wrist, finger."""
@@ -99,21 +100,14 @@ def summarize_overload(
     if len(peak) == 0:
         raise ValueError("no episode without a fault to sum up")
     ratios = group_ratios(peak)
-    # bootstrap over poses: resample poses, take all episodes of each drawn pose
-    uniq, inverse = np.unique(poses, return_inverse=True)
-    draws = np.random.default_rng(seed).integers(0, len(uniq), size=(bootstrap, len(uniq)))
-    weights = np.stack([np.bincount(d, minlength=len(uniq)) for d in draws])  # (bootstrap, poses)
-    per_pose_n = np.bincount(inverse, minlength=len(uniq))
-    tail = 100.0 * (1.0 - confidence) / 2.0
+    resampled = PoseBootstrap(poses, bootstrap, seed, confidence)  # all episodes of each drawn pose
     groups = {}
     for g, r in ratios.items():
-        over2 = np.bincount(inverse, weights=(r > 2.0).astype(np.float64), minlength=len(uniq))
-        shares = (weights @ over2) / (weights @ per_pose_n)
         groups[g] = {
             "median": float(np.median(r)),
             "over_1x": float(np.mean(r > 1.0)),
             "over_2x": float(np.mean(r > 2.0)),
-            "over_2x_ci": [float(v) for v in np.percentile(shares, [tail, 100.0 - tail])],
+            "over_2x_ci": resampled.interval(r > 2.0),
         }
     out = {
         "episodes": int(len(peak)),
@@ -136,14 +130,18 @@ def result_overload(result: dict) -> dict[str, dict[str, Any]]:
     return rows
 
 
+def ratings_note() -> str:
+    """The joint ratings as the tables' captions state them (the fingers' is an assumption)."""
+    fingers = robot.joint_ratings()[-1]
+    return f"effort limit: shoulder 40/40/25, elbow 25, wrist 6 N m; passive fingers {fingers:g} N m, assumed"
+
+
 def format_overload_table(rows: Mapping[str, Mapping[str, Any]]) -> str:
     """Markdown: per pass, each group's median peak/rating and its share of episodes over 2x (with
     the interval), and the mean number of the 20 joints over their rating per episode."""
-    ratings = robot.joint_ratings()
     caption = (
         "Joint overload (beyond the paper): an episode's peak |torque| about each joint's axis (drive + "
-        "end stop + friction + passive) over its rating (effort limit: shoulder 40/40/25, elbow 25, "
-        f"wrist 6 N m; passive fingers {ratings[-1]:g} N m, assumed), the largest of each group's "
+        f"end stop + friction + passive) over its rating ({ratings_note()}), the largest of each group's "
         "joints (both arms). Cells: median ratio over episodes; share of episodes over 2x [95% CI, "
         "bootstrap over poses]. Last column: mean number of the 20 joints over 2x per episode."
     )

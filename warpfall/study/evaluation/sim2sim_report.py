@@ -19,14 +19,24 @@ import io
 import json
 import math
 from pathlib import Path
-from statistics import NormalDist
 
 import numpy as np
 
 from warpfall.io import atomic_write_text
 from warpfall.sim import robot
-from warpfall.study.evaluation.overload import GROUPS, group_ratios, overload_ratios, summarize_overload
-from warpfall.study.protocol.metrics import bootstrap_resamples, compare_to_free_fall, interval_percentiles
+from warpfall.study.evaluation.overload import (
+    GROUPS,
+    group_ratios,
+    overload_ratios,
+    ratings_note,
+    summarize_overload,
+)
+from warpfall.study.protocol.metrics import (
+    PoseBootstrap,
+    bootstrap_resamples,
+    compare_to_free_fall,
+    interval_percentiles,
+)
 
 OUTPUTS = (
     "sim2sim.md",
@@ -48,14 +58,13 @@ def _pose_means(values: np.ndarray, pose_of: np.ndarray, pose_ids: np.ndarray, o
 
 
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> list[float]:
-    """The Wilson score interval of a share ``successes / n`` (``[nan, nan]`` for ``n = 0``)."""
+    """The Wilson score interval of a share ``successes / n`` (SciPy's; ``[nan, nan]`` for ``n = 0``)."""
     if n <= 0:
         return [math.nan, math.nan]
-    z = NormalDist().inv_cdf(0.5 + confidence / 2.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return [max(0.0, centre - half), min(1.0, centre + half)]
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(successes), int(n)).proportion_ci(confidence, method="wilson")
+    return [float(ci.low), float(ci.high)]
 
 
 def _rel_gap(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
@@ -98,15 +107,7 @@ def overload_agreement(
             f"paired peaks of the same episodes needed, got {pa.shape}, {pb.shape}, {len(pose_of)}"
         )
     ra, rb = group_ratios(pa), group_ratios(pb)
-    _, inverse = np.unique(np.asarray(pose_of), return_inverse=True)
-    poses = int(inverse.max()) + 1
-    weights = np.stack([np.bincount(d, minlength=poses) for d in bootstrap_resamples(poses, bootstrap, seed)])
-    per_pose_n = np.bincount(inverse, minlength=poses)
-
-    def mean_ci(x: np.ndarray) -> list[float]:
-        sums = np.bincount(inverse, weights=np.asarray(x, np.float64), minlength=poses)
-        means = (weights @ sums) / (weights @ per_pose_n)
-        return [float(v) for v in np.percentile(means, interval_percentiles(confidence))]
+    mean_ci = PoseBootstrap(pose_of, bootstrap, seed, confidence).interval
 
     groups = {}
     for g in GROUPS:
@@ -269,12 +270,11 @@ def _overload_lines(o: dict) -> list[str]:
     )
     label = {"free": "free fall", "policy": "policy", "replay": "policy replayed open loop"}
     sim = {"warp": "Warp", "mjc": "MuJoCo C"}
-    ratings = robot.joint_ratings()
     lines = [
         "",
         "Joint overload: an episode's peak |torque| about each joint's axis (drive + end stop + friction "
-        "loss + passive) over its rating (effort limit: shoulder 40/40/25, elbow 25, wrist 6 N m; fingers "
-        f"{ratings[-1]:g} N m, assumed), the largest of each group's joints, both arms. Cells: share of "
+        f"loss + passive) over its rating ({ratings_note()}), the largest of each group's joints, both "
+        "arms. Cells: share of "
         "episodes over 2x the rating [95 % CI, bootstrap over poses] (median ratio).",
         "",
         "| joint overload | " + " | ".join(f"{label[k]}, {sim[s]}" for k, s in cols) + " |",

@@ -160,6 +160,26 @@ def interval_percentiles(confidence: float) -> list[float]:
     return [tail, 100.0 - tail]
 
 
+class PoseBootstrap:
+    """Intervals of an episode mean over poses resampled with replacement, every episode of a drawn
+    pose counted (:func:`bootstrap_resamples` of the distinct poses of ``pose_of``): the weights are
+    drawn once, so that several quantities of the same episodes share the resamples."""
+
+    def __init__(self, pose_of: np.ndarray, bootstrap: int, seed: int, confidence: float = 0.95) -> None:
+        uniq, self._inverse = np.unique(np.asarray(pose_of), return_inverse=True)
+        self._poses = len(uniq)
+        draws = bootstrap_resamples(self._poses, bootstrap, seed)
+        self._weights = np.stack([np.bincount(d, minlength=self._poses) for d in draws])  # (bootstrap, poses)
+        self._counts = self._weights @ np.bincount(self._inverse, minlength=self._poses)
+        self._percentiles = interval_percentiles(confidence)
+
+    def interval(self, values: np.ndarray) -> list[float]:
+        """The central interval of the mean of ``values`` ``(episodes,)`` over the resamples."""
+        sums = np.bincount(self._inverse, weights=np.asarray(values, np.float64), minlength=self._poses)
+        means = (self._weights @ sums) / self._counts
+        return [float(v) for v in np.percentile(means, self._percentiles)]
+
+
 def _mean_std(values: np.ndarray) -> tuple[float, float]:
     if values.size == 0:
         return math.nan, math.nan
