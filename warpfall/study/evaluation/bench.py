@@ -106,11 +106,6 @@ def zero_action_stream(env: FallEnv, steps: int) -> list[torch.Tensor]:
     return [torch.zeros(env.world_count, env.num_actions, device=env.device)] * steps
 
 
-def time_control_steps(env: FallEnv, steps: int) -> float:
-    """Seconds per control step with zero actions (the arms hold their targets), over ``steps`` steps."""
-    return time_action_stream(env, zero_action_stream(env, steps + 1))
-
-
 def moving_action_stream(env: FallEnv, steps: int, seed: int = 0) -> list[torch.Tensor]:
     """``steps`` control steps of actions that keep the arms moving: uniform random in ``[-1, 1]``,
     ``(world_count, num_actions)`` each, from a ``seed``-ed CPU generator (the same on any device)."""
@@ -514,7 +509,13 @@ def main(argv: list[str] | None = None) -> int:
         for variant, graph in ((v, g) for v in variants for g in modes):  # a row each
             env_cfg = replace(variant.config(base), world_count=w, use_graph=graph)
             env = FallEnv(env_cfg, device=device)
-            t = time_control_steps(env, args.steps)
+            # each step of a zero-action stream (the arms hold their targets) and, where a row
+            # reports it, of a moving one, from a reset; the rates are their medians
+            zero_s = step_times(env, zero_action_stream(env, args.steps + 1))
+            moving_s = []
+            if graph or args.step_series:
+                moving_s = step_times(env, moving_action_stream(env, args.steps + 1))
+            t = statistics.median(zero_s)
             row = {
                 "gpu": gpu,
                 "commit": commit,
@@ -546,12 +547,10 @@ def main(argv: list[str] | None = None) -> int:
                 "study_gpu_hours": None,
             }
             if args.step_series:  # the step times behind the medians, in the order they ran
-                zero_s = step_times(env, zero_action_stream(env, args.steps + 1))
-                moving_s = step_times(env, moving_action_stream(env, args.steps + 1))
                 row["step_ms_zero"] = [1e3 * x for x in zero_s]
                 row["step_ms_moving"] = [1e3 * x for x in moving_s]
             if graph:
-                moving = time_moving_steps(env, args.steps)
+                moving = statistics.median(moving_s)
                 row["moving_physics_world_steps_per_s"] = w * env.cfg.substeps / moving
                 row["ppo_physics_s"] = args.rollout_steps * moving  # a rollout's physics alone
             if graph and args.ppo_iterations > 0:
