@@ -13,11 +13,13 @@ kept and the stashed copy, ``HEAD``'s, dropped. ``size`` prints what a call woul
 
     python -m lease.device_tree slim boot        # boot calls: a bundle part fills the call
     python -m lease.device_tree slim study       # study calls: the store, not the policies
-    python -m lease.device_tree slim study-evaluate   # the store and the policies (EVALUATE=<E>)
+    python -m lease.device_tree slim study-evaluate   # the store and the tables' policies (EVALUATE=<E>)
     python -m lease.device_tree slim study:regime:push          # an extra plan's call (PLAN=...):
     python -m lease.device_tree slim study-evaluate:seed:2      #   its clustering, store (and policies)
     python -m lease.device_tree slim study:student     # the student's: policies/multi, its teachers, too
     python -m lease.device_tree slim curves      # Table IV's policies and their snapshots
+    python -m lease.device_tree slim evaluate:study_s025_legacy   # an archived set's tables
+    python -m lease.device_tree slim robustness  # the robustness table's policies
     python -m lease.device_tree size .devpkg/p2 .kcache   # exit 1 over 64 MiB
     python -m lease.device_tree restore
 """
@@ -36,11 +38,22 @@ STASH = ".device_stash"
 CALL_LIMIT = 64 * 2**20  # bytes a device call carries: working tree + carry
 MOVABLE = ("policies", "results", "checkpoints")
 # What each stage reads of MOVABLE (path prefixes); everything else there stays here.
+# What Tables IV and III and §IV-D read of a policy folder (`evaluate.py --policies`, gpu_train.sh's
+# evaluate_all): the paper's methods, the Table III members and §IV-D's two policies.
+TABLE_POLICIES = (*(m.policy for m in paper.METHODS), "table_iii", "motivating")
 KEEP = {
     "boot": ("results/clusters.json",),
     "study": ("results/clusters.json", "checkpoints"),
-    "evaluate": ("results/clusters.json", "policies"),
-    "study-evaluate": ("results/clusters.json", "checkpoints", "policies"),  # EVALUATE=<E>
+    "evaluate": ("results/clusters.json", *(f"policies/{p}" for p in TABLE_POLICIES)),
+    # EVALUATE=<E>
+    "study-evaluate": ("results/clusters.json", "checkpoints", *(f"policies/{p}" for p in TABLE_POLICIES)),
+    # the robustness table's methods: Table IV's, §IV-D's four-joint policy and its randomised twin
+    "robustness": (
+        "results/clusters.json",
+        *(f"policies/{m.policy}" for m in paper.METHODS),
+        "policies/motivating/single_j4.pt",
+        "policies/randomized/single_j4.pt",
+    ),
     # the budget curves (warpfall.study.evaluation.curves): Table IV's policies and their snapshots
     "curves": (
         "results/clusters.json",
@@ -48,14 +61,30 @@ KEEP = {
         *(f"policies/snapshots/{m.policy.removesuffix('.pt')}" for m in paper.METHODS),
     ),
 }
-# What a stage leaves although KEEP names a folder above it: the tables read no snapshot (~45 MB),
-# the study's calls no extra plan's store (lease/budget/plans.py).
+# What a stage leaves although KEEP names a folder above it: the study's calls no extra plan's
+# store (lease/budget/plans.py).
 EXTRA_STORES = ("checkpoints/regimes", "checkpoints/seeds", "checkpoints/student")
 LEAVE = {
     "study": EXTRA_STORES,
-    "evaluate": ("policies/snapshots",),
-    "study-evaluate": ("policies/snapshots", *EXTRA_STORES),
+    "study-evaluate": EXTRA_STORES,
 }
+
+
+LEGACY_EXAMPLE = "study_s025_legacy"
+
+
+def archive_stage(stage: str) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
+    """``(keep, leave)`` of ``evaluate:<NAME>``: the tables of an archived policy set
+    (``EVAL_POLICIES=policies/NAME EVAL_CLUSTERING=results/NAME/clusters.json``, e.g. the legacy
+    study's ``study_s025_legacy``): its table policies and the clustering its members trained on;
+    None for another stage name."""
+    base, _, name = stage.partition(":")
+    if base != "evaluate" or not name:
+        return None
+    if "/" in name or name.startswith("."):
+        raise TreeError(f"slim {stage}: {name!r} is not a folder under policies/ (e.g. {LEGACY_EXAMPLE})")
+    clusterings = ("results/clusters.json", f"results/{name}/clusters.json")
+    return (*clusterings, *(f"policies/{name}/{p}" for p in TABLE_POLICIES)), ()
 
 
 def plan_stage(stage: str) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
@@ -115,10 +144,11 @@ def call_size(repo: Path, carry: list[str]) -> int:
 
 def left_behind(repo: Path, stage: str) -> list[str]:
     """The carried files of MOVABLE that ``stage`` does not read: what :func:`slim` moves."""
-    keep_leave = plan_stage(stage) or (KEEP.get(stage), LEAVE.get(stage, ()))
+    keep_leave = plan_stage(stage) or archive_stage(stage) or (KEEP.get(stage), LEAVE.get(stage, ()))
     if keep_leave[0] is None:
         raise TreeError(
-            f"stage {stage!r} unknown: one of {sorted(KEEP)}, study:<plan>, study-evaluate:<plan>"
+            f"stage {stage!r} unknown: one of {sorted(KEEP)}, study:<plan>, study-evaluate:<plan>, "
+            "evaluate:<archived policy folder>"
         )
     keep, leave = keep_leave
     return [

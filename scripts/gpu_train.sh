@@ -38,7 +38,8 @@
 #   robustness E : the robustness table (python -m warpfall.study.evaluation.robustness, 625 poses x E episodes,
 #                  default 4: its 7 passes share 2 batches of one simulation, docs/SPEED.md; every
 #                  row) of the Table IV methods, §IV-D's four-joint policy and the randomised one
-#                  (when trained); continues an unfinished table; writes $OUT/robustness.tgz
+#                  (this machine's from `randomized`, else the committed one; `device_tree.py slim
+#                  robustness`); continues an unfinished table; writes $OUT/robustness.tgz
 #   asymmetric E : the asymmetric-pose table (evaluate.py --asymmetric, 625 samples x E) of the same
 #                  methods; writes $OUT/asymmetric.tgz
 #   freefall E   : the free-fall study (625 poses x E episodes, default 20) and its clustering (k = 2..68,
@@ -300,8 +301,10 @@ randomized)
 robustness|asymmetric)
   # the committed methods of Table IV, then §IV-D's four-joint policy and its randomised twin
   mapfile -t specs < <(paper_methods)
+  # the randomised one as this machine trained it (`randomized`), else as committed
+  randomized=$P/randomized/single_j4.pt; [ -e "$randomized" ] || randomized=policies/randomized/single_j4.pt
   specs+=("Single policy, 4 joints (§IV-D)=policies/motivating/single_j4.pt" \
-    "Single policy, 4 joints, randomised=$P/randomized/single_j4.pt")
+    "Single policy, 4 joints, randomised=$randomized")
   methods=(); for spec in "${specs[@]}"; do [ -e "${spec#*=}" ] && methods+=(--method "$spec"); done
   mkdir -p runs/results
   if [ "$stage" = robustness ]; then

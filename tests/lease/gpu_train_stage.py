@@ -1,5 +1,5 @@
-"""Run ``scripts/gpu_train.sh <commit> study`` in a scratch device tree with stand-ins for
-``python``: the shared part of the tests of the study stage (test_gpu_train_*.py)."""
+"""Run ``scripts/gpu_train.sh <commit> <stage>`` in a scratch device tree with stand-ins for
+``python``: the shared part of the tests of its stages (test_gpu_train_*.py)."""
 
 from __future__ import annotations
 
@@ -29,6 +29,14 @@ def device_tree(tmp_path: Path, shim: str) -> Path:
 
 def run_study(root: Path, seconds_to_deadline: int, **env: str) -> tuple[str, Path, list[str]]:
     """The study stage at s = 0.25 with ``env`` added; (its output, $OUT, the logged calls)."""
+    return run_stage(root, ["study"], seconds_to_deadline, **env)
+
+
+def run_stage(
+    root: Path, stage: list[str], seconds_to_deadline: int, **env: str
+) -> tuple[str, Path, list[str]]:
+    """``gpu_train.sh abc1234 STAGE [N] [M]`` at s = 0.25 with ``env`` added; (its output, $OUT,
+    the logged calls)."""
     out, log = root.parent / "out", root.parent / "calls.log"
     shutil.rmtree(out, ignore_errors=True)  # the device empties $OUT before each command
     out.mkdir()
@@ -44,7 +52,7 @@ def run_study(root: Path, seconds_to_deadline: int, **env: str) -> tuple[str, Pa
         **env,
     }
     r = subprocess.run(
-        ["bash", "scripts/gpu_train.sh", "abc1234", "study"],
+        ["bash", "scripts/gpu_train.sh", "abc1234", *stage],
         cwd=root,
         env=full_env,
         capture_output=True,

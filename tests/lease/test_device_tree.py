@@ -89,12 +89,15 @@ def test_slim_boot_leaves_checkpoints_too(repo: Path) -> None:
     assert "checkpoints/single/model_10.pt.bsz" in moved and "results/clusters.json" not in moved
 
 
-def test_slim_study_evaluate_keeps_the_store_and_the_policies(repo: Path) -> None:
-    """The study call that evaluates once the study is done (``EVALUATE=<E>``) reads both."""
+def test_slim_study_evaluate_keeps_the_store_and_the_tables_policies(repo: Path) -> None:
+    """The study call that evaluates once the study is done (``EVALUATE=<E>``) reads both: the
+    policies of Tables IV and III and §IV-D, not the deployed gate or the snapshots."""
     moved = dt.slim(repo, "study-evaluate")
     snapshots = sorted(n for n in FILES if n.startswith("policies/snapshots/"))
-    assert sorted(moved) == sorted(["results/table_iv.csv", "results/videos/fall.mp4", *snapshots])
+    left = ["results/table_iv.csv", "results/videos/fall.mp4", "policies/multi_deployed.pt", *snapshots]
+    assert sorted(moved) == sorted(left)
     assert (repo / "policies/multi/cluster_0.pt").is_file() and (repo / "checkpoints/single").is_dir()
+    assert (repo / "policies/table_iii/large.pt").is_file()
 
 
 def test_slim_curves_keeps_table_ivs_policies_and_their_snapshots(repo: Path) -> None:
@@ -111,6 +114,49 @@ def test_slim_curves_keeps_table_ivs_policies_and_their_snapshots(repo: Path) ->
     )
     assert (repo / "policies/snapshots/single/it1299.pt").is_file()
     assert (repo / "policies/snapshots/multi/cluster_0/it74.pt").is_file()
+
+
+def test_slim_for_an_archived_set_keeps_its_tables_policies_and_clustering(tmp_path: Path) -> None:
+    """``evaluate:NAME`` (EVAL_POLICIES=policies/NAME EVAL_CLUSTERING=results/NAME/clusters.json):
+    that set's table policies and clustering, not today's policies or the set's deployed gate."""
+    legacy = {
+        "results/clusters.json": b"{}",
+        "results/study_s025_legacy/clusters.json": b"{}",
+        "results/study_s025_legacy/freefall.csv": b"f" * 100,
+        "policies/single.pt": b"p",
+        "policies/study_s025_legacy/single.pt": b"p",
+        "policies/study_s025_legacy/multi/cluster_0.pt": b"m",
+        "policies/study_s025_legacy/table_iii/large.pt": b"l",
+        "policies/study_s025_legacy/motivating/single_j4.pt": b"j",
+        "policies/study_s025_legacy/multi_deployed.pt": b"d",
+        "checkpoints/single/model_10.pt.bsz": b"c",
+    }
+    committed_repo(tmp_path, legacy)
+    assert kept(tmp_path, "evaluate:study_s025_legacy") == {
+        "results/clusters.json",
+        "results/study_s025_legacy/clusters.json",
+        "policies/study_s025_legacy/single.pt",
+        "policies/study_s025_legacy/multi/cluster_0.pt",
+        "policies/study_s025_legacy/table_iii/large.pt",
+        "policies/study_s025_legacy/motivating/single_j4.pt",
+    }
+    with pytest.raises(dt.TreeError, match="not a folder under policies/"):
+        dt.slim(tmp_path, "evaluate:../results")
+
+
+def test_slim_robustness_keeps_its_methods(tmp_path: Path) -> None:
+    files = {
+        "results/clusters.json": b"{}",
+        "policies/single.pt": b"p",
+        "policies/multi/cluster_0.pt": b"m",
+        "policies/motivating/single_j1.pt": b"j",
+        "policies/motivating/single_j4.pt": b"j",
+        "policies/randomized/single_j4.pt": b"r",
+        "policies/table_iii/large.pt": b"l",
+    }
+    committed_repo(tmp_path, files)
+    left = {"policies/motivating/single_j1.pt", "policies/table_iii/large.pt"}
+    assert kept(tmp_path, "robustness") == set(files) - left
 
 
 def test_restore_keeps_a_file_written_meanwhile(repo: Path) -> None:
