@@ -31,6 +31,7 @@ from warpfall.study.report.learning import (
     oracle_section,
     oracle_wrist_section,
 )
+from warpfall.study.report.legacy import LEGACY, REMEASURED, legacy_section
 from warpfall.study.report.overload import overload_section
 from warpfall.study.report.robustness import robustness_section
 from warpfall.study.report.runs import scalars, trained_iterations, wall_clock_s
@@ -40,10 +41,6 @@ from warpfall.study.report.summary import summary_section
 
 if TYPE_CHECKING:  # matplotlib loads where a figure is drawn: --help answers before it
     from matplotlib.figure import Figure
-
-LEGACY = "study_s025_legacy"
-"""The folder, under results/ and policies/, of the s = 0.25 study trained before the total joint
-torque and the collision-free start poses (its tables, policies and training records)."""
 
 
 def member_runs(runs: Path) -> list[Path]:
@@ -343,7 +340,8 @@ def main(argv: list[str] | None = None) -> None:
             f"{fmt(r['f_mean'], '.2f')} ± {fmt(r['f_std'], '.4f')} | {p[4]:.2f} ± {p[5]:.4f} | "
             f"{tdm_ci(r)} | {ratio} | {median} |"
         )
-    lines += overload_section(res, res / LEGACY / "table_iv_overload.json")  # beside Table IV
+    lines += overload_section(res, res / LEGACY / REMEASURED / "table_iv_overload.json")  # beside Table IV
+    lines += legacy_section(res)  # the retrained study against the legacy one
     lines += cluster_section(res, list(paper.TABLE_IV))  # Table IV's per-pose CSV over the k = 12 clusters
     lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
     lines += seeds_section(res)  # beside Table IV, once a seed plan's table exists
