@@ -5,6 +5,11 @@
 #                  worlds (contact gap 0.1 m and 0); writes $OUT/probe.tgz
 #   bench        : results/bench.{md,json} for 1024/4096/8192 worlds, the old contact gap, the dense
 #                  Jacobian, smaller njmax/nconmax, 16384 and 49152 worlds; writes $OUT/bench.tgz
+#   speed_ab     : the collection's host syncs before/after in one call: bench --members --baselines
+#                  --graph-update --step-series --profile at 4096 worlds with --checked-sampler
+#                  (torch.normal), then without; writes $OUT/speed_ab.tgz (runs/speed_ab/{before,after})
+#   variants     : bench of the EnvConfig variants of docs/SPEED.md (speed) and their accuracy on 625
+#                  free falls and policies/single.pt x 4 (`slim evaluate`); writes $OUT/variants.tgz
 #   update       : the first call of a lease, before the bundle is booted (needs no Warp): the CUDA
 #                  test of the captured PPO update and scripts/time_update.py (the update alone per
 #                  speed option, 4096 and 12288 worlds); writes $OUT/update*.json
@@ -189,6 +194,27 @@ bench)
   python -m warpfall.study.evaluation.bench --worlds 16384 49152 --no-eager --steps 4 --ppo-iterations 0 --out runs/bench/large 2>&1 | quiet
   stamp "large"
   tar czf "$OUT/bench.tgz" runs/bench
+  ;;
+speed_ab)
+  # the collection's host syncs, before/after in one call: the PPO run, the 12 members and the three
+  # baselines with torch.normal's checked sampler, then with sample_gaussian (docs/SPEED.md)
+  B=(--worlds 4096 --no-eager --steps 20 --ppo-iterations 2 --members --baselines --graph-update --step-series --profile)
+  timed python -m warpfall.study.evaluation.bench "${B[@]}" --checked-sampler --out runs/speed_ab/before 2>&1 | quiet
+  stamp "before"
+  timed python -m warpfall.study.evaluation.bench "${B[@]}" --out runs/speed_ab/after 2>&1 | quiet
+  stamp "after"
+  tar czf "$OUT/speed_ab.tgz" runs/speed_ab
+  ;;
+variants)
+  # what the damage does not need, speed and accuracy on the same card (docs/SPEED.md)
+  V=(--variant exclude_pairs=left_right --variant joint_friction=damping --variant cone=elliptic --variant "njmax=160;nconmax=32")
+  timed python -m warpfall.study.evaluation.bench --worlds 4096 --no-eager --steps 20 --ppo-iterations 0 --step-series \
+    "${V[@]}" --out runs/variants/bench 2>&1 | quiet
+  stamp "variants: speed"
+  timed python -m warpfall.study.evaluation.accuracy --device cuda:0 --episodes 1 --policy policies/single.pt \
+    --policy-episodes 4 "${V[@]}" --out runs/variants/accuracy 2>&1 | quiet | tail -12
+  stamp "variants: accuracy"
+  tar czf "$OUT/variants.tgz" runs/variants
   ;;
 update)
   # no bundle needed (no Warp): the captured update's CUDA test and the update alone per option

@@ -115,3 +115,22 @@ def test_step_series_table_by_hand():
     lines = bench.step_series_table(rows, 0.08)
     assert lines[-3:] == ["|---:|---:|", "| 0.16 | 20.00 / 29.00 |", "| 0.24 | 21.50 / 30.25 |"]
     assert bench.step_series_table(rows[1:], 0.08) == []
+
+
+def test_checked_sampler_draws_torch_normals_numbers_and_is_undone():
+    """The before of the host-sync change: ``torch.normal`` in place of ``sample_gaussian``, the
+    same numbers from the same generator state, and the PPO's own sampler back after the block."""
+    import torch
+
+    from warpfall.ppo import algorithm, model
+
+    original = model.sample_gaussian
+    mean, std = torch.randn(5, 14), torch.rand(14) + 0.1
+    torch.manual_seed(3)
+    fused = original(mean, std)
+    with bench.checked_sampler():
+        assert algorithm.sample_gaussian is model.sample_gaussian is not original
+        torch.manual_seed(3)
+        checked = algorithm.sample_gaussian(mean, std)
+    assert torch.equal(fused, checked)
+    assert algorithm.sample_gaussian is model.sample_gaussian is original

@@ -29,6 +29,10 @@ the rest, so its total is 5200 whatever its switching. Without ``--members`` (``
 other; a set of K != 12 members counts ``12 / K x members_iteration_s``. Start-up, evaluation and
 exports are not counted.
 
+``--checked-sampler`` times everything with the sampler of before the collection lost its host
+syncs: ``torch.normal(mean, std)``, which reads ``std.min()`` back to the host twice per call (2 per
+run and control step); run the bench with and without it in one call for the before/after.
+
 It prints a table and, with ``--out``, writes ``bench.json`` (one row per world count and mode) and
 ``bench.md`` with the GPU, commit and command. Figures are measured, never stored.
 
@@ -44,6 +48,7 @@ import statistics
 import sys
 import tempfile
 import time
+from contextlib import contextmanager, nullcontext
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -68,6 +73,27 @@ SPLIT = ("collection_s", "learning_s", "physics_s")
 """The concurrent sets, and the parts of their iteration written as ``<set>_<part>`` (the whole is
 ``<set>_iteration_s``): the collection, the members' updates, and the physics of the collection
 alone (its control steps with moving arms), which bounds the collection from below."""
+
+
+@contextmanager
+def checked_sampler():
+    """Within the block, the PPO draws its actions with ``torch.normal(mean, std)`` (its ``std >= 0``
+    check syncs the host twice per call) instead of :func:`warpfall.ppo.model.sample_gaussian`,
+    which gives the same numbers without the check: the "before" of the host-sync change."""
+    import torch
+
+    from warpfall.ppo import algorithm, model
+
+    def torch_normal(mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return torch.normal(mean, std.expand_as(mean))
+
+    saved = (algorithm.sample_gaussian, model.sample_gaussian)
+    algorithm.sample_gaussian = model.sample_gaussian = torch_normal
+    try:
+        yield
+    finally:
+        algorithm.sample_gaussian, model.sample_gaussian = saved
 
 
 def _sync(device: str) -> None:
@@ -452,6 +478,12 @@ def main(argv: list[str] | None = None) -> int:
         "exclude_pairs=left_right or 'njmax=160;nconmax=32' (warpfall/study/evaluation/variants.py)",
     )
     ap.add_argument(
+        "--checked-sampler",
+        action="store_true",
+        help="draw the PPO's actions with torch.normal, whose std check syncs the host twice per call "
+        "(the collection before it lost its host syncs): the before of a before/after",
+    )
+    ap.add_argument(
         "--step-series",
         action="store_true",
         help="also record each timed control step after the reset, zero and moving actions "
@@ -505,86 +537,88 @@ def main(argv: list[str] | None = None) -> int:
         njmax=args.njmax,
         nconmax=args.nconmax,
     )
-    for w in args.worlds:
-        for variant, graph in ((v, g) for v in variants for g in modes):  # a row each
-            env_cfg = replace(variant.config(base), world_count=w, use_graph=graph)
-            env = FallEnv(env_cfg, device=device)
-            # each step of a zero-action stream (the arms hold their targets) and, where a row
-            # reports it, of a moving one, from a reset; the rates are their medians
-            zero_s = step_times(env, zero_action_stream(env, args.steps + 1))
-            moving_s = []
-            if graph or args.step_series:
-                moving_s = step_times(env, moving_action_stream(env, args.steps + 1))
-            t = statistics.median(zero_s)
-            row = {
-                "gpu": gpu,
-                "commit": commit,
-                "worlds": w,
-                "mode": "graph" if graph else "eager",
-                "variant": variant.label,
-                "overrides": {
-                    k: list(v) if isinstance(v, tuple) else v for k, v in variant.overrides.items()
-                },
-                "jacobian": args.jacobian or "auto",
-                "contact_gap": args.contact_gap,
-                "njmax": env_cfg.njmax,
-                "nconmax": env_cfg.nconmax,
-                "physics_world_steps_per_s": w * env.cfg.substeps / t,
-                "control_steps_per_s": 1.0 / t,
-                "ppo_iteration_s": None,
-                "collection_s": None,
-                "learning_s": None,
-                "moving_physics_world_steps_per_s": None,
-                "rollout_steps": args.rollout_steps,
-                "fused_adam": args.fused_adam,
-                "graph_update": args.graph_update,
-                "tf32": args.tf32,
-                "members": args.members,
-                "members_iteration_s": None,
-                "baselines_iteration_s": None,
-                **{f"{s}_{k}": None for s in SETS for k in SPLIT},
-                "ppo_physics_s": None,
-                "study_gpu_hours": None,
-            }
-            if args.step_series:  # the step times behind the medians, in the order they ran
-                row["step_ms_zero"] = [1e3 * x for x in zero_s]
-                row["step_ms_moving"] = [1e3 * x for x in moving_s]
-            if graph:
-                moving = statistics.median(moving_s)
-                row["moving_physics_world_steps_per_s"] = w * env.cfg.substeps / moving
-                row["ppo_physics_s"] = args.rollout_steps * moving  # a rollout's physics alone
-            if graph and args.ppo_iterations > 0:
-                mb = _mini_batch(w * args.rollout_steps)
-                col, lea = time_ppo(env, args.ppo_iterations, mb, args.rollout_steps, options)
-                row.update(ppo_iteration_s=col + lea, collection_s=col, learning_s=lea)
-            row["gpu_memory_gb"] = gpu_memory_gb(device)
-            del env
-            if graph and args.members:
-                split = time_members(
-                    env_cfg,
-                    device,
-                    args.ppo_iterations,
-                    args.members,
-                    args.rollout_steps,
-                    args.clustering,
-                    options,
-                    args.out / f"members_profile_{w}.txt" if args.profile and args.out else None,
-                )
-                row.update({f"members_{k}": v for k, v in split.items()})
-            if graph and args.baselines and variant is BASELINE:  # built from the default config
-                split = time_baselines(
-                    w, device, args.ppo_iterations, args.rollout_steps, args.clustering, options
-                )
-                row.update({f"baselines_{k}": v for k, v in split.items()})
-            if row["ppo_iteration_s"] is not None and device.startswith("cuda"):  # not from CPU timings
-                row["study_gpu_hours"] = study_gpu_hours(
-                    row["ppo_iteration_s"],
-                    row["members_iteration_s"],
-                    row["baselines_iteration_s"],
-                    args.members or paper.K,
-                )
-            rows.append(row)
-            print(_summary(row, args.contact_gap, device), flush=True)
+    with checked_sampler() if args.checked_sampler else nullcontext():  # the before of the host syncs
+        for w in args.worlds:
+            for variant, graph in ((v, g) for v in variants for g in modes):  # a row each
+                env_cfg = replace(variant.config(base), world_count=w, use_graph=graph)
+                env = FallEnv(env_cfg, device=device)
+                # each step of a zero-action stream (the arms hold their targets) and, where a row
+                # reports it, of a moving one, from a reset; the rates are their medians
+                zero_s = step_times(env, zero_action_stream(env, args.steps + 1))
+                moving_s = []
+                if graph or args.step_series:
+                    moving_s = step_times(env, moving_action_stream(env, args.steps + 1))
+                t = statistics.median(zero_s)
+                row = {
+                    "gpu": gpu,
+                    "commit": commit,
+                    "worlds": w,
+                    "mode": "graph" if graph else "eager",
+                    "variant": variant.label,
+                    "overrides": {
+                        k: list(v) if isinstance(v, tuple) else v for k, v in variant.overrides.items()
+                    },
+                    "jacobian": args.jacobian or "auto",
+                    "contact_gap": args.contact_gap,
+                    "njmax": env_cfg.njmax,
+                    "nconmax": env_cfg.nconmax,
+                    "physics_world_steps_per_s": w * env.cfg.substeps / t,
+                    "control_steps_per_s": 1.0 / t,
+                    "ppo_iteration_s": None,
+                    "collection_s": None,
+                    "learning_s": None,
+                    "moving_physics_world_steps_per_s": None,
+                    "rollout_steps": args.rollout_steps,
+                    "fused_adam": args.fused_adam,
+                    "graph_update": args.graph_update,
+                    "tf32": args.tf32,
+                    "sampler": "torch.normal (checked)" if args.checked_sampler else "sample_gaussian",
+                    "members": args.members,
+                    "members_iteration_s": None,
+                    "baselines_iteration_s": None,
+                    **{f"{s}_{k}": None for s in SETS for k in SPLIT},
+                    "ppo_physics_s": None,
+                    "study_gpu_hours": None,
+                }
+                if args.step_series:  # the step times behind the medians, in the order they ran
+                    row["step_ms_zero"] = [1e3 * x for x in zero_s]
+                    row["step_ms_moving"] = [1e3 * x for x in moving_s]
+                if graph:
+                    moving = statistics.median(moving_s)
+                    row["moving_physics_world_steps_per_s"] = w * env.cfg.substeps / moving
+                    row["ppo_physics_s"] = args.rollout_steps * moving  # a rollout's physics alone
+                if graph and args.ppo_iterations > 0:
+                    mb = _mini_batch(w * args.rollout_steps)
+                    col, lea = time_ppo(env, args.ppo_iterations, mb, args.rollout_steps, options)
+                    row.update(ppo_iteration_s=col + lea, collection_s=col, learning_s=lea)
+                row["gpu_memory_gb"] = gpu_memory_gb(device)
+                del env
+                if graph and args.members:
+                    split = time_members(
+                        env_cfg,
+                        device,
+                        args.ppo_iterations,
+                        args.members,
+                        args.rollout_steps,
+                        args.clustering,
+                        options,
+                        args.out / f"members_profile_{w}.txt" if args.profile and args.out else None,
+                    )
+                    row.update({f"members_{k}": v for k, v in split.items()})
+                if graph and args.baselines and variant is BASELINE:  # built from the default config
+                    split = time_baselines(
+                        w, device, args.ppo_iterations, args.rollout_steps, args.clustering, options
+                    )
+                    row.update({f"baselines_{k}": v for k, v in split.items()})
+                if row["ppo_iteration_s"] is not None and device.startswith("cuda"):  # not from CPU timings
+                    row["study_gpu_hours"] = study_gpu_hours(
+                        row["ppo_iteration_s"],
+                        row["members_iteration_s"],
+                        row["baselines_iteration_s"],
+                        args.members or paper.K,
+                    )
+                rows.append(row)
+                print(_summary(row, args.contact_gap, device), flush=True)
     if args.out is not None:
         atomic_write_text(args.out / "bench.json", json.dumps(rows, indent=2) + "\n")
         cli = " ".join(sys.argv[1:] if argv is None else argv)
@@ -595,7 +629,8 @@ def main(argv: list[str] | None = None) -> int:
             f"Commit: `{commit}`  ",
             f"Device: {gpu} (`{device}`)  ",
             f"Contact gap: {args.contact_gap} m, njmax {args.njmax}, nconmax {args.nconmax or 'auto'}, "
-            f"Jacobian {args.jacobian or 'auto'}",
+            f"Jacobian {args.jacobian or 'auto'}  ",
+            "Action sampler: " + ("`torch.normal`" if args.checked_sampler else "`sample_gaussian`"),
             "",
             "| worlds | variant | mode | physics world-steps/s | moving arms | control steps/s | "
             "PPO iteration [s] | collection [s] | learning [s] | members iteration [s] | "
