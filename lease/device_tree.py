@@ -33,20 +33,21 @@ import sys
 from pathlib import Path
 
 from warpfall import paper
+from warpfall.study.report.legacy import LEGACY
 
 STASH = ".device_stash"
 CALL_LIMIT = 64 * 2**20  # bytes a device call carries: working tree + carry
 MOVABLE = ("policies", "results", "checkpoints")
-# What each stage reads of MOVABLE (path prefixes); everything else there stays here.
 # What Tables IV and III and §IV-D read of a policy folder (`evaluate.py --policies`, gpu_train.sh's
 # evaluate_all): the paper's methods, the Table III members and §IV-D's two policies.
 TABLE_POLICIES = (*(m.policy for m in paper.METHODS), "table_iii", "motivating")
+TABLES = tuple(f"policies/{p}" for p in TABLE_POLICIES)
+# What each stage reads of MOVABLE (path prefixes); everything else there stays here.
 KEEP = {
     "boot": ("results/clusters.json",),
     "study": ("results/clusters.json", "checkpoints"),
-    "evaluate": ("results/clusters.json", *(f"policies/{p}" for p in TABLE_POLICIES)),
-    # EVALUATE=<E>
-    "study-evaluate": ("results/clusters.json", "checkpoints", *(f"policies/{p}" for p in TABLE_POLICIES)),
+    "evaluate": ("results/clusters.json", *TABLES),
+    "study-evaluate": ("results/clusters.json", "checkpoints", *TABLES),  # EVALUATE=<E>
     # the robustness table's methods: Table IV's, §IV-D's four-joint policy and its randomised twin
     "robustness": (
         "results/clusters.json",
@@ -70,9 +71,6 @@ LEAVE = {
 }
 
 
-LEGACY_EXAMPLE = "study_s025_legacy"
-
-
 def archive_stage(stage: str) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
     """``(keep, leave)`` of ``evaluate:<NAME>``: the tables of an archived policy set
     (``EVAL_POLICIES=policies/NAME EVAL_CLUSTERING=results/NAME/clusters.json``, e.g. the legacy
@@ -82,7 +80,7 @@ def archive_stage(stage: str) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
     if base != "evaluate" or not name:
         return None
     if "/" in name or name.startswith("."):
-        raise TreeError(f"slim {stage}: {name!r} is not a folder under policies/ (e.g. {LEGACY_EXAMPLE})")
+        raise TreeError(f"slim {stage}: {name!r} is not a folder under policies/ (e.g. {LEGACY})")
     clusterings = ("results/clusters.json", f"results/{name}/clusters.json")
     return (*clusterings, *(f"policies/{name}/{p}" for p in TABLE_POLICIES)), ()
 

@@ -21,6 +21,8 @@ import tarfile
 import tempfile
 from pathlib import Path
 
+from warpfall.study.report.legacy import LEGACY
+
 PREFIX = "runs/results"
 
 
@@ -47,7 +49,7 @@ def install(
     results = repo / "results"
     into = repo / (into or Path("results"))
     if keep_as is not None and ("/" in keep_as or keep_as.startswith(".") or not keep_as):
-        raise InstallError(f"--archive {keep_as!r}: a folder name under results/ (e.g. study_s025_legacy)")
+        raise InstallError(f"--archive {keep_as!r}: a folder name under results/ (e.g. {LEGACY})")
     with tempfile.TemporaryDirectory() as tmp:
         new = _extract(archive, Path(tmp))
         entries = sorted(p.name for p in new.iterdir())
