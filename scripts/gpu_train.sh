@@ -110,6 +110,12 @@ if [ "${1:-}" = status ]; then  # where the study stands: JSON and policy header
   exec python -m lease.budget status --fraction "${FRACTION:-1}" --plan "${PLAN:-study}" \
     --commit "$(git rev-parse --short HEAD 2>/dev/null || echo COMMIT)"
 fi
+# the commit goes into every table's provenance: a placeholder such as `C` would mislabel them
+if ! [[ "${1:-}" =~ ^[0-9a-f]{7,40}$ ]]; then
+  echo "gpu_train.sh: COMMIT '${1:-}' is not a commit hash (7 to 40 hex digits); pass the checkout's" \
+    "\`git rev-parse --short HEAD\`, e.g. \`bash scripts/gpu_train.sh 1a2b3c4 ${2:-study}\`" >&2
+  exit 2
+fi
 export WARPFALL_COMMIT="$1" PYTHONUNBUFFERED=1 PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 stage="$2"; n="${3:-0}"; m="${4:-0}"
 P=runs/policies

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
 import tarfile
 from pathlib import Path
 
@@ -94,3 +95,16 @@ def test_no_evaluation_without_the_committed_policies(tree: Path) -> None:
     text, out, calls = study(tree, 540)
     assert "no committed policies/ in the tree: slim study-evaluate" in text
     assert calls == [] and not (out / "results.tgz").exists()
+
+
+@pytest.mark.parametrize("commit", ["C", "", "HEAD", "abc12"])
+def test_a_commit_that_is_not_a_hash_is_refused(tmp_path: Path, commit: str) -> None:
+    """The commit goes into every table's provenance, so a placeholder is refused before any work."""
+    root = device_tree(tmp_path, SHIM)
+    res = subprocess.run(
+        ["bash", "scripts/gpu_train.sh", commit, "robustness", "4"], cwd=root, capture_output=True, text=True
+    )
+    assert res.returncode == 2
+    assert f"COMMIT '{commit}' is not a commit hash" in res.stderr
+    assert "git rev-parse --short HEAD" in res.stderr
+    assert not (root / "runs").exists()
