@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import pytest
@@ -51,12 +52,21 @@ def test_committed_report_is_what_the_script_makes_of_the_committed_results(make
     assert (res / "REPORT.md").read_text() == (root / "results" / "REPORT.md").read_text()
 
 
+def test_curriculum_switches_by_hand(make_report, tmp_path):
+    """A switch logged after iteration i is drawn at i + 1, where the next scenario's first
+    iteration is; the start (iteration -1, scenario 1) is no switch."""
+    transitions = [{"iteration": -1, "scenario": 1}] + [
+        {"iteration": i, "scenario": k, "reason": "r_eb below threshold"}
+        for i, k in ((25, 2), (50, 3), (54, 4))
+    ]
+    (tmp_path / "curriculum.json").write_text(json.dumps({"threshold": 3e6, "transitions": transitions}))
+    assert make_report.curriculum_switches(tmp_path) == [(26, 2), (51, 3), (55, 4)]
+
+
 def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
     """One column (Mcf above, return below) per method group of the committed runs, each with its
     own x range, and the curriculum's scenario switches as vertical lines named by scenario."""
     runs = paths.RESULTS / "training_runs"
-    # curriculum.json (s = 0.25 study): scenario 2 after iteration 25, 3 after 50, 4 after 54
-    assert make_report.curriculum_switches(runs / "curriculum") == [(26, 2), (51, 3), (55, 4)]
     groups = make_report.curve_groups(runs)
     assert [len(g) for _, g in groups] == [12, 2, 1, 2, 2]  # members, baselines, curriculum, III, §IV-D
     fig = make_report.curves_figure(runs)
@@ -79,14 +89,16 @@ def test_curves_figure_has_a_panel_per_group_and_labelled_switches(make_report):
         if col % len(groups) != curriculum:
             assert not switches
             continue
-        assert [tuple(line.get_xdata()) for line in switches] == [(26, 26), (51, 51), (55, 55)]
+        # the committed curriculum.json: scenario 2 after iteration 53, 3 after 151, 4 after 162
+        assert [tuple(line.get_xdata()) for line in switches] == [(54, 54), (152, 152), (163, 163)]
         labels = {t.get_text().strip(): t.get_position() for t in ax.texts}
-        # 1299 iterations: a label within 4 % (51.96) of the last at its height goes one lower
+        # 1299 iterations: a label within 4 % (51.96) of the last at its height goes one lower;
+        # 54 - 0 and 152 - 54 are more, 163 - 152 is not
         assert labels == {
             "scenario 1": (0, 0.98),
-            "scenario 2": (26, 0.68),
-            "scenario 3": (51, 0.38),
-            "scenario 4": (55, 0.98),
+            "scenario 2": (54, 0.98),
+            "scenario 3": (152, 0.98),
+            "scenario 4": (163, 0.68),
         }
 
 
@@ -134,6 +146,7 @@ def test_overload_section_shows_both_tables_or_says_it_is_missing(tmp_path):
         "| Free fall | 0.00, 0.0 [0.0, 0.0] | 0.00, 0.0 [0.0, 0.0] | 1.75, 50.0 [" in text
     )  # median (0.5+3)/2
     assert "| Old |" in text and "earlier policies" in text
+    assert f"(`{tmp_path.name}/old/table_iv_overload.json`)" in text  # not the absolute path
 
 
 def test_catch_change_compares_the_wrist_and_the_landing_of_passes_in_both():

@@ -31,7 +31,9 @@ def test_three_tables_side_by_side(tmp_path: Path) -> None:
     text = "\n".join(legacy_section(tmp_path))
     assert f"| {MULTI} | +55.00 [+53.00, +57.00] | not evaluated yet | +70.00 [+68.00, +72.00] |" in text
     assert f"| {SINGLE} | +80.00 [+78.00, +82.00] | not evaluated yet | +81.50 [+79.50, +83.50] |" in text
-    assert f"`{tmp_path / LEGACY / REMEASURED / 'table_iv.json'}` not evaluated yet" in text
+    # named under the results folder's own name, wherever the script was pointed
+    assert f"`{tmp_path.name}/{LEGACY}/{REMEASURED}/table_iv.json` not evaluated yet" in text
+    assert str(tmp_path.parent) not in text
     assert "commit `old5678` on NVIDIA H200, 625 poses x 20 episodes" in text
 
     write_table(tmp_path / LEGACY / REMEASURED, {MULTI: 0.60}, "re9999")  # no single row: not run

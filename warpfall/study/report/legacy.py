@@ -19,6 +19,7 @@ from pathlib import Path
 
 from warpfall import paper
 from warpfall.study.evaluation.tables import pct, tdm_ci
+from warpfall.study.report.sources import shown
 
 LEGACY = "study_s025_legacy"
 """The folder, under results/ and policies/, of the s = 0.25 study trained before the total joint
@@ -43,7 +44,7 @@ def _cell(table: tuple[dict, dict] | None, method: str) -> str:
     return "not run" if r is None else f"{pct(r['TdM'])} {tdm_ci(r)}"
 
 
-def _source(label: str, table: tuple[dict, dict] | None, where: Path) -> str:
+def _source(label: str, table: tuple[dict, dict] | None, where: str) -> str:
     if table is None:
         return f"- {label}: `{where}` not evaluated yet."
     meta = table[1]
@@ -80,8 +81,8 @@ def legacy_section(res: Path) -> list[str]:
         lines.append(f"| {method} | {cells} |")
     lines += [
         "",
-        _source("retrained", now, now_path),
-        _source("legacy policies, today's measure", remeasured, re_path),
-        _source("legacy, as published", old, old_path),
+        _source("retrained", now, shown(res, now_path)),
+        _source("legacy policies, today's measure", remeasured, shown(res, re_path)),
+        _source("legacy, as published", old, shown(res, old_path)),
     ]
     return lines

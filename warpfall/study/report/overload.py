@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from warpfall.study.evaluation.overload import format_overload_table, read_overload_json
+from warpfall.study.report.sources import shown
 
 DAMAGE_COUNTS = (
     "What the damage counts. TΔM, TS and the Mcf columns compare the largest vertical ground-contact "
@@ -30,7 +31,7 @@ def overload_section(res: Path, legacy: Path | None = None) -> list[str]:
     lines.append(format_overload_table(now).rstrip())
     if legacy is not None and Path(legacy).is_file():
         before = read_overload_json(legacy)
-        lines += ["", f"The same measure for the earlier policies (`{legacy}`):", ""]
+        lines += ["", f"The same measure for the earlier policies (`{shown(res, legacy)}`):", ""]
         lines.append(format_overload_table(before).rstrip())
         lines += catch_change_lines(now, before)
     return lines

@@ -14,6 +14,13 @@ from pathlib import Path
 
 from warpfall.io import file_sha256
 
+
+def shown(res: Path, path: Path) -> str:
+    """``path`` as the report names it: under the results folder's own name (``results/...``), not
+    where the script was pointed, so that the report reads the same from any checkout."""
+    return str(Path(Path(res).name) / Path(path).relative_to(res))
+
+
 # the `evaluate` stage's tables (scripts/gpu_train.sh): the paper's Tables IV and III and §IV-D
 PAPER_TABLES = (
     ("Table IV", "table_iv.meta.json"),
