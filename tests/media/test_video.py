@@ -161,3 +161,20 @@ def test_a_comparison_shows_free_fall_then_both_policies_each_titled_by_its_path
     res = video.make_video(recs, tmp_path, "cmp", cfg, gif=False, usd_rate=50.0)
     assert res["size"] == (3 * 96, 128)
     assert [p.name for p in res["usd"]] == ["cmp_free_fall.usdc", "cmp_policy1.usdc", "cmp_policy2.usdc"]
+
+
+def test_the_examples_readme_links_the_folders_beside_it(tmp_path):
+    """Each subfolder with a README is linked under its heading, in name order; none, no section."""
+    assert video.folder_links(tmp_path) == []
+    readmes = (("catch_single", "# Single policy, before and after\n\ntext"), ("catch", "no heading"))
+    for name, text in readmes:
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "README.md").write_text(text)
+    (tmp_path / "frames").mkdir()  # no README: not linked
+    assert video.folder_links(tmp_path) == [
+        "",
+        "Beside these:",
+        "",
+        "- [`catch/`](catch/README.md): catch",
+        "- [`catch_single/`](catch_single/README.md): Single policy, before and after",
+    ]

@@ -112,6 +112,17 @@ def choose_examples(csv_path: Path = RESULTS / "table_iv_per_pose.csv", method: 
     ]
 
 
+def folder_links(out: Path) -> list[str]:
+    """Markdown lines linking each subfolder of ``out`` that has a README (other comparisons made
+    beside the examples, e.g. ``catch/``), titled by its README's heading; ``[]`` when none."""
+    links = []
+    for readme in sorted(out.glob("*/README.md")):
+        first = readme.read_text().splitlines()[:1]
+        title = first[0].lstrip("# ").strip() if first and first[0].startswith("#") else readme.parent.name
+        links.append(f"- [`{readme.parent.name}/`]({readme.parent.name}/README.md): {title}")
+    return ["", "Beside these:", "", *links] if links else []
+
+
 def write_examples(out: Path, device: str, cfg: VideoConfig, frames_dir: Path | None) -> list[dict]:
     import json
 
@@ -155,6 +166,7 @@ def write_examples(out: Path, device: str, cfg: VideoConfig, frames_dir: Path | 
             f"{stem}: ΔM {100 * ex['delta']:+.1f} %, free {f.stats['mcf']:.0f} N ({f.impact_body_name()}), "
             f"multi {p.stats['mcf']:.0f} N ({p.impact_body_name()}), {res['frames']} frames"
         )
+    lines += folder_links(out)
     (out / "README.md").write_text("\n".join(lines) + "\n")
     (out / "examples.json").write_text(json.dumps(done, indent=1, default=str) + "\n")
     return done
