@@ -8,7 +8,7 @@ import json
 import pytest
 
 from warpfall import paths
-from warpfall.study.evaluation import bench
+from warpfall.study.evaluation import bench, bench_tables
 
 NEW_KEYS = (
     "ppo_iteration_s",
@@ -44,6 +44,7 @@ def test_tiny_cpu_bench_writes_every_key(tmp_path, clustering_file, monkeypatch)
         "--out",
         str(tmp_path),
         "--profile",
+        "--step-series",  # the committed bench ran with it: its keys are in results/bench.json
     ]
     assert bench.main(argv) == 0
     (row,) = json.loads((tmp_path / "bench.json").read_text())
@@ -76,10 +77,10 @@ def test_split_table_by_hand():
     row |= {"learning_s": 0.2, "ppo_physics_s": 0.7, "members_iteration_s": 9.0}
     row |= {"members_collection_s": 6.0, "members_learning_s": 3.0, "members_physics_s": 3.5}
     row |= {f"baselines_{k}": None for k in ("iteration_s", *bench.SPLIT)}
-    lines = bench.split_table([row])
+    lines = bench_tables.split_table([row])
     assert lines[-2] == "| 4096 | graph | PPO iteration | 4096 | 1.000 | 0.700 | 0.100 | 0.200 |"
     assert lines[-1] == "| 4096 | graph | 12 members | 49152 | 9.000 | 3.500 | 2.500 | 3.000 |"
-    assert bench.split_table([{**row, "ppo_iteration_s": None, "members_iteration_s": None}]) == []
+    assert bench_tables.split_table([{**row, "ppo_iteration_s": None, "members_iteration_s": None}]) == []
 
 
 def test_cpu_rates_and_estimates_are_labelled():
@@ -87,10 +88,10 @@ def test_cpu_rates_and_estimates_are_labelled():
     row = {"worlds": 2, "mode": "graph", "physics_world_steps_per_s": 1234.0, "control_steps_per_s": 3.0}
     row |= {"ppo_iteration_s": 1.0, "collection_s": 0.5, "learning_s": 0.5, "study_gpu_hours": 7.0}
     row |= {"members": None, "gpu_memory_gb": 1.0}
-    line = bench._summary(row, 0.01, "cpu")
+    line = bench_tables.summary_line(row, 0.01, "cpu")
     assert "1,234 world-steps/s" in line and "0.000 M" not in line
     assert "GPU-hours" in line and "7.00" not in line and "no GPU-hours estimate" in line
-    assert "3.200 M world-steps/s" in bench._summary(
+    assert "3.200 M world-steps/s" in bench_tables.summary_line(
         {**row, "physics_world_steps_per_s": 3.2e6}, 0.01, "cuda:0"
     )
 
@@ -112,9 +113,9 @@ def test_step_series_table_by_hand():
         {"worlds": 4096, "variant": "baseline", "mode": "eager"},  # no series: no column
     ]
     rows[0]["step_ms_moving"] = [29.0, 30.25]
-    lines = bench.step_series_table(rows, 0.08)
+    lines = bench_tables.step_series_table(rows, 0.08)
     assert lines[-3:] == ["|---:|---:|", "| 0.16 | 20.00 / 29.00 |", "| 0.24 | 21.50 / 30.25 |"]
-    assert bench.step_series_table(rows[1:], 0.08) == []
+    assert bench_tables.step_series_table(rows[1:], 0.08) == []
 
 
 def test_checked_sampler_draws_torch_normals_numbers_and_is_undone():
