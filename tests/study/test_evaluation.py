@@ -283,19 +283,23 @@ def test_a_multi_policy_is_refused_with_a_clustering_it_was_not_trained_on():
 
 
 def test_a_policy_with_a_cluster_id_sees_the_ids_it_was_trained_with():
-    """The committed single policy with the cluster id was trained on the legacy clustering's ids;
-    evaluated with another clustering, its one-hot still shows the ids its file records."""
+    """A single policy with the cluster id records the ids it was trained on; evaluated with another
+    clustering, its one-hot still shows those: the legacy policy (trained on the legacy clustering)
+    under today's clustering sees the legacy ids, the retrained one today's."""
     from warpfall.study.clustering import load_clustering
     from warpfall.study.evaluation.run import _default_inputs, single_method
 
     grid = pose_grid()
     now = load_clustering(paths.RESULTS / "clusters.json")
     legacy = load_clustering(paths.RESULTS / "study_s025_legacy" / "clusters.json")
-    m = single_method("info", paths.POLICIES / "single_cluster_info.pt", "cpu", now)
+    old_file = paths.POLICIES / "study_s025_legacy" / "single_cluster_info.pt"
+    m = single_method("info", old_file, "cpu", now)
     assert m.num_clusters == 12
     np.testing.assert_array_equal(m.cluster_labels, legacy.result(12).labels)
     (values, labels), _ = _default_inputs(m, grid, now)
     np.testing.assert_array_equal(labels, legacy.result(12).labels)
     assert not np.array_equal(labels, now.result(12).labels)  # the two clusterings number apart
+    retrained = single_method("info", paths.POLICIES / "single_cluster_info.pt", "cpu", now)
+    np.testing.assert_array_equal(_default_inputs(retrained, grid, now)[0][1], now.result(12).labels)
     plain = single_method("single", paths.POLICIES / "single.pt", "cpu", now)
     assert plain.cluster_labels is None and _default_inputs(plain, grid, now)[0] is None
