@@ -6,6 +6,8 @@ import json
 
 import pytest
 
+from warpfall import paths
+from warpfall.io import file_sha256
 from warpfall.study.evaluation import accuracy
 from warpfall.study.evaluation.variants import parse_variant, parse_variants
 
@@ -48,9 +50,11 @@ def test_accuracy_two_poses(tmp_path):
     out = tmp_path / "acc"
     args = ["--device", "cpu", "--poses", "0", "312", "--episodes", "1", "--out", str(out)]
     variants = ["--variant", "njmax=200", "--variant", "exclude_pairs=within_hand,adjacent"]
-    assert accuracy.main(args + variants) == 0
+    policy = paths.POLICIES / "motivating" / "single_j4.pt"
+    assert accuracy.main(args + variants + ["--policy", str(policy), "--policy-episodes", "1"]) == 0
     r = json.loads((out / "accuracy.json").read_text())
     assert r["config"]["poses"] == 2
+    assert r["config"]["policy_sha256"] == file_sha256(policy)  # the file, should it be replaced
     for row in r["variants"]:  # neither changes the physics: bit for bit the baseline's falls
         assert row["episodes"] == 2
         assert row["mcf_ratio_median"] == 1.0 and row["mcf_change_max"] == 0.0

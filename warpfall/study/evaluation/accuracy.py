@@ -30,7 +30,7 @@ import numpy as np
 
 from warpfall import paths
 from warpfall.committed import refuse_to_replace
-from warpfall.io import atomic_write_text, check_writable_dir
+from warpfall.io import atomic_write_text, check_writable_dir, file_sha256
 from warpfall.sim.config import EnvConfig
 from warpfall.sim.scenarios import pose_grid
 from warpfall.study.evaluation.variants import BASELINE, Variant, parse_variants
@@ -214,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
             "pose_ids": ids.tolist(),
             "episodes": args.episodes,
             "policy": None if args.policy is None else str(args.policy),
+            # which file it was: a committed policy can be replaced after the call
+            "policy_sha256": None if args.policy is None else file_sha256(args.policy),
             "policy_episodes": args.policy_episodes if actor is not None else None,
             "seed": args.seed,
         },
