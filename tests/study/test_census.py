@@ -193,9 +193,11 @@ def test_cli_writes_the_documented_keys(tmp_path):
         "substeps",
         "actions",
         "policy",
+        "policy_sha256",
         "njmax",
         "naconmax",
     }
+    assert r["config"]["policy"] is None and r["config"]["policy_sha256"] is None  # no policy kind
     assert list(r["kinds"]) == ["still", "random"] and list(r["added"]) == ["random"]
     k = r["kinds"]["random"]
     keys = {"samples", "rows", "contacts", "solver_iterations", "largest_world", "pairs", "series"}

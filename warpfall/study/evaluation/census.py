@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from warpfall import paper, paths, provenance
-from warpfall.io import atomic_write_text, check_writable_dir
+from warpfall.io import atomic_write_text, check_writable_dir, file_sha256
 from warpfall.sim import robot
 from warpfall.sim.config import NUM_BASE_OBS, EnvConfig
 from warpfall.sim.pair_classes import SELF_CLASSES, pair_class
@@ -478,6 +478,7 @@ def main(argv: list[str] | None = None) -> int:
             "substeps": args.substeps,
             "actions": list(kinds),
             "policy": str(args.policy) if "policy" in kinds else None,
+            "policy_sha256": file_sha256(args.policy) if "policy" in kinds else None,
             "seed": args.seed,
             "njmax": int(d.njmax),
             "njmax_config": env.cfg.njmax,
