@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -24,6 +25,7 @@ from warpfall.study.evaluation.outputs import (
     replot_delta_heatmap,
     write_outputs,
 )
+from warpfall.study.evaluation.overload import group_ratios
 from warpfall.study.evaluation.run import evaluate_methods, single_method
 from warpfall.study.protocol.methods import MultiPolicy
 from warpfall.study.protocol.metrics import compare_to_free_fall
@@ -99,6 +101,18 @@ def test_small_cpu_evaluation_is_identical_across_runs(tmp_path):
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
     rows = json.loads((outs[0] / "table_iv.json").read_text())["rows"]
     assert rows["single"]["num_poses"] == 3
+    # the per-pose wrist columns: each pose's share of its 2 episodes with a wrist over 2x
+    with (outs[0] / "table_iv_per_pose.csv").open(newline="") as f:
+        per_pose = list(csv.DictReader(f))
+    passes = {
+        "wrist_over_2x_free_fall": res["free_episodes"],
+        "wrist_over_2x[single]": res["methods"]["single"]["episodes"],
+    }
+    for col, ep in passes.items():
+        wrist = group_ratios(ep["joint_peak"])["wrist"] > 2.0
+        for r in per_pose:
+            at = np.asarray(ep["pose_id"]) == int(r["pose_id"])
+            assert float(r[col]) == wrist[at].mean(), (col, r["pose_id"])
 
 
 def test_interrupted_output_set_is_detected(tmp_path):

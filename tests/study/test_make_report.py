@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 
+import numpy as np
 import pytest
 
 from warpfall import paths
@@ -169,3 +170,25 @@ def test_catch_change_compares_the_wrist_and_the_landing_of_passes_in_both():
     assert lines[-1] == "| multi | 75.0 % | 0.0 % | hand 75 % | forearm 50 % |"
     assert not any("only before" in line for line in lines)
     assert catch_change_lines({}, before) == []
+
+
+def test_wrist_by_cluster_by_hand(tmp_path, capsys):
+    """With the per-pose CSV's wrist columns the section ends with their means by cluster: free fall
+    0.25 everywhere, the multi-policy 1.0 on cluster 1's poses and 0 elsewhere; a pose without an
+    episode (NaN) is left out of its cluster's mean. The module's CLI prints the same lines."""
+    labels = load_clustering(paths.RESULTS / "clusters.json").chosen("medium").labels
+    multi = "Multi-policy with clustering"
+    head = f"pose_id,mcf_free_fall,delta[{multi}],mcf[{multi}],wrist_over_2x_free_fall,wrist_over_2x[{multi}]"
+    rows = [head]
+    for pose, c in enumerate(labels):
+        w = "nan" if pose == int(np.flatnonzero(labels == 0)[0]) else ("1.0" if c == 1 else "0.0")
+        rows.append(f"{pose},2000.0,0.5,1000.0,0.25,{w}")
+    (tmp_path / "table_iv_per_pose.csv").write_text("\n".join(rows) + "\n")
+    lines = report_clusters.cluster_section(tmp_path, [multi], paths.RESULTS / "clusters.json")
+    assert "| cluster | poses | free fall | Multi-policy with clustering |" in lines
+    assert f"| 1 | {(labels == 1).sum()} | 25.0 | 100.0 |" in lines
+    assert f"| 0 | {(labels == 0).sum()} | 25.0 | 0.0 |" in lines
+    assert report_clusters.main([str(tmp_path), "--clustering", str(paths.RESULTS / "clusters.json")]) == 0
+    assert capsys.readouterr().out.splitlines() == lines
+    assert report_clusters.main([str(tmp_path / "none")]) == 2
+    assert "does not exist" in capsys.readouterr().err

@@ -10,6 +10,7 @@ from warpfall.study.evaluation.overload import (
     body_kind,
     format_overload_table,
     group_ratios,
+    pose_share_over,
     read_overload_json,
     summarize_overload,
     write_overload_tables,
@@ -99,3 +100,13 @@ def test_impact_bodies_are_counted_by_kind_without_faults():
     assert "impact_bodies" not in summarize_overload(ep, bootstrap=10)
     md = format_overload_table({"Free fall": s})
     assert "| Free fall | hand 40 %, forearm 20 %, none 20 %, torso 20 % |" in md
+
+
+def test_share_over_per_pose_by_hand():
+    """Pose 1: wrist ratios 0.5 and 2.5 -> 0.5; pose 2: 3.0 and a faulted 9 -> 1.0 (the fault left
+    out); pose 7: no episode -> NaN; in the order asked for."""
+    p = peaks([{"r_wrist_2": 3.0}, {"l_wrist_3": 15.0}, {"r_wrist_1": 18.0}, {"r_wrist_1": 54.0}])
+    ep = {"joint_peak": p, "pose_id": np.array([1, 1, 2, 2]), "fault": np.array([0, 0, 0, 1], bool)}
+    share = pose_share_over(ep, np.array([2, 7, 1]))
+    assert share[0] == 1.0 and np.isnan(share[1]) and share[2] == 0.5
+    assert pose_share_over(ep, np.array([1]), multiple=0.4)[0] == 1.0  # both of pose 1 over 0.4x

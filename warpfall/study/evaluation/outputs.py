@@ -16,17 +16,25 @@ from matplotlib.figure import Figure
 from warpfall.io import atomic_save_figure, atomic_write_text, file_sha256
 from warpfall.sim.poses import PoseGrid
 from warpfall.sim.start_poses import start_poses
-from warpfall.study.evaluation.overload import format_overload_table, result_overload, write_overload_tables
+from warpfall.study.evaluation.overload import (
+    format_overload_table,
+    pose_share_over,
+    result_overload,
+    write_overload_tables,
+)
 from warpfall.study.evaluation.run import fault_note
 from warpfall.study.evaluation.tables import write_tables
 from warpfall.study.protocol.metrics import FallComparison
 
 
 def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
-    """One row per pose: grid indices, start values [rad], free-fall and per-method mean Mcf [N], ΔM."""
+    """One row per pose: grid indices, start values [rad], free-fall and per-method mean Mcf [N], ΔM,
+    and, where the result kept its episodes' joint peaks, each pass's share of episodes with a wrist
+    over twice its rating (:func:`wrist_columns`)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     names = list(result["methods"])
+    wrist = wrist_columns(result)
     w.writerow(
         [
             "pose_id",
@@ -37,6 +45,7 @@ def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
             *(f"q_{n}" for n in grid.joint_names),
             "mcf_free_fall",
             *method_columns(names),
+            *wrist,
         ]
     )
     starts = start_poses(grid)
@@ -47,9 +56,22 @@ def write_per_pose_csv(path: Path, grid: PoseGrid, result: dict) -> Path:
             *(repr(float(q)) for q in starts[p]),
             repr(float(result["free_fall"][row])),
             *method_cells(result, row),
+            *(repr(float(v[row])) for v in wrist.values()),
         ]
         w.writerow(cells)
     return atomic_write_text(path, buf.getvalue())
+
+
+def wrist_columns(result: dict) -> dict[str, np.ndarray]:
+    """``wrist_over_2x_free_fall`` and ``wrist_over_2x[<method>]``: per pose, the share of its
+    episodes with a wrist over 2x its rating (:func:`~warpfall.study.evaluation.overload.pose_share_over`);
+    ``{}`` for a result without every pass's episodes (the columns are then left out)."""
+    passes = {"wrist_over_2x_free_fall": result.get("free_episodes")}
+    passes |= {f"wrist_over_2x[{n}]": r.get("episodes") for n, r in result["methods"].items()}
+    if any(e is None or "joint_peak" not in e for e in passes.values()):
+        return {}
+    ids = np.asarray(result["pose_ids"])
+    return {col: pose_share_over(e, ids) for col, e in passes.items()}
 
 
 def method_columns(names: list[str]) -> list[str]:

@@ -54,6 +54,23 @@ def group_ratios(joint_peak: np.ndarray) -> dict[str, np.ndarray]:
     return {g: ratio[:, slots].max(axis=1) for g, slots in robot.joint_group_slots().items()}
 
 
+def pose_share_over(
+    episodes: Mapping[str, np.ndarray], pose_ids: np.ndarray, group: str = "wrist", multiple: float = 2.0
+) -> np.ndarray:
+    """Per pose of ``pose_ids`` (in that order), the share of its episodes without a fault whose
+    ``group`` ratio is over ``multiple`` (NaN for a pose with no such episode): the per-pose
+    column beside ΔM, so that a table by cluster can say where the joints are overloaded."""
+    ok = ~np.asarray(episodes["fault"], bool)
+    over = group_ratios(np.asarray(episodes["joint_peak"])[ok])[group] > multiple
+    poses = np.asarray(episodes["pose_id"])[ok]
+    out = np.full(len(pose_ids), np.nan)
+    for i, p in enumerate(np.asarray(pose_ids)):
+        at = poses == p
+        if at.any():
+            out[i] = float(over[at].mean())
+    return out
+
+
 def body_kind(name: str) -> str:
     """A robot body's kind without its side or index: ``r_forearm`` -> ``forearm``, ``l_finger_2``
     -> ``finger``, ``r_wrist_1_link`` -> ``wrist``, ``torso`` -> ``torso``."""

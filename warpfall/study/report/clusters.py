@@ -16,6 +16,8 @@ from warpfall import paper
 from warpfall.study.evaluation.tables import pct
 
 MULTI = paper.METHODS[0].name  # Multi-policy with clustering
+WRIST = "wrist_over_2x"  # the per-pose CSV's wrist columns: WRIST_FREE, then WRIST[<method>]
+WRIST_FREE = f"{WRIST}_free_fall"
 
 
 def per_pose_columns(per_pose_csv: Path, methods: list[str]) -> dict[str, np.ndarray]:
@@ -25,16 +27,41 @@ def per_pose_columns(per_pose_csv: Path, methods: list[str]) -> dict[str, np.nda
         rows = list(csv.DictReader(f))
     keys = ["pose_id", "mcf_free_fall"]
     keys += [f"{c}[{m}]" for m in methods for c in ("delta", "mcf") if rows and f"delta[{m}]" in rows[0]]
+    keys += [k for k in (WRIST_FREE, *(f"{WRIST}[{m}]" for m in methods)) if rows and k in rows[0]]
     return {k: np.array([float(r[k]) for r in rows]) for k in keys}
 
 
-def cluster_section(res: Path, methods: list[str]) -> list[str]:
+def wrist_table(cols: dict[str, np.ndarray], labels: np.ndarray, k: int, names: list[str]) -> list[str]:
+    """Markdown lines: per cluster, free fall's and each method's share of episodes with a wrist
+    over 2x its rating (mean over the cluster's poses, %); ``[]`` where the CSV has no such column."""
+    passes = [("free fall", WRIST_FREE)] + [(m, f"{WRIST}[{m}]") for m in names]
+    passes = [(n, c) for n, c in passes if c in cols]
+    if not passes:
+        return []
+    lines = [
+        "",
+        "Wrist over twice its rating (6 N m), share of episodes in %, mean over the cluster's poses "
+        "(the per-pose CSV's `wrist_over_2x` columns):",
+        "",
+        "| cluster | poses | " + " | ".join(n for n, _ in passes) + " |",
+        "|---:|---:|" + "---:|" * len(passes),
+    ]
+    for c in range(k):
+        at = labels == c
+        if at.any():
+            cells = " | ".join(f"{100 * np.nanmean(cols[col][at]):.1f}" for _, col in passes)
+            lines.append(f"| {c} | {int(at.sum())} | {cells} |")
+    return lines
+
+
+def cluster_section(res: Path, methods: list[str], clustering: Path | None = None) -> list[str]:
     """Markdown lines: a row per cluster of the medium clustering (poses, free-fall mean Mcf, each
     method's mean ΔM and mean Mcf), then on how many poses each other method's ΔM is above the
-    multi-policy's; ``[]`` without ``res/table_iv_per_pose.csv`` or ``res/clusters.json``."""
+    multi-policy's, then the wrist overload by cluster where the CSV has it; ``[]`` without
+    ``res/table_iv_per_pose.csv`` or the clustering (default ``res/clusters.json``)."""
     from warpfall.study.clustering import load_clustering
 
-    per_pose, clusters = res / "table_iv_per_pose.csv", res / "clusters.json"
+    per_pose, clusters = res / "table_iv_per_pose.csv", clustering or res / "clusters.json"
     if not per_pose.is_file() or not clusters.is_file():
         return []
     km = load_clustering(clusters).chosen("medium")
@@ -73,4 +100,25 @@ def cluster_section(res: Path, methods: list[str]) -> list[str]:
                 f"- {m}: ΔM above the multi-policy's on {poses} of {len(multi)} poses; its cluster "
                 f"mean above the multi-policy's in {ahead} of {len(ids)} clusters."
             )
-    return lines
+    return lines + wrist_table(cols, labels, km.k, names)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the section for any evaluation folder (a CPU run's, say) beside the committed one."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(description="Table IV by cluster of an evaluate.py folder.")
+    ap.add_argument("folder", type=Path, help="holds table_iv_per_pose.csv (evaluate.py --out)")
+    ap.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
+    args = ap.parse_args(argv)
+    for f in (args.folder / "table_iv_per_pose.csv", args.clustering):
+        if not f.is_file():
+            print(f"error: {f} does not exist: give the folder evaluate.py --out wrote", file=sys.stderr)
+            return 2
+    print("\n".join(cluster_section(args.folder, list(paper.TABLE_IV), args.clustering)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
