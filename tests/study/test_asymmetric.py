@@ -162,9 +162,14 @@ def test_gate_of_a_symmetric_pose_is_todays_cluster():
         np.testing.assert_array_equal(table[np.arange(625) * 626], c.result(k).labels)
 
 
-def test_cli_cpu_default_end_to_end(tmp_path, capsys):
+def test_cli_cpu_default_end_to_end(tmp_path, capsys, monkeypatch):
     """``--asymmetric 26`` on the CPU: every 25th sample (0 and 25) x 1 episode, the multi-policy
-    routed by the gate; a complete, hashed output set that says it is the CPU default."""
+    routed by the gate; a complete, hashed output set that says it is the CPU default, with the
+    commit the run started from (a commit made while it ran is not the code that ran)."""
+    from warpfall.study.evaluation import cli
+
+    commits = iter(["start01", "later02", "later03"])
+    monkeypatch.setattr(cli, "git_commit", lambda: next(commits))
     out = tmp_path / "asym"
     multi = paths.POLICIES / "multi"
     argv = ["--asymmetric", "26", "--device", "cpu", "--method", f"multi={multi}", "--out", str(out)]
@@ -175,6 +180,7 @@ def test_cli_cpu_default_end_to_end(tmp_path, capsys):
     assert outputs_complete(out / "table_asym.meta.json")
     assert meta["asymmetric"] == {"samples": 26, "seed": ASYMMETRIC_SEED, "evaluated": 2, "gate_k": 12}
     assert meta["cpu_default"] == "every 25th sample x 1 episode" and meta["episodes"] == 1
+    assert meta["commit"] == "start01"
     rows = list(csv.DictReader((out / "table_asym_per_sample.csv").open()))
     assert [int(r["sample_id"]) for r in rows] == [0, 25]
     c = load_clustering(paths.RESULTS / "clusters.json")

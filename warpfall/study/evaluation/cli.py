@@ -112,12 +112,14 @@ def run_asymmetric(args: EvalArgs, asym, small, episodes, cfg, device, grid, clu
         raise PoseError(f"--poses with --asymmetric {n} must be sample ids in [0, {n - 1}]")
     methods = table_iv_methods(args.method, args.policies, device, clustering)
     check_regimes(methods, args.regime)
+    commit = git_commit()  # the checkout the run starts from, not the one it ends in
     result = evaluate_asymmetric(
         methods, grid, asym, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
     )
     k = next((m.route_k for m in methods if m.route is not None), clustering.chosen_sizes["medium"])
     meta = provenance(
         device,
+        commit=commit,
         episodes=episodes,
         seed=args.seed,
         poses=int(ids.size),
@@ -216,11 +218,13 @@ def run(args: EvalArgs) -> int:
                 raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
             methods = table_iv_methods(args.method, args.policies, device, clustering)
             check_regimes(methods, args.regime)
+            commit = git_commit()  # the checkout the run starts from, not the one it ends in
             result = evaluate_methods(
                 methods, grid, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
             )
             meta = provenance(
                 device,
+                commit=commit,
                 episodes=episodes,
                 seed=args.seed,
                 poses=int(ids.size),
@@ -257,6 +261,7 @@ def run(args: EvalArgs) -> int:
                 method = single_method(size.capitalize(), path, device, clustering)
                 check_regimes([method], args.regime)
                 ids = clustering.poses_of(k, c)
+                commit = git_commit()  # the checkout the run starts from, not the one it ends in
                 result = evaluate_methods(
                     [method],
                     grid,
@@ -271,6 +276,7 @@ def run(args: EvalArgs) -> int:
                 rows[method.name] = result["methods"][method.name]["comparison"]
                 meta = provenance(
                     device,
+                    commit=commit,
                     episodes=episodes,
                     seed=args.seed,
                     k=k,
