@@ -101,7 +101,9 @@ def regime_paths(args: EvalArgs, cpu: bool) -> EvalArgs:
     return dataclasses.replace(args, clustering=clustering, out=out)
 
 
-def run_asymmetric(args: EvalArgs, asym, small, episodes, cfg, device, grid, clustering, batch, t0) -> dict:
+def run_asymmetric(
+    args: EvalArgs, asym, small, episodes, cfg, device, grid, clustering, batch, t0, commit
+) -> dict:
     """``--asymmetric``: every method on the asymmetric pose set; returns the table rows."""
     n = asym.num_samples
     if args.poses is not None:
@@ -112,7 +114,6 @@ def run_asymmetric(args: EvalArgs, asym, small, episodes, cfg, device, grid, clu
         raise PoseError(f"--poses with --asymmetric {n} must be sample ids in [0, {n - 1}]")
     methods = table_iv_methods(args.method, args.policies, device, clustering)
     check_regimes(methods, args.regime)
-    commit = git_commit()  # the checkout the run starts from, not the one it ends in
     result = evaluate_asymmetric(
         methods, grid, asym, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
     )
@@ -205,10 +206,12 @@ def run(args: EvalArgs) -> int:
         from warpfall.study.regimes import overrides
 
         cfg = EnvConfig(seed=args.seed, **overrides(args.regime))
-        t0 = time.perf_counter()
+        t0, commit = time.perf_counter(), git_commit()  # the checkout the run starts from
         rows = {}
         if asym is not None:
-            rows = run_asymmetric(args, asym, small, episodes, cfg, device, grid, clustering, batch, t0)
+            rows = run_asymmetric(
+                args, asym, small, episodes, cfg, device, grid, clustering, batch, t0, commit
+            )
         elif args.all_poses:
             if args.poses is not None:
                 ids = np.asarray(args.poses, np.int64)
@@ -218,7 +221,6 @@ def run(args: EvalArgs) -> int:
                 raise PoseError(f"--poses must be pose ids in [0, {grid.num_poses - 1}]")
             methods = table_iv_methods(args.method, args.policies, device, clustering)
             check_regimes(methods, args.regime)
-            commit = git_commit()  # the checkout the run starts from, not the one it ends in
             result = evaluate_methods(
                 methods, grid, ids, episodes, cfg, device, clustering, batch, progress=not args.no_progress
             )
@@ -261,7 +263,6 @@ def run(args: EvalArgs) -> int:
                 method = single_method(size.capitalize(), path, device, clustering)
                 check_regimes([method], args.regime)
                 ids = clustering.poses_of(k, c)
-                commit = git_commit()  # the checkout the run starts from, not the one it ends in
                 result = evaluate_methods(
                     [method],
                     grid,

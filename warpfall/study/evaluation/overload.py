@@ -31,7 +31,7 @@ import numpy as np
 
 from warpfall.io import atomic_write_text
 from warpfall.sim import robot
-from warpfall.study.protocol.metrics import PoseBootstrap
+from warpfall.study.protocol.metrics import PoseBootstrap, pose_mean_mcf
 
 GROUPS = tuple(robot.JOINT_GROUPS)
 """The joint groups of the table, in order: shoulder, elbow, wrist, finger."""
@@ -62,13 +62,9 @@ def pose_share_over(
     column beside ΔM, so that a table by cluster can say where the joints are overloaded."""
     ok = ~np.asarray(episodes["fault"], bool)
     over = group_ratios(np.asarray(episodes["joint_peak"])[ok])[group] > multiple
-    poses = np.asarray(episodes["pose_id"])[ok]
-    out = np.full(len(pose_ids), np.nan)
-    for i, p in enumerate(np.asarray(pose_ids)):
-        at = poses == p
-        if at.any():
-            out[i] = float(over[at].mean())
-    return out
+    poses, ids = np.asarray(episodes["pose_id"])[ok], np.asarray(pose_ids)
+    n = int(max(poses.max(initial=-1), ids.max(initial=-1))) + 1
+    return pose_mean_mcf(poses, over.astype(np.float64), n, allow_missing=True)[ids]  # any per-pose mean
 
 
 def body_kind(name: str) -> str:

@@ -112,9 +112,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("folder", type=Path, help="holds table_iv_per_pose.csv (evaluate.py --out)")
     ap.add_argument("--clustering", type=Path, default=Path("results/clusters.json"))
     args = ap.parse_args(argv)
-    for f in (args.folder / "table_iv_per_pose.csv", args.clustering):
+    fixes = {
+        args.folder / "table_iv_per_pose.csv": "give the folder evaluate.py --out wrote",
+        args.clustering: "give a clusters.json with --clustering",
+    }
+    for f, fix in fixes.items():
         if not f.is_file():
-            print(f"error: {f} does not exist: give the folder evaluate.py --out wrote", file=sys.stderr)
+            print(f"error: {f} does not exist: {fix}", file=sys.stderr)
             return 2
     print("\n".join(cluster_section(args.folder, list(paper.TABLE_IV), args.clustering)))
     return 0
