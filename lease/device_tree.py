@@ -9,7 +9,9 @@ call carrying a 45 MB bundle part, or the members' 47 MB store, must leave them 
 ``checkpoints/`` into ``.device_stash/`` (git-ignored); it refuses while those folders have
 uncommitted changes, so that every stashed file is also in ``HEAD``. ``restore`` moves them back;
 a file written meanwhile at the same path (a policy or checkpoint ``budget unpack`` wrote) is
-kept and the stashed copy, ``HEAD``'s, dropped. ``size`` prints what a call would carry.
+kept and the stashed copy, ``HEAD``'s, dropped. ``size`` prints what a call would carry. Every
+stage leaves the stored runs' snapshots whose hashes their ``progress.json`` records: the device
+lists them from those (lease/budget/snapshots.py), and the members' store fits a call without them.
 
     python -m lease.device_tree slim boot        # boot calls: a bundle part fills the call
     python -m lease.device_tree slim study       # study calls: the store, not the policies
@@ -149,11 +151,22 @@ def left_behind(repo: Path, stage: str) -> list[str]:
             "evaluate:<archived policy folder>"
         )
     keep, leave = keep_leave
+    here = snapshots_left_here(repo)
     return [
         n
         for n in carried_files(repo)
-        if n.split("/", 1)[0] in MOVABLE and not (_kept(n, keep) and not _kept(n, leave))
+        if n.split("/", 1)[0] in MOVABLE and (n in here or not (_kept(n, keep) and not _kept(n, leave)))
     ]
+
+
+def snapshots_left_here(repo: Path) -> set[str]:
+    """The stored runs' packed snapshots that no call carries: the device needs only their hashes,
+    which the run's ``progress.json`` records (:func:`lease.budget.snapshots.left_here`)."""
+    from lease.budget.snapshots import left_here
+    from lease.budget.store import STORE, stored_runs
+
+    folders = stored_runs(repo / STORE).values()
+    return {p.relative_to(repo).as_posix() for folder in folders for p in left_here(folder)}
 
 
 def slim(repo: Path, stage: str) -> list[str]:

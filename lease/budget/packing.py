@@ -24,6 +24,14 @@ def pack_bytes(data: bytes) -> bytes:
     return header + zlib.compress(planes, 6)
 
 
+def packed_sha256(packed: bytes, name: str = "packed checkpoint") -> str:
+    """The SHA-256 (hex) of the bytes that ``packed`` holds, read from its header alone."""
+    head = len(MAGIC) + 8 + 32
+    if len(packed) < head or not packed.startswith(MAGIC):
+        raise BudgetError(f"{name}: not a packed checkpoint (no {MAGIC!r} header); re-save the store")
+    return packed[len(MAGIC) + 8 : head].hex()
+
+
 def unpack_bytes(packed: bytes, name: str = "packed checkpoint") -> bytes:
     """The bytes :func:`pack_bytes` packed; :class:`BudgetError` if they are not exactly those."""
     head = len(MAGIC) + 8 + 32

@@ -13,6 +13,11 @@
   ``study.json`` with ``sent`` false for those, and ``unpack`` takes them from ``checkpoints/``
   here, after checking their hash; it refuses before changing anything when one is not there
   (the files of an earlier call not unpacked yet).
+* A call need not carry them: a stored run's ``progress.json`` records the SHA-256 of the snapshots
+  its folder holds (``snapshot_sha256``), ``lease.device_tree slim`` leaves their packed files
+  here, and the device counts each recorded one as held by the store (unless ``runs/`` has another
+  file of that name), lists it unsent, and ``unpack`` takes it from the store here or from
+  ``.device_stash/``. Twelve members with three snapshots each are 67 MB, more than a call carries.
 * Where the store's parts would still not fit the call's 64 MiB (the 12 members making all three
   snapshots in one call and stopping short of their end: 67 MiB), the latest snapshots wait on the
   device (``"deferred"``): the next call of the warm machine sends them; a fresh machine cannot, and
@@ -27,7 +32,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from lease.budget.packing import PACKED_SUFFIX, pack_bytes, unpack_bytes
+from lease.budget.packing import PACKED_SUFFIX, pack_bytes, packed_sha256, unpack_bytes
 from lease.budget.plan import BudgetError
 from warpfall.io import atomic_write_bytes, atomic_write_text
 from warpfall.study.training.snapshots import SNAPSHOT_PATTERN, snapshot_files
@@ -51,6 +56,28 @@ def snapshot_name(it: int) -> str:
     return f"it{it}.pt"
 
 
+def iteration_of(file: str) -> int:
+    """``policy_224.pt`` -> 224."""
+    return int(SNAPSHOT_PATTERN.fullmatch(file).group(1))
+
+
+def recorded_snapshots(folder: Path) -> dict[str, str]:
+    """``{policy_<it>.pt: sha256}`` that a store folder's ``progress.json`` records it holds."""
+    path = Path(folder) / "progress.json"
+    return json.loads(path.read_text()).get("snapshot_sha256", {}) if path.is_file() else {}
+
+
+def left_here(folder: Path) -> list[Path]:
+    """The packed snapshots of a store folder that a device call need not carry: those its
+    ``progress.json`` records with the hash their header holds."""
+    recorded = recorded_snapshots(folder)
+    return [
+        packed
+        for file, packed in stored_snapshots(folder).items()
+        if recorded.get(file) == packed_sha256(packed.read_bytes()[:64], str(packed))
+    ]
+
+
 def stored_snapshots(folder: Path) -> dict[str, Path]:
     """``{policy_<it>.pt: packed file}`` of a store folder."""
     out = {}
@@ -66,18 +93,24 @@ def stored_snapshots(folder: Path) -> dict[str, Path]:
 
 def restore_snapshots(store_folder: Path, target: Path, runs: Path, name: str) -> int:
     """Write a stored run's snapshots into ``target`` (``runs/<name>``) where it lacks them, and record
-    in ``runs/study_stored_snapshots.json`` those that the store holds as they are there; returns
-    how many the store holds."""
+    in ``runs/study_stored_snapshots.json`` those that the store holds: the carried ones as they are
+    there, and those its ``progress.json`` records that the call left in the store here (unless
+    ``target`` has a different file of that name); returns how many the store holds."""
     marker = Path(runs) / STORED
     known = json.loads(marker.read_text()) if marker.is_file() else {}
     held = {}
-    for file, packed in stored_snapshots(store_folder).items():
+    carried = stored_snapshots(store_folder)
+    for file, packed in carried.items():
         data = unpack_bytes(packed.read_bytes(), str(packed))
         path = Path(target) / file
         if not path.is_file():
             atomic_write_bytes(path, data)
         if path.read_bytes() == data:
             held[file] = sha256(data)
+    for file, digest in recorded_snapshots(store_folder).items():
+        path = Path(target) / file
+        if file not in carried and (not path.is_file() or sha256(path.read_bytes()) == digest):
+            held[file] = digest
     known[name] = held
     atomic_write_text(marker, json.dumps(known, indent=1, sort_keys=True) + "\n")
     return len(held)
@@ -85,7 +118,7 @@ def restore_snapshots(store_folder: Path, target: Path, runs: Path, name: str) -
 
 def run_snapshots(folder: Path, runs: Path, name: str, last: int) -> tuple[dict[str, Any], dict[str, bytes]]:
     """A run's snapshots up to its checkpoint ``last``: ``({file: {"sha256", "sent"}}, {file: bytes
-    to send})``; one the store held at ``restore`` (same hash) is not sent."""
+    to send})``; one the store held at ``restore`` (same hash, or not on this machine) is not sent."""
     marker = Path(runs) / STORED
     held = json.loads(marker.read_text()).get(name, {}) if marker.is_file() else {}
     listed, send = {}, {}
@@ -98,7 +131,10 @@ def run_snapshots(folder: Path, runs: Path, name: str, last: int) -> tuple[dict[
         listed[path.name] = {"sha256": digest, "sent": sent}
         if sent:
             send[path.name] = data
-    return listed, send
+    for file, digest in held.items():  # left in the store here by the call (slim)
+        if file not in listed and iteration_of(file) <= last:
+            listed[file] = {"sha256": digest, "sent": False}
+    return dict(sorted(listed.items(), key=lambda kv: iteration_of(kv[0]))), send
 
 
 def defer_snapshots(
@@ -119,6 +155,9 @@ def defer_snapshots(
                 return lines
             total -= len(files.pop(snaps[it]))
             file = f"policy_{it}.pt"
+            progress = json.loads(files[f"{name}/progress.json"])  # the store here will not hold it
+            progress.get("snapshot_sha256", {}).pop(file, None)
+            files[f"{name}/progress.json"] = (json.dumps(progress, indent=1) + "\n").encode()
             manifest["runs"][name]["snapshots"][file] |= {"sent": False, "deferred": True}
             lines.append(
                 f"{name}: snapshot {file} waits on the device (this call's files would pass "
@@ -153,15 +192,17 @@ def kept_snapshots(manifest: dict[str, Any], repo: Path) -> dict[str, dict[str, 
 
 
 def _held_here(repo: Path, name: str, policy: str | None, file: str) -> tuple[bytes | None, Path]:
-    """A snapshot's bytes in the store here, else in the run's ``policies/snapshots/`` folder; and
-    where it was looked for."""
+    """A snapshot's bytes in the store here (or where ``slim`` moved it), else in the run's
+    ``policies/snapshots/`` folder; and where it was looked for."""
     from lease.budget.store import STORE
+    from lease.device_tree import STASH
 
     packed = repo / STORE / name / f"{file}{PACKED_SUFFIX}"
-    if packed.is_file():
-        return unpack_bytes(packed.read_bytes(), str(packed)), packed
+    for where in (packed, repo / STASH / STORE / name / packed.name):
+        if where.is_file():
+            return unpack_bytes(where.read_bytes(), str(where)), where
     if policy:
-        it = int(SNAPSHOT_PATTERN.fullmatch(file).group(1))
+        it = iteration_of(file)
         installed = repo / "policies" / policy_folder(policy) / snapshot_name(it)
         if installed.is_file():
             return installed.read_bytes(), installed

@@ -39,13 +39,13 @@ from lease.budget.snapshots import (
     defer_snapshots,
     deferred_lines,
     install_snapshots,
+    iteration_of,
     kept_snapshots,
     put_back,
     restore_snapshots,
     run_snapshots,
 )
 from warpfall.io import atomic_write_bytes, atomic_write_text
-from warpfall.study.training.snapshots import snapshot_files
 
 STORE = "checkpoints"
 FINISHED = "finished.json"  # in the store: {run: {"iterations": n, "fraction": s}} of the finished runs
@@ -214,10 +214,16 @@ def _tar_add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
 
 
 def _stored_files(
-    run: PlannedRun, folder: Path, last: int, fraction: float, snapshots: dict[str, bytes]
+    run: PlannedRun,
+    folder: Path,
+    last: int,
+    fraction: float,
+    snapshots: dict[str, bytes],
+    listed: dict[str, dict[str, Any]],
 ) -> dict[str, bytes]:
     """The store's files of one unfinished run (names relative to the store); ``snapshots``: those
-    to send, packed here."""
+    to send, packed here; ``listed``: all its snapshots (:func:`run_snapshots`), whose hashes its
+    ``progress.json`` records."""
     files = {f"{run.name}/{f}": (folder / f).read_bytes() for f in RUN_FILES if (folder / f).is_file()}
     for f, data in snapshots.items():
         files[f"{run.name}/{f}{PACKED_SUFFIX}"] = pack_bytes(data)
@@ -228,7 +234,8 @@ def _stored_files(
     config = json.loads((folder / "config.json").read_text())
     progress = {
         "iteration": last,
-        "snapshots": [it for it in snapshot_files(folder) if it <= last],
+        "snapshots": [iteration_of(f) for f in listed],
+        "snapshot_sha256": {f: snap["sha256"] for f, snap in listed.items()},
         "iterations_reached": last + 1,
         "iterations": run.iterations,
         "fraction": fraction,
@@ -289,7 +296,7 @@ def save(
                         _tar_add(tar, f"training_runs/{run.name}/{f.name}", f.read_bytes())
             elif state == "unfinished" and last >= 0:
                 manifest["runs"][run.name]["state"] = "stored"
-                stored.append((run.name, _stored_files(run, folder, last, fraction, send)))
+                stored.append((run.name, _stored_files(run, folder, last, fraction, send, listed)))
         members = [r for r in plan if r.unit == MEMBERS]
         if members:  # the multi-policy's manifest beside its members' files
             rel = f"{Path(members[0].policy).parent.as_posix()}/manifest.json"

@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import shutil
 import tarfile
 
 import numpy as np
@@ -167,3 +168,80 @@ def test_a_finished_run_sent_again_is_not_archived_as_the_old_one(plan, tmp_path
     assert (repo / "policies" / "legacy" / "table_iii" / "large.pt").read_bytes() == legacy
     new = repo / "policies" / "snapshots" / "table_iii" / "large"
     assert {p.name: p.read_bytes() for p in new.iterdir()} == {f"it{it}.pt": d for it, d in made.items()}
+
+
+def test_a_call_that_leaves_the_snapshots_here_loses_none(plan, tmp_path):
+    """The members' store with its snapshots passes what a call carries, so ``slim`` leaves the
+    packed snapshots here: progress.json records their hashes, a fresh machine lists them unsent,
+    and unpack takes them from the stash, until the finished run's folder gets all of them."""
+    from lease.budget import snapshots
+    from lease.device_tree import STASH
+
+    runs, out, repo = tmp_path / "runs", tmp_path / "out", tmp_path / "repo"
+    single = fake_run(runs, "single", 5200, [1309], [1.0])
+    made = {1299: snapshot(single, 1299)}
+    save(plan, runs, out, 1.0)
+    unpack(out, repo)
+    stored = repo / "checkpoints" / "single"
+    progress = json.loads((stored / "progress.json").read_text())
+    assert progress["snapshot_sha256"] == {"policy_1299.pt": hashlib.sha256(made[1299]).hexdigest()}
+
+    def slim_and_restore_on_a_fresh_machine(device):
+        """What ``slim study`` and the next call's ``restore`` do: the snapshots stay here."""
+        stash = repo / STASH / "checkpoints" / "single"
+        stash.mkdir(parents=True, exist_ok=True)
+        for packed in snapshots.left_here(stored):
+            packed.replace(stash / packed.name)
+        assert not list(stored.glob("policy_*"))
+        line = restore(repo / "checkpoints", device)[-1]
+        assert not list((device / "single").glob("policy_*"))  # nothing to write back
+        return line
+
+    device = tmp_path / "fresh"
+    assert slim_and_restore_on_a_fresh_machine(device).endswith("restored at iteration 1309, 1 snapshot(s)")
+    (device / "single" / "model_2609.pt").write_bytes(b"later")
+    made[2599] = snapshot(device / "single", 2599)
+    manifest = save(plan, device, out, 1.0)
+    listed = manifest["runs"]["single"]["snapshots"]
+    assert {f: s["sent"] for f, s in listed.items()} == {"policy_1299.pt": False, "policy_2599.pt": True}
+    assert [n for n in part_names(out) if "policy_" in n] == ["single/policy_2599.pt.bsz"]
+    unpack(out, repo)  # the 1299 one comes from the stash
+    assert sorted(p.name for p in stored.glob("policy_*")) == ["policy_1299.pt.bsz", "policy_2599.pt.bsz"]
+    assert sorted(json.loads((stored / "progress.json").read_text())["snapshot_sha256"]) == [
+        "policy_1299.pt",
+        "policy_2599.pt",
+    ]
+
+    # the run finishes on another fresh machine: its folder in policies/ gets all three
+    shutil.rmtree(repo / STASH)  # what ``restore`` does once unpack wrote the same files
+    device = tmp_path / "fresh2"
+    assert slim_and_restore_on_a_fresh_machine(device).endswith("2 snapshot(s)")
+    (device / "single" / "model_5199.pt").write_bytes(b"end")
+    made[3899] = snapshot(device / "single", 3899)
+    fake_policy(device / "policies" / "single.pt", 5200)
+    save(plan, device, out, 1.0)
+    assert [n for n in done_names(out) if n.startswith("snapshots/")] == ["snapshots/single/policy_3899.pt"]
+    unpack(out, repo)
+    folder = repo / "policies" / "snapshots" / "single"
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == {f"it{i}.pt": d for i, d in made.items()}
+
+
+def test_a_deferred_snapshot_is_not_recorded_as_held_here(plan, tmp_path, monkeypatch):
+    """A snapshot left on the device because the call's files were full is not in the store here, so
+    progress.json does not record it and a fresh machine's call is not told it is held."""
+    from lease.budget import store
+
+    runs, repo = tmp_path / "runs", tmp_path / "repo"
+    single = fake_run(runs, "single", 5200, [2609], [1.0])
+    for it in (1299, 2599):
+        snapshot(single, it)
+    save(plan, runs, tmp_path / "full", 1.0)
+    with tarfile.open(tmp_path / "full" / "store_0.tar") as tar:
+        stored = sum(m.size for m in tar.getmembers())
+    monkeypatch.setattr(store, "OUT_MARGIN", 0)
+    monkeypatch.setattr(store, "OUT_BYTES", (tmp_path / "full" / "done.tgz").stat().st_size + stored - 1)
+    save(plan, runs, tmp_path / "out", 1.0)
+    unpack(tmp_path / "out", repo)
+    progress = json.loads((repo / "checkpoints" / "single" / "progress.json").read_text())
+    assert list(progress["snapshot_sha256"]) == ["policy_1299.pt"]
+    assert progress["snapshots"] == [1299, 2599]

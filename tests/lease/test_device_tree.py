@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import subprocess
 from pathlib import Path
 
@@ -250,3 +251,29 @@ def test_the_student_plans_call_is_well_under_the_limit_in_this_repository() -> 
     store = sum((repo / n).stat().st_size for n in kept if n.startswith("checkpoints/student/"))
     assert size < 24 * 2**20, f"{size / 2**20:.1f} MiB without the plan's store"
     assert size + store < 48 * 2**20, f"{(size + store) / 2**20:.1f} MiB with it"
+
+
+def test_every_stage_leaves_the_snapshots_whose_hashes_the_store_records(tmp_path: Path) -> None:
+    """A stored run's packed snapshot that its progress.json records (same hash as the packed header)
+    stays here, even for the study, which carries the store; one it does not record is carried."""
+    import json
+
+    from lease.budget.packing import pack_bytes
+
+    recorded, unrecorded = pack_bytes(b"snapshot 74"), pack_bytes(b"snapshot 149")
+    digest = hashlib.sha256(b"snapshot 74").hexdigest()
+    progress = {"iteration": 160, "snapshot_sha256": {"policy_74.pt": digest}}
+    files = {
+        **FILES,
+        "checkpoints/multi/cluster_0/config.json": b"{}",
+        "checkpoints/multi/cluster_0/model_160.pt.bsz": b"c" * 100,
+        "checkpoints/multi/cluster_0/progress.json": json.dumps(progress).encode(),
+        "checkpoints/multi/cluster_0/policy_74.pt.bsz": recorded,
+        "checkpoints/multi/cluster_0/policy_149.pt.bsz": unrecorded,
+    }
+    committed_repo(tmp_path, files)
+    for stage in ("study", "study-evaluate"):
+        left = kept(tmp_path, stage)
+        assert "checkpoints/multi/cluster_0/policy_74.pt.bsz" not in left
+        assert {f"checkpoints/multi/cluster_0/{f}" for f in ("model_160.pt.bsz", "policy_149.pt.bsz")} <= left
+    assert (tmp_path / "checkpoints/multi/cluster_0/policy_74.pt.bsz").read_bytes() == recorded
