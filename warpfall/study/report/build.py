@@ -36,6 +36,7 @@ from warpfall.study.report.overload import overload_section
 from warpfall.study.report.robustness import robustness_section
 from warpfall.study.report.runs import scalars, trained_iterations, wall_clock_s
 from warpfall.study.report.seeds import seeds_section
+from warpfall.study.report.sim2sim import sim2sim_section
 from warpfall.study.report.sources import replaced_policies_section
 from warpfall.study.report.summary import summary_section
 
@@ -346,6 +347,7 @@ def main(argv: list[str] | None = None) -> None:
     lines += asymmetric_section(res, iv)  # beside Table IV, when evaluate.py --asymmetric has run
     lines += seeds_section(res)  # beside Table IV, once a seed plan's table exists
     lines += robustness_section(res)  # when python -m warpfall.study.evaluation.robustness has run
+    lines += sim2sim_section(res, args.policies)  # when python -m warpfall.study.sim2sim has run
     if iii:
         lines += [
             "",
