@@ -198,9 +198,25 @@ def _remove_empty_folders(roots: list[Path]) -> None:
                 d.rmdir()
 
 
+def _run_left_the_store(repo: Path, name: str) -> bool:
+    """Whether ``name`` is a stashed snapshot of a stored run whose folder, carried by the call, is
+    no longer in the tree (its ``config.json`` neither there nor stashed)."""
+    from lease.budget.packing import PACKED_SUFFIX
+    from lease.budget.store import STORE
+    from warpfall.study.training.snapshots import SNAPSHOT_PATTERN
+
+    path = Path(name)
+    if path.parts[0] != STORE or not SNAPSHOT_PATTERN.fullmatch(path.name.removesuffix(PACKED_SUFFIX)):
+        return False
+    config = path.parent / "config.json"
+    return not (repo / config).is_file() and not (repo / STASH / config).is_file()
+
+
 def restore(repo: Path) -> tuple[list[str], list[str]]:
     """Move ``STASH``'s files back; ``(restored, superseded)``: a superseded file was written at
-    its path meanwhile and is kept, its stashed copy (``HEAD``'s) dropped."""
+    its path meanwhile and is kept, its stashed copy (``HEAD``'s) dropped; so is a stored run's
+    snapshot whose run left the store meanwhile (``budget unpack`` of its finished run, which put
+    its snapshots under ``policies/snapshots/``)."""
     stash = repo / STASH
     restored, superseded = [], []
     if not stash.is_dir():
@@ -208,7 +224,7 @@ def restore(repo: Path) -> tuple[list[str], list[str]]:
     for f in sorted(p for p in stash.rglob("*") if p.is_file()):
         name = f.relative_to(stash).as_posix()
         target = repo / name
-        if target.exists():
+        if target.exists() or _run_left_the_store(repo, name):
             superseded.append(name)
             f.unlink()
             continue
@@ -239,7 +255,10 @@ def main(argv: list[str] | None = None) -> int:
             restored, superseded = restore(repo)
             print(f"restore: {len(restored)} files back")
             for n in superseded:
-                print(f"  kept the tree's {n} (written since slim); HEAD holds the stashed copy")
+                if (repo / n).exists():
+                    print(f"  kept the tree's {n} (written since slim); HEAD holds the stashed copy")
+                else:
+                    print(f"  dropped {n}: its run left the store since slim (budget unpack); HEAD holds it")
         n = call_size(repo, getattr(args, "carry", []))
         over = n > CALL_LIMIT
         verdict = ": too much, `slim` a stage first" if over else ""
