@@ -94,6 +94,15 @@ def build_parser() -> argparse.ArgumentParser:
         "results/NAME/training_runs/ (a study that retrains committed runs)",
     )
     p = sub.add_parser(
+        "interim",
+        help="policy files of the stored runs under RUNS (multi: the members, with their manifest) at "
+        "their checkpoint or a snapshot, to evaluate an unfinished study",
+    )
+    p.add_argument("runs", help="a folder of the store, e.g. multi")
+    p.add_argument("--at", default="checkpoint", help="checkpoint (default) or a snapshot's iteration")
+    p.add_argument("--out", type=Path, required=True, help="an empty or new folder, e.g. runs/interim/multi")
+    p.add_argument("--store", type=Path, default=Path(STORE))
+    p = sub.add_parser(
         "clusters", help="the highest-force cluster of each named size, one line (the Table III members)"
     )
     p.add_argument("sizes", nargs="+", help="cluster-size names, e.g. large small medium")
@@ -131,6 +140,11 @@ def main(argv: list[str] | None = None) -> int:
                 )
             medium = clustering_sizes(args.clustering)[2]["medium"] if wrote.is_study else None
             print("\n".join(unpack(args.files, args.repo, medium_cluster=medium, archive=args.archive)))
+            return 0
+        if args.command == "interim":
+            from lease.budget.interim import export_interim, parse_at
+
+            print("\n".join(export_interim(args.store, args.runs, args.out, parse_at(args.at))))
             return 0
         if args.command == "clusters":
             _, _, highest = clustering_sizes(args.clustering)
