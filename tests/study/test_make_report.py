@@ -192,3 +192,18 @@ def test_wrist_by_cluster_by_hand(tmp_path, capsys):
     assert capsys.readouterr().out.splitlines() == lines
     assert report_clusters.main([str(tmp_path / "none")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_the_cluster_cli_takes_the_methods_an_evaluation_named(tmp_path, capsys):
+    """An evaluation of ``--method NAME=PATH`` names its own methods (with commas, quoted in the
+    CSV): the CLI's columns are those, in the CSV's order."""
+    labels = load_clustering(paths.RESULTS / "clusters.json").chosen("medium").labels
+    names = ["Multi-policy, members at 150 iterations", "Mine"]
+    head = "pose_id,mcf_free_fall," + ",".join(f'"delta[{n}]","mcf[{n}]"' for n in names)
+    rows = [head, *(f"{pose},2000.0,0.5,1000.0,0.25,1500.0" for pose in range(len(labels)))]
+    (tmp_path / "table_iv_per_pose.csv").write_text("\n".join(rows) + "\n")
+    assert report_clusters.csv_methods(tmp_path / "table_iv_per_pose.csv") == names
+    assert report_clusters.main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert f"| free fall Mcf [kN] | {names[0]} | Mine |" in out
+    assert f"| 0 | {(labels == 0).sum()} | 2.00 | +50.0 / 1.00 | +25.0 / 1.50 |" in out

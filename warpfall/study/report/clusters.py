@@ -120,8 +120,19 @@ def main(argv: list[str] | None = None) -> int:
         if not f.is_file():
             print(f"error: {f} does not exist: {fix}", file=sys.stderr)
             return 2
-    print("\n".join(cluster_section(args.folder, list(paper.TABLE_IV), args.clustering)))
+    methods = csv_methods(args.folder / "table_iv_per_pose.csv") or list(paper.TABLE_IV)
+    print("\n".join(cluster_section(args.folder, methods, args.clustering)))
     return 0
+
+
+def csv_methods(path: Path) -> list[str]:
+    """The methods of a per-pose CSV, in its column order (its ``mcf[<method>]`` columns): an
+    evaluation of ``--method NAME=PATH`` names its own."""
+    import csv
+
+    with open(path, newline="") as handle:
+        header = next(csv.reader(handle), [])
+    return [c[len("mcf[") : -1] for c in header if c.startswith("mcf[") and c.endswith("]")]
 
 
 if __name__ == "__main__":
