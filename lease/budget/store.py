@@ -385,6 +385,7 @@ def unpack(
     if not parse_plan(manifest.get("plan", STUDY)).is_study:
         medium_cluster = None
     store, lines = repo / STORE, []
+    refuse_a_slimmed_tree(manifest, repo)
     kept = kept_snapshots(manifest, repo)  # refuses before anything changes
     lines += deferred_lines(manifest, kept)
     finished = read_finished(store / FINISHED)
@@ -428,6 +429,7 @@ def unpack(
             shutil.copytree(tmp / "logs", repo / "results" / "training_runs" / "logs", dirs_exist_ok=True)
         if (tmp / "policies" / "multi" / "manifest.json").is_file() and medium_cluster is not None:
             medium = repo / "policies" / "table_iii" / "medium.pt"
+            medium.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(repo / "policies" / "multi" / f"cluster_{medium_cluster}.pt", medium)
             lines.append(f"table_iii/medium.pt: member {medium_cluster} of the multi-policy")
     if finished:
@@ -439,6 +441,23 @@ def unpack(
         if not any(empty.iterdir()):
             empty.rmdir()
     return lines
+
+
+def refuse_a_slimmed_tree(manifest: dict[str, Any], repo: Path) -> None:
+    """:class:`BudgetError` where a finished run would be unpacked while ``lease.device_tree slim``
+    has moved committed files into ``.device_stash/``: its policy, snapshots and training record
+    replace (and with ``--archive`` keep) files that are not in the tree then, so nothing would be
+    archived and ``restore`` would mix the old files into the new folders. Stored runs alone
+    touch only the store and the logs, and unpack into a slimmed tree."""
+    from lease.device_tree import STASH
+
+    finished = [n for n, info in manifest["runs"].items() if info["state"] == "finished"]
+    stash = Path(repo) / STASH
+    if finished and stash.is_dir() and any(p.is_file() for p in stash.rglob("*")):
+        raise BudgetError(
+            f"{len(finished)} run(s) finished ({finished[0]}, ...), and {stash} holds the committed "
+            "files they replace: run `python -m lease.device_tree restore` first, then unpack"
+        )
 
 
 def read_manifest(files: Path) -> dict[str, Any]:

@@ -173,7 +173,8 @@ def test_a_finished_run_sent_again_is_not_archived_as_the_old_one(plan, tmp_path
 def test_a_call_that_leaves_the_snapshots_here_loses_none(plan, tmp_path):
     """The members' store with its snapshots passes what a call carries, so ``slim`` leaves the
     packed snapshots here: progress.json records their hashes, a fresh machine lists them unsent,
-    and unpack takes them from the stash, until the finished run's folder gets all of them."""
+    and unpack takes them from the stash, until the finished run's folder gets all of them (a
+    finished run unpacks only into a restored tree)."""
     from lease.budget import snapshots
     from lease.device_tree import STASH
 
@@ -221,6 +222,13 @@ def test_a_call_that_leaves_the_snapshots_here_loses_none(plan, tmp_path):
     fake_policy(device / "policies" / "single.pt", 5200)
     save(plan, device, out, 1.0)
     assert [n for n in done_names(out) if n.startswith("snapshots/")] == ["snapshots/single/policy_3899.pt"]
+    # a finished run replaces committed files, which a slimmed tree has stashed: restore first
+    with pytest.raises(BudgetError, match="run `python -m lease.device_tree restore` first"):
+        unpack(out, repo)
+    assert sorted(p.name for p in stored.glob("*.bsz")) == ["model_2609.pt.bsz"]  # nothing changed
+    for packed in (repo / STASH / "checkpoints" / "single").iterdir():  # what restore does
+        packed.replace(stored / packed.name)
+    shutil.rmtree(repo / STASH)
     unpack(out, repo)
     folder = repo / "policies" / "snapshots" / "single"
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == {f"it{i}.pt": d for i, d in made.items()}
