@@ -49,18 +49,18 @@ def export_interim(store: Path, runs: str, out: Path, at: str | int) -> list[str
         raise BudgetError(f"{store}/{runs}: no stored run there; `python -m lease.budget status` lists them")
     if out.exists() and any(out.iterdir()):
         raise BudgetError(f"{out}: holds files already; name an empty or new folder")
-    sources = {}
+    sources = {}  # run -> (packed file, its iteration)
     for name, folder in folders.items():
-        its = checkpoint_iterations(folder, PACKED_SUFFIX)
-        stem = f"model_{its[-1]}" if at == CHECKPOINT else f"policy_{at}"
-        source = folder / f"{stem}.pt{PACKED_SUFFIX}"
+        iteration = checkpoint_iterations(folder, PACKED_SUFFIX)[-1] if at == CHECKPOINT else at
+        stem = "model" if at == CHECKPOINT else "policy"
+        source = folder / f"{stem}_{iteration}.pt{PACKED_SUFFIX}"
         if not source.is_file():
             have = sorted(p.name for p in folder.glob(f"policy_*.pt{PACKED_SUFFIX}"))
             raise BudgetError(f"{name}: no {source.name} in the store (it holds {have}); pick another --at")
-        sources[name] = source
+        sources[name] = source, iteration
     record: dict[str, Any] = {"store": str(store), "at": at, "files": {}}
     lines = []
-    for name, source in sources.items():
+    for name, (source, iteration) in sources.items():
         data = unpack_bytes(source.read_bytes(), str(source))
         target = out / f"{Path(name).name}.pt"
         if at == CHECKPOINT:
@@ -70,7 +70,6 @@ def export_interim(store: Path, runs: str, out: Path, at: str | int) -> list[str
                 write_policy_file(checkpoint, target, config)
         else:
             atomic_write_bytes(target, data)
-        iteration = its_of(source)
         record["files"][target.name] = {
             "run": name,
             "iteration": iteration,
@@ -85,8 +84,3 @@ def export_interim(store: Path, runs: str, out: Path, at: str | int) -> list[str
         lines.append(f"{out}/manifest.json: the {k} members as one multi-policy")
     atomic_write_text(out / RECORD, json.dumps(record, indent=1) + "\n")
     return lines
-
-
-def its_of(source: Path) -> int:
-    """The iteration in ``model_<it>.pt.bsz`` or ``policy_<it>.pt.bsz``."""
-    return int(source.name.removesuffix(PACKED_SUFFIX).removesuffix(".pt").rpartition("_")[2])

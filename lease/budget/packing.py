@@ -24,23 +24,28 @@ def pack_bytes(data: bytes) -> bytes:
     return header + zlib.compress(planes, 6)
 
 
-def packed_sha256(packed: bytes, name: str = "packed checkpoint") -> str:
-    """The SHA-256 (hex) of the bytes that ``packed`` holds, read from its header alone."""
-    head = len(MAGIC) + 8 + 32
-    if len(packed) < head or not packed.startswith(MAGIC):
+HEADER_BYTES = len(MAGIC) + 8 + 32  # magic, length, SHA-256
+
+
+def _header(packed: bytes, name: str) -> tuple[int, bytes]:
+    """``(length, sha256 digest)`` of a packed file's header; :class:`BudgetError` without one."""
+    if len(packed) < HEADER_BYTES or not packed.startswith(MAGIC):
         raise BudgetError(f"{name}: not a packed checkpoint (no {MAGIC!r} header); re-save the store")
-    return packed[len(MAGIC) + 8 : head].hex()
+    (length,) = struct.unpack(">Q", packed[len(MAGIC) : len(MAGIC) + 8])
+    return length, packed[len(MAGIC) + 8 : HEADER_BYTES]
+
+
+def packed_sha256(packed: bytes, name: str = "packed checkpoint") -> str:
+    """The SHA-256 (hex) of the bytes that ``packed`` holds, read from its header alone (the first
+    :data:`HEADER_BYTES` are enough)."""
+    return _header(packed, name)[1].hex()
 
 
 def unpack_bytes(packed: bytes, name: str = "packed checkpoint") -> bytes:
     """The bytes :func:`pack_bytes` packed; :class:`BudgetError` if they are not exactly those."""
-    head = len(MAGIC) + 8 + 32
-    if len(packed) < head or not packed.startswith(MAGIC):
-        raise BudgetError(f"{name}: not a packed checkpoint (no {MAGIC!r} header); re-save the store")
-    (length,) = struct.unpack(">Q", packed[len(MAGIC) : len(MAGIC) + 8])
-    digest = packed[len(MAGIC) + 8 : head]
+    length, digest = _header(packed, name)
     try:
-        planes = np.frombuffer(zlib.decompress(packed[head:]), np.uint8)
+        planes = np.frombuffer(zlib.decompress(packed[HEADER_BYTES:]), np.uint8)
     except zlib.error as exc:
         raise BudgetError(f"{name}: truncated or corrupt ({exc}); take it again from git") from None
     data = planes.reshape(4, -1).T.tobytes()[:length]

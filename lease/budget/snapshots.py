@@ -32,7 +32,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from lease.budget.packing import PACKED_SUFFIX, pack_bytes, packed_sha256, unpack_bytes
+from lease.budget.packing import HEADER_BYTES, PACKED_SUFFIX, pack_bytes, packed_sha256, unpack_bytes
 from lease.budget.plan import BudgetError
 from warpfall.io import atomic_write_bytes, atomic_write_text
 from warpfall.study.training.snapshots import SNAPSHOT_PATTERN, snapshot_files
@@ -63,8 +63,9 @@ def iteration_of(file: str) -> int:
 
 def recorded_snapshots(folder: Path) -> dict[str, str]:
     """``{policy_<it>.pt: sha256}`` that a store folder's ``progress.json`` records it holds."""
-    path = Path(folder) / "progress.json"
-    return json.loads(path.read_text()).get("snapshot_sha256", {}) if path.is_file() else {}
+    from lease.budget.store import read_progress
+
+    return read_progress(Path(folder)).get("snapshot_sha256", {})
 
 
 def left_here(folder: Path) -> list[Path]:
@@ -74,8 +75,13 @@ def left_here(folder: Path) -> list[Path]:
     return [
         packed
         for file, packed in stored_snapshots(folder).items()
-        if recorded.get(file) == packed_sha256(packed.read_bytes()[:64], str(packed))
+        if recorded.get(file) == packed_sha256(_head(packed), str(packed))
     ]
+
+
+def _head(path: Path) -> bytes:
+    with open(path, "rb") as handle:
+        return handle.read(HEADER_BYTES)
 
 
 def stored_snapshots(folder: Path) -> dict[str, Path]:
