@@ -173,7 +173,7 @@ def slim(repo: Path, stage: str) -> list[str]:
     """Move the files of MOVABLE that ``stage`` does not read into ``STASH``; returns them."""
     left_behind(repo, stage)  # an unknown stage is refused first
     stash = repo / STASH
-    if stash.exists() and any(p.is_file() for p in stash.rglob("*")):
+    if holds_stashed_files(repo):
         raise TreeError(f"{stash} holds files already: run `restore` first")
     dirty = _git(repo, "status", "--porcelain", "--", *MOVABLE).strip()
     if dirty:
@@ -198,25 +198,15 @@ def _remove_empty_folders(roots: list[Path]) -> None:
                 d.rmdir()
 
 
-def _run_left_the_store(repo: Path, name: str) -> bool:
-    """Whether ``name`` is a stashed snapshot of a stored run whose folder, carried by the call, is
-    no longer in the tree (its ``config.json`` neither there nor stashed)."""
-    from lease.budget.packing import PACKED_SUFFIX
-    from lease.budget.store import STORE
-    from warpfall.study.training.snapshots import SNAPSHOT_PATTERN
-
-    path = Path(name)
-    if path.parts[0] != STORE or not SNAPSHOT_PATTERN.fullmatch(path.name.removesuffix(PACKED_SUFFIX)):
-        return False
-    config = path.parent / "config.json"
-    return not (repo / config).is_file() and not (repo / STASH / config).is_file()
+def holds_stashed_files(repo: Path) -> bool:
+    """Whether ``slim`` has moved files into ``STASH`` that ``restore`` has not brought back."""
+    stash = Path(repo) / STASH
+    return stash.is_dir() and any(p.is_file() for p in stash.rglob("*"))
 
 
 def restore(repo: Path) -> tuple[list[str], list[str]]:
     """Move ``STASH``'s files back; ``(restored, superseded)``: a superseded file was written at
-    its path meanwhile and is kept, its stashed copy (``HEAD``'s) dropped; so is a stored run's
-    snapshot whose run left the store meanwhile (``budget unpack`` of its finished run, which put
-    its snapshots under ``policies/snapshots/``)."""
+    its path meanwhile and is kept, its stashed copy (``HEAD``'s) dropped."""
     stash = repo / STASH
     restored, superseded = [], []
     if not stash.is_dir():
@@ -224,7 +214,7 @@ def restore(repo: Path) -> tuple[list[str], list[str]]:
     for f in sorted(p for p in stash.rglob("*") if p.is_file()):
         name = f.relative_to(stash).as_posix()
         target = repo / name
-        if target.exists() or _run_left_the_store(repo, name):
+        if target.exists():
             superseded.append(name)
             f.unlink()
             continue
@@ -255,10 +245,7 @@ def main(argv: list[str] | None = None) -> int:
             restored, superseded = restore(repo)
             print(f"restore: {len(restored)} files back")
             for n in superseded:
-                if (repo / n).exists():
-                    print(f"  kept the tree's {n} (written since slim); HEAD holds the stashed copy")
-                else:
-                    print(f"  dropped {n}: its run left the store since slim (budget unpack); HEAD holds it")
+                print(f"  kept the tree's {n} (written since slim); HEAD holds the stashed copy")
         n = call_size(repo, getattr(args, "carry", []))
         over = n > CALL_LIMIT
         verdict = ": too much, `slim` a stage first" if over else ""

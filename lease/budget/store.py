@@ -449,14 +449,13 @@ def refuse_a_slimmed_tree(manifest: dict[str, Any], repo: Path) -> None:
     replace (and with ``--archive`` keep) files that are not in the tree then, so nothing would be
     archived and ``restore`` would mix the old files into the new folders. Stored runs alone
     touch only the store and the logs, and unpack into a slimmed tree."""
-    from lease.device_tree import STASH
+    from lease.device_tree import STASH, holds_stashed_files
 
     finished = [n for n, info in manifest["runs"].items() if info["state"] == "finished"]
-    stash = Path(repo) / STASH
-    if finished and stash.is_dir() and any(p.is_file() for p in stash.rglob("*")):
+    if finished and holds_stashed_files(repo):
         raise BudgetError(
-            f"{len(finished)} run(s) finished ({finished[0]}, ...), and {stash} holds the committed "
-            "files they replace: run `python -m lease.device_tree restore` first, then unpack"
+            f"{len(finished)} run(s) finished ({finished[0]}, ...), and {Path(repo) / STASH} holds the "
+            "committed files they replace: run `python -m lease.device_tree restore` first, then unpack"
         )
 
 

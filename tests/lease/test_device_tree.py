@@ -277,30 +277,3 @@ def test_every_stage_leaves_the_snapshots_whose_hashes_the_store_records(tmp_pat
         assert "checkpoints/multi/cluster_0/policy_74.pt.bsz" not in left
         assert {f"checkpoints/multi/cluster_0/{f}" for f in ("model_160.pt.bsz", "policy_149.pt.bsz")} <= left
     assert (tmp_path / "checkpoints/multi/cluster_0/policy_74.pt.bsz").read_bytes() == recorded
-
-
-def test_restore_drops_the_snapshots_of_a_run_that_left_the_store(tmp_path: Path) -> None:
-    """``slim study`` left a stored run's recorded snapshot here; the call finished the run and
-    ``budget unpack`` removed its store folder (its snapshots went to policies/snapshots/), so
-    ``restore`` must not bring the snapshot back into a folder of its own."""
-    import json
-    import shutil
-
-    from lease.budget.packing import pack_bytes
-
-    digest = hashlib.sha256(b"snapshot 74").hexdigest()
-    run = "checkpoints/multi/cluster_0"
-    files = {
-        **FILES,
-        f"{run}/config.json": b"{}",
-        f"{run}/model_160.pt.bsz": b"c" * 100,
-        f"{run}/progress.json": json.dumps({"snapshot_sha256": {"policy_74.pt": digest}}).encode(),
-        f"{run}/policy_74.pt.bsz": pack_bytes(b"snapshot 74"),
-    }
-    committed_repo(tmp_path, files)
-    assert f"{run}/policy_74.pt.bsz" in dt.slim(tmp_path, "study")
-    shutil.rmtree(tmp_path / run)  # what unpack does with a finished run
-    restored, superseded = dt.restore(tmp_path)
-    assert superseded == [f"{run}/policy_74.pt.bsz"]
-    assert not (tmp_path / run).exists()
-    assert (tmp_path / "policies/single.pt").is_file() and "policies/single.pt" in restored
